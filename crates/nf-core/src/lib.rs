@@ -1,0 +1,4 @@
+//! Neural fields: positional encodings with coarse-to-fine masks, generated-weight MLPs,
+//! hypernetworks, auto-decoder embeddings, test-time optimisation and checkpoints.
+//!
+//! Skeleton: filled by the nf-core issue (#3).

@@ -1,0 +1,54 @@
+//! `cargo xtask bench`: benchmarks that print and write JSON lines to `target/bench/`.
+//! Benchmarks are never timed tests: nothing fails on a wall-clock number.
+
+use clap::{Args, ValueEnum};
+
+use crate::util::not_built;
+use crate::{robot_cmds, sdf_cmds};
+
+/// Which benchmark to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Which {
+    /// Every benchmark.
+    All,
+    /// Signed-distance queries per second (`sdf-data`).
+    Sdf,
+    /// Forward and inverse kinematics of the Panda (`robot-io`).
+    Fk,
+    /// The four reference training/inference steps of `docs/performance.md`.
+    Steps,
+}
+
+/// Arguments of `cargo xtask bench`.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Which benchmark to run.
+    #[arg(default_value = "all")]
+    which: Which,
+}
+
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    match args.which {
+        Which::Sdf => sdf_cmds::bench(),
+        Which::Fk => robot_cmds::bench(),
+        Which::Steps => Err(not_built("bench steps")),
+        Which::All => {
+            let mut errors = Vec::new();
+            for (name, r) in [
+                ("sdf", sdf_cmds::bench()),
+                ("fk", robot_cmds::bench()),
+                ("steps", Err(not_built("bench steps"))),
+            ] {
+                if let Err(e) = r {
+                    eprintln!("bench {name}: {e:#}");
+                    errors.push(name);
+                }
+            }
+            if errors.is_empty() {
+                Ok(())
+            } else {
+                anyhow::bail!("benchmarks not run: {}", errors.join(", "))
+            }
+        }
+    }
+}
