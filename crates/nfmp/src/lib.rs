@@ -1,5 +1,13 @@
-//! Neural Field Movement Primitives (method B, thesis ch. 4).
+//! Neural Field Movement Primitives (method B, thesis ch. 4; Tekden et al., IROS 2023).
 //!
-//! Skeleton: filled by the nfmp issue (#7).
-//! Intended entry points: `train(&demos, &TrainConfig)` → `NfmpModel`,
-//! `infer(&model, &scene, &InferConfig)` → trajectory, blending weights and reconstructed scene.
+//! Demonstrations are (scene image, joint trajectory) pairs; see [`read_demos`] for the file layout.
+//! The principal entry points are `train` and `infer` (in progress).
+
+mod demo;
+mod error;
+
+pub use demo::{
+    Demonstration, PARAMS_FILE, SCENE_FILE, SceneImage, TRAJECTORY_FILE, Trajectory,
+    check_consistent, parse_numeric_csv, read_demo, read_demos, write_atomic, write_demos,
+};
+pub use error::{Error, Result};

@@ -1,0 +1,153 @@
+//! The crate's one error type: bad demonstration files, bad images, bad model files.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong reading or writing demonstrations, scenes and models.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file or folder could not be read or written.
+    #[error("{action} `{path}`: {source}")]
+    Io {
+        /// What was being done ("reading", "writing", "listing").
+        action: &'static str,
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A PNG could not be decoded.
+    #[error("decoding png `{path}`: {message}")]
+    PngDecode {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        message: String,
+    },
+    /// A PNG could not be encoded.
+    #[error("encoding png `{path}`: {message}")]
+    PngEncode {
+        /// The file.
+        path: PathBuf,
+        /// What the encoder said.
+        message: String,
+    },
+    /// A PNG is not 8-bit RGB.
+    #[error("`{path}` is {found}; scene images must be 8-bit RGB")]
+    ImageFormat {
+        /// The file.
+        path: PathBuf,
+        /// What the file holds (colour type and bit depth).
+        found: String,
+    },
+    /// An image has another size than expected (the model's, or the other demonstrations').
+    #[error("`{path}` is {width}x{height} pixels; expected {expected_width}x{expected_height}")]
+    ImageSize {
+        /// The file (or a description of the in-memory image).
+        path: PathBuf,
+        /// Its width.
+        width: usize,
+        /// Its height.
+        height: usize,
+        /// The expected width.
+        expected_width: usize,
+        /// The expected height.
+        expected_height: usize,
+    },
+    /// A pixel buffer does not have width × height × 3 bytes.
+    #[error("pixel buffer has {len} bytes; a {width}x{height} rgb image needs {expected}")]
+    PixelBuffer {
+        /// Bytes given.
+        len: usize,
+        /// Width.
+        width: usize,
+        /// Height.
+        height: usize,
+        /// Bytes needed.
+        expected: usize,
+    },
+    /// A CSV cell is not a number.
+    #[error("`{path}` line {line}, column {column}: `{cell}` is not a number")]
+    CsvNumber {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The cell text.
+        cell: String,
+    },
+    /// A CSV cell is NaN or infinite.
+    #[error("`{path}` line {line}, column {column}: value `{cell}` is not finite")]
+    CsvNotFinite {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The cell text.
+        cell: String,
+    },
+    /// A CSV row has another number of columns than the first row.
+    #[error("`{path}` line {line} has {found} columns; the first row has {expected}")]
+    CsvRagged {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// Columns found.
+        found: usize,
+        /// Columns expected.
+        expected: usize,
+    },
+    /// A trajectory file is unusable as a whole (too few rows or columns, time not increasing).
+    #[error("`{path}`: {message}")]
+    Trajectory {
+        /// The file (or a description of the in-memory trajectory).
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A demonstration folder is incomplete or inconsistent with the others.
+    #[error("demonstration `{path}`: {message}")]
+    Demo {
+        /// The demonstration folder.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A folder holds no demonstrations.
+    #[error("`{path}` holds no demonstrations (expected sub-folders with scene.png and trajectory.csv)")]
+    NoDemos {
+        /// The folder.
+        path: PathBuf,
+    },
+    /// A model file is not an NFMP model or does not match this build.
+    #[error("model `{path}`: {message}")]
+    Model {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A tensor operation failed.
+    #[error("tensor: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// A configuration value is out of range.
+    #[error("invalid configuration: {0}")]
+    Config(String),
+}
+
+/// The crate's result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+pub(crate) fn io(action: &'static str, path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error {
+    let path = path.to_path_buf();
+    move |source| Error::Io {
+        action,
+        path,
+        source,
+    }
+}
