@@ -2,3 +2,7 @@
 //! hypernetworks, auto-decoder embeddings, test-time optimisation and checkpoints.
 //!
 //! Skeleton: filled by the nf-core issue (#3).
+
+pub mod checkpoint;
+
+pub use checkpoint::CheckpointError;
