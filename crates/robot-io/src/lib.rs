@@ -1,4 +1,32 @@
 //! Robot kinematics from URDF: forward kinematics, Jacobians, inverse kinematics,
 //! a Franka Panda model and parallel-jaw gripper geometry.
 //!
-//! Skeleton: filled by the robot-io issue (#5).
+//! The principal type in this crate is [`Chain`], a robot's kinematic tree loaded from URDF
+//! ([`load_urdf`], [`Chain::from_urdf_str`], or [`panda`]).
+//! Poses are `nalgebra::Isometry3<f64>` named `a_from_b`; every pose a `Chain` returns is
+//! `base_from_link`, the base being the URDF's root link. Units are SI (m, rad).
+//!
+//! ```
+//! let chain = robot_io::panda()?;
+//! let q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04];
+//! let base_from_tcp = chain.link_pose_by_name(&q, robot_io::PANDA_TCP_LINK)?;
+//! assert!(base_from_tcp.translation.vector.norm() > 0.3);
+//! # Ok::<(), robot_io::Error>(())
+//! ```
+
+mod chain;
+mod error;
+mod fk;
+mod jacobian;
+mod mesh_path;
+mod panda;
+
+pub use crate::chain::{
+    Chain, CollisionShape, Geometry, Joint, JointKind, JointLimits, JointValue, Link, load_urdf,
+};
+pub use crate::error::{Error, Result};
+pub use crate::mesh_path::resolve_mesh_reference;
+pub use crate::panda::{
+    PANDA_BASE_LINK, PANDA_FINGER_JOINT, PANDA_FLANGE_LINK, PANDA_GRASP_LINK, PANDA_HAND_LINK,
+    PANDA_TCP_LINK, PANDA_URDF, panda, panda_arm, panda_urdf_path,
+};
