@@ -1,0 +1,199 @@
+//! Exact signed distance to a triangle mesh, negative inside.
+//!
+//! Distance: the closest point over all triangles, found through a BVH (exact up to rounding).
+//! Sign, two rules:
+//! - [`MeshSdf::new`] on a [`WatertightMesh`]: the angle-weighted pseudo-normal of the closest
+//!   feature (face, edge or vertex), `sign((p − c)·n)` (Bærentzen & Aanæs 2005), exact on closed,
+//!   consistently oriented meshes;
+//! - [`MeshSdf::with_winding_number`] on any valid mesh: inside where the generalised winding
+//!   number exceeds ½ (Jacobson et al. 2013), which stays correct away from holes and
+//!   self-intersections of real-world meshes.
+
+use std::collections::HashMap;
+
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+
+use crate::bvh::{Bvh, Region};
+use crate::error::Result;
+use crate::mesh::TriangleMesh;
+use crate::watertight::WatertightMesh;
+
+/// Far-field factor of the fast winding number: nodes beyond `BETA` radii use the dipole term.
+const BETA: f64 = 2.0;
+
+/// How [`MeshSdf`] decides inside from outside.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SignRule {
+    /// Angle-weighted pseudo-normals (watertight meshes).
+    PseudoNormal,
+    /// Generalised winding number > ½ (any mesh).
+    WindingNumber,
+}
+
+/// The result of one closest-point query.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SdfSample {
+    /// Signed distance, negative inside.
+    pub distance: f64,
+    /// Closest point on the mesh.
+    pub closest: Point3<f64>,
+    /// Index of the face holding the closest point.
+    pub face: u32,
+}
+
+/// Pseudo-normals per face: the face's, its three edges' (0 = v0v1, 1 = v1v2, 2 = v2v0) and its three vertices'.
+#[derive(Clone, Copy, Debug)]
+struct FaceNormals {
+    face: Vector3<f64>,
+    edges: [Vector3<f64>; 3],
+    vertices: [Vector3<f64>; 3],
+}
+
+/// A mesh prepared for signed-distance queries (BVH plus sign data).
+///
+/// The principal query is [`MeshSdf::signed_distances`] (parallel over points).
+#[derive(Clone, Debug)]
+pub struct MeshSdf {
+    bvh: Bvh,
+    normals: Vec<FaceNormals>,
+    rule: SignRule,
+}
+
+impl MeshSdf {
+    /// Prepares a watertight mesh; signs come from pseudo-normals.
+    pub fn new(mesh: &WatertightMesh) -> Self {
+        let m = mesh.mesh();
+        MeshSdf {
+            bvh: Bvh::new(m),
+            normals: pseudo_normals(m),
+            rule: SignRule::PseudoNormal,
+        }
+    }
+
+    /// Prepares any valid mesh (holes allowed); signs come from the generalised winding number.
+    pub fn with_winding_number(mesh: &TriangleMesh) -> Result<Self> {
+        mesh.validate()?;
+        Ok(MeshSdf {
+            bvh: Bvh::new(mesh),
+            normals: Vec::new(),
+            rule: SignRule::WindingNumber,
+        })
+    }
+
+    /// The sign rule in use.
+    pub fn sign_rule(&self) -> SignRule {
+        self.rule
+    }
+
+    /// Closest point, its face and the signed distance at `p`.
+    pub fn sample(&self, p: &Point3<f64>) -> SdfSample {
+        let c = self.bvh.closest(p);
+        let d = c.dist2.sqrt();
+        let inside = match self.rule {
+            SignRule::PseudoNormal => {
+                let n = &self.normals[c.face as usize];
+                let normal = match c.region {
+                    Region::Face => n.face,
+                    Region::Edge(k) => n.edges[k as usize],
+                    Region::Vertex(k) => n.vertices[k as usize],
+                };
+                (p - c.point).dot(&normal) < 0.0
+            }
+            SignRule::WindingNumber => self.bvh.winding_number(p, BETA) > 0.5,
+        };
+        SdfSample {
+            distance: if inside { -d } else { d },
+            closest: c.point,
+            face: c.face,
+        }
+    }
+
+    /// Signed distance at `p`, negative inside.
+    pub fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        self.sample(p).distance
+    }
+
+    /// Unsigned distance at `p` (no sign computed).
+    pub fn unsigned_distance(&self, p: &Point3<f64>) -> f64 {
+        self.bvh.closest(p).dist2.sqrt()
+    }
+
+    /// Generalised winding number at `p` (≈ 1 inside, ≈ 0 outside; fast far-field approximation).
+    pub fn winding_number(&self, p: &Point3<f64>) -> f64 {
+        self.bvh.winding_number(p, BETA)
+    }
+
+    /// Signed distances at many points, in parallel on the current rayon pool; same order as `points`.
+    pub fn signed_distances(&self, points: &[Point3<f64>]) -> Vec<f64> {
+        points
+            .par_iter()
+            .with_min_len(256)
+            .map(|p| self.signed_distance(p))
+            .collect()
+    }
+
+    /// [`MeshSdf::sample`] at many points, in parallel.
+    pub fn samples(&self, points: &[Point3<f64>]) -> Vec<SdfSample> {
+        points
+            .par_iter()
+            .with_min_len(256)
+            .map(|p| self.sample(p))
+            .collect()
+    }
+}
+
+/// Signed distances of `points` to a watertight mesh (builds a [`MeshSdf`] once).
+pub fn signed_distances(mesh: &WatertightMesh, points: &[Point3<f64>]) -> Vec<f64> {
+    MeshSdf::new(mesh).signed_distances(points)
+}
+
+/// Angle-weighted pseudo-normals (Bærentzen & Aanæs 2005) of a watertight mesh.
+fn pseudo_normals(mesh: &TriangleMesh) -> Vec<FaceNormals> {
+    let nf = mesh.faces.len();
+    let face_n: Vec<Vector3<f64>> = (0..nf)
+        .map(|f| {
+            let an = mesh.face_area_normal(f);
+            let l = an.norm();
+            if l > 0.0 { an / l } else { Vector3::zeros() }
+        })
+        .collect();
+    let mut vertex_n = vec![Vector3::zeros(); mesh.vertices.len()];
+    let mut edge_sum: HashMap<(u32, u32), Vector3<f64>> = HashMap::with_capacity(nf * 3 / 2);
+    for (f, face) in mesh.faces.iter().enumerate() {
+        let t = mesh.triangle(f);
+        for k in 0..3 {
+            let e1 = t[(k + 1) % 3] - t[k];
+            let e2 = t[(k + 2) % 3] - t[k];
+            let denom = e1.norm() * e2.norm();
+            let angle = if denom > 0.0 {
+                (e1.dot(&e2) / denom).clamp(-1.0, 1.0).acos()
+            } else {
+                0.0
+            };
+            vertex_n[face[k] as usize] += face_n[f] * angle;
+            let (a, b) = (face[k], face[(k + 1) % 3]);
+            *edge_sum
+                .entry((a.min(b), a.max(b)))
+                .or_insert_with(Vector3::zeros) += face_n[f];
+        }
+    }
+    (0..nf)
+        .map(|f| {
+            let face = mesh.faces[f];
+            let edge = |k: usize| {
+                let (a, b) = (face[k], face[(k + 1) % 3]);
+                edge_sum[&(a.min(b), a.max(b))]
+            };
+            FaceNormals {
+                face: face_n[f],
+                edges: [edge(0), edge(1), edge(2)],
+                vertices: [
+                    vertex_n[face[0] as usize],
+                    vertex_n[face[1] as usize],
+                    vertex_n[face[2] as usize],
+                ],
+            }
+        })
+        .collect()
+}
