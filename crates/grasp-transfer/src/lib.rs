@@ -1,5 +1,42 @@
-//! Grasp transfer through self-aligning implicit models of local surfaces (method A, thesis ch. 3).
+//! Grasp transfer through self-aligning implicit models of local surfaces (method A, thesis ch. 3;
+//! Tekden, Deisenroth, Bekiroglu, RA-L 2023).
 //!
-//! Skeleton: filled by the grasp-transfer issue (#6).
-//! Intended entry points: `train(&dataset, &TrainConfig)` → `PartModel`,
-//! `transfer(&model, &cloud, &TransferConfig)` → grasps in world frame, best first.
+//! The principal items are [`train`], which fits a [`PartModel`] (a hypernetwork SDF of the local
+//! surface around one demonstrated grasp, with a learned pose per training instance) to a
+//! [`PartDataset`], and [`transfer`], which fits that model to a novel object's point cloud and
+//! returns grasps in the world frame, best first.
+//!
+//! # Quirks of the official code, and what this port does
+//!
+//! 1. **Inverse-scale SDF target** (spec §1.4, §5): the official target is `sdf / a` while the
+//!    true SDF in the network's input space is `a · sdf`. **Fixed**, in training and transfer
+//!    alike: targets are multiplied by the scale that maps the sample into the network's input
+//!    (the geometric mean of the per-axis scale in training; `a · s` of the learnable and random
+//!    start scales in transfer).
+//! 2. **Flip test that only works for one candidate** (spec §5 step 5): **fixed**; the flip of the
+//!    winning hypothesis is read from its own base frame, for any number of candidates.
+//! 3. **Unfilled Chamfer entry** averaged in as 0 (spec §6): **fixed**; only computed entries are
+//!    averaged.
+//! 4. **Instance 0 not pinned** (spec §2.1): **reproduced**; the canonical grasp is instance 0's
+//!    learned rigid pose `exp(ξ₀)`.
+//! 5. **Coarse-to-fine schedule tied to 2000 epochs**: generalised to `epoch / epochs`, identical
+//!    for the full configuration.
+//! 6. **Surface normals** are sampled but never used by the live loss; not computed here.
+
+mod adam;
+mod checkpoint;
+mod config;
+mod dataset;
+mod error;
+pub mod frames;
+pub mod gripper;
+pub mod model;
+mod train;
+mod transfer;
+
+pub use crate::checkpoint::{KIND as MODEL_KIND, load as load_model, save as save_model};
+pub use crate::config::{ModelConfig, TrainConfig, TransferConfig};
+pub use crate::dataset::{Batch, InstancePose, PartDataset, PartInstance, to_f32_points};
+pub use crate::error::{Error, Result};
+pub use crate::train::{EpochStats, PartModel, pose_spread, train};
+pub use crate::transfer::{Grasp, TransferResult, transfer};

@@ -1,0 +1,260 @@
+//! Configurations: model size, training and transfer, each with the paper's `full()` values and
+//! reduced `quick()` / `smoke()` presets for a 2-core CPU (method spec §9 cheat-sheet).
+
+use serde::{Deserialize, Serialize};
+
+/// Shape of the part model (method spec §2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Width of the per-instance latent code (paper: 128).
+    pub latent_dim: usize,
+    /// Hidden width of the generated SDF MLP (paper: 256).
+    pub hidden: usize,
+    /// Number of hidden→hidden layers of the SDF MLP (paper: 3, i.e. 33→256→256→256→256→1).
+    pub hidden_layers: usize,
+    /// Hidden width of every hypernetwork head (paper: 256, two hidden layers).
+    pub hyper_hidden: usize,
+    /// Number of positional-encoding frequency bands L (paper: 5).
+    pub pe_bands: usize,
+}
+
+impl ModelConfig {
+    /// The paper's model: latent 128, SDF MLP 33→256→256→256→256→1, heads 128→256→256→numel, L = 5.
+    pub fn full() -> Self {
+        Self {
+            latent_dim: 128,
+            hidden: 256,
+            hidden_layers: 3,
+            hyper_hidden: 256,
+            pe_bands: 5,
+        }
+    }
+
+    /// A narrower model for CPU runs (same depth and encoding; width 64, latent 32).
+    pub fn quick() -> Self {
+        Self {
+            latent_dim: 32,
+            hidden: 64,
+            hidden_layers: 3,
+            hyper_hidden: 64,
+            pe_bands: 5,
+        }
+    }
+
+    /// The smallest model that still has every part (CI).
+    pub fn smoke() -> Self {
+        Self {
+            latent_dim: 16,
+            hidden: 32,
+            hidden_layers: 2,
+            hyper_hidden: 32,
+            pe_bands: 5,
+        }
+    }
+
+    /// Input width of the SDF MLP: xyz plus 2·L·3 encoding features (33 for L = 5).
+    pub fn input_dim(&self) -> usize {
+        3 + 6 * self.pe_bands
+    }
+}
+
+/// Training of one part model (method spec §4.1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// The model shape.
+    pub model: ModelConfig,
+    /// Number of training instances (paper: 64).
+    pub instances: usize,
+    /// Epochs (paper: 2000); the coarse-to-fine schedule is stretched over them.
+    pub epochs: usize,
+    /// Instances per step (paper: 16).
+    pub batch_size: usize,
+    /// Samples per instance per step (paper: 2000 = ½ surface, ¼ positive, ¼ negative).
+    pub samples_per_instance: usize,
+    /// Radius of the local ball in unit-sphere units (paper: 0.5).
+    pub radius: f64,
+    /// Adam learning rate of the hypernetwork (paper: 1e-4).
+    pub lr_hyper: f64,
+    /// Adam learning rate of the latent codes (paper: 1e-4).
+    pub lr_latent: f64,
+    /// Adam learning rate of the se(3) twists and per-axis scales (paper: 1e-3).
+    pub lr_pose: f64,
+    /// Whether poses and scales are learned (paper: yes for handle/rim, no for cuboid).
+    pub learn_pose: bool,
+    /// Weight of the clamped L1 SDF term (paper: 3000).
+    pub w_sdf: f64,
+    /// Weight of the mean squared latent (paper: 1e4).
+    pub w_latent: f64,
+    /// Standard deviation of the initial latent codes (paper: 0.01).
+    pub latent_init_std: f64,
+    /// Save a checkpoint every this many epochs (0: only at the end).
+    pub checkpoint_every: usize,
+    /// Seed of every random choice in training.
+    pub seed: u64,
+}
+
+impl TrainConfig {
+    /// The paper's configuration: 64 instances, 2000 epochs, batch 16, 2000 samples.
+    pub fn full() -> Self {
+        Self {
+            model: ModelConfig::full(),
+            instances: 64,
+            epochs: 2000,
+            batch_size: 16,
+            samples_per_instance: 2000,
+            radius: 0.5,
+            lr_hyper: 1e-4,
+            lr_latent: 1e-4,
+            lr_pose: 1e-3,
+            learn_pose: true,
+            w_sdf: 3000.0,
+            w_latent: 1e4,
+            latent_init_std: 0.01,
+            checkpoint_every: 100,
+            seed: 0,
+        }
+    }
+
+    /// A few minutes on 2 cores: 16 instances, 250 epochs of batch 8, 1000 samples, narrow model.
+    /// Learning rates are raised ×5 (hypernetwork, latents) and ×3 (pose) because there are
+    /// ~16× fewer steps than in the paper.
+    pub fn quick() -> Self {
+        Self {
+            model: ModelConfig::quick(),
+            instances: 16,
+            epochs: 250,
+            batch_size: 8,
+            samples_per_instance: 1000,
+            lr_hyper: 5e-4,
+            lr_latent: 5e-4,
+            lr_pose: 3e-3,
+            checkpoint_every: 50,
+            ..Self::full()
+        }
+    }
+
+    /// Seconds: 4 instances, 30 epochs, smallest model (proves the pipeline runs, not accuracy).
+    pub fn smoke() -> Self {
+        Self {
+            model: ModelConfig::smoke(),
+            instances: 4,
+            epochs: 30,
+            batch_size: 4,
+            samples_per_instance: 400,
+            lr_hyper: 1e-3,
+            lr_latent: 1e-3,
+            lr_pose: 3e-3,
+            checkpoint_every: 0,
+            ..Self::full()
+        }
+    }
+}
+
+/// Transfer onto a point cloud (method spec §5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TransferConfig {
+    /// Random similarity starts per base frame (paper: 16).
+    pub restarts: usize,
+    /// Adam steps (paper: 100).
+    pub steps: usize,
+    /// Adam learning rate on latent, pose and scale (paper: 1e-2).
+    pub lr: f64,
+    /// Standard deviation of the random start twists (paper: 0.2).
+    pub init_twist_std: f64,
+    /// Range of the random start scales (paper: 0.5 to 2).
+    pub init_scale_range: (f64, f64),
+    /// Free-space samples with unsigned-distance targets (paper: 2000).
+    pub free_space_samples: usize,
+    /// Enlargement of the normalised bounding box for free-space samples (paper: 0.3; not downwards).
+    pub free_space_margin: f64,
+    /// Observed points per hypothesis per step (paper: 500).
+    pub surface_per_step: usize,
+    /// Free-space points per hypothesis per step (paper: 500).
+    pub free_per_step: usize,
+    /// Radius of the local ball (paper: 0.5).
+    pub radius: f64,
+    /// Weight of the clamped L1 term (paper: 3000).
+    pub w_sdf: f64,
+    /// Weight of the mean squared latent (paper: 1e5).
+    pub w_latent: f64,
+    /// Weight of the scale prior (a − 1)² (paper: 250).
+    pub w_scale: f64,
+    /// Clouds with more points are randomly subsampled to this many (speed; not in the paper).
+    pub max_points: usize,
+    /// Fewest points accepted.
+    pub min_points: usize,
+    /// Plausible largest bounding-box side of the cloud in metres.
+    pub extent_range_m: (f64, f64),
+    /// Automatic candidate search (used when no candidate frame is given): candidate centres.
+    pub search_centres: usize,
+    /// Automatic candidate search: random orientations per centre.
+    pub search_orientations: usize,
+    /// Automatic candidate search: hypotheses kept after successive halving (then fitted to the end).
+    pub search_keep: usize,
+    /// How many grasps to return (best first, after removing near-duplicates and collisions).
+    pub top_k: usize,
+    /// Whether grasps whose open gripper collides with the cloud are removed.
+    pub filter_collisions: bool,
+    /// Marching-cubes resolution of the reconstructed local surface (0: no mesh).
+    pub mesh_resolution: usize,
+    /// Seed of every random choice in transfer.
+    pub seed: u64,
+}
+
+impl TransferConfig {
+    /// The paper's procedure: 16 restarts × 2 flips per candidate, 100 Adam steps at 1e-2.
+    pub fn full() -> Self {
+        Self {
+            restarts: 16,
+            steps: 100,
+            lr: 1e-2,
+            init_twist_std: 0.2,
+            init_scale_range: (0.5, 2.0),
+            free_space_samples: 2000,
+            free_space_margin: 0.3,
+            surface_per_step: 500,
+            free_per_step: 500,
+            radius: 0.5,
+            w_sdf: 3000.0,
+            w_latent: 1e5,
+            w_scale: 250.0,
+            max_points: 4000,
+            min_points: 50,
+            extent_range_m: (0.01, 2.0),
+            search_centres: 16,
+            search_orientations: 8,
+            search_keep: 16,
+            top_k: 5,
+            filter_collisions: true,
+            mesh_resolution: 32,
+            seed: 0,
+        }
+    }
+
+    /// The same procedure with fewer points per step (CPU).
+    pub fn quick() -> Self {
+        Self {
+            surface_per_step: 250,
+            free_per_step: 250,
+            max_points: 2000,
+            ..Self::full()
+        }
+    }
+
+    /// Seconds (CI): 4 restarts, 20 steps.
+    pub fn smoke() -> Self {
+        Self {
+            restarts: 4,
+            steps: 20,
+            surface_per_step: 128,
+            free_per_step: 128,
+            free_space_samples: 500,
+            max_points: 1000,
+            search_centres: 4,
+            search_orientations: 4,
+            search_keep: 4,
+            mesh_resolution: 16,
+            ..Self::full()
+        }
+    }
+}

@@ -1,0 +1,589 @@
+//! Transfer of the demonstrated grasp onto a novel point cloud (method spec §5).
+//!
+//! Chain of transforms, points right to left:
+//! `canonical ← P_h (learnable a·exp(ξ)) ← I_h (fixed random similarity) ← B_h⁻¹ (base frame)
+//! ← S (unit-sphere normalisation) ← world`, so
+//! `world_from_canonical = S⁻¹ · B_h · I_h⁻¹ · P_h⁻¹` and the grasp is
+//! `world_from_gripper = rigid(world_from_canonical · canonical_from_grasp · F_h)`, with `F_h` the
+//! flip of the base frame (so a flipped hypothesis returns the candidate's orientation) and the
+//! scale stripped by polar decomposition.
+//!
+//! Beyond the official code: with no candidate frame the whole object is searched (candidate
+//! centres by farthest-point sampling of the cloud × random orientations × both flips), and
+//! hypotheses are pruned by successive halving during the first half of the steps down to
+//! `search_keep`; the final list is deduplicated and checked for collisions of the open gripper.
+
+use std::time::Instant;
+
+use candle_core::{Device, Tensor, Var};
+use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use crate::adam::Adam;
+use crate::config::TransferConfig;
+use crate::error::{Error, Result, TensorContext};
+use crate::frames::{
+    UnitSphere, bbox, flip_x, grasp_rotation_error, se3_exp, strip_scale, translation_error,
+};
+use crate::gripper::colliding_points;
+use crate::model::{f64_from_tensor, to_canonical};
+use crate::train::PartModel;
+
+/// One transferred grasp.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Grasp {
+    /// The grasp in the world frame (metres), gripper approaching along its +x.
+    pub world_from_gripper: Isometry3<f64>,
+    /// Selection score: w_sdf · mean clamped L1 + w_latent · mean z² (lower is better).
+    pub fit_loss: f64,
+    /// The fitted latent code.
+    pub latent: Vec<f32>,
+    /// The similarity mapping the canonical frame into the world (for drawing the local surface).
+    pub world_from_canonical: Matrix4<f64>,
+    /// Whether the hypothesis started from the flipped base frame.
+    pub flipped: bool,
+    /// Index of the candidate frame (`None` for the automatic search).
+    pub candidate: Option<usize>,
+    /// Cloud points inside the open gripper (`None` when not checked).
+    pub colliding_points: Option<usize>,
+    /// Reconstructed local surface in the world frame: vertices (empty when not requested).
+    pub surface_vertices: Vec<[f64; 3]>,
+    /// Reconstructed local surface: triangles.
+    pub surface_triangles: Vec<[usize; 3]>,
+}
+
+/// What [`transfer`] returns.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct TransferResult {
+    /// Grasps, best first (deduplicated; colliding ones removed if configured).
+    pub grasps: Vec<Grasp>,
+    /// Hypotheses fitted at the start.
+    pub hypotheses: usize,
+    /// Grasps removed because the open gripper collided with the cloud.
+    pub removed_for_collision: usize,
+    /// Mean loss over the hypotheses alive at each step.
+    pub loss_curve: Vec<f64>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+/// A hypothesis' fixed part: base frame and random start.
+#[derive(Clone)]
+struct Hypothesis {
+    /// `normalised_from_base` (rigid).
+    base: Isometry3<f64>,
+    flipped: bool,
+    candidate: Option<usize>,
+    /// Random start similarity `x ↦ s R x + t`.
+    start: Matrix4<f64>,
+    start_scale: f64,
+    /// Observed points in the hypothesis' input frame `I B⁻¹ S p`.
+    observed: Vec<[f32; 3]>,
+    /// Free-space points in the same frame.
+    free: Vec<[f32; 3]>,
+}
+
+/// Checks a cloud for the failure modes users hit: too few points, non-finite values, an extent
+/// that is not that of an object in metres.
+pub fn validate_cloud(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<()> {
+    if cloud.len() < config.min_points {
+        return Err(Error::TooFewPoints {
+            got: cloud.len(),
+            need: config.min_points,
+        });
+    }
+    if let Some((index, p)) = cloud
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !p.iter().all(|v| v.is_finite()))
+    {
+        return Err(Error::NonFinitePoint {
+            index,
+            x: p.x,
+            y: p.y,
+            z: p.z,
+        });
+    }
+    let (lo, hi) = bbox(cloud).unwrap_or((Point3::origin(), Point3::origin()));
+    let extent = (hi - lo).max();
+    let (min_m, max_m) = config.extent_range_m;
+    if !(min_m..=max_m).contains(&extent) {
+        let hint = if extent > max_m && (min_m * 1000.0..=max_m * 1000.0).contains(&extent) {
+            ", is it in millimetres? divide by 1000".to_string()
+        } else if extent < min_m {
+            ", are all points (nearly) the same?".to_string()
+        } else {
+            String::new()
+        };
+        return Err(Error::ImplausibleExtent {
+            extent_m: extent,
+            min_m,
+            max_m,
+            hint,
+        });
+    }
+    Ok(())
+}
+
+fn farthest_point_sampling(
+    points: &[Point3<f64>],
+    k: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Point3<f64>> {
+    let mut out = vec![points[rng.random_range(0..points.len())]];
+    let mut dist: Vec<f64> = points.iter().map(|p| (p - out[0]).norm_squared()).collect();
+    while out.len() < k.min(points.len()) {
+        let (i, _) = dist.iter().enumerate().fold(
+            (0, -1.0),
+            |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc },
+        );
+        out.push(points[i]);
+        for (d, p) in dist.iter_mut().zip(points) {
+            *d = d.min((p - points[i]).norm_squared());
+        }
+    }
+    out
+}
+
+fn random_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
+    let n = Normal::new(0.0, 1.0).expect("unit normal");
+    let q = nalgebra::Quaternion::new(n.sample(rng), n.sample(rng), n.sample(rng), n.sample(rng));
+    UnitQuaternion::from_quaternion(q)
+}
+
+/// Unsigned distance from each of `queries` to the nearest of `points` (brute force, parallel).
+fn unsigned_distances(queries: &[Point3<f64>], points: &[Point3<f64>]) -> Vec<f64> {
+    queries
+        .par_iter()
+        .map(|q| {
+            points
+                .iter()
+                .map(|p| (p - q).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        })
+        .collect()
+}
+
+fn to_f32(p: &Point3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
+}
+
+/// Per-hypothesis learned pose in f64: (rigid exp(ξ), isotropic a).
+fn learned(twists: &[f64], scales: &[f64], h: usize) -> (Isometry3<f64>, f64) {
+    let xi = [
+        twists[6 * h],
+        twists[6 * h + 1],
+        twists[6 * h + 2],
+        twists[6 * h + 3],
+        twists[6 * h + 4],
+        twists[6 * h + 5],
+    ];
+    (se3_exp(&xi), scales[h])
+}
+
+/// Draws the step's samples of every alive hypothesis: `(coords (H·n·3), targets (H·n))`.
+fn draw(
+    hyps: &[Hypothesis],
+    alive: &[usize],
+    twists: &[f64],
+    scales: &[f64],
+    free_udf: &[f64],
+    config: &TransferConfig,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<f32>, Vec<f32>) {
+    let (ns, nf) = (config.surface_per_step, config.free_per_step);
+    let mut coords = Vec::with_capacity(alive.len() * (ns + nf) * 3);
+    let mut targets = Vec::with_capacity(alive.len() * (ns + nf));
+    for (slot, &h) in alive.iter().enumerate() {
+        let hyp = &hyps[h];
+        let (rigid, a) = learned(twists, scales, slot);
+        let inside = |p: &[f32; 3]| {
+            let q = rigid * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            q.coords.norm() * a.abs() < config.radius
+        };
+        let obs: Vec<usize> = (0..hyp.observed.len())
+            .filter(|&k| inside(&hyp.observed[k]))
+            .collect();
+        let free: Vec<usize> = (0..hyp.free.len())
+            .filter(|&k| inside(&hyp.free[k]))
+            .collect();
+        // An empty ball falls back to the whole set: the hypothesis then scores badly instead of
+        // fitting a single repeated point (the official fallback).
+        let obs_all: Vec<usize>;
+        let obs = if obs.is_empty() {
+            obs_all = (0..hyp.observed.len()).collect();
+            &obs_all
+        } else {
+            &obs
+        };
+        let free_all: Vec<usize>;
+        let free = if free.is_empty() {
+            free_all = (0..hyp.free.len()).collect();
+            &free_all
+        } else {
+            &free
+        };
+        for _ in 0..ns {
+            coords.extend_from_slice(&hyp.observed[obs[rng.random_range(0..obs.len())]]);
+        }
+        targets.extend(std::iter::repeat_n(0.0, ns));
+        // Quirk 1 fixed: distances grow by the start scale and the learned scale.
+        let k = (hyp.start_scale * a.abs()) as f32;
+        for _ in 0..nf {
+            let j = free[rng.random_range(0..free.len())];
+            coords.extend_from_slice(&hyp.free[j]);
+            targets.push(free_udf[j] as f32 * k);
+        }
+    }
+    (coords, targets)
+}
+
+struct FitState {
+    latents: Var,
+    twists: Var,
+    scales: Var,
+    adam: Adam,
+}
+
+impl FitState {
+    fn new(h: usize, latent_dim: usize, lr: f64, dev: &Device) -> Result<Self> {
+        let z = Var::zeros((h, latent_dim), candle_core::DType::F32, dev).ctx("fit latents")?;
+        let xi = Var::zeros((h, 6), candle_core::DType::F32, dev).ctx("fit twists")?;
+        let a = Var::ones((h, 1), candle_core::DType::F32, dev).ctx("fit scales")?;
+        let adam = Adam::new(vec![(
+            lr,
+            vec![
+                ("latents".into(), z.clone()),
+                ("twists".into(), xi.clone()),
+                ("scales".into(), a.clone()),
+            ],
+        )])?;
+        Ok(Self {
+            latents: z,
+            twists: xi,
+            scales: a,
+            adam,
+        })
+    }
+
+    /// Keeps the rows `keep` of every tensor, optimiser moments included.
+    fn select(&mut self, keep: &[usize]) -> Result<()> {
+        let dev = self.latents.device().clone();
+        let idx = Tensor::from_vec(
+            keep.iter().map(|&k| k as u32).collect::<Vec<_>>(),
+            keep.len(),
+            &dev,
+        )
+        .ctx("keep")?;
+        let pick = |v: &Var| -> Result<Var> {
+            Var::from_tensor(&v.as_tensor().index_select(&idx, 0).ctx("select")?).ctx("select var")
+        };
+        let z = pick(&self.latents)?;
+        let xi = pick(&self.twists)?;
+        let a = pick(&self.scales)?;
+        let mut adam = Adam::new(vec![(
+            self.adam.groups[0].lr,
+            vec![
+                ("latents".into(), z.clone()),
+                ("twists".into(), xi.clone()),
+                ("scales".into(), a.clone()),
+            ],
+        )])?;
+        for (new, old) in adam.groups[0]
+            .vars
+            .iter_mut()
+            .zip(&self.adam.groups[0].vars)
+        {
+            new.2 = old.2.index_select(&idx, 0).ctx("select m")?;
+            new.3 = old.3.index_select(&idx, 0).ctx("select v")?;
+        }
+        adam.step = self.adam.step;
+        *self = Self {
+            latents: z,
+            twists: xi,
+            scales: a,
+            adam,
+        };
+        Ok(())
+    }
+}
+
+/// Per-hypothesis losses: `(total for the optimiser, per-hypothesis selection score (H))`.
+fn losses(
+    model: &PartModel,
+    st: &FitState,
+    coords: &Tensor,
+    targets: &Tensor,
+    config: &TransferConfig,
+) -> Result<(Tensor, Tensor)> {
+    let a3 = st.scales.as_tensor().repeat((1, 3)).ctx("a3")?;
+    let x = to_canonical(coords, st.twists.as_tensor(), &a3)?;
+    let f = model.net.sdf(st.latents.as_tensor(), &x, 1.0)?;
+    let l1 = (f.abs().ctx("abs f")?.clamp(-0.5f32, 0.5f32).ctx("clamp")?
+        - targets
+            .abs()
+            .ctx("abs u")?
+            .clamp(-0.5f32, 0.5f32)
+            .ctx("clamp")?)
+    .ctx("diff")?
+    .abs()
+    .ctx("abs")?
+    .mean(1)
+    .ctx("mean per hyp")?;
+    let z2 = st
+        .latents
+        .as_tensor()
+        .sqr()
+        .ctx("z2")?
+        .mean(1)
+        .ctx("z2 mean")?;
+    let score =
+        ((&l1 * config.w_sdf).ctx("w")? + (&z2 * config.w_latent).ctx("w")?).ctx("score")?;
+    let prior = ((st.scales.as_tensor() - 1.0)
+        .ctx("a-1")?
+        .sqr()
+        .ctx("sq")?
+        .mean_all()
+        .ctx("mean")?
+        * config.w_scale)
+        .ctx("w")?;
+    let total = (score.mean_all().ctx("mean")? + prior).ctx("total")?;
+    Ok((total, score))
+}
+
+/// Fits `model` to `cloud` (world frame, metres) and returns grasps in the world frame, best
+/// first. `candidates` are candidate part frames in the world frame (`world_from_candidate`);
+/// none → automatic search over the whole object.
+pub fn transfer(
+    model: &PartModel,
+    cloud: &[Point3<f64>],
+    candidates: &[Isometry3<f64>],
+    config: &TransferConfig,
+) -> Result<TransferResult> {
+    let start_time = Instant::now();
+    validate_cloud(cloud, config)?;
+    if config.steps == 0 || config.restarts == 0 || config.surface_per_step == 0 {
+        return Err(Error::Invalid(
+            "transfer needs at least one step, one restart and one surface sample per step".into(),
+        ));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let dev = model.latents.device().clone();
+    // Subsample for speed.
+    let mut pts: Vec<Point3<f64>> = cloud.to_vec();
+    if pts.len() > config.max_points {
+        for i in 0..config.max_points {
+            let j = rng.random_range(i..pts.len());
+            pts.swap(i, j);
+        }
+        pts.truncate(config.max_points);
+    }
+    let norm = UnitSphere::of_cloud(&pts).ok_or(Error::ImplausibleExtent {
+        extent_m: 0.0,
+        min_m: config.extent_range_m.0,
+        max_m: config.extent_range_m.1,
+        hint: ", all points coincide".into(),
+    })?;
+    let pn: Vec<Point3<f64>> = pts.iter().map(|p| norm.apply(p)).collect();
+    // Free-space samples: the bbox enlarged by the margin, but not below the object.
+    let (lo, hi) = bbox(&pn).unwrap_or((Point3::origin(), Point3::origin()));
+    let m = config.free_space_margin;
+    let free: Vec<Point3<f64>> = (0..config.free_space_samples)
+        .map(|_| {
+            Point3::new(
+                rng.random_range(lo.x - m..=hi.x + m),
+                rng.random_range(lo.y - m..=hi.y + m),
+                rng.random_range(lo.z + 1e-5..=hi.z + m),
+            )
+        })
+        .collect();
+    let free_udf = unsigned_distances(&free, &pn);
+    // Base frames.
+    let mut bases: Vec<(Isometry3<f64>, bool, Option<usize>)> = Vec::new();
+    let auto = candidates.is_empty();
+    if auto {
+        let centres = farthest_point_sampling(&pn, config.search_centres, &mut rng);
+        for c in &centres {
+            for _ in 0..config.search_orientations {
+                let b =
+                    Isometry3::from_parts(Translation3::from(c.coords), random_rotation(&mut rng));
+                bases.push((b, false, None));
+                bases.push((b * flip_x(), true, None));
+            }
+        }
+    } else {
+        for (i, c) in candidates.iter().enumerate() {
+            if !c.translation.vector.iter().all(|v| v.is_finite()) {
+                return Err(Error::Invalid(format!("candidate frame {i} is not finite")));
+            }
+            let b = norm.frame_to_normalised(c);
+            bases.push((b, false, Some(i)));
+            bases.push((b * flip_x(), true, Some(i)));
+        }
+    }
+    let restarts = if auto { 1 } else { config.restarts };
+    let tw = Normal::new(0.0, config.init_twist_std.max(1e-12)).expect("positive std");
+    let mut hyps = Vec::new();
+    for (base, flipped, candidate) in &bases {
+        for _ in 0..restarts {
+            let xi: [f64; 6] = std::array::from_fn(|_| tw.sample(&mut rng));
+            let s = rng.random_range(config.init_scale_range.0..=config.init_scale_range.1);
+            let g = se3_exp(&xi);
+            let mut start = g.to_homogeneous();
+            for r in 0..3 {
+                for c in 0..3 {
+                    start[(r, c)] *= s;
+                }
+            }
+            let base_inv = base.inverse();
+            let map = |p: &Point3<f64>| -> [f32; 3] {
+                let q = base_inv * p;
+                to_f32(&Point3::from((start * q.to_homogeneous()).xyz()))
+            };
+            hyps.push(Hypothesis {
+                base: *base,
+                flipped: *flipped,
+                candidate: *candidate,
+                start,
+                start_scale: s,
+                observed: pn.iter().map(map).collect(),
+                free: free.iter().map(map).collect(),
+            });
+        }
+    }
+    let n_hyp = hyps.len();
+    let mut alive: Vec<usize> = (0..n_hyp).collect();
+    let mut st = FitState::new(n_hyp, model.net.config.latent_dim, config.lr, &dev)?;
+    // Successive halving in the automatic search: prune at evenly spaced steps of the first half.
+    let mut prune_at = Vec::new();
+    if auto && n_hyp > config.search_keep.max(1) {
+        let rounds = ((n_hyp as f64 / config.search_keep.max(1) as f64)
+            .log2()
+            .ceil() as usize)
+            .max(1);
+        for r in 0..rounds {
+            prune_at.push(((r + 1) * config.steps / 2 / rounds).max(1));
+        }
+    }
+    let n = config.surface_per_step + config.free_per_step;
+    let mut loss_curve = Vec::with_capacity(config.steps);
+    for step in 0..config.steps {
+        let twists = f64_from_tensor(st.twists.as_tensor())?;
+        let scales = f64_from_tensor(st.scales.as_tensor())?;
+        let (c, t) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
+        let h = alive.len();
+        let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("fit coords")?;
+        let targets = Tensor::from_vec(t, (h, n), &dev).ctx("fit targets")?;
+        let (total, score) = losses(model, &st, &coords, &targets, config)?;
+        let grads = total.backward().ctx("fit backward")?;
+        // Only the fit variables have gradients applied; the hypernetwork stays frozen.
+        st.adam.step(&grads)?;
+        let tv = total.to_scalar::<f32>().ctx("fit loss")? as f64;
+        if !tv.is_finite() {
+            return Err(Error::Invalid(format!(
+                "transfer diverged at step {step}: loss {tv}"
+            )));
+        }
+        loss_curve.push(tv);
+        while prune_at.first() == Some(&(step + 1)) {
+            prune_at.remove(0);
+            let s = f64_from_tensor(&score)?;
+            let mut order: Vec<usize> = (0..alive.len()).collect();
+            order.sort_by(|&a, &b| s[a].total_cmp(&s[b]));
+            let keep_n = (alive.len() / 2)
+                .max(config.search_keep.max(1))
+                .min(alive.len());
+            let mut keep: Vec<usize> = order[..keep_n].to_vec();
+            keep.sort_unstable();
+            st.select(&keep)?;
+            alive = keep.iter().map(|&k| alive[k]).collect();
+        }
+    }
+    // Selection: fresh samples, no optimiser step.
+    let twists = f64_from_tensor(st.twists.as_tensor())?;
+    let scales = f64_from_tensor(st.scales.as_tensor())?;
+    let (c, t) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
+    let h = alive.len();
+    let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("sel coords")?;
+    let targets = Tensor::from_vec(t, (h, n), &dev).ctx("sel targets")?;
+    let (_, score) = losses(model, &st, &coords, &targets, config)?;
+    let score = f64_from_tensor(&score)?;
+    let latents = f64_from_tensor(st.latents.as_tensor())?;
+    let canonical_from_grasp = model.canonical_from_grasp()?;
+    let world_from_normalised = norm.inverse_matrix();
+    let mut order: Vec<usize> = (0..h).collect();
+    order.sort_by(|&a, &b| score[a].total_cmp(&score[b]));
+    let mut grasps: Vec<Grasp> = Vec::new();
+    let mut removed = 0;
+    let ld = model.net.config.latent_dim;
+    for slot in order {
+        if grasps.len() >= config.top_k.max(1) {
+            break;
+        }
+        let hyp = &hyps[alive[slot]];
+        let (rigid, a) = learned(&twists, &scales, slot);
+        let mut p = rigid.to_homogeneous();
+        for r in 0..3 {
+            for c in 0..4 {
+                p[(r, c)] *= a;
+            }
+        }
+        let p_inv = p.try_inverse().unwrap_or_else(Matrix4::identity);
+        let start_inv = hyp.start.try_inverse().unwrap_or_else(Matrix4::identity);
+        let world_from_canonical =
+            world_from_normalised * hyp.base.to_homogeneous() * start_inv * p_inv;
+        let f = if hyp.flipped {
+            flip_x().inverse().to_homogeneous()
+        } else {
+            Matrix4::identity()
+        };
+        let world_from_gripper =
+            strip_scale(&(world_from_canonical * canonical_from_grasp.to_homogeneous() * f));
+        if !world_from_gripper
+            .translation
+            .vector
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            continue;
+        }
+        let duplicate = grasps.iter().any(|g| {
+            translation_error(&g.world_from_gripper, &world_from_gripper) < 0.01
+                && grasp_rotation_error(&g.world_from_gripper, &world_from_gripper)
+                    < 15f64.to_radians()
+        });
+        if duplicate {
+            continue;
+        }
+        let collisions = colliding_points(&world_from_gripper, cloud);
+        if config.filter_collisions && collisions > 0 {
+            removed += 1;
+            continue;
+        }
+        grasps.push(Grasp {
+            world_from_gripper,
+            fit_loss: score[slot],
+            latent: latents[slot * ld..(slot + 1) * ld]
+                .iter()
+                .map(|&v| v as f32)
+                .collect(),
+            world_from_canonical,
+            flipped: hyp.flipped,
+            candidate: hyp.candidate,
+            colliding_points: Some(collisions),
+            surface_vertices: Vec::new(),
+            surface_triangles: Vec::new(),
+        });
+    }
+    Ok(TransferResult {
+        grasps,
+        hypotheses: n_hyp,
+        removed_for_collision: removed,
+        loss_curve,
+        seconds: start_time.elapsed().as_secs_f64(),
+    })
+}
