@@ -19,11 +19,17 @@ mod bvh;
 mod error;
 mod mesh;
 mod mesh_io;
+mod procedural;
 mod sdf;
 mod watertight;
 
 pub use crate::error::{Error, Result};
 pub use crate::mesh::TriangleMesh;
 pub use crate::mesh_io::{MeshFormat, read_mesh, read_mesh_bytes, write_atomic, write_mesh};
+pub use crate::procedural::{
+    BasketParams, BottleParams, BowlParams, BoxParams, CanParams, Category, CupParams,
+    CylinderParams, HandleParams, HandleShape, KettleParams, MugParams, PRIMITIVE_UNIT_M, PanParams,
+    Params, PartKind, PotParams, ProceduralObject, cuboid_training_set, generate,
+};
 pub use crate::sdf::{MeshSdf, SdfSample, SignRule, signed_distances};
 pub use crate::watertight::{EdgeDefects, WatertightMesh, check_watertight, edge_defects};
