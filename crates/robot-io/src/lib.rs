@@ -17,6 +17,7 @@
 mod chain;
 mod error;
 mod fk;
+mod ik;
 mod jacobian;
 mod mesh_path;
 mod panda;
@@ -25,6 +26,7 @@ pub use crate::chain::{
     Chain, CollisionShape, Geometry, Joint, JointKind, JointLimits, JointValue, Link, load_urdf,
 };
 pub use crate::error::{Error, Result};
+pub use crate::ik::{IkConfig, IkSolution, ik, ik_path};
 pub use crate::mesh_path::resolve_mesh_reference;
 pub use crate::panda::{
     PANDA_BASE_LINK, PANDA_FINGER_JOINT, PANDA_FLANGE_LINK, PANDA_GRASP_LINK, PANDA_HAND_LINK,

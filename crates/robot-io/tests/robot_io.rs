@@ -503,3 +503,207 @@ fn mesh_references_resolve_under_the_root_and_escapes_are_refused() {
         assert!(err.to_string().contains(reference), "{err}");
     }
 }
+
+// ---------------------------------------------------------------- Jacobians
+
+/// Central differences of FK: angular rows from `log(R(q + h) R(q − h)ᵀ) / 2h`,
+/// linear rows from `(p(q + h) − p(q − h)) / 2h`.
+fn fd_jacobian(chain: &Chain, q: &[f64], link: usize) -> nalgebra::Matrix6xX<f64> {
+    let h = 1e-6;
+    let mut jac = nalgebra::Matrix6xX::zeros(q.len());
+    for i in 0..q.len() {
+        let mut qp = q.to_vec();
+        let mut qm = q.to_vec();
+        qp[i] += h;
+        qm[i] -= h;
+        let tp = chain.link_pose(&qp, link).unwrap();
+        let tm = chain.link_pose(&qm, link).unwrap();
+        let w = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
+        let v = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+        for r in 0..3 {
+            jac[(r, i)] = w[r];
+            jac[(r + 3, i)] = v[r];
+        }
+    }
+    jac
+}
+
+#[test]
+fn jacobians_match_finite_differences() {
+    let panda = robot_io::panda().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for name in [
+        "panda_hand_tcp",
+        "panda_link4",
+        "panda_leftfinger",
+        "panda_rightfinger",
+        "panda_grasp",
+    ] {
+        let link = panda.link_index(name).unwrap();
+        for _ in 0..10 {
+            let q = random_q(&panda, &mut rng);
+            let analytic = panda.jacobian(&q, link).unwrap();
+            let fd = fd_jacobian(&panda, &q, link);
+            let err = (&analytic - &fd).abs().max();
+            assert!(
+                err < 1e-6,
+                "{name}: jacobian differs from finite differences by {err}"
+            );
+        }
+    }
+    // Mimic chain: the follower's column is the sum of both joints' contributions.
+    let mimic = Chain::from_urdf_str(MIMIC_URDF, "mimic").unwrap();
+    let b = mimic.link_index("b").unwrap();
+    let analytic = mimic.jacobian(&[0.3], b).unwrap();
+    assert!((&analytic - fd_jacobian(&mimic, &[0.3], b)).abs().max() < 1e-8);
+    assert!((analytic[(3, 0)] - 1.0).abs() < 1e-14 && (analytic[(4, 0)] + 2.0).abs() < 1e-14);
+    // Two-link planar arm, hand-computed: v = ∂tip/∂q.
+    let chain = two_link();
+    let tip = chain.link_index("tip").unwrap();
+    let (q1, q2) = (0.4, 0.9);
+    let j = chain.jacobian(&[q1, q2], tip).unwrap();
+    let expect = [
+        [
+            -0.5 * q1.sin() - 0.3 * (q1 + q2).sin(),
+            -0.3 * (q1 + q2).sin(),
+        ],
+        [
+            0.5 * q1.cos() + 0.3 * (q1 + q2).cos(),
+            0.3 * (q1 + q2).cos(),
+        ],
+    ];
+    for c in 0..2 {
+        assert!((j[(3, c)] - expect[0][c]).abs() < 1e-12);
+        assert!((j[(4, c)] - expect[1][c]).abs() < 1e-12);
+        assert!((j[(2, c)] - 1.0).abs() < 1e-12); // ω_z = 1 for both joints
+    }
+}
+
+// ---------------------------------------------------------------- inverse kinematics
+
+fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+    (
+        (a.translation.vector - b.translation.vector).norm(),
+        (a.rotation * b.rotation.inverse()).angle(),
+    )
+}
+
+#[test]
+fn fk_ik_fk_round_trips_on_the_panda() {
+    let chain = robot_io::panda_arm(0.04).unwrap();
+    let tcp = chain.link_index(robot_io::PANDA_TCP_LINK).unwrap();
+    let config = robot_io::IkConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let seed = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    let trials = 40;
+    let mut successes = 0;
+    for _ in 0..trials {
+        let q_true = random_q(&chain, &mut rng);
+        let target = chain.link_pose(&q_true, tcp).unwrap();
+        let sol = robot_io::ik(&chain, tcp, &target, &seed, &config, &mut rng).unwrap();
+        // Checked by FK, independently of the solver's own residual.
+        let reached = chain.link_pose(sol.q.as_slice(), tcp).unwrap();
+        let (dp, dr) = pose_error(&reached, &target);
+        assert!((dp - sol.position_error_m).abs() < 1e-9);
+        assert!((dr - sol.rotation_error_rad).abs() < 1e-6);
+        if sol.success {
+            successes += 1;
+            assert!(
+                dp <= 1e-5 && dr <= 1e-4,
+                "success reported with errors {dp} m, {dr} rad"
+            );
+        }
+        for (v, l) in sol.q.iter().zip(chain.limits()) {
+            assert!(*v >= l.lower && *v <= l.upper, "solution outside limits");
+        }
+    }
+    eprintln!("round trips: {successes}/{trials} solved");
+    assert!(
+        successes >= trials - 1,
+        "only {successes}/{trials} reachable poses solved"
+    );
+}
+
+#[test]
+fn ik_reports_failure_for_unreachable_targets_and_handles_position_only() {
+    let chain = robot_io::panda_arm(0.04).unwrap();
+    let tcp = chain.link_index(robot_io::PANDA_TCP_LINK).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let seed = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    let far = Isometry3::translation(2.0, 0.0, 0.5);
+    let config = robot_io::IkConfig {
+        restarts: 3,
+        ..Default::default()
+    };
+    let sol = robot_io::ik(&chain, tcp, &far, &seed, &config, &mut rng).unwrap();
+    assert!(!sol.success);
+    // The Panda reaches about 0.855 m from the shoulder (at z = 0.333): at least 1 m short.
+    assert!(sol.position_error_m > 1.0, "{}", sol.position_error_m);
+    assert_eq!(sol.attempts, 4);
+    // Position only: any orientation will do.
+    let config = robot_io::IkConfig {
+        position_only: true,
+        ..Default::default()
+    };
+    let target = Isometry3::translation(0.4, 0.2, 0.3);
+    let sol = robot_io::ik(&chain, tcp, &target, &seed, &config, &mut rng).unwrap();
+    assert!(sol.success);
+    let p = chain
+        .link_pose(sol.q.as_slice(), tcp)
+        .unwrap()
+        .translation
+        .vector;
+    assert!((p - Vector3::new(0.4, 0.2, 0.3)).norm() < 1e-5);
+    // Bad inputs.
+    let nan = Isometry3::translation(f64::NAN, 0.0, 0.0);
+    assert!(matches!(
+        robot_io::ik(&chain, tcp, &nan, &seed, &config, &mut rng),
+        Err(Error::NonFinite { .. })
+    ));
+    assert!(matches!(
+        robot_io::ik(&chain, tcp, &target, &seed[..3], &config, &mut rng),
+        Err(Error::Length { .. })
+    ));
+}
+
+/// Minimum-jerk interpolation `s(τ) = 10τ³ − 15τ⁴ + 6τ⁵` between two poses.
+fn min_jerk_path(a: &Isometry3<f64>, b: &Isometry3<f64>, steps: usize) -> Vec<Isometry3<f64>> {
+    (0..steps)
+        .map(|i| {
+            let t = i as f64 / (steps - 1) as f64;
+            let s = 10.0 * t.powi(3) - 15.0 * t.powi(4) + 6.0 * t.powi(5);
+            a.lerp_slerp(b, s)
+        })
+        .collect()
+}
+
+#[test]
+fn ik_path_follows_a_minimum_jerk_cartesian_path_continuously() {
+    let chain = robot_io::panda_arm(0.04).unwrap();
+    let grasp = chain.link_index(robot_io::PANDA_GRASP_LINK).unwrap();
+    let q0 = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    let start = chain.link_pose(&q0, grasp).unwrap();
+    let goal = Isometry3::from_parts(
+        (start.translation.vector + Vector3::new(0.1, 0.2, -0.15)).into(),
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.3, 0.5) * start.rotation,
+    );
+    let targets = min_jerk_path(&start, &goal, 100);
+    let traj = robot_io::ik_path(&chain, grasp, &targets, &q0, &Default::default()).unwrap();
+    assert_eq!(traj.len(), 100);
+    for (q, target) in traj.iter().zip(&targets) {
+        let (dp, dr) = pose_error(&chain.link_pose(q.as_slice(), grasp).unwrap(), target);
+        assert!(dp < 1e-5 && dr < 1e-4);
+    }
+    let largest_jump = traj
+        .windows(2)
+        .map(|w| (&w[1] - &w[0]).amax())
+        .fold(0.0, f64::max);
+    assert!(largest_jump < 0.1, "largest joint jump {largest_jump} rad");
+    // An unreachable step is reported with its index.
+    let mut bad = targets.clone();
+    bad[42] = Isometry3::translation(3.0, 0.0, 0.0);
+    match robot_io::ik_path(&chain, grasp, &bad, &q0, &Default::default()) {
+        Err(Error::IkPath { step, steps, .. }) => assert_eq!((step, steps), (42, 100)),
+        other => panic!("expected IkPath error, got {other:?}"),
+    }
+}
