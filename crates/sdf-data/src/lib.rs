@@ -16,6 +16,7 @@
 //! ```
 
 mod bvh;
+mod camera;
 mod error;
 mod mesh;
 mod mesh_io;
@@ -23,6 +24,9 @@ mod procedural;
 mod sdf;
 mod watertight;
 
+pub use crate::camera::{
+    DepthCamera, DepthImage, DepthNoise, Intrinsics, PartialView, Scene, table_box,
+};
 pub use crate::error::{Error, Result};
 pub use crate::mesh::TriangleMesh;
 pub use crate::mesh_io::{MeshFormat, read_mesh, read_mesh_bytes, write_atomic, write_mesh};
