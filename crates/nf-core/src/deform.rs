@@ -69,3 +69,118 @@ fn check(template: &Field, deformation: &Field, x: &Tensor) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::{FieldConfig, field};
+    use crate::hypernet::{HyperNetworkConfig, hypernetwork};
+    use crate::init::seeded_var_builder;
+    use crate::testing::{check_gradients, randn};
+    use candle_core::{DType, Device, Var};
+    use candle_nn::VarMap;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn gradients_and_input_gradient_match_central_differences() -> Result<()> {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, &mut rng, DType::F64, &Device::Cpu);
+        let tcfg = FieldConfig {
+            in_dim: 2,
+            out_dim: 1,
+            hidden: vec![5],
+            n_bands: 2,
+            lipschitz: false,
+        };
+        let dcfg = FieldConfig {
+            in_dim: 2,
+            out_dim: 2,
+            hidden: vec![4],
+            n_bands: 1,
+            lipschitz: true,
+        };
+        let template = field(&tcfg, vb.pp("template"))?;
+        let deformation = field(&dcfg, vb.pp("deform"))?;
+        let hcfg = HyperNetworkConfig {
+            latent_dim: 2,
+            hidden: vec![3],
+        };
+        let hyper = hypernetwork(&hcfg, &dcfg.layer_dims(), vb.pp("hyper"))?;
+        for v in hyper.vars()? {
+            let s = v.shape().clone();
+            v.set(&randn(&mut rng, s, 0.3)?)?;
+        }
+        // Make the first Lipschitz bound active (softplus(−1.5) ≈ 0.2 < column sums).
+        var_of_c(&deformation, 0)?.set(&Tensor::new(&[-1.5f64], &Device::Cpu)?)?;
+        let z = Var::from_tensor(&randn(&mut rng, (2, 2), 1.0)?)?;
+        let x = randn(&mut rng, (2, 4, 2), 0.5)?;
+        let (p1, p2) = (
+            randn(&mut rng, (2, 4, 1), 1.0)?,
+            randn(&mut rng, (2, 4, 2), 1.0)?,
+        );
+        let (at, ad) = (1.6, 0.7);
+        let f = || {
+            let params = hyper.forward(z.as_tensor())?;
+            let (y, dx) = template_deform(&template, &deformation, &params, &x, at, ad)?;
+            (y * &p1)?.sum_all()? + (dx * &p2)?.sum_all()?
+        };
+        let mut vars = template.vars()?;
+        vars.extend(
+            deformation
+                .bounds()
+                .map(|b| b.c.clone())
+                .unwrap_or_default()
+                .iter()
+                .map(|c| crate::init::var_of(c).expect("c is a var")),
+        );
+        vars.extend(hyper.vars()?);
+        vars.push(z.clone());
+        check_gradients(&vars, f, 1e-6, 1e-6)?;
+
+        // Forward-mode ∂f/∂x against central differences in x.
+        let params = hyper.forward(z.as_tensor())?;
+        let (y, _, j) =
+            template_deform_with_input_grad(&template, &deformation, &params, &x, at, ad)?;
+        let (y2, _) = template_deform(&template, &deformation, &params, &x, at, ad)?;
+        assert!((y - y2)?.abs()?.max_all()?.to_scalar::<f64>()? < 1e-12);
+        let h = 1e-6;
+        for i in 0..2 {
+            let e = (Tensor::eye(2, DType::F64, &Device::Cpu)?
+                .get(i)?
+                .reshape((1, 1, 2))?
+                * h)?;
+            let (yp, _) = template_deform(
+                &template,
+                &deformation,
+                &params,
+                &x.broadcast_add(&e)?,
+                at,
+                ad,
+            )?;
+            let (ym, _) = template_deform(
+                &template,
+                &deformation,
+                &params,
+                &x.broadcast_sub(&e)?,
+                at,
+                ad,
+            )?;
+            let fd = ((yp - ym)? / (2.0 * h))?;
+            let err = (fd - j.narrow(2, i, 1)?.squeeze(2)?)?
+                .abs()?
+                .max_all()?
+                .to_scalar::<f64>()?;
+            assert!(err < 1e-6, "∂f/∂x_{i}: error {err}");
+        }
+        Ok(())
+    }
+
+    fn var_of_c(f: &Field, k: usize) -> Result<Var> {
+        match f.bounds() {
+            Some(b) => crate::init::var_of(&b.c[k]),
+            None => candle_core::bail!("no bounds"),
+        }
+    }
+}

@@ -153,3 +153,81 @@ impl ConvexHull {
 pub fn zero_codes(n: usize, dim: usize, dtype: DType, device: &Device) -> Result<Var> {
     Var::zeros((n, dim), dtype, device)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::init::seeded_var_builder;
+    use crate::testing::{check_gradients, randn};
+    use candle_nn::VarMap;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn table_init_lookup_and_regulariser() -> Result<()> {
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(
+            &vm,
+            &mut ChaCha8Rng::seed_from_u64(2),
+            DType::F64,
+            &Device::Cpu,
+        );
+        let t = embedding_table(500, 20, EmbeddingInit::Normal { std: 0.01 }, vb.pp("codes"))?;
+        let v = t.table().flatten_all()?.to_vec1::<f64>()?;
+        let std = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        assert!((std / 0.01 - 1.0).abs() < 0.03, "{std}");
+        let rows = t.lookup(&[3, 0, 3])?;
+        assert_eq!(rows.dims(), &[3, 20]);
+        assert_eq!(
+            rows.get(0)?.to_vec1::<f64>()?,
+            t.table().get(3)?.to_vec1::<f64>()?
+        );
+        assert_eq!(
+            rows.get(1)?.to_vec1::<f64>()?,
+            t.table().get(0)?.to_vec1::<f64>()?
+        );
+        assert!(t.lookup(&[500]).is_err());
+        let z = embedding_table(2, 2, EmbeddingInit::Zeros, vb.pp("z"))?;
+        assert_eq!(z.table().sum_all()?.to_scalar::<f64>()?, 0.0);
+        // mean(z²) by hand.
+        let zz = Tensor::new(&[[1.0f64, -2.0], [0.5, 0.0]], &Device::Cpu)?;
+        assert!((l2_regulariser(&zz)?.to_scalar::<f64>()? - 5.25 / 4.0).abs() < 1e-15);
+        assert_eq!(t.var()?.as_tensor().id(), t.table().id());
+        Ok(())
+    }
+
+    #[test]
+    fn convex_hull_weights_codes_and_gradient() -> Result<()> {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let basis = randn(&mut rng, (4, 3), 1.0)?;
+        let hull = ConvexHull::new(&basis, 2)?;
+        // Zero logits: the mean training code.
+        let mean = basis.mean_keepdim(0)?;
+        let c = hull.codes()?;
+        assert!(
+            (c.get(1)?.unsqueeze(0)? - &mean)?
+                .abs()?
+                .max_all()?
+                .to_scalar::<f64>()?
+                < 1e-12
+        );
+        hull.logits().set(&randn(&mut rng, (2, 4), 1.0)?)?;
+        let w = hull.weights()?.to_vec2::<f64>()?;
+        let l = hull.logits().as_tensor().to_vec2::<f64>()?;
+        for r in 0..2 {
+            let s: f64 = l[r].iter().map(|v| v.exp()).sum();
+            for i in 0..4 {
+                assert!((w[r][i] - l[r][i].exp() / s).abs() < 1e-12);
+            }
+        }
+        let probe = randn(&mut rng, (2, 3), 1.0)?;
+        let f = || (hull.codes()?.sqr()? * &probe)?.sum_all();
+        check_gradients(std::slice::from_ref(hull.logits()), f, 1e-6, 1e-7)?;
+        // The basis is frozen: no gradient reaches it.
+        let bvar = Var::from_tensor(&basis)?;
+        let hull2 = ConvexHull::new(bvar.as_tensor(), 1)?;
+        let g = hull2.codes()?.sum_all()?.backward()?;
+        assert!(g.get(bvar.as_tensor()).is_none());
+        Ok(())
+    }
+}

@@ -225,3 +225,118 @@ pub fn identity_jacobian(x: &Tensor) -> Result<Tensor> {
 
 /// The dtype used by tensors of this crate unless a caller chooses otherwise.
 pub const DEFAULT_DTYPE: DType = DType::F32;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hypernet::{HyperNetworkConfig, hypernetwork};
+    use crate::init::seeded_var_builder;
+    use crate::testing::{check_gradients, randn};
+    use candle_core::Device;
+    use candle_nn::VarMap;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn input_gradient_of_a_known_field_through_the_encoding() -> Result<()> {
+        // One linear layer on Γ(x), L = 1: f(x) = w₀x + w₁·a·sin(πx) + w₂·a·cos(πx) + b,
+        // a = w_0(α), so f′(x) = w₀ + w₁·a·π·cos(πx) − w₂·a·π·sin(πx).
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(
+            &vm,
+            &mut ChaCha8Rng::seed_from_u64(8),
+            DType::F64,
+            &Device::Cpu,
+        );
+        let cfg = FieldConfig {
+            in_dim: 1,
+            out_dim: 1,
+            hidden: vec![],
+            n_bands: 1,
+            lipschitz: false,
+        };
+        let f = field(&cfg, vb)?;
+        let w = f.params().layers[0]
+            .weight
+            .flatten_all()?
+            .to_vec1::<f64>()?;
+        let b = f.params().layers[0].bias.to_vec1::<f64>()?[0];
+        let xs = [-0.8f64, -0.2, 0.1, 0.45, 0.9];
+        let x = Tensor::new(&xs, &Device::Cpu)?.unsqueeze(1)?;
+        for alpha in [0.5, 1.0] {
+            let a = crate::band_weight(alpha, 0);
+            let (y, g) = f.forward_with_input_grad(&x, alpha)?;
+            let y = y.flatten_all()?.to_vec1::<f64>()?;
+            let g = g.flatten_all()?.to_vec1::<f64>()?;
+            for (k, &xv) in xs.iter().enumerate() {
+                let fv = w[0] * xv + w[1] * a * (PI * xv).sin() + w[2] * a * (PI * xv).cos() + b;
+                let dv = w[0] + w[1] * a * PI * (PI * xv).cos() - w[2] * a * PI * (PI * xv).sin();
+                assert!((y[k] - fv).abs() < 1e-12 && (g[k] - dv).abs() < 1e-12);
+            }
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn generated_lipschitz_field_input_gradient_matches_central_differences() -> Result<()> {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, &mut rng, DType::F64, &Device::Cpu);
+        let cfg = FieldConfig {
+            in_dim: 3,
+            out_dim: 2,
+            hidden: vec![6, 5],
+            n_bands: 2,
+            lipschitz: true,
+        };
+        let f = field(&cfg, vb.pp("f"))?;
+        let h = hypernetwork(
+            &HyperNetworkConfig {
+                latent_dim: 2,
+                hidden: vec![4],
+            },
+            &cfg.layer_dims(),
+            vb.pp("h"),
+        )?;
+        for v in h.vars()? {
+            let s = v.shape().clone();
+            v.set(&randn(&mut rng, s, 0.4)?)?;
+        }
+        let z = randn(&mut rng, (2, 2), 1.0)?;
+        let params = h.forward(&z)?;
+        let x = randn(&mut rng, (2, 5, 3), 0.5)?;
+        let alpha = 1.3;
+        let (y, j) = f.forward_generated_with_input_grad(&params, &x, alpha)?;
+        assert_eq!(j.dims(), &[2, 5, 3, 2]);
+        let y2 = f.forward_generated(&params, &x, alpha)?;
+        assert!((y - y2)?.abs()?.max_all()?.to_scalar::<f64>()? < 1e-12);
+        let hh = 1e-6;
+        for i in 0..3 {
+            let e = (Tensor::eye(3, DType::F64, &Device::Cpu)?
+                .get(i)?
+                .reshape((1, 1, 3))?
+                * hh)?;
+            let fd = ((f.forward_generated(&params, &x.broadcast_add(&e)?, alpha)?
+                - f.forward_generated(&params, &x.broadcast_sub(&e)?, alpha)?)?
+                / (2.0 * hh))?;
+            let err = (fd - j.narrow(2, i, 1)?.squeeze(2)?)?
+                .abs()?
+                .max_all()?
+                .to_scalar::<f64>()?;
+            assert!(err < 1e-6, "∂f/∂x_{i}: {err}");
+        }
+        // Own weights, Lipschitz active on a layer: reverse-mode gradients vs differences.
+        crate::init::var_of(&f.bounds().expect("bounds").c[1])?
+            .set(&Tensor::new(&[-1.0f64], &Device::Cpu)?)?;
+        let xo = randn(&mut rng, (7, 3), 0.5)?;
+        let probe = randn(&mut rng, (7, 2), 1.0)?;
+        let loss = || (f.forward(&xo, alpha)? * &probe)?.sum_all();
+        check_gradients(&f.vars()?, loss, 1e-6, 1e-6)?;
+        // The effective weights respect the bound.
+        let eff = f.effective_params()?;
+        let bound = crate::softplus(&Tensor::new(&[-1.0f64], &Device::Cpu)?)?.to_vec1::<f64>()?[0];
+        assert!(crate::max_abs_column_sum(&eff.layers[1].weight)? <= bound + 1e-12);
+        Ok(())
+    }
+}

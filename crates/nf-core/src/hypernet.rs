@@ -166,3 +166,121 @@ impl HyperNetwork {
         Ok(MlpParams { layers })
     }
 }
+
+impl HyperNetworkConfig {
+    /// Number of hypernetwork parameters for target layer dims `target` (Σ over the
+    /// 2·layers heads of their weights and biases), without building it.
+    pub fn param_count(&self, target: &[(usize, usize)]) -> usize {
+        let mut hidden = vec![self.latent_dim];
+        hidden.extend(&self.hidden);
+        let body: usize = hidden.windows(2).map(|w| w[0] * w[1] + w[1]).sum();
+        let last = *hidden.last().unwrap_or(&self.latent_dim);
+        target
+            .iter()
+            .map(|&(i, o)| 2 * body + (last * i * o + i * o) + (last * o + o))
+            .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::FieldConfig;
+    use crate::init::seeded_var_builder;
+    use crate::mlp::batched_mlp;
+    use crate::testing::{check_gradients, randn};
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn sizes_match_the_specs() {
+        // Spec A §2.4: 206 337 generated numbers, ≈ 54.0 M hypernet parameters.
+        let a = FieldConfig::grasp_transfer_sdf().layer_dims();
+        assert_eq!(a.iter().map(|(i, o)| i * o + o).sum::<usize>(), 206_337);
+        let pa = HyperNetworkConfig::grasp_transfer().param_count(&a) as f64;
+        assert!((pa / 1e6 - 54.0).abs() < 0.05, "{pa}");
+        // Spec B §2.2: motion MLP 17→…→6: 203 526 numbers, ≈ 13.4 M; 2-D deformation 200 706, ≈ 13.0 M.
+        let m = FieldConfig::nfmp(1, 6, 8).layer_dims();
+        assert_eq!(m.iter().map(|(i, o)| i * o + o).sum::<usize>(), 203_526);
+        let pm = HyperNetworkConfig::nfmp().param_count(&m) as f64;
+        assert!((pm / 1e6 - 13.4).abs() < 0.05, "{pm}");
+        let d = FieldConfig::nfmp(2, 2, 2).layer_dims();
+        assert_eq!(d.iter().map(|(i, o)| i * o + o).sum::<usize>(), 200_706);
+        // The spec rounds this one to "≈ 13.0 M"; by hand: 10 heads × 16 576 body parameters
+        // + 65 × 200 706 last-layer parameters = 13 211 650.
+        assert_eq!(HyperNetworkConfig::nfmp().param_count(&d), 13_211_650);
+    }
+
+    fn std_of(t: &Tensor) -> Result<f64> {
+        let v = t.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?;
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        Ok((v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt())
+    }
+
+    #[test]
+    fn initialisation_follows_the_official_recipe() -> Result<()> {
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(
+            &vm,
+            &mut ChaCha8Rng::seed_from_u64(1),
+            DType::F32,
+            &Device::Cpu,
+        );
+        let cfg = HyperNetworkConfig {
+            latent_dim: 16,
+            hidden: vec![64, 64],
+        };
+        let target = [(40usize, 64usize), (64, 1)];
+        let h = hypernetwork(&cfg, &target, vb)?;
+        assert_eq!(h.generated_numel(), 40 * 64 + 64 + 64 + 1);
+        let vars = h.vars()?;
+        assert_eq!(vars.len(), 2 * 2 * 3 * 2);
+        let total: usize = vars.iter().map(|v| v.elem_count()).sum();
+        assert_eq!(total, cfg.param_count(&target));
+        assert_eq!(vm.all_vars().len(), vars.len());
+        let w0 = &h.weight_heads[0];
+        // Hidden: std 2/fan_in (16 → 0.125, 64 → 0.03125); last: √(2/64)/100.
+        assert!((std_of(&w0.layers[0].weight)? / 0.125 - 1.0).abs() < 0.1);
+        assert!((std_of(&w0.layers[1].weight)? / 0.03125 - 1.0).abs() < 0.05);
+        let last = (2.0f64 / 64.0).sqrt() / 100.0;
+        assert!((std_of(&w0.layers[2].weight)? / last - 1.0).abs() < 0.02);
+        // Last biases: weight head U(±1/in_target) = ±1/40, bias head U(±1/64).
+        let amax = |t: &Tensor| -> Result<f64> {
+            t.abs()?.max_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()
+        };
+        let bw = amax(&w0.layers[2].bias)?;
+        assert!(bw <= 1.0 / 40.0 && bw > 0.9 / 40.0, "{bw}");
+        let bb = amax(&h.bias_heads[0].layers[2].bias)?;
+        assert!(bb <= 1.0 / 64.0 && bb > 0.8 / 64.0, "{bb}");
+        // Hidden biases U(±1/√fan_in).
+        assert!(amax(&w0.layers[0].bias)? <= 0.25);
+        Ok(())
+    }
+
+    #[test]
+    fn gradients_through_generated_weights_match_central_differences() -> Result<()> {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, &mut rng, DType::F64, &Device::Cpu);
+        let cfg = HyperNetworkConfig {
+            latent_dim: 3,
+            hidden: vec![4],
+        };
+        let h = hypernetwork(&cfg, &[(2, 3), (3, 1)], vb)?;
+        // Larger last-layer weights than the /100 init, so the code matters in the test.
+        for v in h.vars()? {
+            let s = v.shape().clone();
+            v.set(&randn(&mut rng, s, 0.5)?)?;
+        }
+        let z = Var::from_tensor(&randn(&mut rng, (2, 3), 1.0)?)?;
+        let x = randn(&mut rng, (2, 5, 2), 1.0)?;
+        let probe = randn(&mut rng, (2, 5, 1), 1.0)?;
+        let mut vars = h.vars()?;
+        vars.push(z.clone());
+        let f = || (batched_mlp(&h.forward(z.as_tensor())?, &x)? * &probe)?.sum_all();
+        check_gradients(&vars, f, 1e-6, 1e-6)?;
+        Ok(())
+    }
+}

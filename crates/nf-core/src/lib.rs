@@ -79,6 +79,11 @@ mod schedule;
 pub mod testing;
 mod tto;
 
+/// The README's example runs as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctest;
+
 pub use adam::{Adam, AdamConfig, ParamGroup};
 pub use checkpoint::CheckpointError;
 pub use deform::{template_deform, template_deform_with_input_grad};
