@@ -16,24 +16,39 @@
 //! ```
 
 mod bvh;
-mod camera;
+mod cloud;
+mod cloud_io;
+mod dataset;
 mod error;
+mod local_surface;
 mod mesh;
 mod mesh_io;
-mod procedural;
+mod normalize;
+mod sampling;
 mod sdf;
 mod watertight;
 
-pub use crate::camera::{
-    DepthCamera, DepthImage, DepthNoise, Intrinsics, PartialView, Scene, table_box,
+pub use crate::cloud::{
+    CloudDistance, PointCloud, RadiusOutlierConfig, radius_inliers, radius_outlier_removal,
+    voxel_downsample,
+};
+pub use crate::cloud_io::{
+    CloudFormat, PcdEncoding, read_cloud, read_cloud_dropping_non_finite, write_cloud,
+    write_cloud_with,
+};
+pub use crate::dataset::{
+    DATASET_FORMAT_VERSION, DatasetMeta, NormalizationMeta, SdfDataset, read_dataset, write_dataset,
 };
 pub use crate::error::{Error, Result};
+pub use crate::local_surface::{LocalSurface, local_surface, local_surface_with_normals};
 pub use crate::mesh::TriangleMesh;
 pub use crate::mesh_io::{MeshFormat, read_mesh, read_mesh_bytes, write_atomic, write_mesh};
-pub use crate::procedural::{
-    BasketParams, BottleParams, BowlParams, BoxParams, CanParams, Category, CupParams,
-    CylinderParams, HandleParams, HandleShape, KettleParams, MugParams, PRIMITIVE_UNIT_M, PanParams,
-    Params, PartKind, PotParams, ProceduralObject, cuboid_training_set, generate,
+pub use crate::normalize::{
+    normalize_mesh, unit_sphere_transform, unit_sphere_transform_of_points,
+};
+pub use crate::sampling::{
+    SdfSampleSet, SdfSamplingConfig, SurfaceNormals, SurfaceSamples, sample_ball, sample_box,
+    sample_near_surface, sample_sdf, sample_surface, vertex_normals,
 };
 pub use crate::sdf::{MeshSdf, SdfSample, SignRule, signed_distances};
 pub use crate::watertight::{EdgeDefects, WatertightMesh, check_watertight, edge_defects};

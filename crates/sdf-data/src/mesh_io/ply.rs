@@ -17,7 +17,6 @@ pub(crate) struct PlyData {
     /// `vertex` element positions.
     pub vertices: Vec<Point3<f64>>,
     /// Normals when the vertices carry `nx`, `ny`, `nz`.
-    #[allow(dead_code)] // read by the point-cloud reader (next commit)
     pub normals: Option<Vec<Vector3<f64>>>,
     /// Polygons of the `face` element (raw indices), empty without one.
     pub polygons: Vec<Vec<i64>>,

@@ -1,0 +1,329 @@
+//! PCD (Point Cloud Library) files, version 0.7: `DATA ascii` and `DATA binary`.
+//!
+//! Fields `x y z` are required, `normal_x normal_y normal_z` are read when present, every other
+//! field is skipped. Types `F` (4 or 8 bytes), `I` and `U` (1, 2, 4 or 8 bytes) are understood.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use nalgebra::{Point3, Vector3};
+
+use crate::cloud::PointCloud;
+use crate::error::{Error, Result};
+
+/// How a PCD file stores its points.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PcdEncoding {
+    /// One text line per point.
+    Ascii,
+    /// Packed little-endian records.
+    Binary,
+}
+
+#[derive(Clone, Debug)]
+struct Field {
+    name: String,
+    size: usize,
+    kind: u8,
+    /// Byte offset in a binary record / value offset in an ASCII line.
+    offset: usize,
+    value_offset: usize,
+}
+
+fn decode(bytes: &[u8], kind: u8, size: usize) -> Option<f64> {
+    let b = |n: usize| bytes.get(..n);
+    Some(match (kind, size) {
+        (b'F', 4) => f64::from(f32::from_le_bytes(b(4)?.try_into().ok()?)),
+        (b'F', 8) => f64::from_le_bytes(b(8)?.try_into().ok()?),
+        (b'I', 1) => f64::from(i8::from_le_bytes(b(1)?.try_into().ok()?)),
+        (b'I', 2) => f64::from(i16::from_le_bytes(b(2)?.try_into().ok()?)),
+        (b'I', 4) => f64::from(i32::from_le_bytes(b(4)?.try_into().ok()?)),
+        (b'I', 8) => i64::from_le_bytes(b(8)?.try_into().ok()?) as f64,
+        (b'U', 1) => f64::from(b(1)?[0]),
+        (b'U', 2) => f64::from(u16::from_le_bytes(b(2)?.try_into().ok()?)),
+        (b'U', 4) => f64::from(u32::from_le_bytes(b(4)?.try_into().ok()?)),
+        (b'U', 8) => u64::from_le_bytes(b(8)?.try_into().ok()?) as f64,
+        _ => return None,
+    })
+}
+
+/// Parses PCD bytes.
+pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
+    let mut pos = 0;
+    let mut line_no = 0;
+    let mut names: Vec<String> = Vec::new();
+    let mut sizes: Vec<usize> = Vec::new();
+    let mut kinds: Vec<u8> = Vec::new();
+    let mut counts: Vec<usize> = Vec::new();
+    let mut n_points: Option<u64> = None;
+    let mut width_height = (None::<u64>, None::<u64>);
+    let data;
+    loop {
+        if pos >= bytes.len() {
+            return Err(Error::parse(
+                path,
+                line_no,
+                "header ends without a `DATA` line",
+            ));
+        }
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |e| pos + e);
+        let line = std::str::from_utf8(&bytes[pos..end])
+            .map_err(|_| Error::parse(path, line_no + 1, "header line is not utf-8"))?;
+        pos = (end + 1).min(bytes.len());
+        line_no += 1;
+        let line = line.split('#').next().unwrap_or("").trim();
+        let mut tok = line.split_ascii_whitespace();
+        let Some(key) = tok.next() else { continue };
+        let rest: Vec<&str> = tok.collect();
+        let ints = |what: &str| -> Result<Vec<u64>> {
+            rest.iter()
+                .map(|t| {
+                    t.parse::<u64>().map_err(|_| {
+                        Error::parse(path, line_no, format!("malformed {what} value `{t}`"))
+                    })
+                })
+                .collect()
+        };
+        match key.to_ascii_uppercase().as_str() {
+            "VERSION" | "VIEWPOINT" => {}
+            "FIELDS" => names = rest.iter().map(|s| s.to_string()).collect(),
+            "SIZE" => sizes = ints("SIZE")?.into_iter().map(|v| v as usize).collect(),
+            "TYPE" => {
+                kinds = rest
+                    .iter()
+                    .map(|t| match t.as_bytes() {
+                        [k @ (b'F' | b'I' | b'U')] => Ok(*k),
+                        _ => Err(Error::parse(path, line_no, format!("unknown TYPE `{t}`"))),
+                    })
+                    .collect::<Result<_>>()?
+            }
+            "COUNT" => counts = ints("COUNT")?.into_iter().map(|v| v as usize).collect(),
+            "WIDTH" => width_height.0 = ints("WIDTH")?.first().copied(),
+            "HEIGHT" => width_height.1 = ints("HEIGHT")?.first().copied(),
+            "POINTS" => n_points = ints("POINTS")?.first().copied(),
+            "DATA" => {
+                data = rest
+                    .first()
+                    .map(|s| s.to_ascii_lowercase())
+                    .unwrap_or_default();
+                break;
+            }
+            other => {
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    format!("unknown header keyword `{other}`"),
+                ));
+            }
+        }
+    }
+    if counts.is_empty() {
+        counts = vec![1; names.len()];
+    }
+    if names.is_empty()
+        || sizes.len() != names.len()
+        || kinds.len() != names.len()
+        || counts.len() != names.len()
+    {
+        return Err(Error::parse(
+            path,
+            line_no,
+            format!(
+                "FIELDS ({}), SIZE ({}), TYPE ({}) and COUNT ({}) must have the same length",
+                names.len(),
+                sizes.len(),
+                kinds.len(),
+                counts.len()
+            ),
+        ));
+    }
+    let n = match (n_points, width_height) {
+        (Some(n), _) => n,
+        (None, (Some(w), Some(h))) => w.saturating_mul(h),
+        _ => {
+            return Err(Error::parse(
+                path,
+                line_no,
+                "header has neither POINTS nor WIDTH and HEIGHT",
+            ));
+        }
+    };
+    let mut fields = Vec::with_capacity(names.len());
+    let (mut offset, mut value_offset) = (0usize, 0usize);
+    for i in 0..names.len() {
+        if decode(&[0u8; 8], kinds[i], sizes[i]).is_none() {
+            return Err(Error::parse(
+                path,
+                line_no,
+                format!(
+                    "field `{}` has unsupported TYPE {} SIZE {}",
+                    names[i], kinds[i] as char, sizes[i]
+                ),
+            ));
+        }
+        fields.push(Field {
+            name: names[i].clone(),
+            size: sizes[i],
+            kind: kinds[i],
+            offset,
+            value_offset,
+        });
+        offset += sizes[i] * counts[i];
+        value_offset += counts[i];
+    }
+    let find = |name: &str| fields.iter().find(|f| f.name == name);
+    let xyz = [find("x"), find("y"), find("z")];
+    let [Some(fx), Some(fy), Some(fz)] = xyz else {
+        return Err(Error::parse(
+            path,
+            0,
+            "fields `x`, `y` and `z` are required",
+        ));
+    };
+    let nrm = [find("normal_x"), find("normal_y"), find("normal_z")];
+    let normal_fields = match nrm {
+        [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+        _ => None,
+    };
+    let record = offset;
+    let n_values = value_offset;
+    let body = &bytes[pos.min(bytes.len())..];
+    let available = body.len() as u64;
+    let (needed, what) = match data.as_str() {
+        "binary" => ((record as u64).saturating_mul(n), "points"),
+        // At least one character and one separator per value.
+        "ascii" => ((2 * n_values as u64).saturating_mul(n), "points"),
+        "binary_compressed" => {
+            return Err(Error::parse(
+                path,
+                line_no,
+                "`DATA binary_compressed` is not supported (ascii and binary are)",
+            ));
+        }
+        other => {
+            return Err(Error::parse(
+                path,
+                line_no,
+                format!("unknown DATA `{other}`"),
+            ));
+        }
+    };
+    if needed > available {
+        return Err(Error::Truncated {
+            path: path.to_path_buf(),
+            what,
+            claimed: n,
+            needed_bytes: needed,
+            available_bytes: available,
+        });
+    }
+    let n = n as usize;
+    let mut points = Vec::with_capacity(n);
+    let mut normals = normal_fields.map(|_| Vec::with_capacity(n));
+    if data == "binary" {
+        for i in 0..n {
+            let rec = &body[i * record..(i + 1) * record];
+            let get = |f: &Field| decode(&rec[f.offset..], f.kind, f.size).unwrap_or(f64::NAN);
+            points.push(Point3::new(get(fx), get(fy), get(fz)));
+            if let (Some(nf), Some(out)) = (normal_fields, normals.as_mut()) {
+                out.push(Vector3::new(get(nf[0]), get(nf[1]), get(nf[2])));
+            }
+        }
+    } else {
+        let text = std::str::from_utf8(body)
+            .map_err(|_| Error::parse(path, line_no + 1, "ascii data is not utf-8"))?;
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let mut values = Vec::with_capacity(n_values);
+        for _ in 0..n {
+            let Some((k, line)) = lines.next() else {
+                return Err(Error::parse(
+                    path,
+                    0,
+                    format!("header announces {n} points, the data has {}", points.len()),
+                ));
+            };
+            let data_line = line_no + 1 + k;
+            values.clear();
+            for t in line.split_ascii_whitespace() {
+                values.push(t.parse::<f64>().map_err(|_| {
+                    Error::parse(path, data_line, format!("malformed number `{t}`"))
+                })?);
+            }
+            if values.len() != n_values {
+                return Err(Error::parse(
+                    path,
+                    data_line,
+                    format!("{} values, the header declares {n_values}", values.len()),
+                ));
+            }
+            let get = |f: &Field| values[f.value_offset];
+            points.push(Point3::new(get(fx), get(fy), get(fz)));
+            if let (Some(nf), Some(out)) = (normal_fields, normals.as_mut()) {
+                out.push(Vector3::new(get(nf[0]), get(nf[1]), get(nf[2])));
+            }
+        }
+    }
+    Ok(PointCloud { points, normals })
+}
+
+/// PCD bytes with `F 8` (double) fields, so a round trip is exact.
+pub(crate) fn write(cloud: &PointCloud, encoding: PcdEncoding) -> Vec<u8> {
+    let n = cloud.len();
+    let with_normals = cloud.normals.is_some();
+    let names = if with_normals {
+        "x y z normal_x normal_y normal_z"
+    } else {
+        "x y z"
+    };
+    let k = if with_normals { 6 } else { 3 };
+    let rep = |s: &str| vec![s; k].join(" ");
+    let mut h = String::new();
+    let _ = writeln!(
+        h,
+        "# .PCD v0.7 - Point Cloud Data file format (written by sdf-data)"
+    );
+    let _ = writeln!(h, "VERSION 0.7");
+    let _ = writeln!(h, "FIELDS {names}");
+    let _ = writeln!(h, "SIZE {}", rep("8"));
+    let _ = writeln!(h, "TYPE {}", rep("F"));
+    let _ = writeln!(h, "COUNT {}", rep("1"));
+    let _ = writeln!(h, "WIDTH {n}");
+    let _ = writeln!(h, "HEIGHT 1");
+    let _ = writeln!(h, "VIEWPOINT 0 0 0 1 0 0 0");
+    let _ = writeln!(h, "POINTS {n}");
+    let _ = writeln!(
+        h,
+        "DATA {}",
+        match encoding {
+            PcdEncoding::Ascii => "ascii",
+            PcdEncoding::Binary => "binary",
+        }
+    );
+    let mut out = h.into_bytes();
+    for i in 0..n {
+        let p = cloud.points[i];
+        let mut vals = vec![p.x, p.y, p.z];
+        if let Some(nr) = &cloud.normals {
+            vals.extend_from_slice(&[nr[i].x, nr[i].y, nr[i].z]);
+        }
+        match encoding {
+            PcdEncoding::Binary => {
+                for v in vals {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+            PcdEncoding::Ascii => {
+                let line: Vec<String> = vals.iter().map(|v| format!("{v:?}")).collect();
+                out.extend_from_slice(line.join(" ").as_bytes());
+                out.push(b'\n');
+            }
+        }
+    }
+    out
+}
