@@ -186,6 +186,17 @@ pub struct Link {
     pub collisions: Vec<CollisionShape>,
 }
 
+/// A collision mesh of a link, loaded by [`Chain::collision_meshes`].
+#[derive(Clone, Debug)]
+pub struct LinkMesh {
+    /// Index of the link.
+    pub link: usize,
+    /// The mesh frame in the link frame.
+    pub link_from_shape: Isometry3<f64>,
+    /// The mesh (scaled, in metres if the file is).
+    pub mesh: sdf_data::TriangleMesh,
+}
+
 /// A robot's kinematic tree, loaded from URDF.
 ///
 /// The principal type of this crate: forward kinematics ([`Chain::forward_kinematics`]),
@@ -374,6 +385,43 @@ impl Chain {
             }
         }
         Ok(())
+    }
+
+    /// Loads every collision mesh (after [`Chain::resolve_meshes`]) through the workspace's
+    /// mesh loader (`sdf_data::read_mesh`), scaled by the URDF `scale`, in its shape frame.
+    pub fn collision_meshes(&self) -> Result<Vec<LinkMesh>> {
+        let mut out = Vec::new();
+        for (k, link) in self.links.iter().enumerate() {
+            for shape in &link.collisions {
+                if let Geometry::Mesh {
+                    reference,
+                    path,
+                    scale,
+                } = &shape.geometry
+                {
+                    let Some(path) = path else {
+                        return Err(Error::MeshNotFound {
+                            link: link.name.clone(),
+                            reference: reference.clone(),
+                            tried: PathBuf::from("(meshes not resolved: no root directory given)"),
+                        });
+                    };
+                    let mut mesh = sdf_data::read_mesh(path).map_err(|e| Error::MeshLoad {
+                        path: path.clone(),
+                        message: e.to_string(),
+                    })?;
+                    for v in &mut mesh.vertices {
+                        v.coords.component_mul_assign(scale);
+                    }
+                    out.push(LinkMesh {
+                        link: k,
+                        link_from_shape: shape.link_from_shape,
+                        mesh,
+                    });
+                }
+            }
+        }
+        Ok(out)
     }
 
     pub(crate) fn check_link(&self, link: usize) -> Result<()> {

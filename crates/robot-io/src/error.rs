@@ -179,6 +179,22 @@ pub enum Error {
         /// The loader's message.
         message: String,
     },
+    /// A mesh that parry cannot build a collider from (no triangles, bad indices).
+    #[error("cannot build a collision mesh: {message}")]
+    BadMesh {
+        /// What is wrong.
+        message: String,
+    },
+    /// A gripper opening outside `0..=max`.
+    #[error("opening {opening_m} m of gripper `{gripper}` is outside 0 to {max_opening_m} m")]
+    BadOpening {
+        /// Gripper name.
+        gripper: String,
+        /// Requested opening.
+        opening_m: f64,
+        /// Largest opening.
+        max_opening_m: f64,
+    },
     /// A link name that the chain does not have.
     #[error("no link named `{name}` in robot `{robot}`")]
     UnknownLink {

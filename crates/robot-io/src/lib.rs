@@ -17,15 +17,21 @@
 mod chain;
 mod error;
 mod fk;
+mod gripper;
 mod ik;
 mod jacobian;
 mod mesh_path;
 mod panda;
 
 pub use crate::chain::{
-    Chain, CollisionShape, Geometry, Joint, JointKind, JointLimits, JointValue, Link, load_urdf,
+    Chain, CollisionShape, Geometry, Joint, JointKind, JointLimits, JointValue, Link, LinkMesh,
+    load_urdf,
 };
 pub use crate::error::{Error, Result};
+pub use crate::gripper::{
+    GripperBox, MeshCollider, ParallelJawGripper, closing_region_points, collides_with_mesh,
+    collides_with_points, colliding_points,
+};
 pub use crate::ik::{IkConfig, IkSolution, ik, ik_path};
 pub use crate::mesh_path::resolve_mesh_reference;
 pub use crate::panda::{

@@ -707,3 +707,205 @@ fn ik_path_follows_a_minimum_jerk_cartesian_path_continuously() {
         other => panic!("expected IkPath error, got {other:?}"),
     }
 }
+
+// ---------------------------------------------------------------- collision meshes
+
+#[test]
+fn collision_meshes_load_through_sdf_data() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("meshes")).unwrap();
+    let cube = sdf_data::TriangleMesh::cuboid(Vector3::new(0.5, 0.5, 0.5));
+    sdf_data::write_mesh(&dir.path().join("meshes/cube.obj"), &cube).unwrap();
+    let text = r#"<robot name="r"><link name="a"><collision><origin xyz="0 0 1" rpy="0 0 0"/>
+        <geometry><mesh filename="package://r/meshes/cube.obj" scale="0.1 0.2 0.3"/></geometry>
+        </collision></link></robot>"#;
+    let path = dir.path().join("r.urdf");
+    std::fs::write(&path, text).unwrap();
+    // Unresolved meshes cannot be loaded.
+    assert!(load_urdf(&path, None).unwrap().collision_meshes().is_err());
+    let chain = load_urdf(&path, Some(dir.path())).unwrap();
+    let meshes = chain.collision_meshes().unwrap();
+    assert_eq!(meshes.len(), 1);
+    let (lo, hi) = meshes[0].mesh.bounding_box().unwrap();
+    assert!(
+        (hi - lo - Vector3::new(0.1, 0.2, 0.3)).norm() < 1e-6,
+        "{lo} {hi}"
+    );
+    assert!((meshes[0].link_from_shape.translation.vector.z - 1.0).abs() < 1e-15);
+    // A file that is not a mesh is reported with its path.
+    std::fs::write(dir.path().join("meshes/cube.obj"), b"garbage").unwrap();
+    let err = chain.collision_meshes().unwrap_err();
+    assert!(err.to_string().contains("cube.obj"), "{err}");
+}
+
+// ---------------------------------------------------------------- gripper
+
+fn sorted_corners(corners: impl IntoIterator<Item = nalgebra::Point3<f64>>) -> Vec<[i64; 3]> {
+    // Rounded to 1e-9 m so that the comparison is a set comparison.
+    let mut v: Vec<[i64; 3]> = corners
+        .into_iter()
+        .map(|p| [p.x, p.y, p.z].map(|c| (c * 1e9).round() as i64))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn panda_gripper_model_matches_the_urdf_collision_boxes() {
+    let chain = robot_io::panda().unwrap();
+    let gripper = robot_io::ParallelJawGripper::panda();
+    let grasp = chain.link_index(robot_io::PANDA_GRASP_LINK).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for travel in [0.0, 0.013, 0.04] {
+        let mut q = random_q(&chain, &mut rng);
+        q[7] = travel;
+        let poses = chain.fk(&q).unwrap();
+        let grasp_from_base = poses[grasp].inverse();
+        let urdf_box_corners = |link: &str| {
+            let k = chain.link_index(link).unwrap();
+            let shape = &chain.links()[k].collisions[0];
+            let robot_io::Geometry::Box { half_extents: h } = shape.geometry else {
+                panic!("{link} should have a box");
+            };
+            let grasp_from_shape = grasp_from_base * poses[k] * shape.link_from_shape;
+            let mut corners = Vec::new();
+            for i in 0..8 {
+                let s = |bit: usize| if i & (1 << bit) != 0 { 1.0 } else { -1.0 };
+                corners.push(
+                    grasp_from_shape * nalgebra::Point3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z),
+                );
+            }
+            sorted_corners(corners)
+        };
+        let [left, right] = gripper.fingers(2.0 * travel);
+        assert_eq!(
+            urdf_box_corners("panda_leftfinger"),
+            sorted_corners(left.corners())
+        );
+        assert_eq!(
+            urdf_box_corners("panda_rightfinger"),
+            sorted_corners(right.corners())
+        );
+        assert_eq!(
+            urdf_box_corners("panda_hand"),
+            sorted_corners(gripper.palm[0].corners())
+        );
+        // Inner finger faces at z = ±opening/2.
+        let inner = left.grasp_from_box.translation.z - left.half_extents.z;
+        assert!((inner - travel).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn gripper_point_checks_classify_hand_placed_points() {
+    let gripper = robot_io::ParallelJawGripper::panda();
+    let world_from_grasp =
+        Isometry3::new(Vector3::new(0.3, -0.2, 0.5), Vector3::new(0.4, -1.1, 0.7));
+    let opening = 0.06;
+    let cx = gripper.finger_center_x;
+    // (point in the grasp frame, collides, in closing region)
+    let cases = [
+        (nalgebra::Point3::new(cx, 0.0, 0.0), false, true), // between the fingers
+        (nalgebra::Point3::new(0.0, 0.0, 0.029), false, true), // just inside the left face
+        (nalgebra::Point3::new(cx, 0.0, 0.035), true, false), // in the left finger
+        (nalgebra::Point3::new(cx, 0.005, -0.04), true, false), // in the right finger
+        (nalgebra::Point3::new(-0.07, 0.0, 0.0), true, false), // in the palm
+        (nalgebra::Point3::new(0.05, 0.0, 0.0), false, false), // ahead of the fingertips
+        (nalgebra::Point3::new(cx, 0.02, 0.0), false, false), // beside the fingers (y)
+        (nalgebra::Point3::new(-0.2, 0.0, 0.0), false, false), // behind the hand
+    ];
+    let points: Vec<_> = cases.iter().map(|(p, ..)| world_from_grasp * p).collect();
+    let hits =
+        robot_io::colliding_points(&gripper, &world_from_grasp, opening, &points, 0.0).unwrap();
+    let inside =
+        robot_io::closing_region_points(&gripper, &world_from_grasp, opening, &points).unwrap();
+    for (i, (p, collides, closing)) in cases.iter().enumerate() {
+        assert_eq!(hits.contains(&i), *collides, "collision of {p}");
+        assert_eq!(inside.contains(&i), *closing, "closing region of {p}");
+    }
+    assert!(
+        robot_io::collides_with_points(&gripper, &world_from_grasp, opening, &points, 0.0).unwrap()
+    );
+    // A margin of 2 mm makes the point 1 mm inside the left face (z = 0.029, face at 0.03) collide.
+    let near = [world_from_grasp * nalgebra::Point3::new(cx, 0.0, 0.029)];
+    assert!(
+        !robot_io::collides_with_points(&gripper, &world_from_grasp, opening, &near, 0.0).unwrap()
+    );
+    assert!(
+        robot_io::collides_with_points(&gripper, &world_from_grasp, opening, &near, 0.002).unwrap()
+    );
+    assert!(matches!(
+        robot_io::colliding_points(&gripper, &world_from_grasp, 0.2, &points, 0.0),
+        Err(Error::BadOpening { .. })
+    ));
+}
+
+#[test]
+fn gripper_point_collisions_agree_with_parry_containment() {
+    use parry3d_f64::query::PointQuery;
+    let gripper = robot_io::ParallelJawGripper::panda();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let world_from_grasp =
+        Isometry3::new(Vector3::new(0.1, 0.2, 0.3), Vector3::new(-0.3, 0.8, 2.0));
+    let points: Vec<_> = (0..4000)
+        .map(|_| {
+            world_from_grasp
+                * nalgebra::Point3::new(
+                    rng.random_range(-0.15..0.05),
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.12..0.12),
+                )
+        })
+        .collect();
+    let opening = 0.05;
+    let hits =
+        robot_io::colliding_points(&gripper, &world_from_grasp, opening, &points, 0.0).unwrap();
+    let boxes = gripper.collision_boxes(opening);
+    let brute: Vec<usize> = (0..points.len())
+        .filter(|&i| {
+            boxes.iter().any(|b| {
+                parry3d_f64::shape::Cuboid::new(b.half_extents)
+                    .contains_point(&(world_from_grasp * b.grasp_from_box), &points[i])
+            })
+        })
+        .collect();
+    assert!(!brute.is_empty());
+    assert_eq!(hits, brute);
+}
+
+#[test]
+fn gripper_mesh_collisions() {
+    let gripper = robot_io::ParallelJawGripper::panda();
+    // A 4 cm cube at the world origin, the grasp frame centred on it.
+    let cube = sdf_data::TriangleMesh::cuboid(Vector3::new(0.02, 0.02, 0.02));
+    let collider = robot_io::MeshCollider::new(&cube).unwrap();
+    assert!(collider.is_solid());
+    let at_cube = Isometry3::new(Vector3::zeros(), Vector3::new(0.0, 0.0, 0.3));
+    let check = |pose: &Isometry3<f64>, opening: f64| {
+        robot_io::collides_with_mesh(&gripper, pose, opening, &collider, 0.0).unwrap()
+    };
+    assert!(!check(&at_cube, 0.08), "an 8 cm opening clears a 4 cm cube");
+    assert!(check(&at_cube, 0.03), "a 3 cm opening hits a 4 cm cube");
+    assert!(
+        !check(&Isometry3::translation(0.5, 0.0, 0.0), 0.03),
+        "far away"
+    );
+    // Pushed in too far along the approach: the palm hits the cube.
+    assert!(check(&Isometry3::translation(0.06, 0.0, 0.0), 0.08));
+    // Wholly inside a large solid: no surface crossing, still a collision.
+    let big =
+        robot_io::MeshCollider::new(&sdf_data::TriangleMesh::cuboid(Vector3::new(1.0, 1.0, 1.0)))
+            .unwrap();
+    assert!(robot_io::collides_with_mesh(&gripper, &at_cube, 0.08, &big, 0.0).unwrap());
+    // Margin: 8 cm opening around a 7.8 cm cube is clear without margin, not with 2 mm.
+    let snug = robot_io::MeshCollider::new(&sdf_data::TriangleMesh::cuboid(Vector3::new(
+        0.01, 0.01, 0.039,
+    )))
+    .unwrap();
+    assert!(
+        !robot_io::collides_with_mesh(&gripper, &Isometry3::identity(), 0.08, &snug, 0.0).unwrap()
+    );
+    assert!(
+        robot_io::collides_with_mesh(&gripper, &Isometry3::identity(), 0.08, &snug, 0.002).unwrap()
+    );
+}
