@@ -382,8 +382,11 @@ pub fn check_consistent(demos: &[Demonstration], dir: &Path) -> Result<()> {
     };
     for d in demos {
         let path = dir.join(&d.name);
-        d.scene
-            .check_size(first.scene.width, first.scene.height, &path.join(SCENE_FILE))?;
+        d.scene.check_size(
+            first.scene.width,
+            first.scene.height,
+            &path.join(SCENE_FILE),
+        )?;
         if d.trajectory.steps() != first.trajectory.steps()
             || d.trajectory.dof() != first.trajectory.dof()
         {
@@ -422,7 +425,10 @@ pub fn write_demos(dir: &Path, demos: &[Demonstration]) -> Result<()> {
         d.trajectory.write_csv(&sub.join(TRAJECTORY_FILE))?;
         if let Some(p) = &d.task_params {
             let line: Vec<String> = p.iter().map(|v| format!("{v:?}")).collect();
-            write_atomic(&sub.join(PARAMS_FILE), format!("{}\n", line.join(",")).as_bytes())?;
+            write_atomic(
+                &sub.join(PARAMS_FILE),
+                format!("{}\n", line.join(",")).as_bytes(),
+            )?;
         }
     }
     Ok(())

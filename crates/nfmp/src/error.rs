@@ -119,7 +119,9 @@ pub enum Error {
         message: String,
     },
     /// A folder holds no demonstrations.
-    #[error("`{path}` holds no demonstrations (expected sub-folders with scene.png and trajectory.csv)")]
+    #[error(
+        "`{path}` holds no demonstrations (expected sub-folders with scene.png and trajectory.csv)"
+    )]
     NoDemos {
         /// The folder.
         path: PathBuf,
@@ -143,7 +145,10 @@ pub enum Error {
 /// The crate's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 
-pub(crate) fn io(action: &'static str, path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error {
+pub(crate) fn io(
+    action: &'static str,
+    path: &std::path::Path,
+) -> impl FnOnce(std::io::Error) -> Error {
     let path = path.to_path_buf();
     move |source| Error::Io {
         action,

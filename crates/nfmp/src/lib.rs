@@ -1,13 +1,27 @@
-//! Neural Field Movement Primitives (method B, thesis ch. 4; Tekden et al., IROS 2023).
+//! Neural Field Movement Primitives (method B, thesis ch. 4; Tekden, Deisenroth, Bekiroglu, IROS 2023).
 //!
+//! The principal entry points are [`train`], which fits one embedding per demonstration together
+//! with a scene field (template + deformation) and a motion field, and [`infer`], which finds the
+//! convex combination of training embeddings that explains a new scene image and returns its trajectory.
 //! Demonstrations are (scene image, joint trajectory) pairs; see [`read_demos`] for the file layout.
-//! The principal entry points are `train` and `infer` (in progress).
 
+mod config;
+mod data;
 mod demo;
 mod error;
+mod infer;
+mod metric;
+mod model;
+mod train;
 
+pub use config::{InferConfig, LossWeights, NfmpConfig, TrainConfig};
+pub use data::{centred_rgb, pixel_coords, to_byte, uniform_times};
 pub use demo::{
     Demonstration, PARAMS_FILE, SCENE_FILE, SceneImage, TRAJECTORY_FILE, Trajectory,
     check_consistent, parse_numeric_csv, read_demo, read_demos, write_atomic, write_demos,
 };
 pub use error::{Error, Result};
+pub use infer::{Inference, alphas_at, generate, infer, infer_many, render_scene};
+pub use metric::{mean_joint_error_deg, summarise};
+pub use model::{MODEL_KIND, NfmpModel};
+pub use train::{EpochLog, Progress, TrainReport, train};

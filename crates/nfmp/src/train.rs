@@ -1,0 +1,218 @@
+//! Training (spec §3): all networks and the codes jointly, on
+//! 3e4·MSE(rgb) + 1e5·MSE(q) + 0.1·mean‖Δx‖₂ + 1e6·mean(z²) (batch codes only),
+//! Adam (no weight decay) at 1e-3 for the networks (Lipschitz bounds included) and 1e-4 for the codes,
+//! shuffled batches with drop-last, coarse-to-fine α = 2L·epoch/1000 (deformation: epoch × L/L₂).
+//! Model selection as the official code: every k epochs after a given epoch, full inference on the
+//! training scenes scored by the trajectory error; the best state is kept.
+
+use candle_core::{D, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::config::{NfmpConfig, TrainConfig};
+use crate::data::{DemoData, SceneData, pixel_coords, sample_pixels, sample_steps};
+use crate::demo::{Demonstration, check_consistent};
+use crate::error::{Error, Result};
+use crate::infer::{alphas_at, fit_weights, generate};
+use crate::metric::mean_joint_error_deg;
+use crate::model::NfmpModel;
+
+/// One logged epoch: the mean over its steps of each loss term (scaled as in the total).
+#[derive(Clone, Debug, Serialize)]
+pub struct EpochLog {
+    /// Epoch index.
+    pub epoch: usize,
+    /// Total loss.
+    pub total: f64,
+    /// 3e4·MSE(rgb).
+    pub scene: f64,
+    /// 1e5·MSE(q).
+    pub motion: f64,
+    /// 0.1·mean‖Δx‖.
+    pub deformation: f64,
+    /// 1e6·mean(z²).
+    pub code: f64,
+}
+
+/// What happened during training.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainReport {
+    /// Per-epoch losses.
+    pub epochs: Vec<EpochLog>,
+    /// (epoch, mean joint error in degrees of inference on the training scenes) at each validation.
+    pub validations: Vec<(usize, f64)>,
+    /// The epoch whose state was kept.
+    pub best_epoch: usize,
+    /// Its validation error (degrees).
+    pub best_validation_deg: f64,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+/// Progress events for the caller (the library prints nothing).
+#[derive(Clone, Debug)]
+pub enum Progress<'a> {
+    /// An epoch finished.
+    Epoch(&'a EpochLog),
+    /// A validation finished: (epoch, error in degrees).
+    Validation(usize, f64),
+}
+
+/// Trains an NFMP model on `demos` (scene images and trajectories; task parameters are ignored).
+pub fn train(
+    demos: &[Demonstration],
+    cfg: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+    progress: &mut dyn FnMut(Progress<'_>),
+) -> Result<(NfmpModel, TrainReport)> {
+    let start = std::time::Instant::now();
+    check_consistent(demos, std::path::Path::new("<training set>"))?;
+    if cfg.epochs == 0 || cfg.pixels_per_scene == 0 || cfg.steps_per_demo == 0 {
+        return Err(Error::Config(format!(
+            "epochs, pixels and steps per demo must be > 0: {cfg:?}"
+        )));
+    }
+    let first = &demos[0];
+    let n = demos.len();
+    let batch = if cfg.batch_size == 0 {
+        n.div_ceil(3)
+    } else {
+        cfg.batch_size.min(n)
+    };
+    let t0 = first.trajectory.t();
+    let mut mcfg = NfmpConfig::official(
+        first.trajectory.dof(),
+        first.scene.width,
+        first.scene.height,
+        n,
+        first.trajectory.steps(),
+    );
+    mcfg.hidden = cfg.hidden;
+    mcfg.latent_dim = cfg.latent_dim;
+    mcfg.hyper_hidden = cfg.hyper_hidden;
+    mcfg.t_start = t0[0];
+    mcfg.t_end = t0[t0.len() - 1];
+    let model = NfmpModel::new(&mcfg, rng, device)?;
+    let data: Vec<DemoData> = demos
+        .iter()
+        .map(|d| DemoData::new(&d.scene, &d.trajectory))
+        .collect();
+    let coords = pixel_coords(mcfg.width, mcfg.height);
+    let adam = |lr: f64| ParamsAdamW {
+        lr,
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-8,
+        weight_decay: 0.0,
+    };
+    let mut opt_net = AdamW::new(model.network_vars(), adam(cfg.lr_networks))?;
+    let mut opt_emb = AdamW::new(vec![model.embeddings().clone()], adam(cfg.lr_embeddings))?;
+    let w = cfg.loss;
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut report = TrainReport {
+        epochs: Vec::new(),
+        validations: Vec::new(),
+        best_epoch: 0,
+        best_validation_deg: f64::INFINITY,
+        seconds: 0.0,
+    };
+    let mut best = None;
+    for epoch in 0..cfg.epochs {
+        let (a_s, a_d, a_m) = alphas_at(&model, epoch as f64 * cfg.c2f_scale);
+        order.shuffle(rng);
+        let mut sums = [0.0f64; 5];
+        let mut steps = 0;
+        for idx in order.chunks_exact(batch) {
+            let ds: Vec<&DemoData> = idx.iter().map(|&i| &data[i]).collect();
+            let ss: Vec<&SceneData> = ds.iter().map(|d| &d.scene).collect();
+            let (x, y) = sample_pixels(&ss, &coords, cfg.pixels_per_scene, rng, device)?;
+            let (t, q) = sample_steps(&ds, mcfg.dof, cfg.steps_per_demo, rng, device)?;
+            let ids = Tensor::from_vec(
+                idx.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+                idx.len(),
+                device,
+            )?;
+            let z = model.embeddings().as_tensor().index_select(&ids, 0)?;
+            let (rgb, dx) = model.scene(&z, &x, a_s, a_d)?;
+            let qh = model.motion(&z, &t, a_m)?;
+            let l_scene = ((rgb - y)?.sqr()?.mean_all()? * w.scene)?;
+            let l_motion = ((qh - q)?.sqr()?.mean_all()? * w.motion)?;
+            let l_def = ((dx.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?.mean_all()? * w.deformation)?;
+            let l_code = (z.sqr()?.mean_all()? * w.code)?;
+            let total = (((&l_scene + &l_motion)? + &l_def)? + &l_code)?;
+            let vals = [&total, &l_scene, &l_motion, &l_def, &l_code]
+                .map(|t| t.to_scalar::<f32>().map(|v| v as f64));
+            for (s, v) in sums.iter_mut().zip(vals) {
+                *s += v?;
+            }
+            if !sums[0].is_finite() {
+                return Err(Error::Config(format!(
+                    "training loss became non-finite at epoch {epoch}"
+                )));
+            }
+            let grads = total.backward()?;
+            opt_net.step(&grads)?;
+            opt_emb.step(&grads)?;
+            steps += 1;
+        }
+        let k = steps.max(1) as f64;
+        let log = EpochLog {
+            epoch,
+            total: sums[0] / k,
+            scene: sums[1] / k,
+            motion: sums[2] / k,
+            deformation: sums[3] / k,
+            code: sums[4] / k,
+        };
+        progress(Progress::Epoch(&log));
+        report.epochs.push(log);
+        let last = epoch + 1 == cfg.epochs;
+        let due = cfg.validate_every > 0
+            && epoch + 1 > cfg.validate_after
+            && (epoch + 1 - cfg.validate_after).is_multiple_of(cfg.validate_every);
+        if due || last {
+            let err = validate(&model, demos, &data, &coords, cfg, rng)?;
+            progress(Progress::Validation(epoch, err));
+            report.validations.push((epoch, err));
+            if err < report.best_validation_deg {
+                report.best_validation_deg = err;
+                report.best_epoch = epoch;
+                best = Some(model.snapshot()?);
+            }
+        }
+    }
+    if let Some(s) = best {
+        model.restore(&s)?;
+    }
+    report.seconds = start.elapsed().as_secs_f64();
+    Ok((model, report))
+}
+
+/// Full inference on the training scenes; mean trajectory error (degrees).
+fn validate(
+    model: &NfmpModel,
+    demos: &[Demonstration],
+    data: &[DemoData],
+    coords: &[[f32; 2]],
+    cfg: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<f64> {
+    let mut errs = Vec::with_capacity(demos.len());
+    let vcfg = &cfg.validation;
+    for (chunk_d, chunk_s) in demos
+        .chunks(vcfg.batch.max(1))
+        .zip(data.chunks(vcfg.batch.max(1)))
+    {
+        let ss: Vec<&SceneData> = chunk_s.iter().map(|d| &d.scene).collect();
+        let (w, _) = fit_weights(model, &ss, coords, vcfg, rng)?;
+        let z = w.matmul(&model.embeddings().as_tensor().detach())?;
+        let trajs = generate(model, &z, model.config().steps)?;
+        for (tr, d) in trajs.iter().zip(chunk_d) {
+            errs.push(mean_joint_error_deg(tr, &d.trajectory)?);
+        }
+    }
+    Ok(errs.iter().sum::<f64>() / errs.len() as f64)
+}

@@ -1,0 +1,306 @@
+//! Integration tests of the nfmp crate: demonstration files (round trips, bad inputs) and the model (training, inference, baselines).
+
+use std::path::Path;
+
+use nfmp::{Demonstration, Error, SceneImage, Trajectory, read_demos, write_demos};
+
+fn image(w: usize, h: usize, seed: u8) -> SceneImage {
+    let rgb = (0..w * h * 3)
+        .map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed))
+        .collect();
+    SceneImage::new(w, h, rgb).unwrap()
+}
+
+fn trajectory(steps: usize, dof: usize) -> Trajectory {
+    let t = (0..steps).map(|i| i as f64 / (steps - 1) as f64).collect();
+    let q = (0..steps * dof)
+        .map(|i| (i as f64 * 0.37).sin() * 1.3 + 1e-17 * i as f64)
+        .collect();
+    Trajectory::new(t, q, dof).unwrap()
+}
+
+#[test]
+fn png_round_trip_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = image(7, 5, 3);
+    let p = dir.path().join("x.png");
+    img.write_png(&p).unwrap();
+    let back = SceneImage::read_png(&p).unwrap();
+    assert_eq!(back, img);
+    assert_eq!(back.pixel(4, 6), {
+        let i = (4 * 7 + 6) * 3;
+        let f = |k: usize| (k as u8).wrapping_mul(31).wrapping_add(3);
+        [f(i), f(i + 1), f(i + 2)]
+    });
+}
+
+#[test]
+fn csv_round_trip_is_bit_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let tr = trajectory(13, 7);
+    let p = dir.path().join("t.csv");
+    tr.write_csv(&p).unwrap();
+    let back = Trajectory::read_csv(&p).unwrap();
+    assert_eq!(back, tr);
+    assert_eq!(back.dof(), 7);
+    assert!(std::fs::read_to_string(&p).unwrap().starts_with("t,q1,q2,"));
+}
+
+#[test]
+fn demo_folder_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos: Vec<Demonstration> = (0..3)
+        .map(|i| Demonstration {
+            name: format!("demo_{i:03}"),
+            scene: image(8, 6, i as u8),
+            trajectory: trajectory(10, 3),
+            task_params: Some(vec![i as f64 * 0.1, -0.5]),
+        })
+        .collect();
+    write_demos(dir.path(), &demos).unwrap();
+    let back = read_demos(dir.path()).unwrap();
+    assert_eq!(back, demos);
+}
+
+fn err_text(e: Error) -> String {
+    e.to_string()
+}
+
+#[test]
+fn ragged_rows_are_rejected_with_line() {
+    let e = Trajectory::parse_csv("t,q1,q2\n0,1,2\n1,2\n", Path::new("f.csv")).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::CsvRagged {
+                line: 3,
+                found: 2,
+                expected: 3,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(err_text(e).contains("f.csv"));
+}
+
+#[test]
+fn nan_and_garbage_are_rejected() {
+    let e = Trajectory::parse_csv("0,1\n1,NaN\n", Path::new("n.csv")).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::CsvNotFinite {
+                line: 2,
+                column: 2,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = Trajectory::parse_csv("0,1\n1,inf\n", Path::new("n.csv")).unwrap_err();
+    assert!(matches!(e, Error::CsvNotFinite { .. }), "{e}");
+    let e = Trajectory::parse_csv("0,1\n1,x2\n", Path::new("n.csv")).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::CsvNumber {
+                line: 2,
+                column: 2,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(err_text(e).contains("`x2`"));
+}
+
+#[test]
+fn degenerate_trajectories_are_rejected() {
+    for text in ["t\n0\n1\n", "0,1\n", "0,1\n0,2\n", "1,1\n0,2\n", ""] {
+        let e = Trajectory::parse_csv(text, Path::new("d.csv")).unwrap_err();
+        assert!(matches!(e, Error::Trajectory { .. }), "{text:?}: {e}");
+    }
+}
+
+#[test]
+fn non_rgb_png_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("rgba.png");
+    {
+        let f = std::fs::File::create(&p).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(f), 2, 2);
+        enc.set_color(png::ColorType::Rgba);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header()
+            .unwrap()
+            .write_image_data(&[0u8; 16])
+            .unwrap();
+    }
+    let e = SceneImage::read_png(&p).unwrap_err();
+    assert!(matches!(e, Error::ImageFormat { .. }), "{e}");
+    assert!(err_text(e).contains("rgba.png"));
+    let junk = dir.path().join("junk.png");
+    std::fs::write(&junk, b"not a png").unwrap();
+    assert!(matches!(
+        SceneImage::read_png(&junk).unwrap_err(),
+        Error::PngDecode { .. }
+    ));
+}
+
+#[test]
+fn inconsistent_demos_are_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let mk = |name: &str, w: usize| Demonstration {
+        name: name.into(),
+        scene: image(w, 4, 0),
+        trajectory: trajectory(5, 2),
+        task_params: None,
+    };
+    write_demos(dir.path(), &[mk("a", 4), mk("b", 5)]).unwrap();
+    let e = read_demos(dir.path()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::ImageSize {
+                width: 5,
+                expected_width: 4,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(err_text(e).contains("scene.png"));
+
+    let empty = tempfile::tempdir().unwrap();
+    assert!(matches!(
+        read_demos(empty.path()).unwrap_err(),
+        Error::NoDemos { .. }
+    ));
+    std::fs::create_dir(empty.path().join("x")).unwrap();
+    let e = read_demos(empty.path()).unwrap_err();
+    assert!(matches!(e, Error::Demo { .. }) && err_text(e).contains("scene.png"));
+}
+
+#[test]
+fn bad_pixel_buffer_is_rejected() {
+    assert!(matches!(
+        SceneImage::new(2, 2, vec![0; 11]).unwrap_err(),
+        Error::PixelBuffer { expected: 12, .. }
+    ));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Model tests on a tiny synthetic task whose truth is known in closed form.
+
+use nfmp::{InferConfig, TrainConfig, infer_many, mean_joint_error_deg, train};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// A 16×16 scene: a red left part and a grey right part split at column 3 + 10p (anti-aliased),
+/// with a fixed blue band at the bottom.
+fn toy_scene(p: f64) -> SceneImage {
+    let (w, h) = (16, 16);
+    let edge = 3.0 + 10.0 * p;
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for r in 0..h {
+        for c in 0..w {
+            let a = (edge - c as f64).clamp(0.0, 1.0);
+            let mix = |fg: f64, bg: f64| ((a * fg + (1.0 - a) * bg) * 255.0).round() as u8;
+            if r >= 12 {
+                rgb.extend([60, 80, 170]);
+            } else {
+                rgb.extend([mix(0.8, 0.45), mix(0.2, 0.45), mix(0.2, 0.5)]);
+            }
+        }
+    }
+    SceneImage::new(w, h, rgb).unwrap()
+}
+
+/// 2 joints, 20 steps: q1 = 0.5 + 0.8p·sin(πt), q2 = −0.3 + (p − 0.5)·t.
+fn toy_trajectory(p: f64) -> Trajectory {
+    let n = 20;
+    let t: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1) as f64).collect();
+    let q = t
+        .iter()
+        .flat_map(|&t| {
+            [
+                0.5 + 0.8 * p * (std::f64::consts::PI * t).sin(),
+                -0.3 + (p - 0.5) * t,
+            ]
+        })
+        .collect();
+    Trajectory::new(t, q, 2).unwrap()
+}
+
+fn toy_demos(ps: &[f64]) -> Vec<Demonstration> {
+    ps.iter()
+        .enumerate()
+        .map(|(i, &p)| Demonstration {
+            name: format!("d{i}"),
+            scene: toy_scene(p),
+            trajectory: toy_trajectory(p),
+            task_params: Some(vec![p]),
+        })
+        .collect()
+}
+
+fn tiny_train_config() -> TrainConfig {
+    let mut c = TrainConfig::official();
+    c.hidden = 32;
+    c.latent_dim = 16;
+    c.hyper_hidden = 16;
+    c.epochs = 500;
+    c.batch_size = 2;
+    c.pixels_per_scene = 256;
+    c.steps_per_demo = 20;
+    c.c2f_scale = 1500.0 / 500.0;
+    c.validate_every = 0;
+    c.validate_after = 500;
+    c.validation = tiny_infer_config();
+    c
+}
+
+fn tiny_infer_config() -> InferConfig {
+    let mut c = InferConfig::official();
+    c.steps = 200;
+    c.pixels_per_scene = 256;
+    c
+}
+
+#[test]
+fn tiny_model_reproduces_training_trajectories_and_picks_the_right_demo() {
+    let demos = toy_demos(&[0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let t0 = std::time::Instant::now();
+    let (model, report) = train(
+        &demos,
+        &tiny_train_config(),
+        &mut rng,
+        &candle_core::Device::Cpu,
+        &mut |_| {},
+    )
+    .unwrap();
+    eprintln!(
+        "train {:.1}s, first {:?}, last {:?}",
+        t0.elapsed().as_secs_f64(),
+        report.epochs[0],
+        report.epochs.last()
+    );
+    let scenes: Vec<SceneImage> = demos.iter().map(|d| d.scene.clone()).collect();
+    let inf = infer_many(&model, &scenes, &tiny_infer_config(), true, &mut rng).unwrap();
+    for (i, (r, d)) in inf.iter().zip(&demos).enumerate() {
+        let err = mean_joint_error_deg(&r.trajectory, &d.trajectory).unwrap();
+        let best = r
+            .weights
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap()
+            .0;
+        eprintln!("scene {i}: err {err:.2} deg, weights {:?}", r.weights);
+        // The trajectories differ by up to ~40 degrees between neighbouring demos; inference must land on the right one.
+        assert!(err < 3.0, "scene {i}: {err} deg");
+        assert_eq!(best, i, "scene {i}: weights {:?}", r.weights);
+    }
+}
