@@ -16,6 +16,7 @@
 //! ```
 
 mod bvh;
+mod camera;
 mod cloud;
 mod cloud_io;
 mod dataset;
@@ -24,10 +25,14 @@ mod local_surface;
 mod mesh;
 mod mesh_io;
 mod normalize;
+mod procedural;
 mod sampling;
 mod sdf;
 mod watertight;
 
+pub use crate::camera::{
+    DepthCamera, DepthImage, DepthNoise, Intrinsics, PartialView, Scene, table_box,
+};
 pub use crate::cloud::{
     CloudDistance, PointCloud, RadiusOutlierConfig, radius_inliers, radius_outlier_removal,
     voxel_downsample,
@@ -45,6 +50,11 @@ pub use crate::mesh::TriangleMesh;
 pub use crate::mesh_io::{MeshFormat, read_mesh, read_mesh_bytes, write_atomic, write_mesh};
 pub use crate::normalize::{
     normalize_mesh, unit_sphere_transform, unit_sphere_transform_of_points,
+};
+pub use crate::procedural::{
+    BasketParams, BottleParams, BowlParams, BoxParams, CanParams, Category, CupParams,
+    CylinderParams, HandleParams, HandleShape, KettleParams, MugParams, PRIMITIVE_UNIT_M, PanParams,
+    Params, PartKind, PotParams, ProceduralObject, cuboid_training_set, generate,
 };
 pub use crate::sampling::{
     SdfSampleSet, SdfSamplingConfig, SurfaceNormals, SurfaceSamples, sample_ball, sample_box,
