@@ -193,13 +193,14 @@ impl PartModel {
 
 /// Trains `model` on `dataset` until `model.train_config.epochs`, continuing from
 /// `model.epochs_done` (a loaded checkpoint resumes where it stopped). Every epoch reports to
-/// `progress`; every `checkpoint_every` epochs (and at the end) the model is saved to
+/// `progress`, which returns `false` to stop early (the model is then checkpointed and can be
+/// resumed); every `checkpoint_every` epochs (and at the end or stop) the model is saved to
 /// `checkpoint` if given.
 pub fn train(
     model: &mut PartModel,
     dataset: &PartDataset,
     checkpoint: Option<&Path>,
-    progress: &mut dyn FnMut(&EpochStats),
+    progress: &mut dyn FnMut(&EpochStats) -> bool,
 ) -> Result<()> {
     let cfg = model.train_config.clone();
     if dataset.instances.len() < cfg.instances {
@@ -274,14 +275,18 @@ pub fn train(
         }
         model.epochs_done = epoch + 1;
         model.history.push(stats.clone());
-        progress(&stats);
+        let go_on = progress(&stats);
         if let Some(path) = checkpoint {
             let every = cfg.checkpoint_every;
             if (every > 0 && model.epochs_done.is_multiple_of(every))
                 || model.epochs_done == cfg.epochs
+                || !go_on
             {
                 crate::checkpoint::save(model, path)?;
             }
+        }
+        if !go_on {
+            break;
         }
     }
     Ok(())

@@ -1,0 +1,377 @@
+//! End-to-end tests of grasp transfer on an analytic fixture: tori ("handles") whose signed
+//! distance is known in closed form, so training data and the ground-truth grasp frame are exact.
+//!
+//! The fast tests train a small model for a few epochs and check the transform chain
+//! (identity, perturbation, flip, checkpoints, bad inputs). Set `NF_LONG_TESTS=1` for the
+//! accuracy test (identity transfer to < 2 mm / 2° after a longer training).
+
+use grasp_transfer::frames::{flip_x, grasp_rotation_error, translation_error};
+use grasp_transfer::{
+    PartDataset, PartInstance, PartModel, TrainConfig, TransferConfig, train, transfer,
+};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// An analytic "mug": a capped cylinder (axis z, radius `body`, half-height 0.45) with a torus
+/// handle in the xz-plane on its +x side (major radius `big`, tube radius `small`), in
+/// unit-sphere units. The signed distance is the min of the two exact SDFs.
+struct Torus {
+    big: f64,
+    small: f64,
+    body: f64,
+}
+
+impl Torus {
+    fn sdf_body(&self, p: &Point3<f64>) -> f64 {
+        let dx = (p.x * p.x + p.y * p.y).sqrt() - self.body;
+        let dz = p.z.abs() - 0.45;
+        dx.max(dz).min(0.0) + (dx.max(0.0).powi(2) + dz.max(0.0).powi(2)).sqrt()
+    }
+
+    fn sdf_handle(&self, p: &Point3<f64>) -> f64 {
+        let x = p.x - self.body;
+        let q = (x * x + p.z * p.z).sqrt() - self.big;
+        (q * q + p.y * p.y).sqrt() - self.small
+    }
+
+    fn sdf(&self, p: &Point3<f64>) -> f64 {
+        self.sdf_body(p).min(self.sdf_handle(p))
+    }
+
+    fn surface(&self, n: usize, rng: &mut ChaCha8Rng) -> Vec<Point3<f64>> {
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let p = if rng.random_range(0.0..1.0) < 0.5 {
+                let u = rng.random_range(0.0..std::f64::consts::TAU);
+                let v = rng.random_range(0.0..std::f64::consts::TAU);
+                let rr = self.big + self.small * v.cos();
+                Point3::new(self.body + rr * u.cos(), self.small * v.sin(), rr * u.sin())
+            } else if rng.random_range(0.0..1.0) < 0.8 {
+                let u = rng.random_range(0.0..std::f64::consts::TAU);
+                Point3::new(
+                    self.body * u.cos(),
+                    self.body * u.sin(),
+                    rng.random_range(-0.45..0.45),
+                )
+            } else {
+                let r = self.body * rng.random_range(0.0f64..1.0).sqrt();
+                let u = rng.random_range(0.0..std::f64::consts::TAU);
+                let z = if rng.random_range(0.0..1.0) < 0.5 {
+                    0.45
+                } else {
+                    -0.45
+                };
+                Point3::new(r * u.cos(), r * u.sin(), z)
+            };
+            // Keep only points on the union's boundary.
+            if self.sdf_body(&p) > -1e-9 && self.sdf_handle(&p) > -1e-9 {
+                out.push(p);
+            }
+        }
+        out
+    }
+
+    /// The grasp frame on the outer point of the handle: approach +x, fingers (z) across the
+    /// tube (along the world y).
+    fn part_frame(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(self.body + self.big, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+        )
+    }
+
+    /// Training instance in the part frame.
+    fn instance(&self, rng: &mut ChaCha8Rng) -> PartInstance {
+        let frame_inv = self.part_frame().inverse();
+        let surface: Vec<[f32; 3]> = self
+            .surface(4000, rng)
+            .iter()
+            .map(|p| to_f32(&(frame_inv * p)))
+            .collect();
+        let mut sdf_points = Vec::new();
+        let mut sdf_values = Vec::new();
+        for (k, p) in self.surface(3000, rng).iter().enumerate() {
+            let sigma = if k % 2 == 0 { 0.02 } else { 0.1 };
+            let q = Point3::new(
+                p.x + gauss(rng) * sigma,
+                p.y + gauss(rng) * sigma,
+                p.z + gauss(rng) * sigma,
+            );
+            sdf_points.push(to_f32(&(frame_inv * q)));
+            sdf_values.push(self.sdf(&q) as f32);
+        }
+        PartInstance {
+            surface,
+            sdf_points,
+            sdf_values,
+        }
+    }
+}
+
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    // Box–Muller.
+    let u1: f64 = rng.random_range(1e-12..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn to_f32(p: &Point3<f64>) -> [f32; 3] {
+    [p.x as f32, p.y as f32, p.z as f32]
+}
+
+fn tori(n: usize) -> Vec<Torus> {
+    (0..n)
+        .map(|i| Torus {
+            big: 0.25 - 0.01 * i as f64,
+            small: 0.06 + 0.005 * (i % 3) as f64,
+            body: 0.35 + 0.01 * (i % 4) as f64,
+        })
+        .collect()
+}
+
+fn dataset(n: usize) -> PartDataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    PartDataset::new(tori(n).iter().map(|t| t.instance(&mut rng)).collect()).unwrap()
+}
+
+fn small_config(epochs: usize) -> TrainConfig {
+    let mut c = TrainConfig::smoke();
+    c.instances = 4;
+    c.batch_size = 4;
+    c.epochs = epochs;
+    c.samples_per_instance = 400;
+    c
+}
+
+/// World placement of the object: 10 cm per unit, moved and turned.
+fn world_from_object() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.4, -0.1, 0.2),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.2, -0.3, 0.5)),
+    )
+}
+
+/// Cloud of torus 0 in the world (metres) and its true grasp frame.
+fn world_cloud(world_from_object: &Isometry3<f64>) -> (Vec<Point3<f64>>, Isometry3<f64>) {
+    let t = &tori(1)[0];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let unit = 0.1;
+    let cloud = t
+        .surface(3000, &mut rng)
+        .iter()
+        .map(|p| world_from_object * Point3::from(p.coords * unit))
+        .collect();
+    let f = t.part_frame();
+    let frame = world_from_object
+        * Isometry3::from_parts(Translation3::from(f.translation.vector * unit), f.rotation);
+    (cloud, frame)
+}
+
+/// One small model trained once for all fast tests.
+fn shared_model() -> &'static PartModel {
+    static MODEL: std::sync::OnceLock<PartModel> = std::sync::OnceLock::new();
+    MODEL.get_or_init(|| trained(SHARED_EPOCHS))
+}
+
+const SHARED_EPOCHS: usize = 150;
+
+fn trained(epochs: usize) -> PartModel {
+    let cfg = small_config(epochs);
+    let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
+    train(&mut model, &dataset(4), None, &mut |_| true).unwrap();
+    model
+}
+
+fn fast_transfer() -> TransferConfig {
+    let mut c = TransferConfig::smoke();
+    c.restarts = 12;
+    c.steps = 40;
+    c.filter_collisions = false;
+    c
+}
+
+#[test]
+fn training_reduces_the_loss_and_keeps_poses_finite() {
+    let cfg = small_config(40);
+    let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
+    let mut losses = Vec::new();
+    train(&mut model, &dataset(4), None, &mut |s| {
+        losses.push(s.sdf);
+        true
+    })
+    .unwrap();
+    assert_eq!(losses.len(), 40);
+    let first: f64 = losses[..3].iter().sum::<f64>() / 3.0;
+    let last: f64 = losses[37..].iter().sum::<f64>() / 3.0;
+    assert!(last < 0.85 * first, "sdf loss {first} → {last}");
+    assert!(
+        model
+            .canonical_from_grasp()
+            .unwrap()
+            .translation
+            .vector
+            .norm()
+            < 0.5
+    );
+}
+
+#[test]
+fn perturbed_cloud_gives_the_perturbed_grasp() {
+    // Equivariance of the whole chain: moving the cloud and the candidate by T moves the grasp
+    // by T (the optimisation sees the same points up to the free-space samples).
+    let model = shared_model();
+    let cfg = fast_transfer();
+    let w = world_from_object();
+    let (cloud, frame) = world_cloud(&w);
+    let g0 = transfer(model, &cloud, &[frame], &cfg).unwrap().grasps[0].world_from_gripper;
+    eprintln!(
+        "smoke model on its own object: {:.1} mm, {:.1} deg",
+        translation_error(&g0, &frame) * 1e3,
+        grasp_rotation_error(&g0, &frame).to_degrees()
+    );
+    // Even the smoke-sized model lands near the demonstrated grasp (strict bound: long test).
+    assert!(
+        translation_error(&g0, &frame) < 0.01
+            && grasp_rotation_error(&g0, &frame) < 10f64.to_radians()
+    );
+    let t = Isometry3::from_parts(
+        Translation3::new(-0.2, 0.3, 0.05),
+        UnitQuaternion::from_scaled_axis(Vector3::new(-0.7, 0.4, 1.1)),
+    );
+    let cloud_t: Vec<Point3<f64>> = cloud.iter().map(|p| t * p).collect();
+    let g1 = transfer(model, &cloud_t, &[t * frame], &cfg)
+        .unwrap()
+        .grasps[0]
+        .world_from_gripper;
+    let expect = t * g0;
+    assert!(
+        translation_error(&g1, &expect) < 0.005,
+        "{}",
+        translation_error(&g1, &expect)
+    );
+    assert!(grasp_rotation_error(&g1, &expect) < 5f64.to_radians());
+}
+
+#[test]
+fn flipped_candidate_gives_the_same_grasp_modulo_symmetry() {
+    let model = shared_model();
+    let cfg = fast_transfer();
+    let (cloud, frame) = world_cloud(&world_from_object());
+    let a = transfer(model, &cloud, &[frame], &cfg).unwrap();
+    let b = transfer(model, &cloud, &[frame * flip_x()], &cfg).unwrap();
+    let (ga, gb) = (
+        a.grasps[0].world_from_gripper,
+        b.grasps[0].world_from_gripper,
+    );
+    assert!(
+        translation_error(&ga, &gb) < 0.005,
+        "{}",
+        translation_error(&ga, &gb)
+    );
+    assert!(grasp_rotation_error(&ga, &gb) < 5f64.to_radians());
+}
+
+#[test]
+fn checkpoint_round_trip_and_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model");
+    let cfg = small_config(6);
+    let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
+    let ds = dataset(4);
+    // Stop after 3 epochs (checkpointed), reload and continue to 6: same numbers as 6 epochs
+    // in one go.
+    train(&mut model, &ds, Some(&path), &mut |s| s.epoch < 2).unwrap();
+    let mut resumed = grasp_transfer::load_model(&path, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(resumed.epochs_done, 3);
+    train(&mut resumed, &ds, None, &mut |_| true).unwrap();
+    let mut straight = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
+    train(&mut straight, &ds, None, &mut |_| true).unwrap();
+    let a: Vec<f32> = resumed
+        .latents
+        .as_tensor()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let b: Vec<f32> = straight
+        .latents
+        .as_tensor()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let diff = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(diff < 1e-5, "resumed and straight runs differ by {diff}");
+    assert_eq!(resumed.history.len(), 6);
+    // A file of the wrong kind is refused with a clear message.
+    let wrong = dir.path().join("wrong");
+    std::fs::create_dir_all(&wrong).unwrap();
+    std::fs::write(wrong.join("model.json"), br#"{"kind":"nfmp-model"}"#).unwrap();
+    let err = grasp_transfer::load_model(&wrong, &candle_core::Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("not a grasp-transfer part model"), "{err}");
+}
+
+#[test]
+fn bad_clouds_are_refused_with_clear_errors() {
+    let model = shared_model();
+    let cfg = fast_transfer();
+    let (cloud, frame) = world_cloud(&world_from_object());
+    let err = |c: &[Point3<f64>]| {
+        transfer(model, c, &[frame], &cfg)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    assert!(err(&[]).contains("0 points"), "{}", err(&[]));
+    assert!(err(&cloud[..10]).contains("10 points"));
+    let mut nan = cloud.clone();
+    nan[5].y = f64::NAN;
+    assert!(err(&nan).contains("point 5"), "{}", err(&nan));
+    let mm: Vec<Point3<f64>> = cloud
+        .iter()
+        .map(|p| Point3::from(p.coords * 1000.0))
+        .collect();
+    assert!(err(&mm).contains("millimetres"), "{}", err(&mm));
+    let tiny: Vec<Point3<f64>> = cloud
+        .iter()
+        .map(|p| Point3::from(p.coords * 1e-4))
+        .collect();
+    assert!(err(&tiny).contains("extent"), "{}", err(&tiny));
+}
+
+#[test]
+fn identity_transfer_recovers_the_demonstrated_grasp() {
+    if std::env::var("NF_LONG_TESTS").is_err() {
+        eprintln!("skipped: set NF_LONG_TESTS=1");
+        return;
+    }
+    let mut cfg = TrainConfig::quick();
+    cfg.instances = 8;
+    cfg.batch_size = 8;
+    cfg.epochs = 300;
+    let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
+    train(&mut model, &dataset(8), None, &mut |_| true).unwrap();
+    let (cloud, frame) = world_cloud(&world_from_object());
+    let mut tc = TransferConfig::quick();
+    tc.filter_collisions = false;
+    let r = transfer(&model, &cloud, &[frame], &tc).unwrap();
+    let g = r.grasps[0].world_from_gripper;
+    let (te, re) = (
+        translation_error(&g, &frame),
+        grasp_rotation_error(&g, &frame),
+    );
+    eprintln!(
+        "identity transfer: {:.2} mm, {:.2} deg",
+        te * 1e3,
+        re.to_degrees()
+    );
+    assert!(te < 0.002 && re < 2f64.to_radians());
+}
