@@ -38,6 +38,13 @@
 //! The exp map follows the official Grasp-Transfer code (`camera.py`, `Lie.se3_to_SE3`); the thesis (§3.2) misprints
 //! its third coefficient as (1 − sin θ)/θ³, see [`se3`].
 //!
+//! # Feature `tensor`
+//!
+//! [`tensor::se3_exp`] maps twists `(batch, 6)` (`f32` or `f64` candle tensors) to `(batch, 3, 4)` blocks `[R | p]`
+//! through differentiable candle ops with the same small-angle series, so gradients reach the twists (finite and
+//! correct at θ = 0); [`tensor::transform_points`] applies such blocks to `(batch, n, 3)` points.
+//! [`tensor::rot_trans_from_isometries`] and [`tensor::isometries_from_rot_trans`] are the f64 ↔ tensor crossings.
+//!
 //! # Example
 //!
 //! ```
@@ -72,6 +79,8 @@ mod coefficients;
 mod error;
 pub mod se3;
 pub mod so3;
+#[cfg(feature = "tensor")]
+pub mod tensor;
 
 pub use error::LieError;
 pub use nalgebra::{

@@ -3,6 +3,8 @@
 
 mod se3;
 mod so3;
+#[cfg(feature = "tensor")]
+mod tensor;
 
 use lie::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
