@@ -140,3 +140,21 @@ mod tests {
         assert_eq!(Schedule::AllBands.alpha(3.0, 8), 8.0);
     }
 }
+
+#[cfg(test)]
+mod serde_tests {
+    use super::*;
+
+    #[test]
+    fn schedules_and_configs_round_trip_through_json() {
+        let s = Schedule::Rate(RateSchedule::deformation(8, 2));
+        let j = serde_json::to_string(&s).expect("serialise");
+        assert!(j.contains("\"kind\":\"rate\""), "{j}");
+        let back: Schedule = serde_json::from_str(&j).expect("parse");
+        assert_eq!(back, s);
+        let cfg = crate::FieldConfig::nfmp(2, 3, 8);
+        let back: crate::FieldConfig =
+            serde_json::from_str(&serde_json::to_string(&cfg).expect("serialise")).expect("parse");
+        assert_eq!(back, cfg);
+    }
+}

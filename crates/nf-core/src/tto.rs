@@ -34,3 +34,38 @@ where
     }
     Ok(traj)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    #[test]
+    fn optimises_only_the_chosen_variables() -> Result<()> {
+        let dev = Device::Cpu;
+        let x = Var::new(&[0.0f64], &dev)?;
+        let frozen = Var::new(&[1.0f64], &dev)?;
+        // L = (x − 3)² + (frozen − 2)²: both receive gradients, only x is stepped.
+        let loss = |_: usize| -> Result<Tensor> {
+            ((x.as_tensor() - 3.0)?.sqr()? + (frozen.as_tensor() - 2.0)?.sqr()?)?.sum_all()
+        };
+        let traj = test_time_optimise(vec![ParamGroup::new(vec![x.clone()], 0.1)], 400, loss)?;
+        assert_eq!(traj.len(), 401);
+        assert!((traj[0] - 10.0).abs() < 1e-12);
+        let xv = x.as_tensor().to_vec1::<f64>()?[0];
+        assert!((xv - 3.0).abs() < 1e-2, "x = {xv}");
+        assert_eq!(frozen.as_tensor().to_vec1::<f64>()?[0], 1.0);
+        assert!((traj[400] - 1.0).abs() < 1e-3);
+        // A non-finite loss is an error naming the step.
+        let bad = test_time_optimise(vec![ParamGroup::new(vec![x.clone()], 0.1)], 3, |s| {
+            if s == 2 {
+                x.as_tensor().log()?.sum_all()? * f64::NAN
+            } else {
+                x.as_tensor().sum_all()
+            }
+        });
+        let msg = format!("{}", bad.err().expect("nan loss must fail"));
+        assert!(msg.contains("step 2"), "{msg}");
+        Ok(())
+    }
+}

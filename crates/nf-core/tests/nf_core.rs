@@ -95,6 +95,10 @@ fn auto_decoder_fits_circles_and_test_time_optimisation_interpolates() -> Result
     assert!(train_err < 0.015, "training fit error {train_err}");
 
     // Test-time optimisation: only a fresh zero code, network frozen.
+    let frozen_before = hyper.vars()?[0]
+        .as_tensor()
+        .flatten_all()?
+        .to_vec1::<f32>()?;
     let z = zero_codes(1, latent, DType::F32, &dev)?;
     let mut tto_rng = ChaCha8Rng::seed_from_u64(7);
     let traj = test_time_optimise(vec![ParamGroup::new(vec![z.clone()], 1e-2)], 300, |_| {
@@ -115,6 +119,13 @@ fn auto_decoder_fits_circles_and_test_time_optimisation_interpolates() -> Result
         traj[traj.len() - 1]
     );
     assert!(traj[traj.len() - 1] < 0.5 * traj[0]);
+    assert_eq!(
+        hyper.vars()?[0]
+            .as_tensor()
+            .flatten_all()?
+            .to_vec1::<f32>()?,
+        frozen_before
+    );
     assert!(held_err < 0.01, "held-out fit error {held_err}");
     // Interpolation, not snapping: closer to 0.375 than to either neighbour 0.35 / 0.40.
     assert!((r_hat - held_out).abs() < 0.0125, "implied radius {r_hat}");
