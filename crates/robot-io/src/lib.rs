@@ -16,6 +16,7 @@
 
 mod chain;
 mod error;
+mod files;
 mod fk;
 mod gripper;
 mod ik;
@@ -28,6 +29,11 @@ pub use crate::chain::{
     load_urdf,
 };
 pub use crate::error::{Error, Result};
+pub use crate::files::{
+    GRASP_CONVENTION, GraspFile, GraspRecord, JointCsv, JointTrajectory, PoseRows, pose_from_rows,
+    pose_to_rows, read_grasp_file, read_joint_csv, read_json, read_trajectory_json, write_atomic,
+    write_joint_csv, write_json,
+};
 pub use crate::gripper::{
     GripperBox, MeshCollider, ParallelJawGripper, closing_region_points, collides_with_mesh,
     collides_with_points, colliding_points,
