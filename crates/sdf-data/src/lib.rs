@@ -15,6 +15,10 @@
 //! # Ok::<(), sdf_data::Error>(())
 //! ```
 
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
+
 mod bvh;
 mod camera;
 mod cloud;
@@ -53,8 +57,9 @@ pub use crate::normalize::{
 };
 pub use crate::procedural::{
     BasketParams, BottleParams, BowlParams, BoxParams, CanParams, Category, CupParams,
-    CylinderParams, HandleParams, HandleShape, KettleParams, MugParams, PRIMITIVE_UNIT_M, PanParams,
-    Params, PartKind, PotParams, ProceduralObject, cuboid_training_set, generate,
+    CylinderParams, HandleParams, HandleShape, KettleParams, MugParams, PRIMITIVE_UNIT_M,
+    PanParams, Params, PartKind, PotParams, ProceduralObject, UnionSdf, cuboid_training_set,
+    generate,
 };
 pub use crate::sampling::{
     SdfSampleSet, SdfSamplingConfig, SurfaceNormals, SurfaceSamples, sample_ball, sample_box,

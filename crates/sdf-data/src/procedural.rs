@@ -37,9 +37,9 @@
 //! [`ProceduralObject::solids`] lists them; [`ProceduralObject::mesh`] is their concatenation
 //! (vertices not merged), which passes an edge-manifold watertightness check but is *not* the
 //! boundary of the union where solids overlap.
-//! For signed distance, the exact union is `min` over the solids' own signed distances:
-//! exact outside the object, the right sign everywhere, and inside only a lower bound of the
-//! depth next to a buried tube end.
+//! For signed distance, use [`ProceduralObject::sdf`] ([`UnionSdf`]): `min` over the solids'
+//! own exact signed distances, exact outside the object, the right sign everywhere, and inside
+//! only a lower bound of the depth next to a surface buried in another solid (a handle's root).
 //! On the concatenated mesh, a generalised-winding-number sign (inside where the winding
 //! number is ≥ ½; it is 2 inside an overlap) is also right everywhere, and the unsigned
 //! distance is exact outside (a buried face is never the nearest one to an outside point); a
@@ -54,7 +54,10 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::error::Result;
 use crate::mesh::TriangleMesh;
+use crate::sdf::MeshSdf;
+use crate::watertight::WatertightMesh;
 use build::{Rz, arc, concat, cuboid, extend_path, frame, lathe, open_container, segment, tube};
 
 /// Angular steps of the bodies of revolution (chord error 0.12 % of the radius).
@@ -208,6 +211,45 @@ impl ProceduralObject {
             parts,
             params,
         }
+    }
+}
+
+impl ProceduralObject {
+    /// The union's signed distance ([`UnionSdf`]), the right one for SDF samples of this object.
+    pub fn sdf(&self) -> Result<UnionSdf> {
+        UnionSdf::new(&self.solids)
+    }
+}
+
+/// Signed distance to a union of closed solids: the minimum of the solids' exact signed
+/// distances (pseudo-normal sign on each closed solid).
+///
+/// Exact outside the union; inside, the sign is right everywhere and the depth is exact except
+/// next to a surface buried in another solid (a handle's root), where it is a lower bound.
+#[derive(Clone, Debug)]
+pub struct UnionSdf {
+    solids: Vec<MeshSdf>,
+}
+
+impl UnionSdf {
+    /// Checks each solid ([`WatertightMesh::new`]) and prepares it for queries.
+    pub fn new(solids: &[TriangleMesh]) -> Result<Self> {
+        let solids = solids
+            .iter()
+            .map(|s| Ok(MeshSdf::new(&WatertightMesh::new(s.clone())?)))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(UnionSdf { solids })
+    }
+
+    /// Signed distances at `points` (same frame and units as the solids), negative inside.
+    pub fn signed_distances(&self, points: &[Point3<f64>]) -> Vec<f64> {
+        let mut out = vec![f64::INFINITY; points.len()];
+        for s in &self.solids {
+            for (o, d) in out.iter_mut().zip(s.signed_distances(points)) {
+                *o = o.min(d);
+            }
+        }
+        out
     }
 }
 
@@ -1430,6 +1472,44 @@ mod tests {
             Params::Cup(m) => m.wall,
             Params::Pot(m) => m.wall,
             _ => panic!("no rim"),
+        }
+    }
+
+    #[test]
+    fn union_sdf_is_exact_outside_and_signed_right_inside() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for c in [Category::Mug, Category::Kettle, Category::Basket] {
+            let obj = generate(c, &mut rng);
+            let sdf = obj.sdf().unwrap();
+            let whole = trimesh(&obj.mesh);
+            let solids: Vec<TriMesh> = obj.solids.iter().map(trimesh).collect();
+            let aabb = whole.local_aabb();
+            let pts: Vec<Point3<f64>> = (0..3000)
+                .map(|_| {
+                    Point3::from(aabb.mins.coords.zip_map(&aabb.maxs.coords, |lo, hi| {
+                        uniform(&mut rng, lo - 0.01, hi + 0.01)
+                    }))
+                })
+                .collect();
+            let d = sdf.signed_distances(&pts);
+            let mut n_inside = 0;
+            for (p, &d) in pts.iter().zip(&d) {
+                // Independent truth from parry: membership in any solid, distance to the surface.
+                let inside = solids.iter().any(|s| s.contains_local_point(p));
+                let dist = whole.distance_to_local_point(p, false);
+                assert_eq!(d < 0.0, inside, "{}: sign at {p:?} (sdf {d})", c.name());
+                if inside {
+                    n_inside += 1;
+                    assert!(-d >= dist - 1e-12, "inside depth below the nearest face");
+                } else {
+                    assert!((d - dist).abs() < 1e-12, "outside distance {d} vs {dist}");
+                }
+            }
+            assert!(
+                n_inside > 10,
+                "{}: only {n_inside} samples inside",
+                c.name()
+            );
         }
     }
 
