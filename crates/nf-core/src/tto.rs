@@ -64,7 +64,7 @@ mod tests {
                 x.as_tensor().sum_all()
             }
         });
-        let msg = format!("{}", bad.err().expect("nan loss must fail"));
+        let msg = format!("{}", bad.expect_err("nan loss must fail"));
         assert!(msg.contains("step 2"), "{msg}");
         Ok(())
     }
