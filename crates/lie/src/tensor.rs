@@ -179,7 +179,10 @@ pub fn transform_points(rot_trans: &Tensor, points: &Tensor) -> Result<Tensor> {
     let r = rot_trans.narrow(2, 0, 3)?.contiguous()?;
     let p = rot_trans.narrow(2, 3, 1)?.transpose(1, 2)?; // (batch, 1, 3)
     // Rows are points: x_aᵀ = x_bᵀ Rᵀ + pᵀ.
-    points.matmul(&r.transpose(1, 2)?)?.broadcast_add(&p)
+    points
+        .contiguous()?
+        .matmul(&r.transpose(1, 2)?)?
+        .broadcast_add(&p)
 }
 
 /// The inverse blocks `[Rᵀ | −Rᵀ p]` `(batch, 3, 4)` of `rot_trans` `(batch, 3, 4)` (`a_from_b` → `b_from_a`).
