@@ -291,6 +291,14 @@ mod tests {
             lipschitz: true,
         };
         let f = field(&cfg, vb.pp("f"))?;
+        // Each bound starts at the largest absolute column sum of its layer's initial weight,
+        // computed here by hand from the weight values.
+        for (l, c) in f.params().layers.iter().zip(&f.bounds().expect("bounds").c) {
+            let w = l.weight.to_vec2::<f64>()?;
+            let sums = (0..w[0].len()).map(|j| w.iter().map(|r| r[j].abs()).sum::<f64>());
+            let expect = sums.fold(0.0, f64::max);
+            assert!((c.to_vec1::<f64>()?[0] - expect).abs() < 1e-12);
+        }
         let h = hypernetwork(
             &HyperNetworkConfig {
                 latent_dim: 2,
