@@ -197,6 +197,8 @@ pub struct TransferConfig {
     pub filter_collisions: bool,
     /// Marching-cubes resolution of the reconstructed local surface (0: no mesh).
     pub mesh_resolution: usize,
+    /// Level of the reconstructed local surface (official notebook: 0.035).
+    pub mesh_level: f32,
     /// Seed of every random choice in transfer.
     pub seed: u64,
 }
@@ -227,6 +229,7 @@ impl TransferConfig {
             top_k: 5,
             filter_collisions: true,
             mesh_resolution: 32,
+            mesh_level: 0.035,
             seed: 0,
         }
     }

@@ -48,6 +48,20 @@ pub fn colliding_points(world_from_gripper: &Isometry3<f64>, cloud: &[Point3<f64
         .count()
 }
 
+/// Corners of the hand's boxes (two fingers, palm) in the world, for drawing: per box 8 corners,
+/// corner `k` has bit 0 → x high, bit 1 → y high, bit 2 → z high.
+pub fn box_corners(world_from_gripper: &Isometry3<f64>) -> Vec<[Point3<f64>; 8]> {
+    boxes()
+        .iter()
+        .map(|b| {
+            std::array::from_fn(|k| {
+                let pick = |bit: usize, i: usize| if k >> bit & 1 == 1 { b.hi[i] } else { b.lo[i] };
+                world_from_gripper * Point3::new(pick(0, 0), pick(1, 1), pick(2, 2))
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -31,6 +31,7 @@ mod error;
 pub mod frames;
 pub mod gripper;
 pub mod model;
+pub mod parts;
 mod train;
 mod transfer;
 
@@ -39,4 +40,6 @@ pub use crate::config::{ModelConfig, TrainConfig, TransferConfig};
 pub use crate::dataset::{Batch, InstancePose, PartDataset, PartInstance, to_f32_points};
 pub use crate::error::{Error, Result};
 pub use crate::train::{EpochStats, PartModel, pose_spread, train};
-pub use crate::transfer::{Grasp, TransferResult, transfer};
+pub use crate::transfer::{
+    Grasp, TransferResult, local_surface, transfer, transfer_local_surface, validate_cloud,
+};

@@ -579,6 +579,19 @@ pub fn transfer(
             surface_triangles: Vec::new(),
         });
     }
+    if config.mesh_resolution >= 2 {
+        for g in &mut grasps {
+            let (v, t) = local_surface(
+                model,
+                &g.latent,
+                &g.world_from_canonical,
+                config.mesh_resolution,
+                config.mesh_level,
+            )?;
+            g.surface_vertices = v;
+            g.surface_triangles = t;
+        }
+    }
     Ok(TransferResult {
         grasps,
         hypotheses: n_hyp,
@@ -586,4 +599,73 @@ pub fn transfer(
         loss_curve,
         seconds: start_time.elapsed().as_secs_f64(),
     })
+}
+
+/// The local surface of `latent` (level set `level` of the field on a `res`³ grid over the
+/// canonical cube [−0.5, 0.5]³, spec §5 step 7), mapped into the world by `world_from_canonical`.
+pub fn local_surface(
+    model: &PartModel,
+    latent: &[f32],
+    world_from_canonical: &Matrix4<f64>,
+    res: usize,
+    level: f32,
+) -> Result<(Vec<[f64; 3]>, Vec<[usize; 3]>)> {
+    let dev = model.latents.device().clone();
+    let ld = model.net.config.latent_dim;
+    if latent.len() != ld {
+        return Err(Error::Invalid(format!(
+            "latent has {} values, the model expects {ld}",
+            latent.len()
+        )));
+    }
+    let z = Tensor::from_vec(latent.to_vec(), (1, ld), &dev).ctx("mesh latent")?;
+    let grid = nf_core::ScalarGrid::from_batch_fn([res; 3], [-0.5; 3], [0.5; 3], |points| {
+        let flat: Vec<f32> = points.iter().flat_map(|p| p.map(|v| v as f32)).collect();
+        let n = points.len();
+        let eval = || -> Result<Vec<f32>> {
+            let x = Tensor::from_vec(flat, (1, n, 3), &dev).ctx("mesh points")?;
+            model
+                .net
+                .sdf(&z, &x, 1.0)?
+                .flatten_all()
+                .ctx("mesh flat")?
+                .to_vec1()
+                .ctx("mesh values")
+        };
+        // A failed evaluation yields an empty (all outside) field rather than a panic.
+        eval().unwrap_or_else(|_| vec![1.0; n])
+    })
+    .map_err(|e| Error::Invalid(format!("local surface grid: {e}")))?;
+    let mesh = nf_core::extract_isosurface(&grid, level)
+        .map_err(|e| Error::Invalid(format!("local surface: {e}")))?;
+    let vertices = mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            let p = world_from_canonical * nalgebra::Vector4::new(v[0], v[1], v[2], 1.0);
+            [p.x, p.y, p.z]
+        })
+        .collect();
+    let triangles = mesh
+        .faces
+        .iter()
+        .map(|f| [f[0] as usize, f[1] as usize, f[2] as usize])
+        .collect();
+    Ok((vertices, triangles))
+}
+
+/// The local surface of a transferred grasp's latent in the world frame (see [`local_surface`]).
+pub fn transfer_local_surface(
+    model: &PartModel,
+    grasp: &Grasp,
+    res: usize,
+    level: f32,
+) -> Result<(Vec<[f64; 3]>, Vec<[usize; 3]>)> {
+    local_surface(
+        model,
+        &grasp.latent,
+        &grasp.world_from_canonical,
+        res,
+        level,
+    )
 }

@@ -1,0 +1,344 @@
+//! Training sets and test observations from `sdf-data`'s procedural objects: the three part
+//! models of the official work (handle and rim on mugs, cuboid on boxes and cylinders) and
+//! partial views of held-out and other-category objects.
+
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sdf_data::{Category, DepthCamera, DepthNoise, Intrinsics, PartKind, ProceduralObject, Scene};
+
+use crate::dataset::{PartDataset, PartInstance, to_f32_points};
+use crate::error::{Error, Result};
+
+/// Which part model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Part {
+    /// Mug handles (trained on mugs).
+    Handle,
+    /// Mug rims (trained on mugs).
+    Rim,
+    /// Sides of boxes and cylinders (the official cuboid set; no pose learning).
+    Cuboid,
+}
+
+impl Part {
+    /// All three.
+    pub const ALL: [Part; 3] = [Part::Handle, Part::Rim, Part::Cuboid];
+
+    /// Lower-case name (`handle`, `rim`, `cuboid`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Handle => "handle",
+            Part::Rim => "rim",
+            Part::Cuboid => "cuboid",
+        }
+    }
+
+    /// The part from its name.
+    pub fn from_name(name: &str) -> Option<Part> {
+        Part::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// `sdf-data`'s part kind.
+    pub fn kind(self) -> PartKind {
+        match self {
+            Part::Handle => PartKind::Handle,
+            Part::Rim => PartKind::Rim,
+            Part::Cuboid => PartKind::Side,
+        }
+    }
+
+    /// Whether instance poses are learned (the official cuboid model does not).
+    pub fn learns_pose(self) -> bool {
+        !matches!(self, Part::Cuboid)
+    }
+
+    /// Test categories: the training category first, then the other categories sharing the part.
+    pub fn test_categories(self) -> [Category; 4] {
+        match self {
+            Part::Handle => [
+                Category::Mug,
+                Category::Kettle,
+                Category::Pan,
+                Category::Basket,
+            ],
+            Part::Rim => [Category::Mug, Category::Bowl, Category::Cup, Category::Pot],
+            Part::Cuboid => [
+                Category::Box,
+                Category::Can,
+                Category::Bottle,
+                Category::Cylinder,
+            ],
+        }
+    }
+}
+
+/// Sizes of the per-object sample pools.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PoolConfig {
+    /// Surface points per object (paper: 250 000).
+    pub surface: usize,
+    /// Near-surface SDF points per noise level (paper: 11 750 at each σ).
+    pub near_per_sigma: usize,
+    /// Noise levels, unit-sphere units (paper's fork: 0.5625 and 0.05625).
+    pub sigmas: Vec<f64>,
+    /// Uniform points in the unit ball (paper: 1 500).
+    pub uniform: usize,
+}
+
+impl PoolConfig {
+    /// The official mixture (spec §1.2, the mesh_to_sdf fork's ×225 noise).
+    pub fn full() -> Self {
+        Self {
+            surface: 250_000,
+            near_per_sigma: 11_750,
+            sigmas: vec![0.5625, 0.05625],
+            uniform: 1_500,
+        }
+    }
+
+    /// One tenth of the points, same mixture.
+    pub fn quick() -> Self {
+        Self {
+            surface: 25_000,
+            near_per_sigma: 1_175,
+            uniform: 150,
+            ..Self::full()
+        }
+    }
+
+    /// Smallest.
+    pub fn smoke() -> Self {
+        Self {
+            surface: 5_000,
+            near_per_sigma: 500,
+            uniform: 100,
+            ..Self::full()
+        }
+    }
+}
+
+fn sd(e: sdf_data::Error) -> Error {
+    Error::Invalid(format!("sdf-data: {e}"))
+}
+
+/// The training objects of `part`: `n` mugs (handle, rim) or the official cuboid set
+/// (boxes and cylinders, cycled to `n`), from `seed`.
+pub fn training_objects(part: Part, n: usize, seed: u64) -> Vec<ProceduralObject> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    match part {
+        Part::Handle | Part::Rim => (0..n)
+            .map(|_| sdf_data::generate(Category::Mug, &mut rng))
+            .collect(),
+        Part::Cuboid => {
+            let all = sdf_data::cuboid_training_set(8, 4, sdf_data::PRIMITIVE_UNIT_M);
+            // Spread a subset over the whole range of sizes.
+            (0..n)
+                .map(|i| all[(i * all.len()) / n.max(1)].clone())
+                .collect()
+        }
+    }
+}
+
+/// One training instance: the object normalised to the unit sphere (bounding-box centre,
+/// spec §1.3), then expressed in its part frame (the demonstrated grasp frame).
+pub fn part_instance(
+    obj: &ProceduralObject,
+    kind: PartKind,
+    pools: &PoolConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<PartInstance> {
+    let object_from_part = obj.part(kind).ok_or_else(|| {
+        Error::Invalid(format!(
+            "a {} has no {} part",
+            obj.category.name(),
+            kind.name()
+        ))
+    })?;
+    let sim = sdf_data::unit_sphere_transform(&obj.mesh).map_err(sd)?;
+    let scale = sim.scaling();
+    let union = obj.sdf().map_err(sd)?;
+    let surf = sdf_data::sample_surface(
+        &obj.mesh,
+        pools.surface * 5 / 4,
+        sdf_data::SurfaceNormals::Face,
+        rng,
+    )
+    .map_err(sd)?;
+    // Drop points on faces buried inside another solid (the concatenated mesh is not the
+    // boundary of the union).
+    let d = union.signed_distances(&surf.points);
+    let surface_obj: Vec<Point3<f64>> = surf
+        .points
+        .iter()
+        .zip(&d)
+        .filter(|(_, d)| **d > -1e-6)
+        .map(|(p, _)| *p)
+        .take(pools.surface)
+        .collect();
+    let surface_n: Vec<Point3<f64>> = surface_obj.iter().map(|p| sim * p).collect();
+    let mut points_n = Vec::new();
+    for &sigma in &pools.sigmas {
+        points_n.extend(
+            sdf_data::sample_near_surface(&surface_n, pools.near_per_sigma, sigma, rng)
+                .map_err(sd)?,
+        );
+    }
+    points_n.extend(sdf_data::sample_ball(pools.uniform, 1.0, rng));
+    let inv = sim.inverse();
+    let points_obj: Vec<Point3<f64>> = points_n.iter().map(|p| inv * p).collect();
+    let sdf: Vec<f32> = union
+        .signed_distances(&points_obj)
+        .iter()
+        .map(|d| (d * scale) as f32)
+        .collect();
+    // Part frame in normalised coordinates: same rotation, origin mapped by the similarity.
+    let origin = sim * Point3::from(object_from_part.translation.vector);
+    let normalised_from_part =
+        Isometry3::from_parts(Translation3::from(origin.coords), object_from_part.rotation);
+    let part_from_normalised = normalised_from_part.inverse();
+    let to_part = |v: &[Point3<f64>]| -> Vec<Point3<f64>> {
+        v.iter().map(|p| part_from_normalised * p).collect()
+    };
+    Ok(PartInstance {
+        surface: to_f32_points(&to_part(&surface_n)),
+        sdf_points: to_f32_points(&to_part(&points_n)),
+        sdf_values: sdf,
+    })
+}
+
+/// The dataset of `part` from `objects`.
+pub fn part_dataset(
+    part: Part,
+    objects: &[ProceduralObject],
+    pools: &PoolConfig,
+    seed: u64,
+) -> Result<PartDataset> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let instances = objects
+        .iter()
+        .map(|o| part_instance(o, part.kind(), pools, &mut rng))
+        .collect::<Result<Vec<_>>>()?;
+    PartDataset::new(instances)
+}
+
+/// A test observation: an object placed on the table, its merged partial cloud and the
+/// ground-truth grasp frame.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    /// The object.
+    pub object: ProceduralObject,
+    /// Where it stands (`world_from_object`: a turn about z and a shift on the table).
+    pub world_from_object: Isometry3<f64>,
+    /// Merged partial views (world frame, metres), table removed.
+    pub cloud: Vec<Point3<f64>>,
+    /// Ground-truth part frame (`world_from_part`).
+    pub world_from_part: Isometry3<f64>,
+}
+
+/// Renders `obj` on a table with 3 depth views (1 mm noise), table removed (z > 2 mm).
+pub fn observe(
+    obj: &ProceduralObject,
+    kind: PartKind,
+    rng: &mut ChaCha8Rng,
+    resolution: u32,
+) -> Result<Observation> {
+    let object_from_part = obj.part(kind).ok_or_else(|| {
+        Error::Invalid(format!(
+            "a {} has no {} part",
+            obj.category.name(),
+            kind.name()
+        ))
+    })?;
+    let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let world_from_object = Isometry3::new(
+        Vector3::new(
+            rng.random_range(-0.05..0.05),
+            rng.random_range(-0.05..0.05),
+            0.0,
+        ),
+        Vector3::new(0.0, 0.0, yaw),
+    );
+    let mesh = obj.mesh.transformed(&world_from_object);
+    let scene = Scene::new(&[mesh]).map_err(sd)?;
+    let intr = Intrinsics::from_fov_y(50f64.to_radians(), resolution, resolution).map_err(sd)?;
+    let noise = DepthNoise {
+        sigma: 0.001,
+        dropout: 0.0,
+    };
+    let centre = world_from_object * Point3::new(0.0, 0.0, 0.05);
+    let mut cloud = Vec::new();
+    for k in 0..3 {
+        let az = k as f64 * 2.0 * std::f64::consts::PI / 3.0 + rng.random_range(-0.3..0.3);
+        let eye = centre + Vector3::new(0.45 * az.cos(), 0.45 * az.sin(), 0.35);
+        let cam = DepthCamera::look_at(eye, centre, Vector3::z(), intr).map_err(sd)?;
+        let mut view = scene.partial_view(&cam, &noise, rng).map_err(sd)?;
+        view.remove_below(0.002);
+        cloud.extend(view.points);
+    }
+    Ok(Observation {
+        object: obj.clone(),
+        world_from_object,
+        cloud,
+        world_from_part: world_from_object * object_from_part,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn handle_instance_is_centred_on_the_handle() {
+        // Independent truth: the part frame's origin lies on the handle's centre line, so the
+        // nearest surface point is about one tube radius away (a few mm → < 0.1 unit-sphere
+        // units), and the exact SDF at the origin is negative (inside the tube).
+        let objs = training_objects(Part::Handle, 1, 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let inst =
+            part_instance(&objs[0], PartKind::Handle, &PoolConfig::smoke(), &mut rng).unwrap();
+        let nearest = inst
+            .surface
+            .iter()
+            .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
+            .fold(f32::MAX, f32::min);
+        assert!(
+            nearest > 0.005 && nearest < 0.1,
+            "nearest surface point at {nearest}"
+        );
+        // SDF samples carry the sign: points nearest the origin are inside.
+        let (k, _) = inst
+            .sdf_points
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (k, p[0] * p[0] + p[1] * p[1] + p[2] * p[2]))
+            .fold((0, f32::MAX), |a, b| if b.1 < a.1 { b } else { a });
+        assert!(inst.sdf_values[k] < 0.0);
+        assert!(PartDataset::new(vec![inst]).is_ok());
+    }
+
+    #[test]
+    fn observation_sees_the_object_and_not_the_table() {
+        let obj = sdf_data::generate(Category::Mug, &mut ChaCha8Rng::seed_from_u64(5));
+        let obs = observe(
+            &obj,
+            PartKind::Handle,
+            &mut ChaCha8Rng::seed_from_u64(6),
+            48,
+        )
+        .unwrap();
+        assert!(obs.cloud.len() > 200, "{} points", obs.cloud.len());
+        assert!(obs.cloud.iter().all(|p| p.z > 0.002));
+        // The part frame is within the object's extent.
+        let c = obs.world_from_part.translation.vector;
+        let near = obs
+            .cloud
+            .iter()
+            .map(|p| (p.coords - c).norm())
+            .fold(f64::MAX, f64::min);
+        assert!(
+            near < 0.03,
+            "nearest observed point {near} m from the handle frame"
+        );
+    }
+}
