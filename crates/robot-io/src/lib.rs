@@ -44,3 +44,8 @@ pub use crate::panda::{
     PANDA_BASE_LINK, PANDA_FINGER_JOINT, PANDA_FLANGE_LINK, PANDA_GRASP_LINK, PANDA_HAND_LINK,
     PANDA_TCP_LINK, PANDA_URDF, panda, panda_arm, panda_urdf_path,
 };
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
