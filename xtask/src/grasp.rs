@@ -1,37 +1,383 @@
-//! Method A subcommands: `train grasp-transfer`, `transfer`, `eval grasp-transfer`,
-//! and the `grasp-transfer` reproduction. Owned by the grasp-transfer issue.
+//! Method A subcommands: `train grasp-transfer`, `transfer`, `eval grasp-transfer`, and the
+//! `grasp-transfer` reproduction (train the three part models, evaluate them on held-out and
+//! other-category objects, write `REPORT.md`, `results.json` and figures).
 
-use clap::Args;
+mod experiment;
+mod plot;
 
-use crate::reproduce::{Ctx, Outcome};
-use crate::util::not_built;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use grasp_transfer::parts::{Part, PoolConfig};
+use grasp_transfer::{PartModel, TrainConfig, TransferConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+
+use crate::reproduce::{Ctx, Mode, Outcome};
+use crate::util;
+
+/// Size of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize)]
+pub enum Preset {
+    /// Seconds (CI).
+    Smoke,
+    /// Minutes on 2 cores.
+    Quick,
+    /// The paper's configuration.
+    Full,
+}
+
+impl From<Mode> for Preset {
+    fn from(m: Mode) -> Self {
+        match m {
+            Mode::Smoke => Preset::Smoke,
+            Mode::Quick => Preset::Quick,
+            Mode::Full => Preset::Full,
+        }
+    }
+}
+
+impl Preset {
+    fn train_config(self, part: Part, seed: u64) -> TrainConfig {
+        let mut c = match self {
+            Preset::Smoke => TrainConfig::smoke(),
+            Preset::Quick => TrainConfig::quick(),
+            Preset::Full => TrainConfig::full(),
+        };
+        c.learn_pose = part.learns_pose();
+        if part == Part::Cuboid && self == Preset::Full {
+            // Official cuboid run: batch 4 (16 steps per epoch).
+            c.batch_size = 4;
+        }
+        c.seed = seed;
+        c
+    }
+
+    fn transfer_config(self, seed: u64) -> TransferConfig {
+        let mut c = match self {
+            Preset::Smoke => TransferConfig::smoke(),
+            Preset::Quick => TransferConfig::quick(),
+            Preset::Full => TransferConfig::full(),
+        };
+        c.seed = seed;
+        c
+    }
+
+    fn pools(self) -> PoolConfig {
+        match self {
+            Preset::Smoke => PoolConfig::smoke(),
+            Preset::Quick => PoolConfig::quick(),
+            Preset::Full => PoolConfig::full(),
+        }
+    }
+}
+
+fn parse_part(s: &str) -> anyhow::Result<Part> {
+    Part::from_name(s)
+        .with_context(|| format!("unknown part `{s}`; expected handle, rim or cuboid"))
+}
 
 /// Arguments of `cargo xtask train grasp-transfer`.
 #[derive(Args)]
-pub struct TrainArgs {}
+pub struct TrainArgs {
+    /// Part model: handle, rim or cuboid.
+    #[arg(long, default_value = "handle")]
+    part: String,
+    /// Size of the run.
+    #[arg(long, value_enum, default_value_t = Preset::Quick)]
+    preset: Preset,
+    /// Checkpoint folder (resumed if it holds an unfinished run of the same configuration).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override the number of epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
 
 /// Arguments of `cargo xtask transfer`.
 #[derive(Args)]
-pub struct TransferArgs {}
+pub struct TransferArgs {
+    /// Trained part model (checkpoint folder).
+    #[arg(long)]
+    model: PathBuf,
+    /// Point cloud in the world frame, metres (PCD, PLY or XYZ).
+    #[arg(long)]
+    cloud: PathBuf,
+    /// Output JSON (grasps best first).
+    #[arg(long)]
+    out: PathBuf,
+    /// Candidate part frames: a JSON file with a list of 4×4 row-major matrices (world frame).
+    /// Without it the whole object is searched.
+    #[arg(long)]
+    candidates: Option<PathBuf>,
+    /// Also draw the cloud, the local surface and the grasp.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Size of the fit.
+    #[arg(long, value_enum, default_value_t = Preset::Quick)]
+    preset: Preset,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
 
 /// Arguments of `cargo xtask eval grasp-transfer`.
 #[derive(Args)]
-pub struct EvalArgs {}
-
-pub fn train(_args: TrainArgs) -> anyhow::Result<()> {
-    Err(not_built("train grasp-transfer"))
+pub struct EvalArgs {
+    /// Folder with `handle/`, `rim/`, `cuboid/` checkpoints (as written by `reproduce-paper`).
+    #[arg(long)]
+    models: PathBuf,
+    /// Size of the evaluation.
+    #[arg(long, value_enum, default_value_t = Preset::Quick)]
+    preset: Preset,
+    /// Output folder for the report.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
-pub fn transfer(_args: TransferArgs) -> anyhow::Result<()> {
-    Err(not_built("transfer"))
+/// Trains (or resumes) one part model with a progress bar; returns it.
+pub(crate) fn train_part(
+    part: Part,
+    preset: Preset,
+    dir: &Path,
+    epochs: Option<usize>,
+    seed: u64,
+) -> anyhow::Result<PartModel> {
+    let mut cfg = preset.train_config(part, seed);
+    if let Some(e) = epochs {
+        cfg.epochs = e;
+    }
+    let device = candle_core::Device::Cpu;
+    let mut model = match grasp_transfer::load_model(dir, &device) {
+        Ok(m) if m.train_config == cfg => {
+            eprintln!(
+                "resuming `{}` at epoch {}/{}",
+                dir.display(),
+                m.epochs_done,
+                cfg.epochs
+            );
+            m
+        }
+        Ok(_) => {
+            eprintln!(
+                "`{}` holds another configuration; starting afresh",
+                dir.display()
+            );
+            PartModel::new(part.name(), &cfg, &device)?
+        }
+        Err(_) => PartModel::new(part.name(), &cfg, &device)?,
+    };
+    if model.epochs_done >= cfg.epochs {
+        return Ok(model);
+    }
+    let objects = grasp_transfer::parts::training_objects(part, cfg.instances, seed);
+    let dataset = grasp_transfer::parts::part_dataset(part, &objects, &preset.pools(), seed)
+        .with_context(|| format!("building the {} training set", part.name()))?;
+    let bar = ProgressBar::new(cfg.epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} epochs {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("train {}", part.name()));
+    bar.set_position(model.epochs_done as u64);
+    grasp_transfer::train(&mut model, &dataset, Some(dir), &mut |s| {
+        bar.set_position(s.epoch as u64 + 1);
+        bar.set_message(format!(
+            "loss {:.2} (sdf {:.2}, z {:.3}, t {:.3})",
+            s.loss, s.sdf, s.latent, s.translation
+        ));
+        true
+    })?;
+    bar.finish();
+    Ok(model)
 }
 
-pub fn eval(_args: EvalArgs) -> anyhow::Result<()> {
-    Err(not_built("eval grasp-transfer"))
+pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    let part = parse_part(&args.part)?;
+    let dir = args.out.unwrap_or_else(|| {
+        util::workspace_root()
+            .join("target/grasp-transfer/models")
+            .join(part.name())
+    });
+    let model = train_part(part, args.preset, &dir, args.epochs, args.seed)?;
+    let last = model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
+    println!(
+        "trained `{}` ({} epochs, final loss {last:.3}); checkpoint `{}`",
+        part.name(),
+        model.epochs_done,
+        dir.display()
+    );
+    Ok(())
 }
 
-pub fn reproduce(_ctx: &Ctx) -> anyhow::Result<Outcome> {
-    Ok(Outcome::NotBuilt {
-        reason: "grasp-transfer (method A) has not landed".into(),
-    })
+/// A 4×4 row-major matrix of a rigid transform.
+pub(crate) fn rows(m: &Matrix4<f64>) -> [[f64; 4]; 4] {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+fn iso_from_rows(r: &[[f64; 4]; 4], path: &Path, i: usize) -> anyhow::Result<Isometry3<f64>> {
+    let m = Matrix4::from_fn(|a, b| r[a][b]);
+    let rot = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let ortho = (rot.transpose() * rot - nalgebra::Matrix3::identity()).norm();
+    anyhow::ensure!(
+        ortho < 1e-4 && rot.determinant() > 0.0 && m.iter().all(|v| v.is_finite()),
+        "candidate {i} in `{}` is not a rigid transform",
+        path.display()
+    );
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rot)),
+    ))
+}
+
+pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
+    let device = candle_core::Device::Cpu;
+    let model = grasp_transfer::load_model(&args.model, &device)
+        .with_context(|| format!("loading the part model `{}`", args.model.display()))?;
+    let (cloud, dropped) = sdf_data::read_cloud_dropping_non_finite(&args.cloud)
+        .with_context(|| format!("reading the point cloud `{}`", args.cloud.display()))?;
+    if dropped > 0 {
+        eprintln!(
+            "dropped {dropped} non-finite points of `{}`",
+            args.cloud.display()
+        );
+    }
+    let candidates = match &args.candidates {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading `{}`", p.display()))?;
+            let mats: Vec<[[f64; 4]; 4]> = serde_json::from_str(&text)
+                .with_context(|| format!("`{}` is not a JSON list of 4×4 matrices", p.display()))?;
+            mats.iter()
+                .enumerate()
+                .map(|(i, r)| iso_from_rows(r, p, i))
+                .collect::<anyhow::Result<Vec<_>>>()?
+        }
+        None => Vec::new(),
+    };
+    util::ensure_not_input(&args.out, &[&args.cloud, &args.model])?;
+    let cfg = args.preset.transfer_config(args.seed);
+    let result =
+        grasp_transfer::transfer(&model, &cloud.points, &candidates, &cfg).with_context(|| {
+            format!(
+                "transferring `{}` onto `{}`",
+                model.name,
+                args.cloud.display()
+            )
+        })?;
+    let grasps: Vec<serde_json::Value> = result
+        .grasps
+        .iter()
+        .enumerate()
+        .map(|(rank, g)| {
+            serde_json::json!({
+                "rank": rank,
+                "world_from_gripper": rows(&g.world_from_gripper.to_homogeneous()),
+                "fit_loss": g.fit_loss,
+                "flipped": g.flipped,
+                "candidate": g.candidate,
+                "colliding_points": g.colliding_points,
+                "latent": g.latent,
+                "world_from_canonical": rows(&g.world_from_canonical),
+                "local_surface": {"vertices": g.surface_vertices, "triangles": g.surface_triangles},
+            })
+        })
+        .collect();
+    let out = serde_json::json!({
+        "model": args.model.display().to_string(),
+        "part": model.name,
+        "cloud": args.cloud.display().to_string(),
+        "points": cloud.points.len(),
+        "grasp_frame": "approach along +x, fingers close along z (metres, world frame)",
+        "hypotheses": result.hypotheses,
+        "removed_for_collision": result.removed_for_collision,
+        "seconds": result.seconds,
+        "config": cfg,
+        "commit": util::git_commit(),
+        "grasps": grasps,
+    });
+    util::write_atomic(&args.out, serde_json::to_string_pretty(&out)?.as_bytes())?;
+    if let Some(png) = &args.png {
+        util::ensure_not_input(png, &[&args.cloud, &args.model])?;
+        let surface: Vec<nalgebra::Point3<f64>> = result
+            .grasps
+            .first()
+            .map(|g| {
+                g.surface_vertices
+                    .iter()
+                    .map(|v| nalgebra::Point3::new(v[0], v[1], v[2]))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let bytes = experiment::scene_png(
+            &cloud.points,
+            &surface,
+            &result
+                .grasps
+                .iter()
+                .take(1)
+                .map(|g| g.world_from_gripper)
+                .collect::<Vec<_>>(),
+            &[],
+        )?;
+        util::write_atomic(png, &bytes)?;
+    }
+    match result.grasps.first() {
+        Some(g) => println!(
+            "{} grasps (best fit loss {:.3}, {} removed for collision) in {:.1} s → `{}`",
+            result.grasps.len(),
+            g.fit_loss,
+            result.removed_for_collision,
+            result.seconds,
+            args.out.display()
+        ),
+        None => println!(
+            "no collision-free grasp found ({} removed for collision) → `{}`",
+            result.removed_for_collision,
+            args.out.display()
+        ),
+    }
+    Ok(())
+}
+
+pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let out = args
+        .out
+        .unwrap_or_else(|| util::workspace_root().join("target/grasp-transfer/eval"));
+    let device = candle_core::Device::Cpu;
+    let mut models = Vec::new();
+    for part in Part::ALL {
+        let dir = args.models.join(part.name());
+        let m = grasp_transfer::load_model(&dir, &device)
+            .with_context(|| format!("loading `{}`", dir.display()))?;
+        models.push((part, m, 0.0));
+    }
+    let report = experiment::run_and_report(&models, args.preset, args.seed, &out, None)?;
+    println!("report: {}", report.display());
+    Ok(())
+}
+
+pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    let preset = Preset::from(ctx.mode);
+    let out = ctx.out_root.join("grasp-transfer");
+    let mut models = Vec::new();
+    for part in Part::ALL {
+        let dir = out.join("models").join(part.name());
+        let start = std::time::Instant::now();
+        let m = train_part(part, preset, &dir, None, ctx.seed)?;
+        models.push((part, m, start.elapsed().as_secs_f64()));
+    }
+    let (report, summary) =
+        experiment::run_and_report_with_summary(&models, preset, ctx.seed, &out)?;
+    Ok(Outcome::Ran { report, summary })
 }
