@@ -1,5 +1,9 @@
 //! `sdf-data` subcommands: `sdf`, `render`, `gen-data grasp-transfer`. Owned by the sdf-data issue.
 
+mod grasp_data;
+
+use std::path::PathBuf;
+
 use clap::Args;
 
 use crate::util::not_built;
@@ -10,22 +14,63 @@ pub struct SdfArgs {}
 
 /// Arguments of `cargo xtask render`.
 #[derive(Args)]
-pub struct RenderArgs {}
+pub struct RenderArgs {
+    /// Mesh file (OBJ, STL, PLY) in the world frame, metres; repeat for several meshes.
+    #[arg(long = "mesh", required = true)]
+    pub meshes: Vec<PathBuf>,
+    /// Look-at camera (OpenCV axes): "eye=X,Y,Z target=X,Y,Z [up=X,Y,Z] [fov=DEG] [size=WxH]";
+    /// defaults up=0,0,1, fov=45 (vertical), size=640x480.
+    #[arg(long)]
+    pub camera: String,
+    /// Standard deviation of the Gaussian depth noise, metres.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+    /// Probability that a pixel returns nothing.
+    #[arg(long, default_value_t = 0.0)]
+    pub dropout: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Put a 2 m × 2 m table top at this height (world z, metres) and remove its points
+    /// (everything at or below height + max(5 mm, 5 σ)).
+    #[arg(long)]
+    pub table_height: Option<f64>,
+    /// Output point cloud, world frame (`.pcd`, `.ply` or `.xyz`).
+    #[arg(long)]
+    pub out: PathBuf,
+}
 
 /// Arguments of `cargo xtask gen-data grasp-transfer`.
 #[derive(Args)]
-pub struct GenDataArgs {}
+pub struct GenDataArgs {
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// 16 training mugs, 16 primitives, 3 test objects per category (full: 64, 64, 10).
+    #[arg(long)]
+    pub quick: bool,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also write SDF samples (safetensors) of each training object: the official mixture
+    /// (divided by 10 with --quick).
+    #[arg(long)]
+    pub sdf_samples: bool,
+    /// Also write one shaded picture per category (with its part frames) into this folder.
+    #[arg(long)]
+    pub previews: Option<PathBuf>,
+}
 
 pub fn sdf(_args: SdfArgs) -> anyhow::Result<()> {
     Err(not_built("sdf"))
 }
 
-pub fn render(_args: RenderArgs) -> anyhow::Result<()> {
-    Err(not_built("render"))
+pub fn render(args: RenderArgs) -> anyhow::Result<()> {
+    grasp_data::render(args)
 }
 
-pub fn gen_data(_args: GenDataArgs) -> anyhow::Result<()> {
-    Err(not_built("gen-data grasp-transfer"))
+pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
+    grasp_data::gen_data(args)
 }
 
 /// `cargo xtask bench sdf`.
