@@ -73,6 +73,7 @@ mod deform;
 mod embedding;
 mod encoding;
 mod field;
+pub mod fused;
 mod hypernet;
 mod init;
 mod lipschitz;
