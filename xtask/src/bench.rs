@@ -3,8 +3,9 @@
 
 use clap::{Args, ValueEnum};
 
-use crate::util::not_built;
 use crate::{robot_cmds, sdf_cmds};
+
+mod steps;
 
 /// Which benchmark to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -25,19 +26,22 @@ pub struct BenchArgs {
     /// Which benchmark to run.
     #[arg(default_value = "all")]
     which: Which,
+    /// Options of the `steps` benchmark.
+    #[command(flatten)]
+    steps: steps::StepsArgs,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
         Which::Sdf => sdf_cmds::bench(),
         Which::Fk => robot_cmds::bench(),
-        Which::Steps => Err(not_built("bench steps")),
+        Which::Steps => steps::run(&args.steps),
         Which::All => {
             let mut errors = Vec::new();
             for (name, r) in [
                 ("sdf", sdf_cmds::bench()),
                 ("fk", robot_cmds::bench()),
-                ("steps", Err(not_built("bench steps"))),
+                ("steps", steps::run(&args.steps)),
             ] {
                 if let Err(e) = r {
                     eprintln!("bench {name}: {e:#}");

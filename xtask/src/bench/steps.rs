@@ -1,0 +1,538 @@
+//! `cargo xtask bench steps`: the four reference training/inference steps of
+//! `docs/performance.md` (`mlp-step`, `hyper-sdf-step`, `grasp-fit-step`, `nfmp-step`), built
+//! from `nf-core`'s public API with exactly the shapes of the peers' scripts
+//! (`../shared/peers/torch_steps.py`, `jax_steps.py`): forward + backward + Adam.
+//!
+//! Each case runs one warm-up step, then `--steps` timed steps (≥ 10); one JSON object per line
+//! goes to `target/bench/steps.json` with the peers' fields `case`, `median_ms`, `min_ms`,
+//! `gflop` plus `gflops` (at the median), `threads`, `path` (`plain` candle ops or `fused`
+//! kernels of `nf_core::fused`) and `commit`.
+//!
+//! Pieces `nf-core` does not provide are built here from candle ops: the peers' se(3) exp
+//! comes from `lie::tensor::se3_exp_parts` (closed form with a series near 0, the same map),
+//! the losses are plain candle expressions.
+//!
+//! `--vs-peers` runs the peer scripts (PyTorch and/or JAX, whichever imports in
+//! `$NF_PEER_PYTHON`, default `python3`) alternately with the project's cases and prints the
+//! ratio per case; without any peer it prints the ratio against the PyTorch figures recorded
+//! in `../shared/docs/performance.md`, labelled as figures measured earlier.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
+use clap::Args;
+use nf_core::{
+    Adam, AdamConfig, FieldConfig, HyperNetworkConfig, MlpParams, ParamGroup, PositionalEncoding,
+    hypernetwork, mlp_params, seeded_var_builder,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::util::{git_commit, workspace_root, write_atomic};
+
+/// The case names, in the peers' order.
+pub const CASES: [&str; 4] = ["mlp-step", "hyper-sdf-step", "grasp-fit-step", "nfmp-step"];
+
+/// PyTorch 2.15 CPU medians (ms) recorded in `../shared/docs/performance.md` (not this run).
+const TORCH_RECORDED_MS: [(&str, f64); 4] = [
+    ("mlp-step", 82.0),
+    ("hyper-sdf-step", 600.0),
+    ("grasp-fit-step", 313.0),
+    ("nfmp-step", 512.0),
+];
+
+/// Options of `cargo xtask bench steps`.
+#[derive(Args, Clone, Debug)]
+pub struct StepsArgs {
+    /// Timed steps per case after one warm-up step (at least 10).
+    #[arg(long, default_value_t = 10)]
+    pub steps: usize,
+    /// Only these cases (comma-separated); default all four.
+    #[arg(long, value_delimiter = ',')]
+    pub cases: Vec<String>,
+    /// Which implementation: `plain` (candle ops), `fused` (nf_core::fused kernels) or `both`.
+    #[arg(long, default_value = "both")]
+    pub path: String,
+    /// Also run the peers' scripts (PyTorch / JAX) alternately and print the ratios.
+    #[arg(long)]
+    pub vs_peers: bool,
+}
+
+/// Implementation of a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepPath {
+    /// candle's plain ops and `nf_core::Adam`.
+    Plain,
+    /// `nf_core::fused` kernels for the generated-weights MLP and Adam.
+    Fused,
+}
+
+impl StepPath {
+    fn name(self) -> &'static str {
+        match self {
+            StepPath::Plain => "plain",
+            StepPath::Fused => "fused",
+        }
+    }
+}
+
+/// One timed case.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Record {
+    /// Case name.
+    pub case: String,
+    /// Median step time.
+    pub median_ms: f64,
+    /// Fastest step.
+    pub min_ms: f64,
+    /// GFLOP per step (the peers' count: 3 × forward matmul FLOPs).
+    pub gflop: f64,
+    /// `gflop` / median.
+    pub gflops: f64,
+    /// Threads available to candle / rayon.
+    pub threads: usize,
+    /// `plain` or `fused`.
+    pub path: String,
+    /// Git commit of the tree.
+    pub commit: String,
+}
+
+type StepFn = Box<dyn FnMut() -> candle_core::Result<()>>;
+
+/// 2 Σ in·out over consecutive dims: forward FLOPs per point.
+fn flops_per_point(dims: &[usize]) -> f64 {
+    dims.windows(2).map(|w| 2.0 * (w[0] * w[1]) as f64).sum()
+}
+
+fn uniform(rng: &mut ChaCha8Rng, shape: &[usize], lo: f32, hi: f32) -> candle_core::Result<Tensor> {
+    use rand::Rng;
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.random_range(lo..hi)).collect();
+    Tensor::from_vec(v, shape, &Device::Cpu)
+}
+
+fn normal(rng: &mut ChaCha8Rng, shape: &[usize], std: f32) -> candle_core::Result<Tensor> {
+    use rand::Rng;
+    // Box–Muller: two uniforms → one standard normal.
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n)
+        .map(|_| {
+            let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+            let u2: f64 = rng.random::<f64>();
+            ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32 * std
+        })
+        .collect();
+    Tensor::from_vec(v, shape, &Device::Cpu)
+}
+
+/// The MLP over shared or generated params, by path.
+fn run_mlp(path: StepPath, params: &MlpParams, x: &Tensor) -> candle_core::Result<Tensor> {
+    match path {
+        StepPath::Plain => nf_core::mlp_forward(params, x),
+        StepPath::Fused => nf_core::fused::fused_mlp(params, x),
+    }
+}
+
+/// Adam over groups, by path.
+enum Opt {
+    Plain(Adam),
+    Fused(nf_core::fused::FusedAdam),
+}
+
+impl Opt {
+    fn new(path: StepPath, groups: Vec<ParamGroup>) -> candle_core::Result<Self> {
+        Ok(match path {
+            StepPath::Plain => Opt::Plain(Adam::new(groups)?),
+            StepPath::Fused => Opt::Fused(nf_core::fused::FusedAdam::new(groups)?),
+        })
+    }
+
+    fn backward_step(&mut self, loss: &Tensor) -> candle_core::Result<()> {
+        match self {
+            Opt::Plain(a) => a.backward_step(loss),
+            Opt::Fused(a) => a.backward_step(loss),
+        }
+    }
+}
+
+/// `mlp-step`: 3→256→256→256→1 ReLU, batch 16384, MSE, Adam lr 1e-4.
+fn mlp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepFn, f64)> {
+    let dev = Device::Cpu;
+    let dims = [3usize, 256, 256, 256, 1];
+    let vm = VarMap::new();
+    let vb = seeded_var_builder(&vm, rng, DType::F32, &dev);
+    let params = mlp_params(&dims, vb)?;
+    let x = uniform(rng, &[16384, 3], -1.0, 1.0)?;
+    let y = (x.sqr()?.sum_keepdim(1)?.sqrt()? - 0.5)?;
+    let mut opt = Opt::new(path, vec![ParamGroup::new(vm.all_vars(), 1e-4)])?;
+    let gflop = 3.0 * 16384.0 * flops_per_point(&dims) / 1e9;
+    let step = move || {
+        let f = run_mlp(path, &params, &x)?;
+        let loss = (f - &y)?.sqr()?.mean_all()?;
+        opt.backward_step(&loss)
+    };
+    Ok((Box::new(step), gflop))
+}
+
+/// `hyper-sdf-step` (`train`) and `grasp-fit-step`: the grasp-transfer SDF model.
+fn hyper_sdf_step(
+    path: StepPath,
+    train: bool,
+    rng: &mut ChaCha8Rng,
+) -> candle_core::Result<(StepFn, f64)> {
+    let dev = Device::Cpu;
+    let (n_inst, n_pts) = if train { (16, 2000) } else { (32, 1000) };
+    let field_cfg = FieldConfig::grasp_transfer_sdf();
+    let sdf_dims = field_cfg.mlp_dims();
+    let target = field_cfg.layer_dims();
+    let vm = VarMap::new();
+    let vb = seeded_var_builder(&vm, rng, DType::F32, &dev);
+    let hyper = hypernetwork(&HyperNetworkConfig::grasp_transfer(), &target, vb)?;
+    let x = uniform(rng, &[n_inst, n_pts, 3], -0.5, 0.5)?;
+    let y = (x.sqr()?.sum_keepdim(2)?.sqrt()? - 0.3)?;
+    let y_clamped = y.clamp(-0.5f32, 0.5f32)?;
+    let z = Var::from_tensor(&normal(rng, &[n_inst, 128], 0.01)?)?;
+    let xi = Var::zeros((n_inst, 6), DType::F32, &dev)?;
+    let s = Var::ones((n_inst, if train { 3 } else { 1 }), DType::F32, &dev)?;
+    let groups = if train {
+        vec![
+            ParamGroup::new(hyper.vars()?, 1e-4),
+            ParamGroup::new(vec![z.clone()], 1e-4),
+            ParamGroup::new(vec![xi.clone(), s.clone()], 1e-3),
+        ]
+    } else {
+        vec![ParamGroup {
+            vars: vec![z.clone(), xi.clone(), s.clone()],
+            config: AdamConfig::with_lr(1e-2),
+        }]
+    };
+    let mut opt = Opt::new(path, groups)?;
+    let enc = PositionalEncoding::new(3, 5);
+    let step = move || {
+        let (r, t) = lie::tensor::se3_exp_parts(xi.as_tensor())?;
+        // x' = (R x + t) · s, per instance.
+        let xp = x
+            .matmul(&r.transpose(1, 2)?)?
+            .broadcast_add(&t.unsqueeze(1)?)?
+            .broadcast_mul(&s.as_tensor().unsqueeze(1)?)?;
+        let feats = enc.forward(&xp, 5.0)?;
+        let generated = hyper.forward(z.as_tensor())?;
+        let f = run_mlp(path, &generated, &feats)?;
+        let l_sdf = ((f.clamp(-0.5f32, 0.5f32)? - &y_clamped)?
+            .abs()?
+            .mean_all()?
+            * 3e3)?;
+        let tn = t.sqr()?.sum(1)?.sqrt()?;
+        let far = tn.ge(0.5)?;
+        let l_t = far.where_cond(&(&tn * 100.0)?, &tn)?.mean_all()?;
+        let l_z = (z.as_tensor().sqr()?.mean_all()? * 1e4)?;
+        let loss = ((l_sdf + l_z)? + l_t)?;
+        opt.backward_step(&loss)
+    };
+    let hyper_flop: f64 = 2.0
+        * n_inst as f64
+        * target
+            .iter()
+            .flat_map(|&(i, o)| [i * o, o])
+            .map(|numel| (128 * 256 + 256 * 256 + 256 * numel) as f64)
+            .sum::<f64>();
+    let gflop = 3.0 * ((n_inst * n_pts) as f64 * flops_per_point(&sdf_dims) + hyper_flop) / 1e9;
+    Ok((Box::new(step), gflop))
+}
+
+/// `nfmp-step`: deformation (L = 2) + template (L = 8) image field, motion field 1→6 (L = 8).
+fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepFn, f64)> {
+    let dev = Device::Cpu;
+    let (n_scene, n_pix, n_t) = (3usize, 8192usize, 100usize);
+    // The peers use plain (not Lipschitz-normalised) MLPs here.
+    let dims = |din: usize, dout: usize, l: usize| FieldConfig {
+        in_dim: din,
+        out_dim: dout,
+        hidden: vec![256; 4],
+        n_bands: l,
+        lipschitz: false,
+    };
+    let (def_cfg, mp_cfg, tpl_cfg) = (dims(2, 2, 2), dims(1, 6, 8), dims(2, 3, 8));
+    let vm = VarMap::new();
+    let vb = seeded_var_builder(&vm, rng, DType::F32, &dev);
+    let hcfg = HyperNetworkConfig::nfmp();
+    let hdef = hypernetwork(&hcfg, &def_cfg.layer_dims(), vb.pp("hdef"))?;
+    let hmp = hypernetwork(&hcfg, &mp_cfg.layer_dims(), vb.pp("hmp"))?;
+    let tpl = mlp_params(&tpl_cfg.mlp_dims(), vb.pp("tpl"))?;
+    let codes = Var::from_tensor(&normal(rng, &[n_scene, 128], 0.01)?)?;
+    let px = uniform(rng, &[n_scene, n_pix, 2], -0.5, 0.5)?;
+    let rgb = uniform(rng, &[n_scene, n_pix, 3], -0.5, 0.5)?;
+    let tt: Vec<f32> = (0..n_t)
+        .map(|i| -0.5 + i as f32 / (n_t - 1) as f32)
+        .collect();
+    let tt = Tensor::from_vec(tt, (1, n_t, 1), &dev)?
+        .broadcast_as((n_scene, n_t, 1))?
+        .contiguous()?;
+    let q = normal(rng, &[n_scene, n_t, 6], 1.0)?;
+    let mut net_vars = hdef.vars()?;
+    net_vars.extend(hmp.vars()?);
+    net_vars.extend(
+        tpl.tensors()
+            .iter()
+            .map(nf_core::var_of)
+            .collect::<candle_core::Result<Vec<_>>>()?,
+    );
+    let mut opt = Opt::new(
+        path,
+        vec![
+            ParamGroup::new(net_vars, 1e-3),
+            ParamGroup::new(vec![codes.clone()], 1e-4),
+        ],
+    )?;
+    let (enc_def, enc_tpl, enc_mp) = (def_cfg.encoding(), tpl_cfg.encoding(), mp_cfg.encoding());
+    let gflop = 3.0
+        * ((n_scene * n_pix) as f64
+            * (flops_per_point(&def_cfg.mlp_dims()) + flops_per_point(&tpl_cfg.mlp_dims()))
+            + (n_scene * n_t) as f64 * flops_per_point(&mp_cfg.mlp_dims()))
+        / 1e9;
+    let step = move || {
+        let c = codes.as_tensor();
+        let dx = run_mlp(path, &hdef.forward(c)?, &enc_def.forward(&px, 2.0)?)?;
+        let warped = (&px + &dx)?.reshape((n_scene * n_pix, 2))?;
+        let col =
+            run_mlp(path, &tpl, &enc_tpl.forward(&warped, 8.0)?)?.reshape((n_scene, n_pix, 3))?;
+        let qp = run_mlp(path, &hmp.forward(c)?, &enc_mp.forward(&tt, 8.0)?)?;
+        let l_rgb = ((col - &rgb)?.sqr()?.mean_all()? * 3e4)?;
+        let l_q = ((qp - &q)?.sqr()?.mean_all()? * 1e5)?;
+        let l_dx = (((dx.sqr()?.sum(2)? + 1e-12)?.sqrt()?.mean_all()?) * 0.1)?;
+        let l_c = (c.sqr()?.mean_all()? * 1e6)?;
+        let loss = (((l_rgb + l_q)? + l_dx)? + l_c)?;
+        opt.backward_step(&loss)
+    };
+    Ok((Box::new(step), gflop))
+}
+
+fn build(case: &str, path: StepPath) -> anyhow::Result<(StepFn, f64)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let r = match case {
+        "mlp-step" => mlp_step(path, &mut rng),
+        "hyper-sdf-step" => hyper_sdf_step(path, true, &mut rng),
+        "grasp-fit-step" => hyper_sdf_step(path, false, &mut rng),
+        "nfmp-step" => nfmp_step(path, &mut rng),
+        other => anyhow::bail!("unknown step case `{other}` (known: {})", CASES.join(", ")),
+    };
+    r.with_context(|| format!("building case {case} ({})", path.name()))
+}
+
+/// Times one case: one warm-up step, then `steps` timed steps.
+pub fn time_case(case: &str, path: StepPath, steps: usize, commit: &str) -> anyhow::Result<Record> {
+    let (mut step, gflop) = build(case, path)?;
+    step().with_context(|| format!("warm-up step of {case}"))?;
+    let mut ts = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let t0 = Instant::now();
+        step().with_context(|| format!("step of {case}"))?;
+        ts.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    ts.sort_by(f64::total_cmp);
+    let median_ms = ts[ts.len() / 2];
+    Ok(Record {
+        case: case.to_string(),
+        median_ms,
+        min_ms: ts[0],
+        gflop,
+        gflops: gflop / (median_ms / 1e3),
+        threads: candle_core::utils::get_num_threads(),
+        path: path.name().to_string(),
+        commit: commit.to_string(),
+    })
+}
+
+/// A peer's JSON line.
+#[derive(Clone, Debug, serde::Deserialize)]
+struct PeerRecord {
+    case: String,
+    median_ms: f64,
+    min_ms: f64,
+}
+
+fn peer_python() -> String {
+    std::env::var("NF_PEER_PYTHON").unwrap_or_else(|_| "python3".to_string())
+}
+
+/// Which peers import in the peer python: `torch`, `jax`.
+fn available_peers() -> Vec<&'static str> {
+    ["torch", "jax"]
+        .into_iter()
+        .filter(|m| {
+            std::process::Command::new(peer_python())
+                .args(["-c", &format!("import {m}")])
+                .output()
+                .map(|o| o.status.success())
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+fn run_peer(peer: &str, case: &str, steps: usize, threads: usize) -> anyhow::Result<PeerRecord> {
+    let script = workspace_root()
+        .join("../shared/peers")
+        .join(format!("{peer}_steps.py"));
+    let out = std::process::Command::new(peer_python())
+        .arg(&script)
+        .arg(case)
+        .args([
+            "--steps",
+            &steps.to_string(),
+            "--threads",
+            &threads.to_string(),
+        ])
+        .output()
+        .with_context(|| format!("running {}", script.display()))?;
+    if !out.status.success() {
+        anyhow::bail!(
+            "{} {case} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .with_context(|| format!("no JSON line from {} {case}", script.display()))?;
+    serde_json::from_str(line)
+        .with_context(|| format!("parsing `{line}` from {}", script.display()))
+}
+
+fn print_table(records: &[Record]) {
+    println!(
+        "{:<16} {:<6} {:>10} {:>10} {:>8} {:>9} {:>7}",
+        "case", "path", "median_ms", "min_ms", "gflop", "gflop/s", "threads"
+    );
+    for r in records {
+        println!(
+            "{:<16} {:<6} {:>10.1} {:>10.1} {:>8.2} {:>9.1} {:>7}",
+            r.case, r.path, r.median_ms, r.min_ms, r.gflop, r.gflops, r.threads
+        );
+    }
+}
+
+/// `cargo xtask bench steps`.
+pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
+    if args.steps < 10 {
+        anyhow::bail!(
+            "--steps {} is below the minimum of 10 timed steps",
+            args.steps
+        );
+    }
+    let cases: Vec<String> = if args.cases.is_empty() {
+        CASES.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.cases.clone()
+    };
+    for c in &cases {
+        if !CASES.contains(&c.as_str()) {
+            anyhow::bail!("unknown step case `{c}` (known: {})", CASES.join(", "));
+        }
+    }
+    let paths = match args.path.as_str() {
+        "plain" => vec![StepPath::Plain],
+        "fused" => vec![StepPath::Fused],
+        "both" => vec![StepPath::Plain, StepPath::Fused],
+        other => anyhow::bail!("--path `{other}`: expected plain, fused or both"),
+    };
+    let commit = git_commit();
+    let threads = candle_core::utils::get_num_threads();
+    let peers = if args.vs_peers {
+        available_peers()
+    } else {
+        vec![]
+    };
+    if args.vs_peers {
+        if peers.is_empty() {
+            println!(
+                "no peer installed (neither `import torch` nor `import jax` works in `{}`; set NF_PEER_PYTHON); \
+                 ratios below are against PyTorch figures MEASURED EARLIER (../shared/docs/performance.md), not in this run",
+                peer_python()
+            );
+        } else {
+            println!(
+                "peers in this run: {} (via `{}`), alternating with ours",
+                peers.join(", "),
+                peer_python()
+            );
+        }
+    }
+    let mut records = Vec::new();
+    let mut peer_records: Vec<(String, PeerRecord)> = Vec::new();
+    for case in &cases {
+        // Alternate: ours (each path), then each peer, case by case.
+        for &p in &paths {
+            let r = time_case(case, p, args.steps, &commit)?;
+            eprintln!("{} {}: median {:.1} ms", r.case, r.path, r.median_ms);
+            records.push(r);
+        }
+        for peer in &peers {
+            match run_peer(peer, case, args.steps, threads) {
+                Ok(r) => {
+                    eprintln!("{peer} {}: median {:.1} ms", r.case, r.median_ms);
+                    peer_records.push((peer.to_string(), r));
+                }
+                Err(e) => eprintln!("peer {peer} {case}: {e:#}"),
+            }
+        }
+    }
+    print_table(&records);
+    let mut lines = String::new();
+    for r in &records {
+        lines.push_str(&serde_json::to_string(r)?);
+        lines.push('\n');
+    }
+    for (peer, r) in &peer_records {
+        let v = serde_json::json!({
+            "case": r.case, "median_ms": r.median_ms, "min_ms": r.min_ms,
+            "peer": peer, "threads": threads, "commit": commit,
+        });
+        lines.push_str(&serde_json::to_string(&v)?);
+        lines.push('\n');
+    }
+    let out = workspace_root().join("target/bench/steps.json");
+    std::fs::create_dir_all(out.parent().unwrap_or(Path::new(".")))?;
+    write_atomic(&out, lines.as_bytes())?;
+    println!("wrote {}", out.display());
+    if args.vs_peers {
+        println!();
+        println!(
+            "{:<16} {:<6} {:>10} {:<28} {:>10} {:>7}",
+            "case", "path", "ours_ms", "peer", "peer_ms", "ratio"
+        );
+        for r in &records {
+            if peers.is_empty() {
+                if let Some((_, t)) = TORCH_RECORDED_MS.iter().find(|(c, _)| *c == r.case) {
+                    println!(
+                        "{:<16} {:<6} {:>10.1} {:<28} {:>10.1} {:>7.2}",
+                        r.case,
+                        r.path,
+                        r.median_ms,
+                        "torch (recorded earlier)",
+                        t,
+                        r.median_ms / t
+                    );
+                }
+            }
+            for (peer, p) in peer_records.iter().filter(|(_, p)| p.case == r.case) {
+                println!(
+                    "{:<16} {:<6} {:>10.1} {:<28} {:>10.1} {:>7.2}",
+                    r.case,
+                    r.path,
+                    r.median_ms,
+                    format!("{peer} (this run)"),
+                    p.median_ms,
+                    r.median_ms / p.median_ms
+                );
+            }
+        }
+        println!("ratio = ours / peer median step time (≤ 1.0: ours is as fast or faster)");
+    }
+    Ok(())
+}
