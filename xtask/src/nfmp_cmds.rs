@@ -1,37 +1,197 @@
 //! Method B subcommands: `gen-data nfmp`, `train nfmp`, `nfmp-infer`, `eval nfmp`,
-//! and the `nfmp` reproduction. Owned by the nfmp issue.
+//! and the `nfmp` reproduction (`reproduce-paper nfmp`).
 
+mod generate;
+mod render;
+mod tasks;
+
+use std::path::PathBuf;
+
+use anyhow::Context;
 use clap::Args;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::reproduce::{Ctx, Outcome};
-use crate::util::not_built;
+use crate::util::{ensure_not_input, not_built, write_atomic};
+
+use tasks::Task;
 
 /// Arguments of `cargo xtask gen-data nfmp`.
 #[derive(Args)]
-pub struct GenDataArgs {}
+pub struct GenDataArgs {
+    /// Output folder; each task goes to `<out>/<task>/{train_3x3,test_4x4,test_5x5}` (3 axes for between-walls).
+    #[arg(long)]
+    out: PathBuf,
+    /// 64×64 scenes instead of 128×128.
+    #[arg(long)]
+    quick: bool,
+    /// Recorded in `dataset.json` (the generators draw no random numbers).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
 
 /// Arguments of `cargo xtask train nfmp`.
 #[derive(Args)]
-pub struct TrainArgs {}
+pub struct TrainArgs {
+    /// Folder of training demonstrations (one sub-folder each with scene.png and trajectory.csv).
+    #[arg(long)]
+    data: PathBuf,
+    /// Model file to write (`.safetensors`; its config goes beside it as `.json`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Reduced CPU configuration (width 64, 2048 pixels, 600 epochs) instead of the official one.
+    #[arg(long)]
+    quick: bool,
+    /// Epochs (overrides the configuration).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
 
 /// Arguments of `cargo xtask nfmp-infer`.
 #[derive(Args)]
-pub struct InferArgs {}
+pub struct InferArgs {
+    /// Trained model (`.safetensors` written by `train nfmp`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Scene image (8-bit RGB PNG of the model's size).
+    #[arg(long)]
+    scene: PathBuf,
+    /// Trajectory CSV to write (`t,q1,...,qn`).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write the reconstructed scene here.
+    #[arg(long)]
+    reconstruction: Option<PathBuf>,
+    /// Output time steps (default: the training resolution).
+    #[arg(long, default_value_t = 0)]
+    steps: usize,
+    /// Seed of the random pixel subsets.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
 
 /// Arguments of `cargo xtask eval nfmp`.
 #[derive(Args)]
 pub struct EvalArgs {}
 
-pub fn gen_data(_args: GenDataArgs) -> anyhow::Result<()> {
-    Err(not_built("gen-data nfmp"))
+/// The reduced CPU training configuration (documented in the report).
+pub fn quick_train_config(epochs: usize) -> nfmp::TrainConfig {
+    let mut c = nfmp::TrainConfig::official();
+    c.hidden = 64;
+    c.epochs = epochs;
+    c.pixels_per_scene = 1024;
+    c.c2f_scale = 1500.0 / epochs as f64;
+    c.validate_every = (epochs / 4).max(1);
+    c.validate_after = epochs / 2;
+    c.validation = quick_infer_config();
+    c
 }
 
-pub fn train(_args: TrainArgs) -> anyhow::Result<()> {
-    Err(not_built("train nfmp"))
+/// The reduced CPU inference configuration.
+pub fn quick_infer_config() -> nfmp::InferConfig {
+    let mut c = nfmp::InferConfig::official();
+    c.pixels_per_scene = 1024;
+    c.batch = 32;
+    c
 }
 
-pub fn infer(_args: InferArgs) -> anyhow::Result<()> {
-    Err(not_built("nfmp-infer"))
+pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
+    let size = if args.quick { 64 } else { 128 };
+    let g = generate::Generator::new()?;
+    for task in [Task::ReachIntoHole, Task::BetweenWalls] {
+        let t0 = std::time::Instant::now();
+        let splits = g.task(task, size)?;
+        generate::write_task(&args.out, task, size, &splits, args.seed)?;
+        eprintln!(
+            "{}: {} demonstrations ({}) in {:.1} s",
+            task.name(),
+            splits.iter().map(|s| s.demos.len()).sum::<usize>(),
+            splits
+                .iter()
+                .map(|s| s.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
+
+pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    let demos = nfmp::read_demos(&args.data)?;
+    let mut cfg = if args.quick {
+        quick_train_config(args.epochs.unwrap_or(600))
+    } else {
+        nfmp::TrainConfig::official()
+    };
+    if let Some(e) = args.epochs {
+        cfg.epochs = e;
+    }
+    ensure_not_input(&args.out, &[&args.data])?;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let dev = candle_core::Device::Cpu;
+    let total = cfg.epochs;
+    let (model, report) = nfmp::train(&demos, &cfg, &mut rng, &dev, &mut |p| match p {
+        nfmp::Progress::Epoch(l) if l.epoch % 50 == 0 || l.epoch + 1 == total => eprintln!(
+            "epoch {:>5}/{total}: loss {:.2} (scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2})",
+            l.epoch, l.total, l.scene, l.motion, l.deformation, l.code
+        ),
+        nfmp::Progress::Validation(e, err) => eprintln!("epoch {e}: validation {err:.3} deg"),
+        _ => {}
+    })?;
+    model.save(&args.out)?;
+    let log = args.out.with_extension("train.json");
+    write_atomic(
+        &log,
+        serde_json::to_string_pretty(&serde_json::json!({"config": cfg, "seed": args.seed, "commit": crate::util::git_commit(), "report": report}))?
+            .as_bytes(),
+    )?;
+    eprintln!(
+        "kept epoch {} (validation {:.3} deg); {:.1} s; wrote {} and {}",
+        report.best_epoch,
+        report.best_validation_deg,
+        report.seconds,
+        args.out.display(),
+        log.display()
+    );
+    Ok(())
+}
+
+pub fn infer(args: InferArgs) -> anyhow::Result<()> {
+    let dev = candle_core::Device::Cpu;
+    let model = nfmp::NfmpModel::load(&args.model, &dev)?;
+    let scene = nfmp::SceneImage::read_png(&args.scene)?;
+    ensure_not_input(&args.out, &[&args.model, &args.scene])?;
+    let mut cfg = quick_infer_config();
+    cfg.out_steps = args.steps;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let t0 = std::time::Instant::now();
+    let r = nfmp::infer(&model, &scene, &cfg, &mut rng)
+        .with_context(|| format!("inferring `{}`", args.scene.display()))?;
+    r.trajectory.write_csv(&args.out)?;
+    if let (Some(p), Some(img)) = (&args.reconstruction, &r.scene) {
+        ensure_not_input(p, &[&args.model, &args.scene])?;
+        img.write_png(p)?;
+    }
+    let mut w: Vec<(usize, f32)> = r.weights.iter().copied().enumerate().collect();
+    w.sort_by(|a, b| b.1.total_cmp(&a.1));
+    eprintln!(
+        "fitted in {:.1} s (scene loss {:.2}); largest weights: {}; wrote {}",
+        t0.elapsed().as_secs_f64(),
+        r.final_loss,
+        w.iter()
+            .take(4)
+            .map(|(i, v)| format!("demo {i}: {v:.3}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        args.out.display()
+    );
+    Ok(())
 }
 
 pub fn eval(_args: EvalArgs) -> anyhow::Result<()> {
@@ -40,6 +200,6 @@ pub fn eval(_args: EvalArgs) -> anyhow::Result<()> {
 
 pub fn reproduce(_ctx: &Ctx) -> anyhow::Result<Outcome> {
     Ok(Outcome::NotBuilt {
-        reason: "nfmp (method B) has not landed".into(),
+        reason: "nfmp (method B) reproduction is being written".into(),
     })
 }

@@ -5,6 +5,7 @@
 //! convex combination of training embeddings that explains a new scene image and returns its trajectory.
 //! Demonstrations are (scene image, joint trajectory) pairs; see [`read_demos`] for the file layout.
 
+mod baselines;
 mod config;
 mod data;
 mod demo;
@@ -14,6 +15,9 @@ mod metric;
 mod model;
 mod train;
 
+pub use baselines::{
+    Cnmp, CnmpCondition, CnmpConfig, ProMpConfig, TpProMp, fit_tp_promp, train_cnmp,
+};
 pub use config::{InferConfig, LossWeights, NfmpConfig, TrainConfig};
 pub use data::{centred_rgb, pixel_coords, to_byte, uniform_times};
 pub use demo::{

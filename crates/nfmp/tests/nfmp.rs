@@ -304,3 +304,49 @@ fn tiny_model_reproduces_training_trajectories_and_picks_the_right_demo() {
         assert_eq!(best, i, "scene {i}: weights {:?}", r.weights);
     }
 }
+
+#[test]
+fn cnmp_baselines_fit_the_toy_family() {
+    use nfmp::{CnmpCondition, CnmpConfig, train_cnmp};
+    let demos = toy_demos(&[0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]);
+    let unseen = &toy_demos(&[0.5])[0];
+    let dev = candle_core::Device::Cpu;
+    for cond in [CnmpCondition::TaskParams, CnmpCondition::Image] {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut cfg = CnmpConfig::new(cond);
+        cfg.iterations = if cond == CnmpCondition::Image {
+            2000
+        } else {
+            3000
+        };
+        cfg.image_size = 8;
+        cfg.hidden = 64;
+        cfg.batch = 4;
+        let t0 = std::time::Instant::now();
+        let model = train_cnmp(&demos, &cfg, &mut rng, &dev).unwrap();
+        let train_err: f64 = demos
+            .iter()
+            .map(|d| mean_joint_error_deg(&model.predict(d).unwrap(), &d.trajectory).unwrap())
+            .sum::<f64>()
+            / demos.len() as f64;
+        let test_err =
+            mean_joint_error_deg(&model.predict(unseen).unwrap(), &unseen.trajectory).unwrap();
+        eprintln!(
+            "{cond:?}: {:.1}s train {train_err:.2} deg, unseen {test_err:.2} deg",
+            t0.elapsed().as_secs_f64()
+        );
+        // The family spans ~46 degrees of q1 amplitude; a fit must be well inside that.
+        assert!(train_err < 6.0, "{cond:?}: train {train_err}");
+        if cond == CnmpCondition::TaskParams {
+            assert!(test_err < 6.0, "{cond:?}: unseen {test_err}");
+        }
+    }
+}
+
+#[test]
+fn baselines_reject_missing_task_parameters() {
+    let mut demos = toy_demos(&[0.0, 1.0]);
+    demos[1].task_params = None;
+    let e = nfmp::fit_tp_promp(&demos, &nfmp::ProMpConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("d1"), "{e}");
+}
