@@ -1295,6 +1295,8 @@ mod tests {
                 check_closed(s, &format!("{} solid {i}", obj.category.name()));
             }
             check_closed(&obj.mesh, obj.category.name());
+            // The crate's own check agrees (a second implementation).
+            crate::watertight::check_watertight(&obj.mesh).unwrap();
             assert!(
                 obj.mesh
                     .vertices
