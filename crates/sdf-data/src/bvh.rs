@@ -54,6 +54,48 @@ pub(crate) struct Bvh {
     tris: Vec<[Point3<f64>; 3]>,
     /// Original face id of each reordered triangle.
     face_ids: Vec<u32>,
+    /// Bounding box of each reordered triangle (a cheap lower bound before the exact test).
+    tri_boxes: Vec<([f64; 3], [f64; 3])>,
+}
+
+/// A traversal stack that lives on the call stack for the usual depths and spills to the heap.
+struct SmallStack {
+    inline: [(u32, f64); 64],
+    len: usize,
+    spill: Vec<(u32, f64)>,
+}
+
+impl SmallStack {
+    #[inline(always)]
+    fn new() -> Self {
+        SmallStack {
+            inline: [(0, 0.0); 64],
+            len: 0,
+            spill: Vec::new(),
+        }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, v: (u32, f64)) {
+        if self.len < self.inline.len() {
+            self.inline[self.len] = v;
+            self.len += 1;
+        } else {
+            self.spill.push(v);
+        }
+    }
+
+    #[inline(always)]
+    fn pop(&mut self) -> Option<(u32, f64)> {
+        if let Some(v) = self.spill.pop() {
+            return Some(v);
+        }
+        if self.len == 0 {
+            return None;
+        }
+        self.len -= 1;
+        Some(self.inline[self.len])
+    }
 }
 
 /// Result of a closest-point query.
@@ -61,22 +103,19 @@ pub(crate) struct Bvh {
 pub(crate) struct Closest {
     pub point: Point3<f64>,
     pub dist2: f64,
+    /// Face id in the mesh.
     pub face: u32,
+    /// Position in the BVH's triangle order (a hint for [`Bvh::closest_from`]).
+    pub slot: u32,
     pub region: Region,
 }
 
-#[inline]
+#[inline(always)]
 fn box_dist2(lo: &[f64; 3], hi: &[f64; 3], p: &Point3<f64>) -> f64 {
     let mut d2 = 0.0;
     for k in 0..3 {
-        let v = p[k];
-        let d = if v < lo[k] {
-            lo[k] - v
-        } else if v > hi[k] {
-            v - hi[k]
-        } else {
-            0.0
-        };
+        // Branch-free: at most one of the two differences is positive.
+        let d = (lo[k] - p[k]).max(0.0) + (p[k] - hi[k]).max(0.0);
         d2 += d * d;
     }
     d2
@@ -182,7 +221,17 @@ impl Bvh {
         let mut nodes = Vec::with_capacity(2 * n / LEAF_SIZE + 1);
         build(&mut nodes, &mut order, 0, &tris_in, &centroids);
         let tris: Vec<_> = order.iter().map(|&i| tris_in[i as usize]).collect();
+        let tri_boxes = tris
+            .iter()
+            .map(|t: &[Point3<f64>; 3]| {
+                (
+                    [0, 1, 2].map(|k| t[0][k].min(t[1][k]).min(t[2][k])),
+                    [0, 1, 2].map(|k| t[0][k].max(t[1][k]).max(t[2][k])),
+                )
+            })
+            .collect();
         let mut bvh = Bvh {
+            tri_boxes,
             dipoles: Vec::new(),
             nodes,
             tris,
@@ -263,13 +312,32 @@ impl Bvh {
 
     /// The closest point on the mesh to `p`.
     pub fn closest(&self, p: &Point3<f64>) -> Closest {
+        self.closest_from(p, None)
+    }
+
+    /// The closest point on the mesh to `p`, the search seeded with a previous answer `hint`
+    /// (for a nearby query): the distance to the hint's triangle bounds the search from the start.
+    pub fn closest_from(&self, p: &Point3<f64>, hint: Option<u32>) -> Closest {
         let mut best = Closest {
             point: *p,
             dist2: f64::INFINITY,
             face: u32::MAX,
+            slot: u32::MAX,
             region: Region::Face,
         };
-        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
+        if let Some(k) = hint {
+            let (q, region) = closest_on_triangle(p, &self.tris[k as usize]);
+            best = Closest {
+                point: q,
+                dist2: (p - q).norm_squared(),
+                face: k,
+                slot: k,
+                region,
+            };
+        }
+        // Fixed stack: depth ≤ 64 holds for any tree over < 2^32 triangles built by halving
+        // boxes; a deeper (degenerate) tree falls back to a heap stack.
+        let mut stack = SmallStack::new();
         let root = &self.nodes[0];
         stack.push((0, box_dist2(&root.lo, &root.hi, p)));
         while let Some((i, d)) = stack.pop() {
@@ -280,13 +348,18 @@ impl Bvh {
             if node.count > 0 {
                 let start = node.first as usize;
                 for k in start..start + node.count as usize {
+                    let (blo, bhi) = &self.tri_boxes[k];
+                    if box_dist2(blo, bhi, p) >= best.dist2 {
+                        continue;
+                    }
                     let (q, region) = closest_on_triangle(p, &self.tris[k]);
                     let d2 = (p - q).norm_squared();
                     if d2 < best.dist2 {
                         best = Closest {
                             point: q,
                             dist2: d2,
-                            face: self.face_ids[k],
+                            face: k as u32,
+                            slot: k as u32,
                             region,
                         };
                     }
@@ -315,6 +388,8 @@ impl Bvh {
                 }
             }
         }
+        // Callers want the mesh's face id; `slot` stays as a hint for the next query.
+        best.face = self.face_ids[best.slot as usize];
         best
     }
 
@@ -382,12 +457,16 @@ fn build(
     if order.len() <= LEAF_SIZE {
         return;
     }
-    let axis = (0..3)
-        .max_by(|&a, &b| (chi[a] - clo[a]).total_cmp(&(chi[b] - clo[b])))
-        .unwrap_or(0);
-    let mid = order.len() / 2;
-    order.select_nth_unstable_by(mid, |&a, &b| {
-        centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis])
+    let mid = sah_partition(order, &clo, &chi, tris, centroids).unwrap_or_else(|| {
+        // No useful SAH split (e.g. all centroids equal): median on the longest axis.
+        let axis = (0..3)
+            .max_by(|&a, &b| (chi[a] - clo[a]).total_cmp(&(chi[b] - clo[b])))
+            .unwrap_or(0);
+        let mid = order.len() / 2;
+        order.select_nth_unstable_by(mid, |&a, &b| {
+            centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis])
+        });
+        mid
     });
     let (left, right) = order.split_at_mut(mid);
     build(nodes, left, offset, tris, centroids);
@@ -395,6 +474,90 @@ fn build(
     build(nodes, right, offset + mid, tris, centroids);
     nodes[me].first = right_index as u32;
     nodes[me].count = 0;
+}
+
+/// Number of centroid bins per axis of the SAH build.
+const BINS: usize = 16;
+
+/// Surface area of a box (the SAH's probability that a query meets it).
+fn half_area(lo: &[f64; 3], hi: &[f64; 3]) -> f64 {
+    let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+    if d[0] < 0.0 {
+        return 0.0;
+    }
+    d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+}
+
+/// Binned surface-area-heuristic split (Wald 2007): partitions `order` in place and returns the
+/// size of the left part, or `None` when no split separates the centroids.
+fn sah_partition(
+    order: &mut [u32],
+    clo: &[f64; 3],
+    chi: &[f64; 3],
+    tris: &[[Point3<f64>; 3]],
+    centroids: &[Point3<f64>],
+) -> Option<usize> {
+    let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let grow = |b: &mut ([f64; 3], [f64; 3]), t: &[Point3<f64>; 3]| {
+        for v in t {
+            for k in 0..3 {
+                b.0[k] = b.0[k].min(v[k]);
+                b.1[k] = b.1[k].max(v[k]);
+            }
+        }
+    };
+    let merge = |a: &([f64; 3], [f64; 3]), b: &([f64; 3], [f64; 3])| {
+        (
+            [0, 1, 2].map(|k| a.0[k].min(b.0[k])),
+            [0, 1, 2].map(|k| a.1[k].max(b.1[k])),
+        )
+    };
+    let bin_of = |c: f64, axis: usize| {
+        let e = chi[axis] - clo[axis];
+        (((c - clo[axis]) / e * BINS as f64) as usize).min(BINS - 1)
+    };
+    let mut best: Option<(f64, usize, usize)> = None;
+    for axis in 0..3 {
+        if chi[axis] - clo[axis] <= 0.0 {
+            continue;
+        }
+        let mut boxes = [empty; BINS];
+        let mut counts = [0usize; BINS];
+        for &i in order.iter() {
+            let b = bin_of(centroids[i as usize][axis], axis);
+            counts[b] += 1;
+            grow(&mut boxes[b], &tris[i as usize]);
+        }
+        // Right-to-left sweep: cost of the right side of each split.
+        let mut right_cost = [0.0; BINS];
+        let (mut acc, mut n) = (empty, 0);
+        for b in (1..BINS).rev() {
+            acc = merge(&acc, &boxes[b]);
+            n += counts[b];
+            right_cost[b] = half_area(&acc.0, &acc.1) * n as f64;
+        }
+        let (mut acc, mut n) = (empty, 0);
+        for b in 0..BINS - 1 {
+            acc = merge(&acc, &boxes[b]);
+            n += counts[b];
+            if n == 0 || n == order.len() {
+                continue;
+            }
+            let cost = half_area(&acc.0, &acc.1) * n as f64 + right_cost[b + 1];
+            if best.is_none_or(|(c, _, _)| cost < c) {
+                best = Some((cost, axis, b));
+            }
+        }
+    }
+    let (_, axis, split) = best?;
+    let mut left = 0;
+    for k in 0..order.len() {
+        if bin_of(centroids[order[k] as usize][axis], axis) <= split {
+            order.swap(left, k);
+            left += 1;
+        }
+    }
+    (left > 0 && left < order.len()).then_some(left)
 }
 
 /// Closest point by checking every triangle (test oracle and tiny meshes).
@@ -471,6 +634,9 @@ mod tests {
             let c = bvh.closest(&p);
             let (_, d) = closest_brute_force(&mesh, &p);
             assert!((c.dist2.sqrt() - d).abs() < 1e-12);
+            // Any hint, however bad, only changes where the search starts.
+            let hinted = bvh.closest_from(&p, Some(rng.random_range(0..mesh.faces.len() as u32)));
+            assert!((hinted.dist2.sqrt() - d).abs() < 1e-12);
             let (q, _) = closest_on_triangle(&p, &mesh.triangle(c.face as usize));
             assert!((q - c.point).norm() < 1e-12, "face id maps back");
         }

@@ -88,7 +88,13 @@ impl MeshSdf {
 
     /// Closest point, its face and the signed distance at `p`.
     pub fn sample(&self, p: &Point3<f64>) -> SdfSample {
-        let c = self.bvh.closest(p);
+        self.sample_from(p, &mut None)
+    }
+
+    /// [`MeshSdf::sample`] seeded with the previous query's triangle (`hint`, updated).
+    fn sample_from(&self, p: &Point3<f64>, hint: &mut Option<u32>) -> SdfSample {
+        let c = self.bvh.closest_from(p, *hint);
+        *hint = Some(c.slot);
         let d = c.dist2.sqrt();
         let inside = match self.rule {
             SignRule::PseudoNormal => {
@@ -125,22 +131,75 @@ impl MeshSdf {
     }
 
     /// Signed distances at many points, in parallel on the current rayon pool; same order as `points`.
+    ///
+    /// Equal to [`MeshSdf::signed_distance`] at each point; queries run in Morton order, each
+    /// seeded with its predecessor's triangle, which prunes the search early.
     pub fn signed_distances(&self, points: &[Point3<f64>]) -> Vec<f64> {
-        points
-            .par_iter()
-            .with_min_len(256)
-            .map(|p| self.signed_distance(p))
+        self.samples(points)
+            .into_iter()
+            .map(|s| s.distance)
             .collect()
     }
 
-    /// [`MeshSdf::sample`] at many points, in parallel.
+    /// [`MeshSdf::sample`] at many points, in parallel; same order as `points`.
     pub fn samples(&self, points: &[Point3<f64>]) -> Vec<SdfSample> {
-        points
-            .par_iter()
-            .with_min_len(256)
-            .map(|p| self.sample(p))
-            .collect()
+        let order = morton_order(points);
+        let mut sorted: Vec<SdfSample> = order
+            .par_chunks(CHUNK)
+            .flat_map_iter(|chunk| {
+                let mut hint = None;
+                chunk
+                    .iter()
+                    .map(move |&i| self.sample_from(&points[i], &mut hint))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        // Scatter back to input order.
+        let mut out = vec![
+            SdfSample {
+                distance: 0.0,
+                closest: Point3::origin(),
+                face: 0,
+            };
+            points.len()
+        ];
+        for (s, &i) in sorted.drain(..).zip(&order) {
+            out[i] = s;
+        }
+        out
     }
+}
+
+/// Queries per parallel work item of the batch functions.
+const CHUNK: usize = 512;
+
+/// Indices of `points` sorted along a Z-order (Morton) curve of their bounding box, 21 bits per axis.
+fn morton_order(points: &[Point3<f64>]) -> Vec<usize> {
+    fn spread(v: u64) -> u64 {
+        // Insert two zero bits between the 21 low bits of `v`.
+        let mut x = v & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        x = (x | x << 2) & 0x1249249249249249;
+        x
+    }
+    let Some((lo, hi)) = crate::mesh::bounding_box(points) else {
+        return Vec::new();
+    };
+    let scale = (hi - lo).map(|e| if e > 0.0 { 2_097_151.0 / e } else { 0.0 });
+    let mut keyed: Vec<(u64, usize)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            // Non-finite coordinates map to cell 0 (`as` saturates NaN to 0); they still get an answer.
+            let q = (p - lo).component_mul(&scale).map(|v| v as u64);
+            (spread(q.x) | spread(q.y) << 1 | spread(q.z) << 2, i)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
 }
 
 /// Signed distances of `points` to a watertight mesh (builds a [`MeshSdf`] once).
