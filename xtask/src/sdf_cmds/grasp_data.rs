@@ -336,9 +336,15 @@ fn write_sdf_samples(
         .map(|&d| d > -1e-9)
         .collect();
     let mut k = keep.iter();
-    samples.surface.points.retain(|_| *k.next().unwrap_or(&false));
+    samples
+        .surface
+        .points
+        .retain(|_| *k.next().unwrap_or(&false));
     let mut k = keep.iter();
-    samples.surface.normals.retain(|_| *k.next().unwrap_or(&false));
+    samples
+        .surface
+        .normals
+        .retain(|_| *k.next().unwrap_or(&false));
     samples.sdf = union
         .signed_distances(&in_object)
         .into_iter()
