@@ -185,6 +185,115 @@ thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
+/// Element-wise loops, compiled twice: generic, and for AVX-512 chosen at run time (the crate
+/// is built for baseline x86-64, where these loops would only get SSE2).
+mod simd {
+    #[inline(always)]
+    fn relu_g(v: &mut [f32]) {
+        for x in v {
+            *x = if *x > 0.0 { *x } else { 0.0 };
+        }
+    }
+
+    #[inline(always)]
+    fn mask_g(d: &mut [f32], h: &[f32]) {
+        for (d, h) in d.iter_mut().zip(h) {
+            *d = if *h > 0.0 { *d } else { 0.0 };
+        }
+    }
+
+    #[inline(always)]
+    fn colsum_g(db: &mut [f32], dz: &[f32]) {
+        let o = db.len();
+        for r in dz.chunks_exact(o) {
+            for (d, v) in db.iter_mut().zip(r) {
+                *d += v;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn add_g(dst: &mut [f32], src: &[f32]) {
+        for (d, s) in dst.iter_mut().zip(src) {
+            *d += s;
+        }
+    }
+
+    /// Whether the CPU has AVX-512F (detected once).
+    #[cfg(target_arch = "x86_64")]
+    pub(super) fn avx512() -> bool {
+        static HAS: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *HAS.get_or_init(|| std::arch::is_x86_feature_detected!("avx512f"))
+    }
+
+    macro_rules! dispatch {
+        ($(#[$doc:meta])* $name:ident, $v4:ident, $generic:ident, ($($arg:ident: $ty:ty),*)) => {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            fn $v4($($arg: $ty),*) {
+                $generic($($arg),*)
+            }
+
+            $(#[$doc])*
+            pub fn $name($($arg: $ty),*) {
+                #[cfg(target_arch = "x86_64")]
+                if avx512() {
+                    // SAFETY: the CPU supports AVX-512F (checked at run time just above).
+                    return unsafe { $v4($($arg),*) };
+                }
+                $generic($($arg),*)
+            }
+        };
+    }
+
+    dispatch!(
+        /// v ← max(v, 0).
+        relu, relu_v4, relu_g, (v: &mut [f32]));
+    dispatch!(
+        /// d ← d ⊙ [h > 0].
+        mask, mask_v4, mask_g, (d: &mut [f32], h: &[f32]));
+    dispatch!(
+        /// db += Σ over the rows of dz `(rows, db.len())`.
+        colsum, colsum_v4, colsum_g, (db: &mut [f32], dz: &[f32]));
+    dispatch!(
+        /// dst += src.
+        add, add_v4, add_g, (dst: &mut [f32], src: &[f32]));
+}
+
+/// Recycled activation buffers: a step's buffer comes back when its graph is dropped, so the
+/// next forward does not page-fault tens of MB in.
+static ACT_POOL: Mutex<Vec<Vec<f32>>> = Mutex::new(Vec::new());
+
+/// Buffers kept in [`ACT_POOL`] at most.
+const ACT_POOL_MAX: usize = 8;
+
+fn take_buffer(len: usize) -> Vec<f32> {
+    let mut v = ACT_POOL
+        .lock()
+        .ok()
+        .and_then(|mut p| {
+            let i = p
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| b.capacity() >= len)
+                .min_by_key(|(_, b)| b.capacity())
+                .map(|(i, _)| i)?;
+            Some(p.swap_remove(i))
+        })
+        .unwrap_or_default();
+    // Every element is written by the forward before it is read.
+    v.resize(len, 0.0);
+    v
+}
+
+fn give_buffer(v: Vec<f32>) {
+    if let Ok(mut p) = ACT_POOL.lock()
+        && p.len() < ACT_POOL_MAX
+    {
+        p.push(v);
+    }
+}
+
 /// Forward over all chunks; writes `out` `(B, N, out)` and the hidden activations `acts`.
 fn forward_kernel(g: &Geometry, x: &[f32], packed: &[f32], out: &mut [f32], acts: &mut [f32]) {
     let (act_off, _) = g.act_offsets();
@@ -221,9 +330,7 @@ fn forward_kernel(g: &Geometry, x: &[f32], packed: &[f32], out: &mut [f32], acts
             // SAFETY: inp (rows×i), w (i×o) and dst (rows×o) are in bounds and disjoint.
             unsafe { matmul(rows, o, i, dst, o, true, inp, i, 1, w, o, 1) };
             if l + 1 < nl {
-                for v in dst_s.iter_mut() {
-                    *v = v.max(0.0);
-                }
+                simd::relu(dst_s);
             }
         }
     });
@@ -312,12 +419,7 @@ fn backward_kernel(
                     };
                     // SAFETY: dz covers rows·o floats.
                     let dz_s = unsafe { std::slice::from_raw_parts(dz, rows * o) };
-                    let db = &mut acc[g.b_off[l]..g.b_off[l] + o];
-                    for r in dz_s.chunks_exact(o) {
-                        for (d, v) in db.iter_mut().zip(r) {
-                            *d += v;
-                        }
-                    }
+                    simd::colsum(&mut acc[g.b_off[l]..g.b_off[l] + o], dz_s);
                     // d(in) = dz · W_lᵀ  (rows×o · o×i).
                     let din: *mut f32 = if l == 0 {
                         // SAFETY: this chunk's rows of gx; disjoint across tasks.
@@ -330,11 +432,7 @@ fn backward_kernel(
                     unsafe { matmul(rows, i, o, din, i, false, dz, o, 1, w, 1, o) };
                     if l > 0 {
                         let din_s = &mut bufs[1 - cur][..rows * i];
-                        for (d, h) in din_s.iter_mut().zip(inp) {
-                            if *h <= 0.0 {
-                                *d = 0.0;
-                            }
-                        }
+                        simd::mask(din_s, inp);
                         cur = 1 - cur;
                         dz = bufs[cur].as_ptr();
                     }
@@ -347,9 +445,7 @@ fn backward_kernel(
         gp.par_chunks_mut(g.p).enumerate().for_each(|(bi, dst)| {
             for q in 0..parts {
                 let src = &accs[(bi * parts + q) * g.p..(bi * parts + q + 1) * g.p];
-                for (d, s) in dst.iter_mut().zip(src) {
-                    *d += s;
-                }
+                simd::add(dst, src);
             }
         });
     }
@@ -377,6 +473,15 @@ struct FusedMlpOp {
     saved: Mutex<Option<Arc<Vec<f32>>>>,
 }
 
+impl Drop for FusedMlpOp {
+    fn drop(&mut self) {
+        let saved = self.saved.get_mut().ok().and_then(|s| s.take());
+        if let Some(v) = saved.and_then(|a| Arc::try_unwrap(a).ok()) {
+            give_buffer(v);
+        }
+    }
+}
+
 impl candle_core::CustomOp2 for FusedMlpOp {
     fn name(&self) -> &'static str {
         "nf-core-fused-mlp"
@@ -397,7 +502,7 @@ impl candle_core::CustomOp2 for FusedMlpOp {
         let packed = cpu_slice(pv, l2, "packed parameters")?;
         let mut out = vec![0.0f32; g.b * g.n * g.out_dim()];
         let (_, n_act) = g.act_offsets();
-        let mut acts = vec![0.0f32; n_act];
+        let mut acts = take_buffer(n_act);
         forward_kernel(g, x, packed, &mut out, &mut acts);
         if let Ok(mut s) = self.saved.lock() {
             *s = Some(Arc::new(acts));
