@@ -1,26 +1,436 @@
-//! `robot-io` subcommands: `fk`, `ik`. Owned by the robot-io issue.
+//! `robot-io` subcommands: `fk`, `ik`, and `bench fk`. Owned by the robot-io issue.
 
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
 use clap::Args;
+use nalgebra::Isometry3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use robot_io::{Chain, IkConfig, PoseRows, pose_from_rows, pose_to_rows};
+use serde::{Deserialize, Serialize};
 
-use crate::util::not_built;
+use crate::util::{ensure_not_input, git_commit, workspace_root, write_atomic};
 
 /// Arguments of `cargo xtask fk`.
 #[derive(Args)]
-pub struct FkArgs {}
+pub struct FkArgs {
+    /// The robot's URDF file.
+    #[arg(long)]
+    urdf: PathBuf,
+    /// Root directory that mesh references are resolved under (refusing paths that leave it).
+    #[arg(long)]
+    root: Option<PathBuf>,
+    /// CSV of joint vectors, one per row in the URDF's joint order (see `--list-joints`);
+    /// an optional header of joint names is checked against that order.
+    #[arg(long, required_unless_present = "list_joints")]
+    joints: Option<PathBuf>,
+    /// Output JSON: every link's `base_from_link` (4×4, row-major, m) for every row.
+    #[arg(long, required_unless_present = "list_joints")]
+    out: Option<PathBuf>,
+    /// Print the joint order (with limits) and the links, then exit.
+    #[arg(long)]
+    list_joints: bool,
+}
 
 /// Arguments of `cargo xtask ik`.
 #[derive(Args)]
-pub struct IkArgs {}
-
-pub fn fk(_args: FkArgs) -> anyhow::Result<()> {
-    Err(not_built("fk"))
+pub struct IkArgs {
+    /// The robot's URDF file.
+    #[arg(long)]
+    urdf: PathBuf,
+    /// Root directory that mesh references are resolved under.
+    #[arg(long)]
+    root: Option<PathBuf>,
+    /// The link whose pose is prescribed.
+    #[arg(long)]
+    link: String,
+    /// Target JSON: `{"frame": <root link>, "base_from_target": [4×4, ...], "seed_q": [...]?,
+    /// "path": false, "config": {...}?}`.
+    #[arg(long)]
+    target: PathBuf,
+    /// Output JSON with one solution per target.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the random restarts.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
-pub fn ik(_args: IkArgs) -> anyhow::Result<()> {
-    Err(not_built("ik"))
+#[derive(Serialize)]
+struct FkRow {
+    q: Vec<f64>,
+    base_from_link: Vec<PoseRows>,
+}
+
+#[derive(Serialize)]
+struct FkOutput {
+    robot: String,
+    urdf: String,
+    base_frame: String,
+    units: &'static str,
+    joint_names: Vec<String>,
+    link_names: Vec<String>,
+    rows: Vec<FkRow>,
+}
+
+fn load(urdf: &Path, root: Option<&Path>) -> anyhow::Result<Chain> {
+    robot_io::load_urdf(urdf, root).with_context(|| format!("loading `{}`", urdf.display()))
+}
+
+pub fn fk(args: FkArgs) -> anyhow::Result<()> {
+    let chain = load(&args.urdf, args.root.as_deref())?;
+    if args.list_joints {
+        println!(
+            "robot `{}`: {} joints, {} links, base frame `{}`",
+            chain.name(),
+            chain.dof(),
+            chain.num_links(),
+            chain.root_name()
+        );
+        for (i, j) in chain.independent_joints().enumerate() {
+            println!(
+                "  {i:>2} {:<28} {:?} [{}, {}]",
+                j.name, j.kind, j.limits.lower, j.limits.upper
+            );
+        }
+        println!("links: {}", chain.link_names().join(", "));
+        return Ok(());
+    }
+    let (Some(joints), Some(out)) = (args.joints, args.out) else {
+        bail!("--joints and --out are required unless --list-joints is given");
+    };
+    ensure_not_input(&out, &[&args.urdf, &joints])?;
+    let names = chain.joint_names();
+    let csv = robot_io::read_joint_csv(&joints, Some(&names))?;
+    let mut frames = vec![Isometry3::identity(); chain.num_links()];
+    let mut rows = Vec::with_capacity(csv.rows.len());
+    for (i, q) in csv.rows.iter().enumerate() {
+        chain
+            .forward_kinematics(q, &mut frames)
+            .with_context(|| format!("row {} of `{}`", i + 1, joints.display()))?;
+        rows.push(FkRow {
+            q: q.clone(),
+            base_from_link: frames.iter().map(pose_to_rows).collect(),
+        });
+    }
+    let output = FkOutput {
+        robot: chain.name().to_string(),
+        urdf: args.urdf.display().to_string(),
+        base_frame: chain.root_name().to_string(),
+        units: "m, rad",
+        joint_names: names.iter().map(|s| s.to_string()).collect(),
+        link_names: chain.link_names().iter().map(|s| s.to_string()).collect(),
+        rows,
+    };
+    let mut bytes = serde_json::to_vec_pretty(&output)?;
+    bytes.push(b'\n');
+    write_atomic(&out, &bytes)?;
+    println!(
+        "fk: {} joint vectors × {} links -> {}",
+        output.rows.len(),
+        chain.num_links(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// The target file of `cargo xtask ik`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IkTargetFile {
+    /// Frame of the targets; must be the URDF's root link.
+    frame: String,
+    /// Targets of the link, 4×4 row-major, m.
+    base_from_target: Vec<PoseRows>,
+    /// Start joint vector (default: the middle of the limits).
+    #[serde(default)]
+    seed_q: Option<Vec<f64>>,
+    /// Continuity mode: the targets are a path; each is solved from the previous solution.
+    #[serde(default)]
+    path: bool,
+    /// Solver options (defaults of `robot_io::IkConfig`).
+    #[serde(default)]
+    config: IkConfig,
+}
+
+#[derive(Serialize)]
+struct IkRow {
+    success: bool,
+    q: Vec<f64>,
+    position_error_m: f64,
+    rotation_error_rad: f64,
+    iterations: usize,
+    attempts: usize,
+}
+
+#[derive(Serialize)]
+struct IkOutput {
+    robot: String,
+    link: String,
+    frame: String,
+    units: &'static str,
+    joint_names: Vec<String>,
+    path: bool,
+    config: IkConfig,
+    solutions: Vec<IkRow>,
+}
+
+fn middle_of_limits(chain: &Chain) -> Vec<f64> {
+    chain
+        .limits()
+        .iter()
+        .map(|l| {
+            if l.lower.is_finite() && l.upper.is_finite() {
+                0.5 * (l.lower + l.upper)
+            } else {
+                0.0_f64.clamp(l.lower, l.upper)
+            }
+        })
+        .collect()
+}
+
+pub fn ik(args: IkArgs) -> anyhow::Result<()> {
+    ensure_not_input(&args.out, &[&args.urdf, &args.target])?;
+    let chain = load(&args.urdf, args.root.as_deref())?;
+    let link = chain.link_index(&args.link)?;
+    let file: IkTargetFile = robot_io::read_json(&args.target)?;
+    if file.frame != chain.root_name() {
+        bail!(
+            "`{}`: targets are in frame `{}`, but the robot's base frame is `{}`",
+            args.target.display(),
+            file.frame,
+            chain.root_name()
+        );
+    }
+    let targets = file
+        .base_from_target
+        .iter()
+        .enumerate()
+        .map(|(i, rows)| pose_from_rows(rows, &args.target, &format!("target {i}")))
+        .collect::<robot_io::Result<Vec<_>>>()?;
+    let seed_q = file
+        .seed_q
+        .clone()
+        .unwrap_or_else(|| middle_of_limits(&chain));
+    let mut solutions = Vec::with_capacity(targets.len());
+    if file.path {
+        let qs = robot_io::ik_path(&chain, link, &targets, &seed_q, &file.config)?;
+        for (q, target) in qs.iter().zip(&targets) {
+            let reached = chain.link_pose(q.as_slice(), link)?;
+            solutions.push(IkRow {
+                success: true,
+                q: q.iter().copied().collect(),
+                position_error_m: (reached.translation.vector - target.translation.vector).norm(),
+                rotation_error_rad: (reached.rotation.inverse() * target.rotation).angle(),
+                iterations: 0,
+                attempts: 1,
+            });
+        }
+    } else {
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+        for target in &targets {
+            let s = robot_io::ik(&chain, link, target, &seed_q, &file.config, &mut rng)?;
+            solutions.push(IkRow {
+                success: s.success,
+                q: s.q.iter().copied().collect(),
+                position_error_m: s.position_error_m,
+                rotation_error_rad: s.rotation_error_rad,
+                iterations: s.iterations,
+                attempts: s.attempts,
+            });
+        }
+    }
+    let solved = solutions.iter().filter(|s| s.success).count();
+    let output = IkOutput {
+        robot: chain.name().to_string(),
+        link: args.link.clone(),
+        frame: chain.root_name().to_string(),
+        units: "m, rad",
+        joint_names: chain.joint_names().iter().map(|s| s.to_string()).collect(),
+        path: file.path,
+        config: file.config,
+        solutions,
+    };
+    let mut bytes = serde_json::to_vec_pretty(&output)?;
+    bytes.push(b'\n');
+    write_atomic(&args.out, &bytes)?;
+    println!(
+        "ik: {solved}/{} targets solved for link `{}` -> {}",
+        targets.len(),
+        args.link,
+        args.out.display()
+    );
+    Ok(())
+}
+
+// ------------------------------------------------------------------------------- bench
+
+/// Pinocchio's figures for the Panda, measured earlier on this machine (docs/performance.md);
+/// not re-measured by this benchmark.
+const PINOCCHIO_ALL_FRAMES_NS: f64 = 1900.0;
+const PINOCCHIO_ONE_FRAME_NS: f64 = 700.0;
+
+fn random_q(chain: &Chain, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    chain
+        .limits()
+        .iter()
+        .map(|l| rng.random_range(l.lower..=l.upper))
+        .collect()
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Times `f` (which performs `per_call` evaluations) over `trials` trials after a warm-up;
+/// returns (median, min) nanoseconds per evaluation.
+fn time_per_eval(trials: usize, per_call: usize, mut f: impl FnMut()) -> (f64, f64) {
+    f();
+    let mut samples: Vec<f64> = (0..trials)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_nanos() as f64 / per_call as f64
+        })
+        .collect();
+    let min = samples.iter().copied().fold(f64::INFINITY, f64::min);
+    (median(&mut samples), min)
 }
 
 /// `cargo xtask bench fk`.
 pub fn bench() -> anyhow::Result<()> {
-    Err(not_built("bench fk"))
+    let chain = robot_io::panda()?;
+    let commit = git_commit();
+    let threads = rayon::current_num_threads();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let pool: Vec<Vec<f64>> = (0..1024).map(|_| random_q(&chain, &mut rng)).collect();
+    let n_links = chain.num_links();
+    let tcp = chain.link_index(robot_io::PANDA_TCP_LINK)?;
+    let mut lines: Vec<serde_json::Value> = Vec::new();
+    let trials = 15;
+    let evals = 20_000;
+
+    let mut frames = vec![Isometry3::identity(); n_links];
+    let (med, min) = time_per_eval(trials, evals, || {
+        for i in 0..evals {
+            chain
+                .forward_kinematics(black_box(&pool[i % pool.len()]), &mut frames)
+                .expect("valid joint vector");
+            black_box(&frames);
+        }
+    });
+    println!(
+        "fk all {n_links} links, one evaluation: median {med:.0} ns (min {min:.0} ns); \
+         pinocchio 1.9 µs (all frames, measured earlier on this machine, docs/performance.md): ratio {:.2}×",
+        med / PINOCCHIO_ALL_FRAMES_NS
+    );
+    lines.push(serde_json::json!({"case": "fk_all_links", "links": n_links, "median_ns": med, "min_ns": min,
+        "threads": 1, "commit": commit, "ratio_vs_pinocchio_1900ns": med / PINOCCHIO_ALL_FRAMES_NS}));
+
+    let (med, min) = time_per_eval(trials, evals, || {
+        for i in 0..evals {
+            black_box(
+                chain
+                    .link_pose(black_box(&pool[i % pool.len()]), tcp)
+                    .expect("valid joint vector"),
+            );
+        }
+    });
+    println!(
+        "fk one link (tcp): median {med:.0} ns (min {min:.0} ns); pinocchio 0.7 µs (one frame, earlier figure): ratio {:.2}×",
+        med / PINOCCHIO_ONE_FRAME_NS
+    );
+    lines.push(
+        serde_json::json!({"case": "fk_one_link", "median_ns": med, "min_ns": min,
+        "threads": 1, "commit": commit, "ratio_vs_pinocchio_700ns": med / PINOCCHIO_ONE_FRAME_NS}),
+    );
+
+    let batch = 8192;
+    let qs: Vec<f64> = (0..batch)
+        .flat_map(|i| pool[i % pool.len()].clone())
+        .collect();
+    let mut out = vec![Isometry3::identity(); batch * n_links];
+    let (med, min) = time_per_eval(9, batch, || {
+        chain
+            .forward_kinematics_batch(black_box(&qs), &mut out)
+            .expect("valid batch");
+        black_box(&out);
+    });
+    println!(
+        "fk batched ({batch} joint vectors, all links, {threads} threads): median {med:.0} ns per evaluation (min {min:.0} ns)"
+    );
+    lines.push(
+        serde_json::json!({"case": "fk_batched_all_links", "batch": batch, "median_ns": med,
+        "min_ns": min, "threads": threads, "commit": commit}),
+    );
+
+    let mut jac = nalgebra::Matrix6xX::zeros(chain.dof());
+    let (med, min) = time_per_eval(trials, evals, || {
+        for i in 0..evals {
+            black_box(
+                chain
+                    .jacobian_into(black_box(&pool[i % pool.len()]), tcp, &mut frames, &mut jac)
+                    .expect("valid joint vector"),
+            );
+        }
+    });
+    println!("jacobian (tcp, with fk of all links): median {med:.0} ns (min {min:.0} ns)");
+    lines.push(
+        serde_json::json!({"case": "jacobian_tcp", "median_ns": med, "min_ns": min,
+        "threads": 1, "commit": commit}),
+    );
+
+    // IK on 1000 random reachable poses of the 7-joint arm (FK of random joint vectors),
+    // from a fixed home seed, with the default configuration.
+    let arm = robot_io::panda_arm(0.04)?;
+    let arm_tcp = arm.link_index(robot_io::PANDA_TCP_LINK)?;
+    let config = IkConfig::default();
+    let home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    let targets: Vec<Isometry3<f64>> = (0..1000)
+        .map(|_| {
+            let q = random_q(&arm, &mut rng);
+            arm.link_pose(&q, arm_tcp).expect("valid joint vector")
+        })
+        .collect();
+    let mut ik_rng = ChaCha8Rng::seed_from_u64(1);
+    let mut times_ms = Vec::with_capacity(targets.len());
+    let mut successes = 0;
+    let mut iterations = 0;
+    let start = Instant::now();
+    for target in &targets {
+        let t = Instant::now();
+        let s = robot_io::ik(&arm, arm_tcp, target, &home, &config, &mut ik_rng)?;
+        times_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        successes += s.success as usize;
+        iterations += s.iterations;
+    }
+    let total_s = start.elapsed().as_secs_f64();
+    let min_ms = times_ms.iter().copied().fold(f64::INFINITY, f64::min);
+    let med_ms = median(&mut times_ms);
+    let rate = successes as f64 / targets.len() as f64;
+    println!(
+        "ik (7-joint arm, tcp pose, 1000 random reachable poses, one thread): {:.0} solves/s, success {:.1}%, \
+         median {med_ms:.3} ms (min {min_ms:.3} ms), {:.1} iterations per solve",
+        targets.len() as f64 / total_s,
+        rate * 100.0,
+        iterations as f64 / targets.len() as f64
+    );
+    lines.push(serde_json::json!({"case": "ik_random_reachable", "poses": targets.len(), "median_ms": med_ms,
+        "min_ms": min_ms, "solves_per_s": targets.len() as f64 / total_s, "success_rate": rate,
+        "mean_iterations": iterations as f64 / targets.len() as f64, "threads": 1, "commit": commit,
+        "config": config}));
+
+    let path = workspace_root().join("target/bench/fk.json");
+    let mut text = String::new();
+    for l in &lines {
+        text.push_str(&serde_json::to_string(l)?);
+        text.push('\n');
+    }
+    write_atomic(&path, text.as_bytes())?;
+    println!("wrote {}", path.display());
+    Ok(())
 }
