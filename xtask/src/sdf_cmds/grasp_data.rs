@@ -690,3 +690,53 @@ fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> anyhow::Result<()> {
     }
     write_atomic(path, &buf)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_spec_parses_and_rejects_bad_input() {
+        let c = parse_camera("eye=0.5,0,0.4 target=0,0,0.05 fov=60 size=320x200 up=0,1,0").unwrap();
+        assert_eq!((c.eye.x, c.target.z, c.up.y), (0.5, 0.05, 1.0));
+        assert_eq!((c.fov_deg, c.width, c.height), (60.0, 320, 200));
+        let d = parse_camera("target=1,2,3 eye=0,0,1").unwrap();
+        assert_eq!(
+            (d.fov_deg, d.width, d.height, d.up.z),
+            (45.0, 640, 480, 1.0)
+        );
+        for bad in [
+            "target=0,0,0",
+            "eye=0,0,1",
+            "eye=0,0 target=0,0,0",
+            "eye=0,0,x target=0,0,0",
+            "eye=0,0,1 target=0,0,0 fov=0",
+            "eye=0,0,1 target=0,0,0 size=640",
+            "eye=0,0,1 target=0,0,0 size=0x10",
+            "eye=0,0,1 target=0,0,0 zoom=2",
+            "eye=0,0,nan target=0,0,0",
+        ] {
+            assert!(parse_camera(bad).is_err(), "accepted `{bad}`");
+        }
+    }
+
+    #[test]
+    fn frame_json_matrix_matches_the_pose() {
+        let iso = Isometry3::from_parts(
+            Translation3::new(0.1, -0.2, 0.3),
+            UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1),
+        );
+        let f = FrameJson::new(&iso);
+        let p = Point3::new(0.7, 0.2, -0.4);
+        let q = iso * p;
+        for r in 0..3 {
+            let v =
+                f.matrix[r][0] * p.x + f.matrix[r][1] * p.y + f.matrix[r][2] * p.z + f.matrix[r][3];
+            assert!((v - q[r]).abs() < 1e-12);
+        }
+        let [x, y, z, w] = f.rotation_xyzw;
+        let back = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        assert!(back.angle_to(&iso.rotation) < 1e-12);
+        assert_eq!(f.translation, [0.1, -0.2, 0.3]);
+    }
+}
