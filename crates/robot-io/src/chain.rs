@@ -743,6 +743,14 @@ fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
         let limits = match kind {
             JointKind::Revolute | JointKind::Prismatic => {
                 let (lower, upper) = (j.limit.lower, j.limit.upper);
+                // urdf-rs fills a missing <limit> with zeros; `velocity` is required inside
+                // <limit>, so all three zero means the element is absent (required by URDF).
+                if lower == 0.0 && upper == 0.0 && j.limit.velocity == 0.0 {
+                    return Err(Error::MissingLimit {
+                        source_name: src(),
+                        joint: j.name.clone(),
+                    });
+                }
                 if lower > upper {
                     return Err(Error::BadLimits {
                         source_name: src(),

@@ -113,6 +113,16 @@ pub enum Error {
         /// The joint.
         joint: String,
     },
+    /// A revolute or prismatic joint without a `<limit>` element.
+    #[error(
+        "joint `{joint}` in `{source_name}` is revolute or prismatic but has no <limit> element"
+    )]
+    MissingLimit {
+        /// File name.
+        source_name: String,
+        /// The joint.
+        joint: String,
+    },
     /// Joint limits with `lower > upper`.
     #[error("joint `{joint}` in `{source_name}` has lower limit {lower} above upper limit {upper}")]
     BadLimits {

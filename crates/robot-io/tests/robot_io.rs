@@ -401,9 +401,22 @@ fn malformed_urdfs_fail_with_named_errors() {
         (
             robot(
                 &["a", "b"],
-                &[joint("j", "revolute", "a", "b", r#"<axis xyz="0 0 0"/>"#)],
+                &[joint(
+                    "j",
+                    "revolute",
+                    "a",
+                    "b",
+                    r#"<axis xyz="0 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/>"#,
+                )],
             ),
             "joint `j` in `bad.urdf` has a zero axis",
+        ),
+        (
+            robot(
+                &["a", "b"],
+                &[joint("j", "prismatic", "a", "b", r#"<axis xyz="1 0 0"/>"#)],
+            ),
+            "joint `j` in `bad.urdf` is revolute or prismatic but has no <limit> element",
         ),
         (
             robot(
