@@ -1,16 +1,29 @@
 //! `sdf-data` subcommands: `sdf`, `render`, `gen-data grasp-transfer`. Owned by the sdf-data issue.
 
+mod bench_sdf;
 mod grasp_data;
+mod sdf_query;
 
 use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::util::not_built;
-
-/// Arguments of `cargo xtask sdf`.
+/// Arguments of `cargo xtask sdf`: signed distances of points to a mesh.
 #[derive(Args)]
-pub struct SdfArgs {}
+pub struct SdfArgs {
+    /// Mesh file (.obj, .stl, .ply).
+    #[arg(long)]
+    pub mesh: PathBuf,
+    /// Query points: CSV (x,y,z per line) or .npy (float32/float64, shape (n, 3)).
+    #[arg(long)]
+    pub points: PathBuf,
+    /// Output: CSV (x,y,z,sdf) or .npy (float64, shape (n, 4)); never one of the inputs.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Use the generalised winding number for the sign even when the mesh is watertight.
+    #[arg(long)]
+    pub winding_number: bool,
+}
 
 /// Arguments of `cargo xtask render`.
 #[derive(Args)]
@@ -61,8 +74,8 @@ pub struct GenDataArgs {
     pub previews: Option<PathBuf>,
 }
 
-pub fn sdf(_args: SdfArgs) -> anyhow::Result<()> {
-    Err(not_built("sdf"))
+pub fn sdf(args: SdfArgs) -> anyhow::Result<()> {
+    sdf_query::run(args)
 }
 
 pub fn render(args: RenderArgs) -> anyhow::Result<()> {
@@ -75,5 +88,5 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
 
 /// `cargo xtask bench sdf`.
 pub fn bench() -> anyhow::Result<()> {
-    Err(not_built("bench sdf"))
+    bench_sdf::run()
 }
