@@ -221,7 +221,8 @@ fn check_target(base_from_target: &Isometry3<f64>) -> Result<()> {
 
 /// Solves `base_from_link(q) = base_from_target` for the link with index `link`, starting at
 /// `seed` (length [`Chain::dof`]) and then from up to [`IkConfig::restarts`] random joint
-/// vectors drawn by `rng`; only the joints that move `link` change.
+/// vectors drawn by `rng`; only the joints that move `link` change (seed values outside the
+/// limits are clamped to them).
 /// Returns the first solution within tolerance, or the best attempt with `success = false`.
 pub fn ik(
     chain: &Chain,
