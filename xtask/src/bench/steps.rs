@@ -191,6 +191,21 @@ fn hyper_sdf_step(
     let vm = VarMap::new();
     let vb = seeded_var_builder(&vm, rng, DType::F32, &dev);
     let hyper = hypernetwork(&HyperNetworkConfig::grasp_transfer(), &target, vb)?;
+    // grasp-fit: the peers freeze the hypernetwork (`requires_grad_(False)`), so no gradient
+    // is computed for it; the same here with a copy built from detached tensors.
+    let hyper = if train {
+        hyper
+    } else {
+        let frozen: std::collections::HashMap<String, Tensor> = vm
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("poisoned varmap".into()))?
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+            .collect();
+        let vb = candle_nn::VarBuilder::from_tensors(frozen, DType::F32, &dev);
+        hypernetwork(&HyperNetworkConfig::grasp_transfer(), &target, vb)?
+    };
     let x = uniform(rng, &[n_inst, n_pts, 3], -0.5, 0.5)?;
     let y = (x.sqr()?.sum_keepdim(2)?.sqrt()? - 0.3)?;
     let y_clamped = y.clamp(-0.5f32, 0.5f32)?;
