@@ -73,6 +73,17 @@ impl Preset {
     }
 }
 
+/// candle's element-wise thread pool spin-waits on its workers; on a loaded 2-core machine that
+/// made every fit step 2–3× slower than one thread (measured: 82 → 210 ms). Unless the user
+/// chose, run candle's element-wise ops on one thread (matmuls still use gemm's threads).
+fn candle_threads_default() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // SAFETY: called at the start of a command, before this command starts worker threads
+        // that read the environment.
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
+    }
+}
+
 fn parse_part(s: &str) -> anyhow::Result<Part> {
     Part::from_name(s)
         .with_context(|| format!("unknown part `{s}`; expected handle, rim or cuboid"))
@@ -190,7 +201,23 @@ pub(crate) fn train_part(
     );
     bar.set_prefix(format!("train {}", part.name()));
     bar.set_position(model.epochs_done as u64);
+    // indicatif hides the bar without a terminal; then print a line every tenth of the run.
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let every = (cfg.epochs / 10).max(1);
     grasp_transfer::train(&mut model, &dataset, Some(dir), &mut |s| {
+        if !tty && ((s.epoch + 1) % every == 0 || s.epoch + 1 == cfg.epochs) {
+            eprintln!(
+                "train {} epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
+                part.name(),
+                s.epoch + 1,
+                cfg.epochs,
+                s.loss,
+                s.sdf,
+                s.latent,
+                s.translation,
+                s.seconds
+            );
+        }
         bar.set_position(s.epoch as u64 + 1);
         bar.set_message(format!(
             "loss {:.2} (sdf {:.2}, z {:.3}, t {:.3})",
@@ -203,6 +230,7 @@ pub(crate) fn train_part(
 }
 
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    candle_threads_default();
     let part = parse_part(&args.part)?;
     let dir = args.out.unwrap_or_else(|| {
         util::workspace_root()
@@ -241,6 +269,7 @@ fn iso_from_rows(r: &[[f64; 4]; 4], path: &Path, i: usize) -> anyhow::Result<Iso
 }
 
 pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
+    candle_threads_default();
     let device = candle_core::Device::Cpu;
     let model = grasp_transfer::load_model(&args.model, &device)
         .with_context(|| format!("loading the part model `{}`", args.model.display()))?;
@@ -351,6 +380,7 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    candle_threads_default();
     let out = args
         .out
         .unwrap_or_else(|| util::workspace_root().join("target/grasp-transfer/eval"));
@@ -368,6 +398,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 }
 
 pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    candle_threads_default();
     let preset = Preset::from(ctx.mode);
     let out = ctx.out_root.join("grasp-transfer");
     let mut models = Vec::new();

@@ -81,6 +81,10 @@ pub struct TrainConfig {
     pub lr_pose: f64,
     /// Whether poses and scales are learned (paper: yes for handle/rim, no for cuboid).
     pub learn_pose: bool,
+    /// Whether the per-axis scales are learned with the poses (paper: yes for parts, no for
+    /// the whole-object alignment, `affine=False`).
+    #[serde(default = "yes")]
+    pub learn_scale: bool,
     /// Weight of the clamped L1 SDF term (paper: 3000).
     pub w_sdf: f64,
     /// Weight of the mean squared latent (paper: 1e4).
@@ -107,6 +111,7 @@ impl TrainConfig {
             lr_latent: 1e-4,
             lr_pose: 1e-3,
             learn_pose: true,
+            learn_scale: true,
             w_sdf: 3000.0,
             w_latent: 1e4,
             latent_init_std: 0.01,
@@ -148,6 +153,10 @@ impl TrainConfig {
             ..Self::full()
         }
     }
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Transfer onto a point cloud (method spec §5).
@@ -234,12 +243,19 @@ impl TransferConfig {
         }
     }
 
-    /// The same procedure with fewer points per step (CPU).
+    /// A cheaper fit for a 2-core CPU: 8 restarts per base frame (16 hypotheses per candidate),
+    /// 80 steps, 200 + 200 points per hypothesis and step, a smaller automatic search.
     pub fn quick() -> Self {
         Self {
-            surface_per_step: 250,
-            free_per_step: 250,
+            restarts: 8,
+            steps: 80,
+            surface_per_step: 200,
+            free_per_step: 200,
+            free_space_samples: 1000,
             max_points: 2000,
+            search_centres: 8,
+            search_orientations: 4,
+            search_keep: 8,
             ..Self::full()
         }
     }

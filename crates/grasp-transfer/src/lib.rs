@@ -24,6 +24,7 @@
 //! 6. **Surface normals** are sampled but never used by the live loss; not computed here.
 
 mod adam;
+pub mod alignment;
 mod checkpoint;
 mod config;
 mod dataset;

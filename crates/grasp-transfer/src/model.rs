@@ -42,6 +42,22 @@ impl FieldNet {
     /// `latents`: `(b, latent_dim)`; `points`: `(b, n, 3)` canonical frame; `progress` ∈ [0, 1]
     /// drives the coarse-to-fine mask (1: all bands on). Returns `(b, n)`.
     pub fn sdf(&self, latents: &Tensor, points: &Tensor, progress: f64) -> Result<Tensor> {
+        self.sdf_impl(latents, points, progress, false)
+    }
+
+    /// [`FieldNet::sdf`] with the hypernetwork frozen: gradients reach the latents and the
+    /// points, not the hypernetwork's weights (test-time fitting).
+    pub fn sdf_frozen(&self, latents: &Tensor, points: &Tensor, progress: f64) -> Result<Tensor> {
+        self.sdf_impl(latents, points, progress, true)
+    }
+
+    fn sdf_impl(
+        &self,
+        latents: &Tensor,
+        points: &Tensor,
+        progress: f64,
+        frozen: bool,
+    ) -> Result<Tensor> {
         let (b, n, three) = points.dims3().ctx("sdf points")?;
         let (bl, l) = latents.dims2().ctx("sdf latents")?;
         if three != 3 || bl != b || l != self.config.latent_dim {
@@ -52,7 +68,7 @@ impl FieldNet {
                 self.config.latent_dim
             )));
         }
-        let params = self.hyper.generate(latents)?;
+        let params = self.hyper.generate(latents, frozen)?;
         let x = positional_encoding(points, self.config.pe_bands, progress)?;
         let mut h = x;
         let layers = params.len();

@@ -140,21 +140,18 @@ pub fn training_objects(part: Part, n: usize, seed: u64) -> Vec<ProceduralObject
     }
 }
 
-/// One training instance: the object normalised to the unit sphere (bounding-box centre,
-/// spec §1.3), then expressed in its part frame (the demonstrated grasp frame).
-pub fn part_instance(
+/// Surface and SDF samples of `obj` normalised to the unit sphere (bounding-box centre,
+/// spec §1.3): `(surface, sdf points, sdf values, normalised_from_object)`.
+fn normalised_samples(
     obj: &ProceduralObject,
-    kind: PartKind,
     pools: &PoolConfig,
     rng: &mut ChaCha8Rng,
-) -> Result<PartInstance> {
-    let object_from_part = obj.part(kind).ok_or_else(|| {
-        Error::Invalid(format!(
-            "a {} has no {} part",
-            obj.category.name(),
-            kind.name()
-        ))
-    })?;
+) -> Result<(
+    Vec<Point3<f64>>,
+    Vec<Point3<f64>>,
+    Vec<f32>,
+    nalgebra::Similarity3<f64>,
+)> {
     let sim = sdf_data::unit_sphere_transform(&obj.mesh).map_err(sd)?;
     let scale = sim.scaling();
     let union = obj.sdf().map_err(sd)?;
@@ -168,15 +165,14 @@ pub fn part_instance(
     // Drop points on faces buried inside another solid (the concatenated mesh is not the
     // boundary of the union).
     let d = union.signed_distances(&surf.points);
-    let surface_obj: Vec<Point3<f64>> = surf
+    let surface_n: Vec<Point3<f64>> = surf
         .points
         .iter()
         .zip(&d)
         .filter(|(_, d)| **d > -1e-6)
-        .map(|(p, _)| *p)
+        .map(|(p, _)| sim * p)
         .take(pools.surface)
         .collect();
-    let surface_n: Vec<Point3<f64>> = surface_obj.iter().map(|p| sim * p).collect();
     let mut points_n = Vec::new();
     for &sigma in &pools.sigmas {
         points_n.extend(
@@ -192,19 +188,76 @@ pub fn part_instance(
         .iter()
         .map(|d| (d * scale) as f32)
         .collect();
+    Ok((surface_n, points_n, sdf, sim))
+}
+
+fn instance_in_frame(
+    surface_n: &[Point3<f64>],
+    points_n: &[Point3<f64>],
+    sdf: Vec<f32>,
+    frame_from_normalised: &Isometry3<f64>,
+) -> PartInstance {
+    let map = |v: &[Point3<f64>]| -> Vec<Point3<f64>> {
+        v.iter().map(|p| frame_from_normalised * p).collect()
+    };
+    PartInstance {
+        surface: to_f32_points(&map(surface_n)),
+        sdf_points: to_f32_points(&map(points_n)),
+        sdf_values: sdf,
+    }
+}
+
+/// One training instance: the object normalised to the unit sphere (bounding-box centre,
+/// spec §1.3), then expressed in its part frame (the demonstrated grasp frame).
+pub fn part_instance(
+    obj: &ProceduralObject,
+    kind: PartKind,
+    pools: &PoolConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<PartInstance> {
+    let object_from_part = obj.part(kind).ok_or_else(|| {
+        Error::Invalid(format!(
+            "a {} has no {} part",
+            obj.category.name(),
+            kind.name()
+        ))
+    })?;
+    let (surface_n, points_n, sdf, sim) = normalised_samples(obj, pools, rng)?;
     // Part frame in normalised coordinates: same rotation, origin mapped by the similarity.
     let origin = sim * Point3::from(object_from_part.translation.vector);
     let normalised_from_part =
         Isometry3::from_parts(Translation3::from(origin.coords), object_from_part.rotation);
-    let part_from_normalised = normalised_from_part.inverse();
-    let to_part = |v: &[Point3<f64>]| -> Vec<Point3<f64>> {
-        v.iter().map(|p| part_from_normalised * p).collect()
-    };
-    Ok(PartInstance {
-        surface: to_f32_points(&to_part(&surface_n)),
-        sdf_points: to_f32_points(&to_part(&points_n)),
-        sdf_values: sdf,
-    })
+    Ok(instance_in_frame(
+        &surface_n,
+        &points_n,
+        sdf,
+        &normalised_from_part.inverse(),
+    ))
+}
+
+/// A whole-object instance for the self-alignment experiment: the normalised object moved by
+/// `perturbed_from_normalised`; also returns clean normalised surface samples for the Chamfer
+/// distance.
+pub fn perturbed_object_instance(
+    obj: &ProceduralObject,
+    perturbed_from_normalised: &Isometry3<f64>,
+    pools: &PoolConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<(PartInstance, Vec<Point3<f64>>)> {
+    let (surface_n, points_n, sdf, _) = normalised_samples(obj, pools, rng)?;
+    let (clean, _, _, _) = normalised_samples(
+        obj,
+        &PoolConfig {
+            near_per_sigma: 1,
+            uniform: 1,
+            ..pools.clone()
+        },
+        rng,
+    )?;
+    Ok((
+        instance_in_frame(&surface_n, &points_n, sdf, perturbed_from_normalised),
+        clean,
+    ))
 }
 
 /// The dataset of `part` from `objects`.

@@ -179,13 +179,11 @@ impl PartModel {
             ),
         ];
         if cfg.learn_pose {
-            groups.push((
-                cfg.lr_pose,
-                vec![
-                    ("twists".to_string(), self.twists.clone()),
-                    ("scales".to_string(), self.scales.clone()),
-                ],
-            ));
+            let mut pose = vec![("twists".to_string(), self.twists.clone())];
+            if cfg.learn_scale {
+                pose.push(("scales".to_string(), self.scales.clone()));
+            }
+            groups.push((cfg.lr_pose, pose));
         }
         Adam::new(groups)
     }

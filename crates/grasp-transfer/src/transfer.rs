@@ -322,7 +322,7 @@ fn losses(
 ) -> Result<(Tensor, Tensor)> {
     let a3 = st.scales.as_tensor().repeat((1, 3)).ctx("a3")?;
     let x = to_canonical(coords, st.twists.as_tensor(), &a3)?;
-    let f = model.net.sdf(st.latents.as_tensor(), &x, 1.0)?;
+    let f = model.net.sdf_frozen(st.latents.as_tensor(), &x, 1.0)?;
     let l1 = (f.abs().ctx("abs f")?.clamp(-0.5f32, 0.5f32).ctx("clamp")?
         - targets
             .abs()

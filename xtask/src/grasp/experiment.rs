@@ -62,7 +62,7 @@ fn perturb(
 fn objects_per_category(preset: Preset) -> (usize, u32) {
     match preset {
         Preset::Smoke => (1, 64),
-        Preset::Quick => (3, 96),
+        Preset::Quick => (2, 96),
         Preset::Full => (10, 160),
     }
 }
@@ -198,6 +198,60 @@ fn evaluate(
     Ok(out)
 }
 
+fn alignment_plan(
+    preset: Preset,
+    seed: u64,
+) -> (
+    grasp_transfer::alignment::AlignmentConfig,
+    Vec<sdf_data::Category>,
+    Vec<u64>,
+) {
+    use grasp_transfer::alignment::AlignmentConfig;
+    use sdf_data::Category;
+    let mut train = preset.train_config(Part::Handle, seed);
+    let (cats, seeds, chamfer_points) = match preset {
+        Preset::Smoke => {
+            train.instances = 3;
+            train.batch_size = 3;
+            (vec![Category::Mug], vec![10], 1000)
+        }
+        Preset::Quick => {
+            train.instances = 6;
+            train.batch_size = 6;
+            train.epochs = 100;
+            (vec![Category::Mug], vec![10, 20, 30], 3000)
+        }
+        Preset::Full => {
+            // Official whole-object run: batch 4, 8000 samples, latent lr 1e-3.
+            train.batch_size = 4;
+            train.samples_per_instance = 8000;
+            train.lr_latent = 1e-3;
+            (
+                vec![
+                    Category::Mug,
+                    Category::Kettle,
+                    Category::Bowl,
+                    Category::Bottle,
+                ],
+                vec![10, 20, 30, 40, 50],
+                30_000,
+            )
+        }
+    };
+    let cfg = AlignmentConfig::from_preset(train, preset.pools(), chamfer_points);
+    (cfg, cats, seeds.into_iter().map(|s| s + seed).collect())
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let m = mean(v);
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64
+    } else {
+        0.0
+    };
+    (m, var.sqrt())
+}
+
 /// Runs the evaluation for every `(part, model, training seconds)` and writes the report into `out`.
 pub(crate) fn run_and_report(
     models: &[(Part, PartModel, f64)],
@@ -224,6 +278,22 @@ pub(crate) fn run_and_report(
         eprintln!("== evaluating the {} model", part.name());
         let r = evaluate(*part, model, preset, seed, &figures, &mut fig_list)?;
         all.push((*part, r));
+    }
+    let (acfg, acats, aseeds) = alignment_plan(preset, seed);
+    let mut alignment = Vec::new();
+    for cat in &acats {
+        for &s in &aseeds {
+            eprintln!("== self-alignment: {} seed {s}", cat.name());
+            let r = grasp_transfer::alignment::self_alignment(*cat, &acfg, s)
+                .with_context(|| format!("self-alignment on {}", cat.name()))?;
+            eprintln!(
+                "  chamfer before {:.5}, after {:.5} ({:.0} s)",
+                mean(&r.chamfer_before),
+                mean(&r.chamfer_after),
+                r.seconds
+            );
+            alignment.push(r);
+        }
     }
     let commit = util::git_commit();
     let mut md = String::new();
@@ -326,6 +396,51 @@ pub(crate) fn run_and_report(
             }
         }
     }
+    let _ = writeln!(md, "\n## Self-alignment of whole objects\n");
+    let _ = writeln!(
+        md,
+        "{} objects per run, each moved by a random rotation up to {}° and shift up to {} (unit-sphere units); one model with learned poses (no scale), {} epochs, latent {}.",
+        acfg.train.instances,
+        acfg.max_angle_deg,
+        acfg.max_shift,
+        acfg.train.epochs,
+        acfg.train.model.latent_dim
+    );
+    let _ = writeln!(
+        md,
+        "Chamfer distance (mean squared nearest-neighbour distance both ways, unit-sphere units, {} points a side) to the clean objects, per-run mean over instances 1..n, then mean ± std over seeds {:?}.\n",
+        acfg.chamfer_points, aseeds
+    );
+    let _ = writeln!(
+        md,
+        "| category | pre-alignment | after learned alignment | runs | s/run |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|");
+    for cat in &acats {
+        let runs: Vec<&grasp_transfer::alignment::AlignmentResult> = alignment
+            .iter()
+            .filter(|r| r.category == cat.name())
+            .collect();
+        let (b, bs) = mean_std(
+            &runs
+                .iter()
+                .map(|r| mean(&r.chamfer_before))
+                .collect::<Vec<_>>(),
+        );
+        let (a, as_) = mean_std(
+            &runs
+                .iter()
+                .map(|r| mean(&r.chamfer_after))
+                .collect::<Vec<_>>(),
+        );
+        let secs = mean(&runs.iter().map(|r| r.seconds).collect::<Vec<_>>());
+        let _ = writeln!(
+            md,
+            "| {} | {b:.5} ± {bs:.5} | {a:.5} ± {as_:.5} | {} | {secs:.0} |",
+            cat.name(),
+            runs.len()
+        );
+    }
     let _ = writeln!(md, "\n## Figures\n");
     let _ = writeln!(
         md,
@@ -366,6 +481,8 @@ pub(crate) fn run_and_report(
             "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
         })).collect::<Vec<_>>(),
         "transfer_config": preset.transfer_config(seed),
+        "alignment_config": acfg,
+        "alignment": alignment,
         "results": all.iter().map(|(p, r)| serde_json::json!({"part": p.name(), "objects": r})).collect::<Vec<_>>(),
     });
     util::write_atomic(

@@ -22,10 +22,17 @@ struct Linear {
 }
 
 impl Linear {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.matmul(&self.w.as_tensor().t().ctx("linear t")?)
+    fn forward(&self, x: &Tensor, frozen: bool) -> Result<Tensor> {
+        // A frozen layer uses detached weights, so backprop does not compute their gradients
+        // (at test time only the latents need them).
+        let (w, b) = if frozen {
+            (self.w.as_tensor().detach(), self.b.as_tensor().detach())
+        } else {
+            (self.w.as_tensor().clone(), self.b.as_tensor().clone())
+        };
+        x.matmul(&w.t().ctx("linear t")?)
             .ctx("linear matmul")?
-            .broadcast_add(self.b.as_tensor())
+            .broadcast_add(&b)
             .ctx("linear bias")
     }
 }
@@ -102,15 +109,16 @@ impl HyperNetwork {
     }
 
     /// Generated parameters for `latents` `(b, latent_dim)`: per SDF layer a weight `(b, out, in)`
-    /// and a bias `(b, 1, out)`.
-    pub fn generate(&self, latents: &Tensor) -> Result<Vec<(Tensor, Tensor)>> {
+    /// and a bias `(b, 1, out)`. With `frozen`, no gradient flows to the hypernetwork's own
+    /// weights (only to the latents).
+    pub fn generate(&self, latents: &Tensor, frozen: bool) -> Result<Vec<(Tensor, Tensor)>> {
         let (b, _) = latents.dims2().ctx("generate latents")?;
         let mut out = Vec::new();
         for (k, &(o, i)) in self.layer_shapes.iter().enumerate() {
             let run = |head: &[Linear; 3]| -> Result<Tensor> {
-                let h = head[0].forward(latents)?.relu().ctx("head relu")?;
-                let h = head[1].forward(&h)?.relu().ctx("head relu")?;
-                head[2].forward(&h)
+                let h = head[0].forward(latents, frozen)?.relu().ctx("head relu")?;
+                let h = head[1].forward(&h, frozen)?.relu().ctx("head relu")?;
+                head[2].forward(&h, frozen)
             };
             let w = run(&self.heads[2 * k])?
                 .reshape((b, o, i))
