@@ -29,9 +29,9 @@ struct Meta {
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
-    move |source| Error::Io {
+    move |cause| Error::Io {
         path: path.to_path_buf(),
-        source,
+        cause,
     }
 }
 
@@ -69,7 +69,7 @@ pub fn save(model: &PartModel, dir: &Path) -> Result<()> {
     write_atomic(&weights, |tmp| {
         candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::Tensor {
             context: format!("saving `{}`", tmp.display()),
-            source: e,
+            cause: e,
         })
     })?;
     let meta = Meta {
@@ -106,6 +106,12 @@ pub fn load(dir: &Path, device: &Device) -> Result<PartModel> {
         dir.to_path_buf()
     };
     let meta_path = dir.join("model.json");
+    if !meta_path.exists() {
+        return Err(bad(
+            &dir,
+            "it has no `model.json` (expected a folder written by training)",
+        ));
+    }
     let text = std::fs::read(&meta_path).map_err(io(&meta_path))?;
     let meta: Meta = serde_json::from_slice(&text)
         .map_err(|e| bad(&meta_path, format!("not a model description ({e})")))?;

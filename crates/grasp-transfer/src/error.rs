@@ -6,12 +6,12 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A tensor operation failed (a shape mismatch is a bug; the context says where).
-    #[error("tensor operation failed in {context}: {source}")]
+    #[error("tensor operation failed in {context}: {cause}")]
     Tensor {
         /// Where it happened.
         context: String,
         /// The candle error.
-        source: candle_core::Error,
+        cause: candle_core::Error,
     },
     /// The point cloud has fewer points than the fit needs.
     #[error("point cloud has {got} points; at least {need} are needed")]
@@ -35,7 +35,7 @@ pub enum Error {
     },
     /// The cloud's extent is not that of a tabletop object in metres.
     #[error(
-        "point cloud extent is {extent_m} (largest bounding-box side); expected {min_m} to {max_m} metres{hint}"
+        "point cloud extent is {extent_m:.4} (largest bounding-box side); expected {min_m} to {max_m} metres{hint}"
     )]
     ImplausibleExtent {
         /// Largest bounding-box side.
@@ -48,12 +48,12 @@ pub enum Error {
         hint: String,
     },
     /// A file could not be read or written.
-    #[error("cannot access `{path}`: {source}")]
+    #[error("cannot access `{path}`: {cause}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A checkpoint is not a grasp-transfer part model, or is damaged.
     #[error("`{path}` is not a grasp-transfer part model: {reason}")]
@@ -79,9 +79,9 @@ pub(crate) trait TensorContext<T> {
 
 impl<T> TensorContext<T> for candle_core::Result<T> {
     fn ctx(self, context: &str) -> Result<T> {
-        self.map_err(|source| Error::Tensor {
+        self.map_err(|cause| Error::Tensor {
             context: context.to_string(),
-            source,
+            cause,
         })
     }
 }

@@ -22,6 +22,10 @@
 //! 5. **Coarse-to-fine schedule tied to 2000 epochs**: generalised to `epoch / epochs`, identical
 //!    for the full configuration.
 //! 6. **Surface normals** are sampled but never used by the live loss; not computed here.
+//! 7. **Cuboid primitives** are unit-sphere normalised like the mugs (the official notebook feeds
+//!    them in raw units); the cuboid model learns no poses, as the official one.
+//! 8. **Test-time selection** uses fresh samples after the last step, as the official code; the
+//!    automatic search and collision filtering are additions.
 
 mod adam;
 pub mod alignment;

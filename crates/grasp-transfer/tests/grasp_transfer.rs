@@ -317,6 +317,20 @@ fn checkpoint_round_trip_and_resume() {
         .unwrap()
         .to_string();
     assert!(err.contains("not a grasp-transfer part model"), "{err}");
+    // So is a folder without a model, and damaged weights.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = grasp_transfer::load_model(&empty, &candle_core::Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("no `model.json`"), "{err}");
+    std::fs::write(path.join("weights.safetensors"), b"not safetensors").unwrap();
+    let err = grasp_transfer::load_model(&path, &candle_core::Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("cannot read the weights"), "{err}");
 }
 
 #[test]
