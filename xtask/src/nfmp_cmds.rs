@@ -2,7 +2,9 @@
 //! and the `nfmp` reproduction (`reproduce-paper nfmp`).
 
 mod generate;
+mod plot;
 mod render;
+mod report;
 mod tasks;
 
 use std::path::PathBuf;
@@ -136,12 +138,22 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let dev = candle_core::Device::Cpu;
     let total = cfg.epochs;
+    let t0 = std::time::Instant::now();
     let (model, report) = nfmp::train(&demos, &cfg, &mut rng, &dev, &mut |p| match p {
         nfmp::Progress::Epoch(l) if l.epoch % 50 == 0 || l.epoch + 1 == total => eprintln!(
-            "epoch {:>5}/{total}: loss {:.2} (scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2})",
-            l.epoch, l.total, l.scene, l.motion, l.deformation, l.code
+            "[{:>6.1} s] epoch {:>5}/{total}: loss {:.2} (scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2})",
+            t0.elapsed().as_secs_f64(),
+            l.epoch,
+            l.total,
+            l.scene,
+            l.motion,
+            l.deformation,
+            l.code
         ),
-        nfmp::Progress::Validation(e, err) => eprintln!("epoch {e}: validation {err:.3} deg"),
+        nfmp::Progress::Validation(e, err) => eprintln!(
+            "[{:>6.1} s] epoch {e}: validation {err:.3} deg",
+            t0.elapsed().as_secs_f64()
+        ),
         _ => {}
     })?;
     model.save(&args.out)?;
@@ -198,8 +210,6 @@ pub fn eval(_args: EvalArgs) -> anyhow::Result<()> {
     Err(not_built("eval nfmp"))
 }
 
-pub fn reproduce(_ctx: &Ctx) -> anyhow::Result<Outcome> {
-    Ok(Outcome::NotBuilt {
-        reason: "nfmp (method B) reproduction is being written".into(),
-    })
+pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    report::reproduce(ctx)
 }

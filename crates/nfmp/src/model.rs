@@ -191,6 +191,9 @@ impl NfmpModel {
             kind: MODEL_KIND.to_string(),
             config: self.config.clone(),
         };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(crate::error::io("creating", dir))?;
+        }
         nf_core::checkpoint::save(path, &self.varmap, &env).map_err(|e| Error::Model {
             path: path.to_path_buf(),
             message: e.to_string(),

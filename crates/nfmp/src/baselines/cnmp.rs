@@ -242,7 +242,11 @@ pub fn train_cnmp(
             } else {
                 cfg.image_size
             };
-            if demos[0].scene.height != native || !s.is_power_of_two() || s < 8 || native % s != 0 {
+            if demos[0].scene.height != native
+                || !s.is_power_of_two()
+                || s < 8
+                || !native.is_multiple_of(s)
+            {
                 return Err(Error::Config(format!(
                     "cnn-cnmp needs square images whose size is a multiple of a power-of-two size of at least 8; got {}x{} for size {s}",
                     native, demos[0].scene.height

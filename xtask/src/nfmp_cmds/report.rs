@@ -1,0 +1,562 @@
+//! `cargo xtask reproduce-paper nfmp`: both benchmarks, NFMP and its three baselines, data-efficiency
+//! subsets (the corner scenes of the training grid), and the report with figures.
+//! Every number in the report comes from the run that writes it.
+
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{Device, Tensor};
+use nfmp::{CnmpCondition, CnmpConfig, Demonstration, InferConfig, ProMpConfig, TrainConfig};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::generate::{Generator, Split};
+use super::plot;
+use super::tasks::Task;
+use crate::reproduce::{Ctx, Mode, Outcome};
+use crate::util::{git_commit, write_atomic};
+
+/// Everything a mode changes.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModeConfig {
+    /// Scene image size (square).
+    pub image_size: usize,
+    /// NFMP training.
+    pub nfmp: TrainConfig,
+    /// NFMP inference on the test scenes.
+    pub infer: InferConfig,
+    /// CNMP training steps.
+    pub cnmp_iterations: usize,
+    /// CNN-CNMP training steps.
+    pub cnn_cnmp_iterations: usize,
+    /// CNN-CNMP image size after box downsampling.
+    pub cnn_image_size: usize,
+    /// Also train every method on the corner scenes only.
+    pub corner_subsets: bool,
+    /// ProMP settings.
+    pub promp: ProMpConfig,
+}
+
+/// The configuration of each mode.
+pub fn mode_config(mode: Mode) -> ModeConfig {
+    match mode {
+        Mode::Smoke => {
+            let mut nfmp = super::quick_train_config(40);
+            nfmp.hidden = 32;
+            nfmp.latent_dim = 32;
+            nfmp.hyper_hidden = 32;
+            nfmp.pixels_per_scene = 128;
+            nfmp.validate_every = 0;
+            nfmp.validate_after = 40;
+            let mut infer = super::quick_infer_config();
+            infer.steps = 20;
+            infer.c2f_scale = 1000.0 / 20.0;
+            infer.pixels_per_scene = 128;
+            nfmp.validation = infer.clone();
+            ModeConfig {
+                image_size: 16,
+                nfmp,
+                infer,
+                cnmp_iterations: 100,
+                cnn_cnmp_iterations: 50,
+                cnn_image_size: 16,
+                corner_subsets: false,
+                promp: ProMpConfig::default(),
+            }
+        }
+        Mode::Quick => {
+            let mut nfmp = super::quick_train_config(300);
+            nfmp.pixels_per_scene = 256;
+            nfmp.validate_every = 0;
+            nfmp.validate_after = 300;
+            let mut infer = super::quick_infer_config();
+            infer.steps = 100;
+            infer.c2f_scale = 1000.0 / 100.0;
+            infer.pixels_per_scene = 256;
+            infer.batch = 64;
+            nfmp.validation = infer.clone();
+            ModeConfig {
+                image_size: 64,
+                nfmp,
+                infer,
+                cnmp_iterations: 2000,
+                cnn_cnmp_iterations: 1000,
+                cnn_image_size: 16,
+                corner_subsets: true,
+                promp: ProMpConfig::default(),
+            }
+        }
+        Mode::Full => {
+            let nfmp = TrainConfig::official();
+            let infer = InferConfig::official();
+            ModeConfig {
+                image_size: 128,
+                nfmp,
+                infer,
+                cnmp_iterations: 20000,
+                cnn_cnmp_iterations: 20000,
+                cnn_image_size: 128,
+                corner_subsets: true,
+                promp: ProMpConfig::default(),
+            }
+        }
+    }
+}
+
+/// Errors of one method on one test split.
+#[derive(Clone, Debug, Serialize)]
+struct SplitResult {
+    split: String,
+    mean_deg: f64,
+    worst_deg: f64,
+    worst_scene: String,
+    per_scene_deg: Vec<f64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct MethodResult {
+    method: String,
+    train_seconds: f64,
+    eval_seconds: f64,
+    splits: Vec<SplitResult>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct SubsetResult {
+    subset: String,
+    n_train: usize,
+    train_demos: Vec<String>,
+    methods: Vec<MethodResult>,
+    nfmp_validations: Vec<(usize, f64)>,
+    nfmp_best_epoch: usize,
+    nfmp_final_losses: Option<nfmp::EpochLog>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct TaskResult {
+    task: String,
+    parameters: Vec<String>,
+    ranges_m: Vec<(f64, f64)>,
+    generation_seconds: f64,
+    subsets: Vec<SubsetResult>,
+    /// Blending weights of the NFMP model trained on every demonstration, per scene of the first unseen test split.
+    nfmp_weights_first_unseen_split: Vec<Vec<f32>>,
+}
+
+fn split_result(split: &Split, errs: Vec<f64>) -> SplitResult {
+    let (mean, worst, at) = nfmp::summarise(&errs).unwrap_or((f64::NAN, f64::NAN, 0));
+    SplitResult {
+        split: split.name.clone(),
+        mean_deg: mean,
+        worst_deg: worst,
+        worst_scene: split
+            .demos
+            .get(at)
+            .map(|d| d.name.clone())
+            .unwrap_or_default(),
+        per_scene_deg: errs,
+    }
+}
+
+fn errors(preds: &[nfmp::Trajectory], truth: &[Demonstration]) -> anyhow::Result<Vec<f64>> {
+    preds
+        .iter()
+        .zip(truth)
+        .map(|(p, d)| Ok(nfmp::mean_joint_error_deg(p, &d.trajectory)?))
+        .collect()
+}
+
+/// Figures of one task: written next to the report.
+struct Figures {
+    scenes: Vec<(String, Vec<u8>)>,
+}
+
+fn run_task(
+    task: Task,
+    cfg: &ModeConfig,
+    generator: &Generator,
+    seed: u64,
+    dev: &Device,
+    figs: &mut Figures,
+) -> anyhow::Result<TaskResult> {
+    let t0 = Instant::now();
+    let splits = generator.task(task, cfg.image_size)?;
+    let generation_seconds = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "  {}: generated {} splits in {generation_seconds:.1} s",
+        task.name(),
+        splits.len()
+    );
+    let train_all = &splits[0].demos;
+    let mut subsets: Vec<(String, Vec<usize>)> =
+        vec![("all".into(), (0..train_all.len()).collect())];
+    if cfg.corner_subsets {
+        subsets.push(("corners".into(), task.corner_indices(splits[0].n)));
+    }
+    let mut results = Vec::new();
+    let mut weights_fig = Vec::new();
+    for (si, (name, idx)) in subsets.iter().enumerate() {
+        let train: Vec<Demonstration> = idx.iter().map(|&i| train_all[i].clone()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (si as u64 * 7919));
+        let mut methods = Vec::new();
+        // NFMP.
+        let t = Instant::now();
+        let (model, report) = nfmp::train(&train, &cfg.nfmp, &mut rng, dev, &mut |_| {})
+            .with_context(|| format!("training nfmp on {} / {name}", task.name()))?;
+        let train_seconds = t.elapsed().as_secs_f64();
+        eprintln!(
+            "  {} / {name}: nfmp trained in {train_seconds:.1} s (kept epoch {})",
+            task.name(),
+            report.best_epoch
+        );
+        let t = Instant::now();
+        let mut nfmp_splits = Vec::new();
+        let mut nfmp_preds = Vec::new();
+        for (k, split) in splits.iter().enumerate() {
+            let scenes: Vec<nfmp::SceneImage> =
+                split.demos.iter().map(|d| d.scene.clone()).collect();
+            let inf = nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?;
+            let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
+            nfmp_splits.push(split_result(split, errors(&preds, &split.demos)?));
+            if si == 0 && k == 1 {
+                weights_fig = inf.iter().map(|r| r.weights.clone()).collect();
+                // Reconstructions of four unseen scenes (the diagonal of the grid) beside ground truth.
+                let e = model.embeddings().as_tensor().detach();
+                let pick: Vec<usize> = (0..split.demos.len())
+                    .step_by((split.demos.len() / 4).max(1))
+                    .take(4)
+                    .collect();
+                let mut rec = Vec::new();
+                for &i in &pick {
+                    let w =
+                        Tensor::from_vec(inf[i].weights.clone(), (1, inf[i].weights.len()), dev)?;
+                    rec.push(nfmp::render_scene(&model, &w.matmul(&e)?)?);
+                }
+                let gt: Vec<&nfmp::SceneImage> =
+                    pick.iter().map(|&i| &split.demos[i].scene).collect();
+                let scale = (256 / cfg.image_size).max(1);
+                figs.scenes.push((
+                    format!("{}_scenes.png", task.name()),
+                    plot::scene_grid(&[gt, rec.iter().collect()], scale)?,
+                ));
+                figs.scenes.push((
+                    format!("{}_weights.png", task.name()),
+                    plot::heatmap(&weights_fig, 12)?,
+                ));
+            }
+            nfmp_preds.push(preds);
+        }
+        methods.push(MethodResult {
+            method: "NFMP".into(),
+            train_seconds,
+            eval_seconds: t.elapsed().as_secs_f64(),
+            splits: nfmp_splits,
+        });
+        // Baselines.
+        let mut baseline_preds: Vec<Vec<Vec<nfmp::Trajectory>>> = Vec::new();
+        for (label, cond, iters) in [
+            (
+                "CNMP (task parameters)",
+                Some(CnmpCondition::TaskParams),
+                cfg.cnmp_iterations,
+            ),
+            (
+                "CNN-CNMP (image)",
+                Some(CnmpCondition::Image),
+                cfg.cnn_cnmp_iterations,
+            ),
+            ("TP-ProMP (task parameters)", None, 0),
+        ] {
+            let t = Instant::now();
+            let predict: Box<dyn Fn(&Demonstration) -> anyhow::Result<nfmp::Trajectory>> =
+                match cond {
+                    Some(c) => {
+                        let mut cc = CnmpConfig::new(c);
+                        cc.iterations = iters;
+                        cc.image_size = cfg.cnn_image_size.min(cfg.image_size);
+                        let m = nfmp::train_cnmp(&train, &cc, &mut rng, dev)?;
+                        Box::new(move |d| Ok(m.predict(d)?))
+                    }
+                    None => {
+                        let m = nfmp::fit_tp_promp(&train, &cfg.promp)?;
+                        Box::new(move |d| {
+                            Ok(m.predict(
+                                d.task_params.as_deref().unwrap_or_default(),
+                                d.trajectory.t(),
+                            )?)
+                        })
+                    }
+                };
+            let train_seconds = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let mut res = Vec::new();
+            let mut all_preds = Vec::new();
+            for split in &splits {
+                let preds = split
+                    .demos
+                    .iter()
+                    .map(&predict)
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                res.push(split_result(split, errors(&preds, &split.demos)?));
+                all_preds.push(preds);
+            }
+            eprintln!(
+                "  {} / {name}: {label} in {train_seconds:.1} s",
+                task.name()
+            );
+            methods.push(MethodResult {
+                method: label.into(),
+                train_seconds,
+                eval_seconds: t.elapsed().as_secs_f64(),
+                splits: res,
+            });
+            baseline_preds.push(all_preds);
+        }
+        if si == 0 {
+            // Predicted vs true joints on one unseen scene (index 5 of the first unseen split, or its last).
+            let split = &splits[1];
+            let i = 5.min(split.demos.len() - 1);
+            let mut series: Vec<&[f64]> = vec![split.demos[i].trajectory.q(), nfmp_preds[1][i].q()];
+            for b in &baseline_preds {
+                series.push(b[1][i].q());
+            }
+            figs.scenes.push((
+                format!("{}_trajectories.png", task.name()),
+                plot::joint_panels(&series, split.demos[i].trajectory.dof())?,
+            ));
+            // Errors per scene of the last (largest) test split, all methods.
+            let last = splits.len() - 1;
+            let bars: Vec<Vec<f64>> = methods
+                .iter()
+                .map(|m| m.splits[last].per_scene_deg.clone())
+                .collect();
+            figs.scenes.push((
+                format!("{}_errors.png", task.name()),
+                plot::grouped_bars(&bars)?,
+            ));
+        }
+        results.push(SubsetResult {
+            subset: name.clone(),
+            n_train: train.len(),
+            train_demos: train.iter().map(|d| d.name.clone()).collect(),
+            methods,
+            nfmp_validations: report.validations.clone(),
+            nfmp_best_epoch: report.best_epoch,
+            nfmp_final_losses: report.epochs.last().cloned(),
+        });
+    }
+    Ok(TaskResult {
+        task: task.name().into(),
+        parameters: task.param_names().iter().map(|s| s.to_string()).collect(),
+        ranges_m: task.ranges().to_vec(),
+        generation_seconds,
+        subsets: results,
+        nfmp_weights_first_unseen_split: weights_fig,
+    })
+}
+
+/// Runs the reproduction and writes `<out_root>/nfmp/REPORT.md`, `results.json` and the figures.
+pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    let start = Instant::now();
+    let cfg = mode_config(ctx.mode);
+    let out = ctx.out_root.join("nfmp");
+    let dev = Device::Cpu;
+    let generator = Generator::new()?;
+    let mut figs = Figures { scenes: Vec::new() };
+    let mut tasks = Vec::new();
+    for task in [Task::ReachIntoHole, Task::BetweenWalls] {
+        tasks.push(run_task(task, &cfg, &generator, ctx.seed, &dev, &mut figs)?);
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let commit = git_commit();
+    for (name, bytes) in &figs.scenes {
+        write_atomic(&out.join(name), bytes)?;
+    }
+    let json = serde_json::json!({
+        "mode": format!("{:?}", ctx.mode),
+        "seed": ctx.seed,
+        "commit": commit,
+        "seconds": seconds,
+        "config": cfg,
+        "tasks": tasks,
+    });
+    write_atomic(
+        &out.join("results.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    let (md, summary) = markdown(ctx, &cfg, &tasks, &commit, seconds);
+    let report = out.join("REPORT.md");
+    write_atomic(&report, md.as_bytes())?;
+    Ok(Outcome::Ran { report, summary })
+}
+
+fn markdown(
+    ctx: &Ctx,
+    cfg: &ModeConfig,
+    tasks: &[TaskResult],
+    commit: &str,
+    seconds: f64,
+) -> (String, String) {
+    let mut s = String::new();
+    let _ = writeln!(s, "# NFMP reproduction ({:?} mode)\n", ctx.mode);
+    let _ = writeln!(
+        s,
+        "Commit `{commit}`, seed {}, {seconds:.0} s in total on this machine (CPU). Written by `cargo xtask reproduce-paper nfmp{}`; every number below comes from this run (`results.json` has all of them, per scene).\n",
+        ctx.seed,
+        match ctx.mode {
+            Mode::Smoke => " --smoke",
+            Mode::Quick => " --quick",
+            Mode::Full => "",
+        }
+    );
+    let _ = writeln!(
+        s,
+        "Metric (spec §5.1): per test scene, the mean over the 100 steps of the norm of the 7-joint error, in degrees; the table gives the mean over the split and, in parentheses, the worst scene."
+    );
+    let _ = writeln!(
+        s,
+        "The first split is the training grid itself (NFMP retrieves it by inference from the scene alone); the others are unseen grids over the same parameter ranges.\n"
+    );
+    let _ = writeln!(s, "## Configuration\n");
+    let _ = writeln!(
+        s,
+        "- scenes {0}×{0} RGB; NFMP field width {1}, code size {2}, head width {3}, {4} epochs, {5} pixels per scene per step, coarse-to-fine scale {6:.2}; inference {7} Adam steps at lr {8}, {9} pixels per scene per step, coarse-to-fine scale {10:.2}.",
+        cfg.image_size,
+        cfg.nfmp.hidden,
+        cfg.nfmp.latent_dim,
+        cfg.nfmp.hyper_hidden,
+        cfg.nfmp.epochs,
+        cfg.nfmp.pixels_per_scene,
+        cfg.nfmp.c2f_scale,
+        cfg.infer.steps,
+        cfg.infer.lr,
+        cfg.infer.pixels_per_scene,
+        cfg.infer.c2f_scale
+    );
+    let _ = writeln!(
+        s,
+        "- CNMP {} Adam steps; CNN-CNMP {} steps on images box-downsampled to {}; TP-ProMP {} basis functions, linear regression from the scaled task parameters.",
+        cfg.cnmp_iterations,
+        cfg.cnn_cnmp_iterations,
+        cfg.cnn_image_size.min(cfg.image_size),
+        cfg.promp.basis
+    );
+    if ctx.mode != Mode::Full {
+        let _ = writeln!(
+            s,
+            "- This is a reduced CPU configuration (the official one trains 1500 epochs with 256-wide fields on 8192 pixels per scene, `--full`); numbers are indicative of the pipeline, not of the method's best accuracy."
+        );
+    }
+    let _ = writeln!(s);
+    let mut claim_rows = Vec::new();
+    for t in tasks {
+        let _ = writeln!(
+            s,
+            "## {} (hidden parameters: {})\n",
+            t.task,
+            t.parameters.join(", ")
+        );
+        for sub in &t.subsets {
+            let _ = writeln!(
+                s,
+                "### trained on {} ({} demonstrations)\n",
+                sub.subset, sub.n_train
+            );
+            let header: Vec<String> = sub.methods[0]
+                .splits
+                .iter()
+                .map(|x| x.split.clone())
+                .collect();
+            let _ = writeln!(s, "| method | {} | train s | eval s |", header.join(" | "));
+            let _ = writeln!(s, "|---|{}---|---|", "---|".repeat(header.len()));
+            for m in &sub.methods {
+                let cells: Vec<String> = m
+                    .splits
+                    .iter()
+                    .map(|x| format!("{:.2} ({:.2})", x.mean_deg, x.worst_deg))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {:.1} | {:.1} |",
+                    m.method,
+                    cells.join(" | "),
+                    m.train_seconds,
+                    m.eval_seconds
+                );
+            }
+            if let Some(l) = &sub.nfmp_final_losses {
+                let _ = writeln!(
+                    s,
+                    "\nNFMP last epoch losses: total {:.2}, scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2}; kept epoch {} (validations: {}).",
+                    l.total,
+                    l.scene,
+                    l.motion,
+                    l.deformation,
+                    l.code,
+                    sub.nfmp_best_epoch,
+                    sub.nfmp_validations
+                        .iter()
+                        .map(|(e, v)| format!("epoch {e}: {v:.2}°"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+            let _ = writeln!(s);
+            // Claim: NFMP better than every baseline on the unseen splits.
+            for k in 1..sub.methods[0].splits.len() {
+                let nf = sub.methods[0].splits[k].mean_deg;
+                let best_base = sub.methods[1..]
+                    .iter()
+                    .map(|m| (m.splits[k].mean_deg, m.method.as_str()))
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                if let Some((b, name)) = best_base {
+                    claim_rows.push(format!(
+                        "| {} | {} | {} | {:.2} | {:.2} ({}) | {} |",
+                        t.task,
+                        sub.subset,
+                        sub.methods[0].splits[k].split,
+                        nf,
+                        b,
+                        name,
+                        if nf < b { "yes" } else { "no" }
+                    ));
+                }
+            }
+        }
+        let _ = writeln!(
+            s,
+            "Figures: `{0}_scenes.png` (top: ground truth of four scenes of the first unseen split; bottom: NFMP's reconstruction from the fitted convex code), `{0}_trajectories.png` (one panel per joint for scene 5 of that split: black truth, blue NFMP, orange CNMP, green CNN-CNMP, purple TP-ProMP), `{0}_errors.png` (per-scene error on the largest split, same colours, grid line every 5°), `{0}_weights.png` (NFMP blending weights, one row per scene of the first unseen split, one column per training demonstration; dark = large).\n",
+            t.task
+        );
+    }
+    let _ = writeln!(
+        s,
+        "## The claim: NFMP better than every baseline on unseen scenes\n"
+    );
+    let _ = writeln!(
+        s,
+        "| task | trained on | split | NFMP mean ° | best baseline mean ° | NFMP better |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    for r in &claim_rows {
+        let _ = writeln!(s, "{r}");
+    }
+    let holds = claim_rows.iter().filter(|r| r.ends_with("yes |")).count();
+    let _ = writeln!(
+        s,
+        "\nIn this run NFMP is better than every baseline in {holds} of {} unseen-split comparisons.\n",
+        claim_rows.len()
+    );
+    let _ = writeln!(s, "## Reference points\n");
+    let _ = writeln!(
+        s,
+        "The official pretrained NFMP reported 0.88° / 2.42° / 2.37° (Sim 1: 3×3 / 4×4 / 5×5) and 0.99° / 2.26° / 2.39° (Sim 2: 3×3×3 / 4×4×4 / 5×5×5) on its own simulator's data (UR10, 6 joints, 256×256 images, full training). Our data (Franka Panda, 7 joints, our renderer) differ, so these are indicative only."
+    );
+    let summary = format!(
+        "{holds}/{} unseen-split comparisons NFMP < best baseline",
+        claim_rows.len()
+    );
+    (s, summary)
+}
