@@ -522,18 +522,18 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
             "case", "path", "ours_ms", "peer", "peer_ms", "ratio"
         );
         for r in &records {
-            if peers.is_empty() {
-                if let Some((_, t)) = TORCH_RECORDED_MS.iter().find(|(c, _)| *c == r.case) {
-                    println!(
-                        "{:<16} {:<6} {:>10.1} {:<28} {:>10.1} {:>7.2}",
-                        r.case,
-                        r.path,
-                        r.median_ms,
-                        "torch (recorded earlier)",
-                        t,
-                        r.median_ms / t
-                    );
-                }
+            if peers.is_empty()
+                && let Some((_, t)) = TORCH_RECORDED_MS.iter().find(|(c, _)| *c == r.case)
+            {
+                println!(
+                    "{:<16} {:<6} {:>10.1} {:<28} {:>10.1} {:>7.2}",
+                    r.case,
+                    r.path,
+                    r.median_ms,
+                    "torch (recorded earlier)",
+                    t,
+                    r.median_ms / t
+                );
             }
             for (peer, p) in peer_records.iter().filter(|(_, p)| p.case == r.case) {
                 println!(
