@@ -67,18 +67,23 @@ fn objects_per_category(preset: Preset) -> (usize, u32) {
     }
 }
 
-/// PNG of a cloud (grey), a local surface's vertices (blue dots drawn as a cloud) and grasps (red).
+/// PNG of a cloud (grey), a local surface's vertices (blue) and grasps (red boxes).
 pub(crate) fn scene_png(
     cloud: &[Point3<f64>],
     surface: &[Point3<f64>],
     grasps: &[Isometry3<f64>],
     truth: &[Isometry3<f64>],
 ) -> anyhow::Result<Vec<u8>> {
-    let mut pts = cloud.to_vec();
-    pts.extend_from_slice(surface);
     let colored: Vec<(Isometry3<f64>, [u8; 3])> =
         grasps.iter().map(|g| (*g, [214, 39, 40])).collect();
-    plot::grasp_view(&pts, &colored, truth, Vector3::new(1.0, -0.8, 0.9), 480)
+    plot::grasp_view(
+        cloud,
+        surface,
+        &colored,
+        truth,
+        Vector3::new(1.0, -0.8, 0.9),
+        480,
+    )
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -357,9 +362,9 @@ pub(crate) fn run_and_report(
     );
     let _ = writeln!(
         md,
-        "| part | category | setting | n | translation error mm (median / mean) | rotation error deg (median / mean) | success | collision-free | s/object |"
+        "Baseline: returning the candidate frame unchanged has exactly 10 mm and 10° error by construction; the column *better than candidate* counts objects where the transferred grasp beats it on both errors.\nFor rims, the ground truth is one point of a rotationally symmetric rim, so the automatic search is measured against a point it has no reason to prefer.\n\n| part | category | setting | n | translation error mm (median / mean) | rotation error deg (median / mean) | success | better than candidate | collision-free | s/object |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     let mut totals = Vec::new();
     for (part, res) in &all {
         let mut keys: Vec<(String, String)> = Vec::new();
@@ -378,10 +383,19 @@ pub(crate) fn run_and_report(
             let a: Vec<f64> = sel.iter().map(|r| r.rotation_deg).collect();
             let succ = sel.iter().filter(|r| r.success).count();
             let free = sel.iter().filter(|r| r.collision_free).count();
+            let better = if setting.starts_with("candidate") {
+                let b = sel
+                    .iter()
+                    .filter(|r| r.translation_mm < 10.0 && r.rotation_deg < 10.0)
+                    .count();
+                format!("{b}/{}", sel.len())
+            } else {
+                "–".to_string()
+            };
             let secs = mean(&sel.iter().map(|r| r.seconds).collect::<Vec<_>>());
             let _ = writeln!(
                 md,
-                "| {} | {cat} | {setting} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {succ}/{} | {free}/{} | {secs:.1} |",
+                "| {} | {cat} | {setting} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {succ}/{} | {better} | {free}/{} | {secs:.1} |",
                 part.name(),
                 sel.len(),
                 median(&t),
@@ -444,7 +458,7 @@ pub(crate) fn run_and_report(
     let _ = writeln!(md, "\n## Figures\n");
     let _ = writeln!(
         md,
-        "Grey: observed cloud (darker is nearer), with the reconstructed local surface's vertices of the best hypothesis; red boxes: the open hand at the best grasp; RGB axes: the ground-truth part frame (x red = approach, z blue = closing direction).\n"
+        "Grey: observed cloud (darker is nearer); blue: vertices of the reconstructed local surface of the best hypothesis (level 0.035, as the official notebook); red boxes: the open hand at the best grasp; RGB axes: the ground-truth part frame (x red = approach, z blue = closing direction).\n"
     );
     for (name, caption) in &fig_list {
         let _ = writeln!(md, "![{caption}](figures/{name})\n\n{caption}\n");

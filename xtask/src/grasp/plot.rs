@@ -101,10 +101,11 @@ pub fn loss_plot(series: &[Vec<f64>], width: u32, height: u32) -> anyhow::Result
 }
 
 /// An orthographic view from `view_dir` (pointing from the scene to the viewer): `cloud` as grey
-/// dots shaded by depth, each grasp as the open hand's box edges in its colour, and optional
+/// dots shaded by depth, `highlight` (a reconstructed surface) as translucent blue dots, each grasp as the open hand's box edges in its colour, and optional
 /// ground-truth frames as short RGB axes. Returns PNG bytes.
 pub fn grasp_view(
     cloud: &[Point3<f64>],
+    highlight: &[Point3<f64>],
     grasps: &[(Isometry3<f64>, [u8; 3])],
     frames: &[Isometry3<f64>],
     view_dir: Vector3<f64>,
@@ -120,6 +121,7 @@ pub fn grasp_view(
     let up = d.cross(&right);
     let proj = |p: &Point3<f64>| (p.coords.dot(&right), p.coords.dot(&up), p.coords.dot(&d));
     let mut corners: Vec<Point3<f64>> = cloud.to_vec();
+    corners.extend_from_slice(highlight);
     for (g, _) in grasps {
         for b in grasp_transfer::gripper::box_corners(g) {
             corners.extend(b);
@@ -158,6 +160,12 @@ pub fn grasp_view(
         let g = (190.0 - 130.0 * t) as u8;
         if let Some(r) = Rect::from_xywh(px - 1.0, py - 1.0, 2.5, 2.5) {
             pm.fill_rect(r, &paint([g, g, g], 255), Transform::identity(), None);
+        }
+    }
+    for p in highlight {
+        let (px, py) = to_px(p);
+        if let Some(r) = Rect::from_xywh(px - 1.0, py - 1.0, 2.0, 2.0) {
+            pm.fill_rect(r, &paint([31, 119, 180], 160), Transform::identity(), None);
         }
     }
     let edges = [
