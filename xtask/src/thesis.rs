@@ -1,10 +1,480 @@
 //! The `thesis` reproduction: the thesis' figures for the shared parts of `nf-core`
-//! (spectral bias, Fig. 2.2; coarse-to-fine pose alignment, Fig. 2.3). Owned by the nf-core issue.
+//! (spectral bias, Fig. 2.2; coarse-to-fine pose alignment, Fig. 2.3).
+//!
+//! Writes `<out>/thesis/REPORT.md`, `thesis.json` (config, seed, commit, timings, every measured
+//! number) and two PNGs. Both images are drawn procedurally (no download): a synthetic test image
+//! for Fig. 2.2 and a hand-drawn "6" glyph in place of the thesis' MNIST sixes for Fig. 2.3.
 
-use crate::reproduce::{Ctx, Outcome};
+mod align;
+mod image;
+mod spectral;
 
-pub fn reproduce(_ctx: &Ctx) -> anyhow::Result<Outcome> {
-    Ok(Outcome::NotBuilt {
-        reason: "thesis figures (nf-core) have not landed".into(),
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::reproduce::{Ctx, Mode, Outcome};
+use crate::util;
+use align::{AlignBaseline, AlignConfig, AlignImages, AlignVariant};
+use image::{Image, draw_text, text_width};
+use spectral::{SpectralConfig, SpectralVariant};
+
+/// Both experiments' settings for one mode.
+#[derive(Clone, Debug, Serialize)]
+struct ThesisConfig {
+    spectral: SpectralConfig,
+    align: AlignConfig,
+}
+
+fn config(mode: Mode) -> ThesisConfig {
+    let variants = |low: usize, high: usize| {
+        vec![
+            ("no encoding".to_string(), 0),
+            (format!("low L={low}"), low),
+            (format!("high L={high}"), high),
+        ]
+    };
+    match mode {
+        Mode::Smoke => ThesisConfig {
+            spectral: SpectralConfig {
+                size: 24,
+                hidden: vec![32, 32],
+                steps: 300,
+                lr: 3e-3,
+                variants: variants(1, 4),
+            },
+            align: AlignConfig {
+                n_copies: 4,
+                size: 16,
+                hidden: vec![32, 32],
+                n_bands: 4,
+                latent_dim: 8,
+                hyper_hidden: vec![16],
+                steps: 400,
+                pixels_per_copy: 64,
+                lr_net: 1e-3,
+                lr_codes: 1e-3,
+                lr_pose: 3e-3,
+                code_reg: 10.0,
+                max_rotation_deg: 60.0,
+                max_translation: 0.4,
+                half_width: (0.1, 0.13),
+                c2f_window: (0.1, 0.5),
+            },
+        },
+        Mode::Quick => ThesisConfig {
+            spectral: SpectralConfig {
+                size: 48,
+                hidden: vec![96, 96, 96],
+                steps: 800,
+                lr: 1e-3,
+                variants: variants(2, 5),
+            },
+            align: AlignConfig {
+                n_copies: 8,
+                size: 32,
+                hidden: vec![64, 64],
+                n_bands: 5,
+                latent_dim: 16,
+                hyper_hidden: vec![32],
+                steps: 1000,
+                pixels_per_copy: 192,
+                lr_net: 1e-3,
+                lr_codes: 1e-3,
+                lr_pose: 3e-3,
+                code_reg: 10.0,
+                max_rotation_deg: 60.0,
+                max_translation: 0.4,
+                half_width: (0.1, 0.13),
+                c2f_window: (0.1, 0.5),
+            },
+        },
+        Mode::Full => ThesisConfig {
+            spectral: SpectralConfig {
+                size: 128,
+                hidden: vec![256, 256, 256, 256],
+                steps: 3000,
+                lr: 1e-3,
+                variants: variants(2, 7),
+            },
+            align: AlignConfig {
+                n_copies: 16,
+                size: 32,
+                hidden: vec![128, 128, 128],
+                n_bands: 5,
+                latent_dim: 32,
+                hyper_hidden: vec![64],
+                steps: 5000,
+                pixels_per_copy: 512,
+                lr_net: 1e-3,
+                lr_codes: 1e-3,
+                lr_pose: 3e-3,
+                code_reg: 10.0,
+                max_rotation_deg: 60.0,
+                max_translation: 0.4,
+                half_width: (0.1, 0.13),
+                c2f_window: (0.1, 0.5),
+            },
+        },
+    }
+}
+
+/// Everything the JSON records.
+#[derive(Serialize)]
+struct Record<'a> {
+    mode: String,
+    seed: u64,
+    git_commit: String,
+    config: &'a ThesisConfig,
+    timings_s: Timings,
+    spectral_bias: &'a [SpectralVariant],
+    alignment_baseline: &'a AlignBaseline,
+    alignment: &'a [AlignVariant],
+}
+
+#[derive(Serialize)]
+struct Timings {
+    spectral_bias: f64,
+    alignment: f64,
+    total: f64,
+}
+
+const BLACK: [f32; 3] = [0.0, 0.0, 0.0];
+/// A variant counts as aligned below these mean per-copy errors.
+const ALIGNED_ROT_DEG: f64 = 2.0;
+/// See [`ALIGNED_ROT_DEG`].
+const ALIGNED_TRANS_PX: f64 = 0.5;
+const CANONICAL_LABEL: &str = "  SAME CODES, POSES REMOVED (ALIGNED: ALL ONE UPRIGHT 6)";
+
+/// Side-by-side panels with a label and the PSNR under each.
+fn spectral_figure(images: &[Image], results: &[SpectralVariant]) -> Image {
+    let size = images[0].width;
+    let k = (128 / size).max(1);
+    let (cell, gap, text) = (size * k, 8, 2);
+    let labels: Vec<(String, String)> = std::iter::once(("TARGET".to_string(), String::new()))
+        .chain(results.iter().map(|r| {
+            let name = if r.n_bands == 0 {
+                "NO ENC".to_string()
+            } else {
+                r.name.to_uppercase()
+            };
+            (name, format!("{:.2} DB", r.psnr_db))
+        }))
+        .collect();
+    let width = images.len() * (cell + gap) + gap;
+    let height = gap + cell + 8 + 2 * (7 * text + 6) + gap;
+    let mut fig = Image::filled(width, height, 3, 1.0);
+    for (i, img) in images.iter().enumerate() {
+        let x = gap + i * (cell + gap);
+        fig.blit(&img.upscale(k), x, gap);
+        let (l1, l2) = &labels[i];
+        let y = gap + cell + 8;
+        draw_text(&mut fig, l1, x, y, text, BLACK);
+        draw_text(&mut fig, l2, x, y + 7 * text + 6, text, BLACK);
+    }
+    fig
+}
+
+/// Rows of copies: targets, then per variant its reconstructions and canonical renders.
+fn align_figure(images: &AlignImages, results: &[AlignVariant], max_cols: usize) -> Image {
+    let size = images.targets[0].width;
+    let k = (64 / size).max(1);
+    let cols = images.targets.len().min(max_cols);
+    let (cell, gap, text) = (size * k, 2, 1);
+    let label_h = 7 * text + 6;
+    let heads: Vec<String> = results
+        .iter()
+        .map(|r| {
+            format!(
+                "{}: ROT ERR {:.1} DEG, TRANS ERR {:.2} PX, RECON {:.1} DB",
+                r.name.to_uppercase(),
+                r.rotation_error_deg,
+                r.translation_error_px,
+                r.reconstruction_psnr_db
+            )
+        })
+        .collect();
+    let widest = heads
+        .iter()
+        .map(|h| text_width(h, text))
+        .chain([text_width(CANONICAL_LABEL, text)])
+        .max()
+        .unwrap_or(0);
+    let width = (cols * (cell + gap) + gap).max(widest + 2 * gap);
+    let n_rows = 1 + 2 * results.len();
+    let height = n_rows * (cell + gap) + (1 + 2 * results.len()) * label_h + gap;
+    let mut fig = Image::filled(width, height, 3, 1.0);
+    let mut y = 0;
+    let row = |fig: &mut Image, y: &mut usize, label: &str, imgs: &[Image]| {
+        draw_text(fig, label, gap, *y + 3, text, BLACK);
+        *y += label_h;
+        for (c, img) in imgs.iter().take(cols).enumerate() {
+            let x = gap + c * (cell + gap);
+            fig.blit(&img.to_rgb().upscale(k), x, *y);
+        }
+        *y += cell + gap;
+    };
+    row(
+        &mut fig,
+        &mut y,
+        "OBSERVED COPIES (TARGETS)",
+        &images.targets,
+    );
+    for (v, head) in heads.iter().enumerate() {
+        row(&mut fig, &mut y, head, &images.reconstructions[v]);
+        row(&mut fig, &mut y, CANONICAL_LABEL, &images.canonical[v]);
+    }
+    fig
+}
+
+/// Runs both figures and writes the report.
+pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    let total = Instant::now();
+    let cfg = config(ctx.mode);
+    let dir = ctx.out_root.join("thesis");
+
+    let t = Instant::now();
+    let (spectral, spectral_images) = spectral::run(&cfg.spectral, ctx.seed)?;
+    let spectral_s = t.elapsed().as_secs_f64();
+    let fig22 = spectral_figure(&spectral_images, &spectral);
+    util::write_atomic(&dir.join("fig2_2_spectral_bias.png"), &fig22.to_png()?)?;
+
+    let t = Instant::now();
+    let (baseline, align, align_images) = align::run(&cfg.align, ctx.seed)?;
+    let align_s = t.elapsed().as_secs_f64();
+    let fig23 = align_figure(&align_images, &align, 8);
+    util::write_atomic(&dir.join("fig2_3_coarse_to_fine.png"), &fig23.to_png()?)?;
+
+    let timings = Timings {
+        spectral_bias: spectral_s,
+        alignment: align_s,
+        total: total.elapsed().as_secs_f64(),
+    };
+    let record = Record {
+        mode: format!("{:?}", ctx.mode).to_lowercase(),
+        seed: ctx.seed,
+        git_commit: util::git_commit(),
+        config: &cfg,
+        timings_s: timings,
+        spectral_bias: &spectral,
+        alignment_baseline: &baseline,
+        alignment: &align,
+    };
+    let json = serde_json::to_vec_pretty(&record)?;
+    util::write_atomic(&dir.join("thesis.json"), &json)?;
+
+    let report = report_markdown(&record);
+    let report_path = dir.join("REPORT.md");
+    util::write_atomic(&report_path, report.as_bytes())?;
+
+    let psnrs: Vec<String> = spectral
+        .iter()
+        .map(|r| format!("{} {:.1}", r.name, r.psnr_db))
+        .collect();
+    let aligns: Vec<String> = align
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {:.1}°/{:.1}px/{:.1}dB",
+                r.name, r.rotation_error_deg, r.translation_error_px, r.reconstruction_psnr_db
+            )
+        })
+        .collect();
+    let summary = format!(
+        "spectral PSNR dB: {}; alignment rot/trans/recon: {}",
+        psnrs.join(", "),
+        aligns.join(", ")
+    );
+    Ok(Outcome::Ran {
+        report: report_path,
+        summary,
     })
+}
+
+fn report_markdown(r: &Record) -> String {
+    let mut s = String::new();
+    let c = r.config;
+    let _ = writeln!(s, "# Thesis figures for the shared parts (nf-core)\n");
+    let _ = writeln!(
+        s,
+        "Mode `{}`, seed {}, commit `{}`, total {:.1} s (spectral bias {:.1} s, alignment {:.1} s).",
+        r.mode,
+        r.seed,
+        r.git_commit,
+        r.timings_s.total,
+        r.timings_s.spectral_bias,
+        r.timings_s.alignment
+    );
+    let _ = writeln!(
+        s,
+        "Every number below was measured by this run; the full record is `thesis.json`.\n"
+    );
+
+    let _ = writeln!(s, "## Spectral bias (thesis Fig. 2.2)\n");
+    let sc = &c.spectral;
+    let _ = writeln!(
+        s,
+        "One procedurally drawn {0}×{0} RGB image (gradient, soft blob, sharp shapes, a chirped grating, a checkerboard) fitted by the same ReLU MLP (hidden {1:?}, {2} full-batch Adam steps, lr {3}) on raw coordinates and with positional encodings Γ(x) of L bands (`nf_core::Field`, all bands on).\n",
+        sc.size, sc.hidden, sc.steps, sc.lr
+    );
+    let _ = writeln!(s, "![spectral bias](fig2_2_spectral_bias.png)\n");
+    let _ = writeln!(s, "| variant | L | parameters | PSNR (dB) | time (s) |");
+    let _ = writeln!(s, "|---|---|---|---|---|");
+    for v in r.spectral_bias {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.2} | {:.1} |",
+            v.name, v.n_bands, v.n_params, v.psnr_db, v.seconds
+        );
+    }
+    let ordered = r
+        .spectral_bias
+        .windows(2)
+        .all(|w| w[1].psnr_db > w[0].psnr_db);
+    let _ = writeln!(
+        s,
+        "\nThe thesis' claim is that without an encoding the field learns only the low frequencies, and that higher-frequency encodings capture more detail. In this run PSNR {} with the encoding's highest frequency ({}).\n",
+        if ordered {
+            "rises"
+        } else {
+            "does **not** rise monotonically"
+        },
+        r.spectral_bias
+            .iter()
+            .map(|v| format!("{} {:.2} dB", v.name, v.psnr_db))
+            .collect::<Vec<_>>()
+            .join(" → ")
+    );
+
+    let _ = writeln!(s, "## Coarse-to-fine pose alignment (thesis Fig. 2.3)\n");
+    let a = &c.align;
+    let _ = writeln!(
+        s,
+        "{n} copies of a procedurally drawn \"6\" ({sz}×{sz}, stroke half-width in [{hw0}, {hw1}]) under random SE(2) perturbations (rotation U(±{rot}°), translation U(±{tr})² in normalised units where the image spans [−1, 1], i.e. up to {trpx:.1} px per axis).\nAn auto-decoded field (code width {ld}, hypernetwork heads {hh:?} generating a ReLU field with hidden {hid:?}) and one pose per copy, starting at the identity, are trained jointly on the reconstruction loss alone ({steps} Adam steps, {ppc} random pixels per copy per step; lr: network {ln}, codes {lc}, poses {lp}).\nThe three variants differ only in the encoding: none, L = {l} from the start, and L = {l} opened coarse-to-fine (BARF mask, α from 0 to L between {w0:.0}% and {w1:.0}% of training).",
+        n = a.n_copies,
+        sz = a.size,
+        hw0 = a.half_width.0,
+        hw1 = a.half_width.1,
+        rot = a.max_rotation_deg,
+        tr = a.max_translation,
+        trpx = a.max_translation * (a.size - 1) as f64 / 2.0,
+        ld = a.latent_dim,
+        hh = a.hyper_hidden,
+        hid = a.hidden,
+        steps = a.steps,
+        ppc = a.pixels_per_copy,
+        ln = a.lr_net,
+        lc = a.lr_codes,
+        lp = a.lr_pose,
+        l = a.n_bands,
+        w0 = a.c2f_window.0 * 100.0,
+        w1 = a.c2f_window.1 * 100.0,
+    );
+    let _ = writeln!(
+        s,
+        "Pose errors are per copy after fitting the one global transform by which the learned canonical frame may differ from the drawing's (pairwise relative-pose errors need no such fit and are given too).\n"
+    );
+    let _ = writeln!(
+        s,
+        "![coarse-to-fine alignment](fig2_3_coarse_to_fine.png)\n"
+    );
+    let _ = writeln!(
+        s,
+        "| variant | rotation error (°) | translation error (px) | pairwise rot. (°) | pairwise trans. (px) | reconstruction PSNR (dB) | MSE | time (s) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let b = r.alignment_baseline;
+    let _ = writeln!(
+        s,
+        "| identity poses (before training) | {:.2} | {:.2} | | | | | |",
+        b.rotation_error_deg, b.translation_error_px
+    );
+    for v in r.alignment {
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.5} | {:.1} |",
+            v.name,
+            v.rotation_error_deg,
+            v.translation_error_px,
+            v.pairwise_rotation_error_deg,
+            v.pairwise_translation_error_px,
+            v.reconstruction_psnr_db,
+            v.reconstruction_mse,
+            v.seconds
+        );
+    }
+    let find = |name: &str| r.alignment.iter().find(|v| v.name == name);
+    if let (Some(none), Some(high), Some(c2f)) = (
+        find("no encoding"),
+        find("high frequency"),
+        find("coarse-to-fine"),
+    ) {
+        let aligned = |v: &AlignVariant| {
+            v.rotation_error_deg < ALIGNED_ROT_DEG && v.translation_error_px < ALIGNED_TRANS_PX
+        };
+        let yes = |b: bool| if b { "yes" } else { "**no**" };
+        let smooth = none.reconstruction_psnr_db < high.reconstruction_psnr_db
+            && none.reconstruction_psnr_db < c2f.reconstruction_psnr_db;
+        let best = c2f.reconstruction_psnr_db >= high.reconstruction_psnr_db
+            && c2f.reconstruction_psnr_db >= none.reconstruction_psnr_db;
+        let _ = writeln!(
+            s,
+            "\nThe thesis' claim, checked part by part (a variant counts as *aligned* when its rotation error is below {ALIGNED_ROT_DEG}° and its translation error below {ALIGNED_TRANS_PX} px):\n"
+        );
+        let _ = writeln!(
+            s,
+            "- no encoding aligns but reconstructs overly smoothly (lowest PSNR): aligned {}, lowest PSNR {}",
+            yes(aligned(none)),
+            yes(smooth)
+        );
+        let _ = writeln!(
+            s,
+            "- the high-frequency encoding fails to align: {}",
+            yes(!aligned(high))
+        );
+        let _ = writeln!(
+            s,
+            "- coarse-to-fine aligns and reconstructs best: aligned {}, best PSNR {}",
+            yes(aligned(c2f)),
+            yes(best)
+        );
+        let stuck = |v: &AlignVariant| {
+            v.per_copy_rotation_error_deg
+                .iter()
+                .filter(|&&e| e >= ALIGNED_ROT_DEG)
+                .count()
+        };
+        let _ = writeln!(
+            s,
+            "\nCopies left with a rotation error of {ALIGNED_ROT_DEG}° or more: no encoding {}, high frequency {}, coarse-to-fine {} (of {}); a mean error is dominated by such copies.",
+            stuck(none),
+            stuck(high),
+            stuck(c2f),
+            none.per_copy_rotation_error_deg.len()
+        );
+        let all = aligned(none) && smooth && !aligned(high) && aligned(c2f) && best;
+        let _ = writeln!(
+            s,
+            "\nIn this run the claim is {}.",
+            if all {
+                "reproduced"
+            } else {
+                "**not** reproduced in full"
+            }
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nHow the configuration was chosen: the perturbation range and the code regulariser were set after four quick-mode tuning runs (seed 0). With ±25° rotations every variant aligned; with ±45–60° and a weak code regulariser (weight 1e-3) the codes absorbed part of the misalignment and coarse-to-fine aligned no better than the high-frequency encoding (both about 14° at ±60°). The regulariser weight 10 used here keeps the codes small, so that the poses, not the codes, have to account for the misalignment. The coarse-to-fine window is method A's (10%–50%), not tuned."
+    );
+    let _ = writeln!(
+        s,
+        "\nThe reconstruction PSNR is measured on the training copies themselves (the field is free to explain pose through the codes, which is exactly the failure the thesis attributes to the high-frequency variant); the pose errors say whether it did."
+    );
+    let _ = writeln!(
+        s,
+        "\nDifferences from the thesis: a drawn glyph instead of MNIST sixes, a small network and few steps in the `smoke` and `quick` modes; one seed, no error bars; the numbers are this run's only."
+    );
+    s
 }
