@@ -2,6 +2,8 @@
 //! winding number (Jacobson et al. 2013) with the far-field dipole approximation of
 //! Barill et al. 2018 ("Fast winding numbers for soups and clouds").
 //!
+//! Build: binned SAH (Wald 2007), up to `LEAF_SIZE` triangles per leaf.
+//!
 //! Written here rather than through parry's `TriMesh` because the winding number needs
 //! per-node aggregates (area-weighted normal, centroid, radius) that parry's BVH does not carry,
 //! and one tree then serves both queries; parry is kept as an independent check in the tests.
@@ -11,7 +13,7 @@ use nalgebra::{Point3, Vector3};
 use crate::mesh::TriangleMesh;
 
 /// Triangles per leaf.
-const LEAF_SIZE: usize = 4;
+const LEAF_SIZE: usize = 8;
 
 /// Where on a triangle the closest point lies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -207,7 +209,7 @@ pub(crate) fn solid_angle(p: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64 {
 }
 
 impl Bvh {
-    /// Builds the tree (median split on the longest axis of the centroids' box).
+    /// Builds the tree (binned SAH splits, median split where SAH finds none).
     ///
     /// `mesh` must be valid ([`TriangleMesh::validate`]).
     pub fn new(mesh: &TriangleMesh) -> Self {
