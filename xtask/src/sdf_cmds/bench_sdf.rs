@@ -45,6 +45,25 @@ fn brute_force(mesh: &TriangleMesh, p: &Point3<f64>) -> f64 {
     best
 }
 
+/// CPU seconds (user + system) used so far by this process, from `/proc/self/stat` (Linux).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+    let ticks = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    // USER_HZ is 100 on Linux.
+    Some(ticks / 100.0)
+}
+
+/// The 1-minute load average, to say how busy the shared machine was.
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 struct Case {
     name: &'static str,
     sdf: MeshSdf,
@@ -84,11 +103,19 @@ pub fn run() -> anyhow::Result<()> {
     for case in &cases {
         let mut times = Vec::with_capacity(REPEATS);
         let mut result = Vec::new();
+        let cpu_start = process_cpu_s();
         for _ in 0..REPEATS {
             let t = Instant::now();
             result = pool.install(|| case.sdf.signed_distances(&points));
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
+        // Points per CPU-second of the whole process over all repeats: on a shared, loaded machine
+        // the wall-clock figure undercounts; this one says what the code does per core.
+        let points_per_cpu_s = match (cpu_start, process_cpu_s()) {
+            (Some(a), Some(b)) if b > a => Some((REPEATS * N_POINTS) as f64 / (b - a)),
+            _ => None,
+        };
+        let load = load_average();
         // Accuracy on a subset: |sdf| against brute force, sign against the other rule.
         let max_err = points
             .iter()
@@ -116,6 +143,15 @@ pub fn run() -> anyhow::Result<()> {
             pps / PEER_POINTS_PER_S,
             PEER_POINTS_PER_S / 1e6,
         );
+        if let Some(c) = points_per_cpu_s {
+            println!(
+                "  {:<26} {:.3} M points per CPU-second (× {THREADS} threads = {:.3} M/s if both cores were free: an extrapolation, not a measurement); 1-min load average {}",
+                "",
+                c / 1e6,
+                c * THREADS as f64 / 1e6,
+                load.map_or("unknown".to_string(), |l| format!("{l:.2}")),
+            );
+        }
         let line = serde_json::json!({
             "case": case.name,
             "points_per_s": pps,
@@ -128,6 +164,8 @@ pub fn run() -> anyhow::Result<()> {
             "ratio_vs_peer": pps / PEER_POINTS_PER_S,
             "peer": format!("{PEER_NAME} {PEER_POINTS_PER_S} points/s (docs/performance.md, not re-run)"),
             "max_abs_error_vs_brute_force": max_err,
+            "points_per_cpu_s": points_per_cpu_s,
+            "load_average_1min": load,
         });
         lines.push_str(&line.to_string());
         lines.push('\n');
