@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::reproduce::{Ctx, Outcome};
-use crate::util::{ensure_not_input, not_built, write_atomic};
+use crate::util::{ensure_not_input, write_atomic};
 
 use tasks::Task;
 
@@ -78,7 +78,20 @@ pub struct InferArgs {
 
 /// Arguments of `cargo xtask eval nfmp`.
 #[derive(Args)]
-pub struct EvalArgs {}
+pub struct EvalArgs {
+    /// Trained model (`.safetensors` written by `train nfmp`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Folder of test demonstrations (their trajectories are the ground truth).
+    #[arg(long)]
+    data: PathBuf,
+    /// Write per-scene errors and blending weights here (JSON).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed of the random pixel subsets.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
 
 /// The reduced CPU training configuration (documented in the report).
 pub fn quick_train_config(epochs: usize) -> nfmp::TrainConfig {
@@ -206,8 +219,43 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn eval(_args: EvalArgs) -> anyhow::Result<()> {
-    Err(not_built("eval nfmp"))
+pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let dev = candle_core::Device::Cpu;
+    let model = nfmp::NfmpModel::load(&args.model, &dev)?;
+    let demos = nfmp::read_demos(&args.data)?;
+    let scenes: Vec<nfmp::SceneImage> = demos.iter().map(|d| d.scene.clone()).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let t0 = std::time::Instant::now();
+    let inf = nfmp::infer_many(&model, &scenes, &quick_infer_config(), false, &mut rng)?;
+    let mut errs = Vec::new();
+    for (r, d) in inf.iter().zip(&demos) {
+        let e = nfmp::mean_joint_error_deg(&r.trajectory, &d.trajectory)
+            .with_context(|| format!("comparing with `{}`", d.name))?;
+        eprintln!("{}: {e:.3} deg", d.name);
+        errs.push(e);
+    }
+    let (mean, worst, at) = nfmp::summarise(&errs).context("no demonstrations")?;
+    eprintln!(
+        "{} scenes in {:.1} s: mean {mean:.3} deg, worst {worst:.3} deg ({})",
+        demos.len(),
+        t0.elapsed().as_secs_f64(),
+        demos[at].name
+    );
+    if let Some(out) = &args.out {
+        ensure_not_input(out, &[&args.model, &args.data])?;
+        let rows: Vec<_> = demos
+            .iter()
+            .zip(&errs)
+            .zip(&inf)
+            .map(|((d, e), r)| serde_json::json!({"demo": d.name, "error_deg": e, "weights": r.weights}))
+            .collect();
+        write_atomic(
+            out,
+            serde_json::to_string_pretty(&serde_json::json!({"mean_deg": mean, "worst_deg": worst, "scenes": rows, "seed": args.seed, "commit": crate::util::git_commit()}))?
+                .as_bytes(),
+        )?;
+    }
+    Ok(())
 }
 
 pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {

@@ -350,3 +350,68 @@ fn baselines_reject_missing_task_parameters() {
     let e = nfmp::fit_tp_promp(&demos, &nfmp::ProMpConfig::default()).unwrap_err();
     assert!(e.to_string().contains("d1"), "{e}");
 }
+
+fn tiny_model() -> nfmp::NfmpModel {
+    let mut cfg = nfmp::NfmpConfig::official(2, 16, 16, 3, 20);
+    cfg.hidden = 8;
+    cfg.latent_dim = 4;
+    cfg.hyper_hidden = 4;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    nfmp::NfmpModel::new(&cfg, &mut rng, &candle_core::Device::Cpu).unwrap()
+}
+
+#[test]
+fn model_round_trips_and_rejects_wrong_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_model();
+    let p = dir.path().join("sub/m.safetensors");
+    model.save(&p).unwrap();
+    let back = nfmp::NfmpModel::load(&p, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(back.config(), model.config());
+    // Same generated trajectory from the same code after the round trip (bit-exact weights).
+    let z = candle_core::Tensor::ones((1, 4), candle_core::DType::F32, &candle_core::Device::Cpu)
+        .unwrap();
+    let a = nfmp::generate(&model, &z, 0).unwrap();
+    let b = nfmp::generate(&back, &z, 0).unwrap();
+    assert_eq!(a, b);
+
+    // A checkpoint of another kind.
+    let other = dir.path().join("other.safetensors");
+    nf_core::checkpoint::save(
+        &other,
+        model.varmap(),
+        &serde_json::json!({"kind": "grasp-part", "config": model.config()}),
+    )
+    .unwrap();
+    let e = nfmp::NfmpModel::load(&other, &candle_core::Device::Cpu).unwrap_err();
+    assert!(
+        e.to_string().contains("grasp-part") && e.to_string().contains("other.safetensors"),
+        "{e}"
+    );
+    // Not a checkpoint at all.
+    let junk = dir.path().join("junk.safetensors");
+    std::fs::write(&junk, b"junk").unwrap();
+    std::fs::write(dir.path().join("junk.json"), b"{}").unwrap();
+    assert!(matches!(
+        nfmp::NfmpModel::load(&junk, &candle_core::Device::Cpu).unwrap_err(),
+        Error::Model { .. }
+    ));
+}
+
+#[test]
+fn inference_rejects_a_scene_of_another_size() {
+    let model = tiny_model();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let e = nfmp::infer(&model, &image(8, 16, 0), &tiny_infer_config(), &mut rng).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::ImageSize {
+                width: 8,
+                expected_width: 16,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
