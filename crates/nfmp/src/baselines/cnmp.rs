@@ -75,15 +75,18 @@ fn mlp(dims: &[usize], vb: VarBuilder) -> Result<Vec<Linear>> {
         .collect::<candle_core::Result<Vec<_>>>()?)
 }
 
+/// `x` `(B, N, in)` → `(B, N, out)`, run as one `(B·N, in)` matrix (much faster than a batched matmul in candle).
 fn run(layers: &[Linear], x: &Tensor) -> Result<Tensor> {
-    let mut h = x.clone();
+    let (b, n, i) = x.dims3()?;
+    let mut h = x.reshape((b * n, i))?;
     for (k, l) in layers.iter().enumerate() {
         h = l.forward(&h)?;
         if k + 1 < layers.len() {
             h = h.relu()?;
         }
     }
-    Ok(h)
+    let o = h.dim(1)?;
+    Ok(h.reshape((b, n, o))?)
 }
 
 /// A trained CNMP or CNN-CNMP.
