@@ -59,7 +59,9 @@ pub struct ReproduceArgs {
 pub enum Outcome {
     /// It ran; the report is at `report`. `summary` is one line for the table.
     Ran { report: PathBuf, summary: String },
-    /// It is not built yet.
+    /// It is not built yet. Every reproduction listed today is built; the variant stays so that a
+    /// new reproduction can be registered before it works, and is then reported as not built.
+    #[allow(dead_code)]
     NotBuilt { reason: String },
 }
 

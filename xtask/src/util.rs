@@ -16,11 +16,6 @@ pub fn init_tracing() {
         .try_init();
 }
 
-/// The error every subcommand returns until the issue that builds it lands.
-pub fn not_built(what: &str) -> anyhow::Error {
-    anyhow::anyhow!("`{what}` is not built yet; it prints no results until it is")
-}
-
 /// Root of the workspace (the parent of `xtask/`).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
