@@ -44,6 +44,29 @@ impl MeshFormat {
 }
 
 /// Lower-case extension of `path`, empty when it has none.
+/// Parses the three coordinates of a text vertex record (OBJ `v`, ASCII STL `vertex`),
+/// naming the line of a missing or malformed number.
+pub(crate) fn parse_xyz<'a>(
+    tokens: &mut impl Iterator<Item = &'a str>,
+    path: &Path,
+    line_no: usize,
+) -> Result<[f64; 3]> {
+    let mut c = [0.0f64; 3];
+    for (k, slot) in c.iter_mut().enumerate() {
+        let tok = tokens.next().ok_or_else(|| {
+            Error::parse(
+                path,
+                line_no,
+                format!("vertex has {k} coordinates, expected 3"),
+            )
+        })?;
+        *slot = tok
+            .parse()
+            .map_err(|_| Error::parse(path, line_no, format!("malformed number `{tok}`")))?;
+    }
+    Ok(c)
+}
+
 pub(crate) fn extension(path: &Path) -> String {
     path.extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())

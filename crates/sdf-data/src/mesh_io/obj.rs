@@ -24,19 +24,7 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<TriangleMesh> {
         let mut tokens = line.split_ascii_whitespace();
         match tokens.next() {
             Some("v") => {
-                let mut c = [0.0f64; 3];
-                for (k, slot) in c.iter_mut().enumerate() {
-                    let tok = tokens.next().ok_or_else(|| {
-                        Error::parse(
-                            path,
-                            line_no,
-                            format!("vertex has {k} coordinates, expected 3"),
-                        )
-                    })?;
-                    *slot = tok.parse().map_err(|_| {
-                        Error::parse(path, line_no, format!("malformed number `{tok}`"))
-                    })?;
-                }
+                let c = super::parse_xyz(&mut tokens, path, line_no)?;
                 vertices.push(Point3::new(c[0], c[1], c[2]));
             }
             Some("f") => {

@@ -101,19 +101,7 @@ fn read_ascii(bytes: &[u8], path: &Path) -> Result<TriangleMesh> {
                 facet_line = line_no;
             }
             Some("vertex") => {
-                let mut c = [0.0f64; 3];
-                for (k, slot) in c.iter_mut().enumerate() {
-                    let tok = tokens.next().ok_or_else(|| {
-                        Error::parse(
-                            path,
-                            line_no,
-                            format!("vertex has {k} coordinates, expected 3"),
-                        )
-                    })?;
-                    *slot = tok.parse().map_err(|_| {
-                        Error::parse(path, line_no, format!("malformed number `{tok}`"))
-                    })?;
-                }
+                let c = super::parse_xyz(&mut tokens, path, line_no)?;
                 if corners.len() == 3 {
                     return Err(Error::parse(
                         path,
