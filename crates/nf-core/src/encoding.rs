@@ -79,6 +79,12 @@ impl PositionalEncoding {
 
     /// Γ(x; α). `x`: `(..., in_dim)` → `(..., out_dim)`, any number of leading dims.
     pub fn forward(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
+        self.forward_plain(x, alpha)
+    }
+
+    /// Γ(x; α) from candle's plain ops only (sin, cos, broadcast products and `cat`).
+    /// `x`: `(..., in_dim)` → `(..., out_dim)`.
+    pub fn forward_plain(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
         self.check(x)?;
         if self.n_bands == 0 {
             return Ok(x.clone());

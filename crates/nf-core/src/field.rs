@@ -174,16 +174,40 @@ impl Field {
     }
 
     /// f(x) with own weights. `x`: `(..., in_dim)` → `(..., out_dim)`.
+    ///
+    /// `f32` CPU tensors run the fused kernels of [`crate::fused`] unless they are switched
+    /// off ([`crate::fused::set_enabled`]); other dtypes and devices run the plain ops
+    /// ([`Field::forward_plain`]).
     pub fn forward(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
         let enc = self.encoding().forward(x, alpha)?;
+        crate::fused::mlp(&self.effective_params()?, &enc)
+    }
+
+    /// [`Field::forward`] with candle's plain ops only (no fused kernel), whatever the switch.
+    pub fn forward_plain(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
+        let enc = self.encoding().forward_plain(x, alpha)?;
         mlp_forward(&self.effective_params()?, &enc)
     }
 
     /// f(x) with generated weights `params` (batch B, layer dims [`FieldConfig::layer_dims`]),
     /// normalised with this field's bounds. `x`: `(B, N, in_dim)` → `(B, N, out_dim)`.
+    ///
+    /// Fused for `f32` CPU tensors as [`Field::forward`].
     pub fn forward_generated(&self, params: &MlpParams, x: &Tensor, alpha: f64) -> Result<Tensor> {
         self.check_generated(params, x)?;
         let enc = self.encoding().forward(x, alpha)?;
+        crate::fused::mlp(&self.normalise(params)?, &enc)
+    }
+
+    /// [`Field::forward_generated`] with candle's plain ops only, whatever the switch.
+    pub fn forward_generated_plain(
+        &self,
+        params: &MlpParams,
+        x: &Tensor,
+        alpha: f64,
+    ) -> Result<Tensor> {
+        self.check_generated(params, x)?;
+        let enc = self.encoding().forward_plain(x, alpha)?;
         mlp_forward(&self.normalise(params)?, &enc)
     }
 
@@ -237,6 +261,137 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use std::f64::consts::PI;
+
+    /// Serialises the tests that read or flip the process-wide fused switch.
+    static SWITCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    /// Largest |a − b| over the largest |b| (f32 tensors).
+    fn rel_err(a: &Tensor, b: &Tensor) -> Result<f32> {
+        let a = a.flatten_all()?.to_vec1::<f32>()?;
+        let b = b.flatten_all()?.to_vec1::<f32>()?;
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
+        let diff = a
+            .iter()
+            .zip(&b)
+            .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        Ok(diff / scale)
+    }
+
+    /// `Field::forward` / `forward_generated` (fused by default for f32 CPU) against the
+    /// plain-ops variants: values to 1e-5 and gradients of Σ probe·f with respect to every
+    /// field variable (weights, biases, Lipschitz bounds), every hypernetwork variable, the
+    /// codes and the points to 1e-4, relative to the largest magnitude.
+    #[test]
+    fn fused_field_matches_plain_field_values_and_gradients() -> Result<()> {
+        let _guard = SWITCH.lock().unwrap_or_else(|e| e.into_inner());
+        assert!(crate::fused::enabled(), "fused kernels on by default");
+        let dev = Device::Cpu;
+        for (lipschitz, seed) in [(false, 31u64), (true, 32)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let vm = VarMap::new();
+            let vb = seeded_var_builder(&vm, &mut rng, DType::F32, &dev);
+            let cfg = FieldConfig {
+                in_dim: 3,
+                out_dim: 2,
+                hidden: vec![24, 16],
+                n_bands: 3,
+                lipschitz,
+            };
+            let f = field(&cfg, vb.pp("f"))?;
+            if lipschitz {
+                // Make the bound active (smaller than the column sums) on one layer.
+                crate::init::var_of(&f.bounds().expect("bounds").c[1])?
+                    .set(&Tensor::new(&[0.2f32], &dev)?)?;
+            }
+            let h = hypernetwork(
+                &HyperNetworkConfig {
+                    latent_dim: 4,
+                    hidden: vec![8],
+                },
+                &cfg.layer_dims(),
+                vb.pp("h"),
+            )?;
+            for v in h.vars()? {
+                let s = v.shape().clone();
+                v.set(&randn(&mut rng, s, 0.3)?.to_dtype(DType::F32)?)?;
+            }
+            let z = Var::from_tensor(&randn(&mut rng, (3, 4), 1.0)?.to_dtype(DType::F32)?)?;
+            // N = 300: more than one row chunk of the fused kernel.
+            let xg = Var::from_tensor(&randn(&mut rng, (3, 300, 3), 0.5)?.to_dtype(DType::F32)?)?;
+            let xo = Var::from_tensor(&randn(&mut rng, (2, 150, 3), 0.5)?.to_dtype(DType::F32)?)?;
+            let pg = randn(&mut rng, (3, 300, 2), 1.0)?.to_dtype(DType::F32)?;
+            let po = randn(&mut rng, (2, 150, 2), 1.0)?.to_dtype(DType::F32)?;
+            let mut vars = f.vars()?;
+            vars.extend(h.vars()?);
+            vars.push(z.clone());
+            vars.push(xg.clone());
+            vars.push(xo.clone());
+            let alpha = 2.3;
+            let run = |fused: bool| -> Result<(Tensor, Tensor, Tensor)> {
+                let params = h.forward(z.as_tensor())?;
+                let (yg, yo) = if fused {
+                    (
+                        f.forward_generated(&params, xg.as_tensor(), alpha)?,
+                        f.forward(xo.as_tensor(), alpha)?,
+                    )
+                } else {
+                    (
+                        f.forward_generated_plain(&params, xg.as_tensor(), alpha)?,
+                        f.forward_plain(xo.as_tensor(), alpha)?,
+                    )
+                };
+                let loss = ((&yg * &pg)?.sum_all()? + (&yo * &po)?.sum_all()?)?;
+                Ok((yg, yo, loss))
+            };
+            let (yg_f, yo_f, loss_f) = run(true)?;
+            let (yg_p, yo_p, loss_p) = run(false)?;
+            assert_eq!(yg_f.dims(), &[3, 300, 2]);
+            assert_eq!(yo_f.dims(), &[2, 150, 2]);
+            let e = rel_err(&yg_f, &yg_p)?.max(rel_err(&yo_f, &yo_p)?);
+            assert!(e < 1e-5, "lipschitz={lipschitz}: values rel err {e}");
+            let (gf, gp) = (loss_f.backward()?, loss_p.backward()?);
+            for (k, v) in vars.iter().enumerate() {
+                let a = gf.get(v.as_tensor()).expect("fused gradient");
+                let b = gp.get(v.as_tensor()).expect("plain gradient");
+                let e = rel_err(a, b)?;
+                assert!(
+                    e < 1e-4,
+                    "lipschitz={lipschitz}: gradient {k} {:?} rel err {e}",
+                    v.shape()
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// The switch: off, `Field::forward` is exactly the plain path (bit for bit).
+    #[test]
+    fn switch_off_runs_the_plain_path() -> Result<()> {
+        let _guard = SWITCH.lock().unwrap_or_else(|e| e.into_inner());
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(33);
+        let vb = seeded_var_builder(&vm, &mut rng, DType::F32, &dev);
+        let cfg = FieldConfig {
+            in_dim: 2,
+            out_dim: 1,
+            hidden: vec![16],
+            n_bands: 2,
+            lipschitz: false,
+        };
+        let f = field(&cfg, vb)?;
+        let x = randn(&mut rng, (40, 2), 0.5)?.to_dtype(DType::F32)?;
+        let plain = f.forward_plain(&x, 2.0)?;
+        let old = crate::fused::enabled();
+        crate::fused::set_enabled(false);
+        let off = f.forward(&x, 2.0);
+        crate::fused::set_enabled(old);
+        let off = off?;
+        let d = (off - plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
+        assert_eq!(d, 0.0);
+        Ok(())
+    }
 
     #[test]
     fn input_gradient_of_a_known_field_through_the_encoding() -> Result<()> {

@@ -26,8 +26,21 @@
 //!
 //! Both fall back or refuse cleanly: [`fused_mlp`] runs the plain path for non-`f32` or
 //! non-CPU tensors; [`FusedAdam`] errors on them.
+//!
+//! # Default inside [`crate::Field`]
+//!
+//! [`crate::Field::forward`] and [`crate::Field::forward_generated`] run [`fused_mlp`] (and so
+//! the fused kernel for `f32` CPU tensors) unless the switch [`set_enabled`]`(false)` is
+//! thrown, or the process starts with the environment variable `NF_CORE_FUSED=0`; then they
+//! run the plain candle ops. [`crate::Field::forward_plain`] /
+//! [`crate::Field::forward_generated_plain`] always run the plain ops (for tests and
+//! benchmarks that compare both). The forward-mode Jacobian paths
+//! ([`crate::Field::forward_with_input_grad`]) are always plain. Because of the ReLU
+//! convention above, a fused and a plain field can differ in a gradient only where a hidden
+//! pre-activation is exactly 0.
 
 use std::cell::RefCell;
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 
 use candle_core::backprop::GradStore;
@@ -36,6 +49,46 @@ use rayon::prelude::*;
 
 use crate::adam::{AdamConfig, ParamGroup};
 use crate::mlp::{MlpParams, mlp_forward};
+
+/// State of the process-wide switch: 0 not read yet, 1 on, 2 off.
+static ENABLED: AtomicU8 = AtomicU8::new(0);
+
+/// Turns the fused kernels inside [`crate::Field`] (and [`mlp`]) on or off for the whole
+/// process (default on; `NF_CORE_FUSED=0` in the environment starts it off). Off, they run
+/// the plain candle ops. Calls that run concurrently in other threads see the change from
+/// their next forward on.
+pub fn set_enabled(on: bool) {
+    ENABLED.store(if on { 1 } else { 2 }, Ordering::Relaxed);
+}
+
+/// Whether the fused kernels are on (see [`set_enabled`]).
+pub fn enabled() -> bool {
+    match ENABLED.load(Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => {
+            let on = std::env::var("NF_CORE_FUSED").map_or(true, |v| v.trim() != "0");
+            // Keep a value stored meanwhile by `set_enabled`.
+            let _ = ENABLED.compare_exchange(
+                0,
+                if on { 1 } else { 2 },
+                Ordering::Relaxed,
+                Ordering::Relaxed,
+            );
+            ENABLED.load(Ordering::Relaxed) == 1
+        }
+    }
+}
+
+/// The MLP by the switch: [`fused_mlp`] if [`enabled`], else [`crate::mlp_forward`]. Same
+/// arguments and shapes as [`crate::mlp_forward`].
+pub fn mlp(params: &MlpParams, x: &Tensor) -> Result<Tensor> {
+    if enabled() {
+        fused_mlp(params, x)
+    } else {
+        mlp_forward(params, x)
+    }
+}
 
 /// Rows of one instance processed together by one thread (activations of a 256-wide layer:
 /// 256 KiB per layer and chunk).

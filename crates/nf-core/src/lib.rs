@@ -18,7 +18,9 @@
 //! 3. **Build the network** with a [`FieldConfig`] and a `VarBuilder`. Use
 //!    [`seeded_var_builder`] so that every initialisation comes from your seeded RNG.
 //!    Per-instance fields: build a [`hypernetwork`] over [`FieldConfig::layer_dims`] and call
-//!    [`Field::forward_generated`] with its output ([`batched_mlp`] underneath).
+//!    [`Field::forward_generated`] with its output. For `f32` CPU tensors the MLP runs as
+//!    one fused kernel ([`fused::fused_mlp`]; switch: [`fused::set_enabled`]); otherwise,
+//!    and in [`Field::forward_plain`], as candle ops ([`batched_mlp`]).
 //! 4. **Train** with [`Adam`] over [`ParamGroup`]s (per-group learning rates; weight decay is 0
 //!    unless you ask), forming groups with [`vars_with_prefix`] or the `vars()` of each part.
 //! 5. **Fit a new instance** with [`test_time_optimise`] on fresh codes ([`zero_codes`]) or
