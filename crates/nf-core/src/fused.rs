@@ -50,6 +50,10 @@ use rayon::prelude::*;
 use crate::adam::{AdamConfig, ParamGroup};
 use crate::mlp::{MlpParams, mlp_forward};
 
+mod encoding;
+
+pub use encoding::{ENC_BLOCK_ROWS, positional_encoding};
+
 /// State of the process-wide switch: 0 not read yet, 1 on, 2 off.
 static ENABLED: AtomicU8 = AtomicU8::new(0);
 
@@ -507,7 +511,7 @@ fn backward_kernel(
 /// The contiguous `f32` CPU data of a tensor, or an error naming `what`.
 fn cpu_f32<'a>(storage: &'a Storage, layout: &Layout, what: &str) -> Result<&'a [f32]> {
     let Storage::Cpu(CpuStorage::F32(v)) = storage else {
-        candle_core::bail!("fused mlp: {what} must be an f32 cpu tensor");
+        candle_core::bail!("fused kernel: {what} must be an f32 cpu tensor");
     };
     cpu_slice(v, layout, what)
 }
@@ -515,7 +519,7 @@ fn cpu_f32<'a>(storage: &'a Storage, layout: &Layout, what: &str) -> Result<&'a 
 fn cpu_slice<'a>(v: &'a [f32], layout: &Layout, what: &str) -> Result<&'a [f32]> {
     match layout.contiguous_offsets() {
         Some((a, b)) => Ok(&v[a..b]),
-        None => candle_core::bail!("fused mlp: {what} must be contiguous"),
+        None => candle_core::bail!("fused kernel: {what} must be contiguous"),
     }
 }
 
@@ -844,14 +848,15 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn rand_t(rng: &mut ChaCha8Rng, shape: &[usize], scale: f32) -> Result<Tensor> {
+    /// Uniform entries in ±`scale`, `f32`.
+    pub(crate) fn rand_t(rng: &mut ChaCha8Rng, shape: &[usize], scale: f32) -> Result<Tensor> {
         let n: usize = shape.iter().product();
         let v: Vec<f32> = (0..n).map(|_| rng.random_range(-scale..scale)).collect();
         Tensor::from_vec(v, shape, &Device::Cpu)
     }
 
     /// Largest |a − b| relative to the largest |b| (≥ a floor so all-zero tensors pass only if equal).
-    fn rel_err(a: &Tensor, b: &Tensor) -> Result<f32> {
+    pub(crate) fn rel_err(a: &Tensor, b: &Tensor) -> Result<f32> {
         let a = a.flatten_all()?.to_vec1::<f32>()?;
         let b = b.flatten_all()?.to_vec1::<f32>()?;
         assert_eq!(a.len(), b.len());
