@@ -1,6 +1,10 @@
 //! Fused CPU kernels for the hot paths: the whole ReLU MLP (all layers, shared or generated
 //! per-instance weights) as one candle op with its own backward, and Adam over flat `f32`
-//! buffers updated in place.
+//! buffers updated in place; and, each one candle op with forward and backward, the
+//! positional encoding with its mask ([`positional_encoding`]), the losses ([`mse`],
+//! [`clamped_l1`], [`Loss`]) and the per-instance pose-and-scale map of points
+//! ([`pose_transform`]). Every kernel is tested against the plain candle composition it
+//! replaces (values and gradients).
 //!
 //! [`fused_mlp`] computes exactly what [`crate::mlp_forward`] computes (y = x·W + b per layer,
 //! ReLU on all but the last), but in one [`candle_core::CustomOp2`] over the points and one
@@ -51,8 +55,12 @@ use crate::adam::{AdamConfig, ParamGroup};
 use crate::mlp::{MlpParams, mlp_forward};
 
 mod encoding;
+mod loss;
+mod pose;
 
 pub use encoding::{ENC_BLOCK_ROWS, positional_encoding};
+pub use loss::{LOSS_BLOCK, Loss, clamped_l1, mse};
+pub use pose::{POSE_BLOCK_ROWS, pose_transform, pose_transform_plain};
 
 /// State of the process-wide switch: 0 not read yet, 1 on, 2 off.
 static ENABLED: AtomicU8 = AtomicU8::new(0);
@@ -191,6 +199,14 @@ struct SendPtr(*mut f32);
 unsafe impl Send for SendPtr {}
 // SAFETY: as above.
 unsafe impl Sync for SendPtr {}
+
+impl SendPtr {
+    /// The pointer (a method, so closures capture the whole `SendPtr`, not its field).
+    #[inline(always)]
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
 
 /// dst (m×n, row stride `dst_rs`) = [dst +] lhs·rhs with explicit strides (row, column).
 ///
