@@ -6,6 +6,7 @@ use clap::{Args, ValueEnum};
 use crate::{robot_cmds, sdf_cmds};
 
 mod steps;
+mod tasks;
 
 /// Which benchmark to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -18,6 +19,8 @@ pub enum Which {
     Fk,
     /// The four reference training/inference steps of `docs/performance.md`.
     Steps,
+    /// Whole-task figures: seconds per grasp-transfer query and per NFMP query.
+    Tasks,
 }
 
 /// Arguments of `cargo xtask bench`.
@@ -29,6 +32,9 @@ pub struct BenchArgs {
     /// Options of the `steps` benchmark.
     #[command(flatten)]
     steps: steps::StepsArgs,
+    /// Options of the `tasks` benchmark.
+    #[command(flatten)]
+    tasks: tasks::TasksArgs,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -36,12 +42,14 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         Which::Sdf => sdf_cmds::bench(),
         Which::Fk => robot_cmds::bench(),
         Which::Steps => steps::run(&args.steps),
+        Which::Tasks => tasks::run(&args.tasks),
         Which::All => {
             let mut errors = Vec::new();
             for (name, r) in [
                 ("sdf", sdf_cmds::bench()),
                 ("fk", robot_cmds::bench()),
                 ("steps", steps::run(&args.steps)),
+                ("tasks", tasks::run(&args.tasks)),
             ] {
                 if let Err(e) = r {
                     eprintln!("bench {name}: {e:#}");
