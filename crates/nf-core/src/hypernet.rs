@@ -167,6 +167,68 @@ impl HyperNetwork {
     }
 }
 
+impl HyperNetwork {
+    /// The last-layer weight `(hidden, numel)` of every head (weight heads, then bias heads,
+    /// layer by layer): the 98 % of the parameters that [`crate::fused::HeadAdam`] updates.
+    pub fn last_layer_weights(&self) -> Result<Vec<Var>> {
+        self.weight_heads
+            .iter()
+            .chain(&self.bias_heads)
+            .map(|h| match h.layers.last() {
+                Some(l) => var_of(&l.weight),
+                None => candle_core::bail!("hypernetwork head without layers"),
+            })
+            .collect()
+    }
+
+    /// [`HyperNetwork::forward`] with every head's last layer as the fused op of `adam`:
+    /// the same values, gradients for the codes, hidden layers and last-layer biases as
+    /// usual, and **each `backward()` through the result steps the last-layer weights with
+    /// Adam** (no gradient is stored for them; see [`crate::fused::HeadAdam`]).
+    /// `z`: `(B, latent_dim)`; `f32` CPU only.
+    pub fn forward_fused_adam(
+        &self,
+        z: &Tensor,
+        adam: &crate::fused::HeadAdam,
+    ) -> Result<MlpParams> {
+        let (b, l) = z.dims2()?;
+        if l != self.config.latent_dim {
+            candle_core::bail!(
+                "hypernetwork expects latent dim {}, got {:?}",
+                self.config.latent_dim,
+                z.shape()
+            );
+        }
+        let run = |head: &MlpParams| -> Result<Tensor> {
+            let n = head.layers.len();
+            let Some(last) = head.layers.last() else {
+                candle_core::bail!("hypernetwork head without layers");
+            };
+            let hidden = if n > 1 {
+                let body = MlpParams {
+                    layers: head.layers[..n - 1].to_vec(),
+                };
+                mlp_forward(&body, z)?.relu()?
+            } else {
+                z.clone()
+            };
+            adam.layer(&hidden, &last.weight)?.broadcast_add(&last.bias)
+        };
+        let layers = self
+            .target
+            .iter()
+            .zip(self.weight_heads.iter().zip(&self.bias_heads))
+            .map(|(&(i, o), (wh, bh))| {
+                Ok(Layer {
+                    weight: run(wh)?.reshape((b, i, o))?,
+                    bias: run(bh)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(MlpParams { layers })
+    }
+}
+
 impl HyperNetworkConfig {
     /// Number of hypernetwork parameters for target layer dims `target` (Σ over the
     /// 2·layers heads of their weights and biases), without building it.

@@ -1,0 +1,500 @@
+//! The last layer of every hypernetwork head, y = h·W (bias added outside), with the weight
+//! gradient fused into the Adam update: candle never allocates ∂L/∂W.
+//!
+//! For grasp transfer's hypernetwork the last layers hold 52.8 M of the 54 M parameters; a
+//! plain step writes their gradient (≈ 211 MB), candle's backprop adds it into a fresh
+//! `zeros_like` (another 211 MB of new pages and a pass), and Adam reads it again. Here the
+//! backward of [`HeadAdam`]'s op computes ∂L/∂h = g·Wᵀ (returned to candle, so the gradient
+//! reaches the hidden layers and the codes), then, column block by column block of W
+//! ([`HEAD_COLS`] columns, rayon over blocks), ∂L/∂W_block = hᵀ·g_block into a per-thread
+//! scratch that stays in cache and updates W_block, m and v in place with torch's Adam
+//! (the same arithmetic as [`super::FusedAdam`]). W gets no entry in the gradient store.
+//!
+//! **The update happens inside `loss.backward()`.** Each backward through
+//! [`crate::HyperNetwork::forward_fused_adam`] steps every last-layer weight once (its own
+//! step count, as torch); do not also give these weights to another optimiser (they would
+//! get no gradient there and be skipped anyway), and do not call `backward` on a graph that
+//! contains this op unless a step is wanted. The hidden layers and last-layer biases stay
+//! ordinary variables with ordinary gradients for [`super::FusedAdam`] / [`crate::Adam`].
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use candle_core::{CpuStorage, DType, Layout, Result, Shape, Tensor, TensorId, Var};
+use rayon::prelude::*;
+
+use super::{SendPtr, adam_block, cpu_f32, cpu_slice, matmul};
+use crate::adam::AdamConfig;
+
+/// Columns of W per block of the fused gradient + Adam pass (hidden width 256 → 512 KiB of
+/// scratch per thread).
+pub const HEAD_COLS: usize = 512;
+
+/// Moments and step count of one last-layer weight `(K, M)`.
+#[derive(Debug)]
+struct Moments {
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: i32,
+}
+
+/// Adam for the last-layer weights of a hypernetwork's heads, applied inside the backward
+/// pass (see the module docs). Build with [`HeadAdam::new`], then generate weights with
+/// [`crate::HyperNetwork::forward_fused_adam`].
+#[derive(Debug)]
+pub struct HeadAdam {
+    config: Arc<Mutex<AdamConfig>>,
+    states: HashMap<TensorId, (Var, Arc<Mutex<Moments>>)>,
+}
+
+impl HeadAdam {
+    /// Adam with `config` over the last-layer weights of `hyper`'s heads
+    /// ([`crate::HyperNetwork::last_layer_weights`]); errors unless they are `f32` CPU
+    /// variables.
+    pub fn new(hyper: &crate::HyperNetwork, config: AdamConfig) -> Result<Self> {
+        let mut states = HashMap::new();
+        for var in hyper.last_layer_weights()? {
+            if var.dtype() != DType::F32 || !var.device().is_cpu() || var.rank() != 2 {
+                candle_core::bail!(
+                    "head adam needs f32 cpu (K, M) weights, got {:?} of shape {:?}",
+                    var.dtype(),
+                    var.shape()
+                );
+            }
+            let n = var.elem_count();
+            let moments = Moments {
+                m: vec![0.0; n],
+                v: vec![0.0; n],
+                t: 0,
+            };
+            states.insert(var.as_tensor().id(), (var, Arc::new(Mutex::new(moments))));
+        }
+        Ok(Self {
+            config: Arc::new(Mutex::new(config)),
+            states,
+        })
+    }
+
+    /// The weights it updates (exclude them from other optimisers' groups).
+    pub fn vars(&self) -> Vec<Var> {
+        self.states.values().map(|(v, _)| v.clone()).collect()
+    }
+
+    /// Sets the learning rate (takes effect from the next backward).
+    pub fn set_lr(&self, lr: f64) -> Result<()> {
+        match self.config.lock() {
+            Ok(mut c) => {
+                c.lr = lr;
+                Ok(())
+            }
+            Err(_) => candle_core::bail!("head adam: poisoned config lock"),
+        }
+    }
+
+    /// Step count of `weight` (0 before its first backward); `None` if it is not one of its
+    /// weights.
+    pub fn steps(&self, weight: &Tensor) -> Option<i32> {
+        let (_, m) = self.states.get(&weight.id())?;
+        m.lock().ok().map(|m| m.t)
+    }
+
+    /// y = h·W for `h` `(B, K)` and one of its weights `W` `(K, M)` → `(B, M)`; the backward
+    /// returns ∂L/∂h and steps W (module docs).
+    pub(crate) fn layer(&self, h: &Tensor, weight: &Tensor) -> Result<Tensor> {
+        let Some((_, moments)) = self.states.get(&weight.id()) else {
+            candle_core::bail!(
+                "head adam: weight of shape {:?} is not a last-layer weight it was built with",
+                weight.shape()
+            );
+        };
+        let (b, k) = h.dims2()?;
+        let (kw, m) = weight.dims2()?;
+        if kw != k {
+            candle_core::bail!("head layer: input (B={b}, K={k}) for weight (K={kw}, M={m})");
+        }
+        if h.dtype() != DType::F32 || !h.device().is_cpu() {
+            candle_core::bail!("head layer: input must be f32 cpu, got {:?}", h.dtype());
+        }
+        let op = HeadOp {
+            b,
+            k,
+            m,
+            config: self.config.clone(),
+            moments: moments.clone(),
+        };
+        h.contiguous()?.apply_op2(weight, op)
+    }
+}
+
+struct HeadOp {
+    b: usize,
+    k: usize,
+    m: usize,
+    config: Arc<Mutex<AdamConfig>>,
+    moments: Arc<Mutex<Moments>>,
+}
+
+fn blocks(m: usize) -> Vec<(usize, usize)> {
+    (0..m)
+        .step_by(HEAD_COLS)
+        .map(|c| (c, (c + HEAD_COLS).min(m)))
+        .collect()
+}
+
+impl candle_core::CustomOp2 for HeadOp {
+    fn name(&self) -> &'static str {
+        "nf-core-fused-head"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (CpuStorage::F32(hv), CpuStorage::F32(wv)) = (s1, s2) else {
+            candle_core::bail!("head layer: input and weight must be f32");
+        };
+        let h = cpu_slice(hv, l1, "head input")?;
+        let w = cpu_slice(wv, l2, "head weight")?;
+        let (b, k, m) = (self.b, self.k, self.m);
+        let mut out = vec![0.0f32; b * m];
+        let out_p = SendPtr(out.as_mut_ptr());
+        blocks(m).into_par_iter().for_each(|(c0, c1)| {
+            // SAFETY: h (b×k), W columns c0..c1 (row stride m) and out columns c0..c1 are in
+            // bounds; each task writes its own columns.
+            unsafe {
+                matmul(
+                    b,
+                    c1 - c0,
+                    k,
+                    out_p.ptr().add(c0),
+                    m,
+                    false,
+                    h.as_ptr(),
+                    k,
+                    1,
+                    w.as_ptr().add(c0),
+                    m,
+                    1,
+                )
+            };
+        });
+        Ok((CpuStorage::F32(out), Shape::from((b, m))))
+    }
+
+    fn bwd(
+        &self,
+        h: &Tensor,
+        weight: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let (b, k, m) = (self.b, self.k, self.m);
+        let g = grad_res.contiguous()?;
+        let bl = blocks(m);
+        // ∂L/∂h = g·Wᵀ, before W changes: parts of the column blocks, summed.
+        let parts = (2 * rayon::current_num_threads().max(1))
+            .min(bl.len())
+            .max(1);
+        let per = bl.len().div_ceil(parts);
+        let mut partial = vec![0.0f32; parts * b * k];
+        {
+            let (ws, wl) = weight.storage_and_layout();
+            let (gs, gl) = g.storage_and_layout();
+            let w = cpu_f32(&ws, wl, "head weight")?;
+            let gv = cpu_f32(&gs, gl, "head output gradient")?;
+            partial
+                .par_chunks_mut(b * k)
+                .enumerate()
+                .for_each(|(q, dst)| {
+                    for &(c0, c1) in bl.iter().skip(q * per).take(per) {
+                        // SAFETY: g columns c0..c1 (row stride m), W columns c0..c1 read as
+                        // (cols × k) with strides (1, m), dst b×k; in bounds, no aliasing.
+                        unsafe {
+                            matmul(
+                                b,
+                                k,
+                                c1 - c0,
+                                dst.as_mut_ptr(),
+                                k,
+                                true,
+                                gv.as_ptr().add(c0),
+                                m,
+                                1,
+                                w.as_ptr().add(c0),
+                                1,
+                                m,
+                            )
+                        };
+                    }
+                });
+        }
+        let mut gh = vec![0.0f32; b * k];
+        for p in partial.chunks_exact(b * k) {
+            super::simd::add(&mut gh, p);
+        }
+        let gh = Tensor::from_vec(gh, (b, k), h.device())?;
+        // ∂L/∂W fused with Adam, in place.
+        let config = match self.config.lock() {
+            Ok(c) => *c,
+            Err(_) => candle_core::bail!("head adam: poisoned config lock"),
+        };
+        let t = match self.moments.lock() {
+            Ok(mut mo) => {
+                mo.t += 1;
+                mo.t
+            }
+            Err(_) => candle_core::bail!("head adam: poisoned state lock"),
+        };
+        let op = HeadAdamOp {
+            b,
+            k,
+            m,
+            config,
+            t,
+            moments: self.moments.clone(),
+        };
+        weight.inplace_op3(h, &g, &op)?;
+        Ok((Some(gh), None))
+    }
+}
+
+thread_local! {
+    /// Per-thread ∂L/∂W block (k × [`HEAD_COLS`]).
+    static DW: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// W ← Adam(W, hᵀ·g) in place (W is the destination).
+struct HeadAdamOp {
+    b: usize,
+    k: usize,
+    m: usize,
+    config: AdamConfig,
+    t: i32,
+    moments: Arc<Mutex<Moments>>,
+}
+
+impl candle_core::InplaceOp3 for HeadAdamOp {
+    fn name(&self) -> &'static str {
+        "nf-core-fused-head-adam"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<()> {
+        let (CpuStorage::F32(wv), CpuStorage::F32(hv), CpuStorage::F32(gv)) = (s1, s2, s3) else {
+            candle_core::bail!("head adam: weight, input and gradient must be f32");
+        };
+        let Some((a, e)) = l1.contiguous_offsets() else {
+            candle_core::bail!("head adam: weight must be contiguous");
+        };
+        let w = &mut wv[a..e];
+        let h = cpu_slice(hv, l2, "head input")?;
+        let g = cpu_slice(gv, l3, "head output gradient")?;
+        let (b, k, m) = (self.b, self.k, self.m);
+        let Ok(mut mo) = self.moments.lock() else {
+            candle_core::bail!("head adam: poisoned state lock");
+        };
+        if w.len() != k * m || mo.m.len() != k * m || h.len() != b * k || g.len() != b * m {
+            candle_core::bail!(
+                "head adam: weight {} (k={k}, m={m}), moments {}, input {}, gradient {}",
+                w.len(),
+                mo.m.len(),
+                h.len(),
+                g.len()
+            );
+        }
+        let mo = &mut *mo;
+        let (wp, mp, vp) = (
+            SendPtr(w.as_mut_ptr()),
+            SendPtr(mo.m.as_mut_ptr()),
+            SendPtr(mo.v.as_mut_ptr()),
+        );
+        let (cfg, t) = (&self.config, self.t);
+        blocks(m).into_par_iter().for_each(|(c0, c1)| {
+            let cols = c1 - c0;
+            DW.with(|s| {
+                let mut s = s.borrow_mut();
+                if s.len() < k * HEAD_COLS {
+                    s.resize(k * HEAD_COLS, 0.0);
+                }
+                // dW_block (k × cols) = hᵀ (k × b, strides (1, k)) · g_block (b × cols).
+                // SAFETY: scratch holds k·HEAD_COLS ≥ k·cols; h and g in bounds.
+                unsafe {
+                    matmul(
+                        k,
+                        cols,
+                        b,
+                        s.as_mut_ptr(),
+                        cols,
+                        false,
+                        h.as_ptr(),
+                        1,
+                        k,
+                        g.as_ptr().add(c0),
+                        m,
+                        1,
+                    )
+                };
+                for r in 0..k {
+                    let o = r * m + c0;
+                    // SAFETY: row r, columns c0..c1 of W, m and v: this block's alone.
+                    let (th, mi, vi) = unsafe {
+                        (
+                            std::slice::from_raw_parts_mut(wp.ptr().add(o), cols),
+                            std::slice::from_raw_parts_mut(mp.ptr().add(o), cols),
+                            std::slice::from_raw_parts_mut(vp.ptr().add(o), cols),
+                        )
+                    };
+                    adam_block(cfg, t, th, &s[r * cols..(r + 1) * cols], mi, vi);
+                }
+            });
+        });
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adam::{Adam, ParamGroup};
+    use crate::fused::FusedAdam;
+    use crate::fused::tests::rel_err;
+    use crate::hypernet::{HyperNetworkConfig, hypernetwork};
+    use crate::init::seeded_var_builder;
+    use crate::mlp::mlp_forward;
+    use candle_core::Device;
+    use candle_nn::VarMap;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Three training steps of a hypernetwork + generated MLP, plain (candle backward, then
+    /// `Adam` on every variable) against fused (`forward_fused_adam` + `HeadAdam` for the
+    /// last-layer weights, `FusedAdam` for the rest), from the same initial values: every
+    /// variable agrees to 1e-4 relative after each step, and the codes' gradients agree. The
+    /// target has a weight head with 3 column blocks (the last partial) and B = 3 codes.
+    #[test]
+    fn fused_head_adam_matches_plain_training_steps() -> Result<()> {
+        let dev = Device::Cpu;
+        let cfg = HyperNetworkConfig {
+            latent_dim: 5,
+            hidden: vec![12],
+        };
+        // Weight head 0 generates 3·400 = 1200 numbers: column blocks 512, 512, 176.
+        let target = [(3usize, 400usize), (400, 1)];
+        let build = || -> Result<(VarMap, crate::HyperNetwork)> {
+            let vm = VarMap::new();
+            let vb = seeded_var_builder(&vm, &mut ChaCha8Rng::seed_from_u64(51), DType::F32, &dev);
+            let h = hypernetwork(&cfg, &target, vb)?;
+            // Larger last layers than the /100 initialisation, so every part matters.
+            let mut rng = ChaCha8Rng::seed_from_u64(52);
+            for v in h.vars()? {
+                let s = v.shape().clone();
+                v.set(&crate::testing::randn(&mut rng, s, 0.3)?.to_dtype(DType::F32)?)?;
+            }
+            Ok((vm, h))
+        };
+        let (_vp, hp) = build()?;
+        let (_vf, hf) = build()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(53);
+        let z0 = crate::testing::randn(&mut rng, (3, 5), 1.0)?.to_dtype(DType::F32)?;
+        let (zp, zf) = (Var::from_tensor(&z0)?, Var::from_tensor(&z0)?);
+        let x = crate::testing::randn(&mut rng, (3, 40, 3), 1.0)?.to_dtype(DType::F32)?;
+        let y = crate::testing::randn(&mut rng, (3, 40, 1), 1.0)?.to_dtype(DType::F32)?;
+        let lr = 1e-2;
+        let mut all_p = hp.vars()?;
+        all_p.push(zp.clone());
+        let mut plain = Adam::new(vec![ParamGroup::new(all_p.clone(), lr)])?;
+        let head = HeadAdam::new(&hf, AdamConfig::with_lr(lr))?;
+        let last: Vec<TensorId> = head.vars().iter().map(|v| v.as_tensor().id()).collect();
+        assert_eq!(last.len(), 2 * target.len());
+        let mut rest: Vec<Var> = hf
+            .vars()?
+            .into_iter()
+            .filter(|v| !last.contains(&v.as_tensor().id()))
+            .collect();
+        rest.push(zf.clone());
+        let mut fused = FusedAdam::new(vec![ParamGroup::new(rest, lr)])?;
+        let loss = |params: &crate::MlpParams| -> Result<Tensor> {
+            (mlp_forward(params, &x)? - &y)?.sqr()?.mean_all()
+        };
+        for step in 0..3 {
+            let lp = loss(&hp.forward(zp.as_tensor())?)?;
+            let lf = loss(&hf.forward_fused_adam(zf.as_tensor(), &head)?)?;
+            // Step 0 from identical values; later steps from values that differ by f32
+            // rounding amplified by Adam's sign-like first steps, hence 1e-4.
+            let e = rel_err(&lf, &lp)?;
+            let tol = if step == 0 { 1e-5 } else { 1e-4 };
+            eprintln!("step {step}: loss rel err {e}");
+            assert!(e < tol, "step {step}: loss rel err {e}");
+            let gp = lp.backward()?;
+            let gf = lf.backward()?;
+            let e = rel_err(
+                gf.get(zf.as_tensor()).expect("fused code grad"),
+                gp.get(zp.as_tensor()).expect("plain code grad"),
+            )?;
+            assert!(e < 1e-4, "step {step}: code grad rel err {e}");
+            for w in head.vars() {
+                assert!(gf.get(w.as_tensor()).is_none(), "no gradient stored for W");
+                assert_eq!(head.steps(w.as_tensor()), Some(step + 1));
+            }
+            plain.step(&gp)?;
+            fused.step(&gf)?;
+            let mut vf = hf.vars()?;
+            vf.push(zf.clone());
+            let mut worst = 0f32;
+            for (k, (a, b)) in vf.iter().zip(&all_p).enumerate() {
+                let e = rel_err(a.as_tensor(), b.as_tensor())?;
+                worst = worst.max(e);
+                assert!(
+                    e < 1e-4,
+                    "step {step}: variable {k} {:?} rel err {e}",
+                    a.shape()
+                );
+            }
+            eprintln!("step {step}: worst variable rel err {worst}");
+        }
+        // And every last-layer weight moved: 3 steps of lr = 1e-2 on entries of size ≈ 0.3.
+        let (_vi, hi) = build()?;
+        for (a, b) in hf
+            .last_layer_weights()?
+            .iter()
+            .zip(hi.last_layer_weights()?)
+        {
+            assert!(rel_err(a.as_tensor(), b.as_tensor())? > 1e-3);
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn head_adam_refuses_foreign_weights_and_f64() -> Result<()> {
+        let dev = Device::Cpu;
+        let cfg = HyperNetworkConfig {
+            latent_dim: 2,
+            hidden: vec![],
+        };
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, &mut ChaCha8Rng::seed_from_u64(1), DType::F32, &dev);
+        let h = hypernetwork(&cfg, &[(2, 3)], vb)?;
+        let head = HeadAdam::new(&h, AdamConfig::default())?;
+        let foreign = Tensor::zeros((2, 6), DType::F32, &dev)?;
+        let z = Tensor::zeros((1, 2), DType::F32, &dev)?;
+        assert!(head.layer(&z, &foreign).is_err());
+        let vm64 = VarMap::new();
+        let vb64 = seeded_var_builder(&vm64, &mut ChaCha8Rng::seed_from_u64(1), DType::F64, &dev);
+        let h64 = hypernetwork(&cfg, &[(2, 3)], vb64)?;
+        assert!(HeadAdam::new(&h64, AdamConfig::default()).is_err());
+        // A linear head (no hidden layer) works too.
+        let p = h.forward_fused_adam(&z, &head)?;
+        assert_eq!(p.layers[0].weight.dims(), &[1, 2, 3]);
+        Ok(())
+    }
+}
