@@ -1,21 +1,33 @@
-//! Checkpoints of part models: a folder with `model.json` (kind tag, name, configuration,
-//! epochs done, loss history) and `weights.safetensors` (hypernetwork, latents, twists, scales
-//! and the Adam moments, so training resumes without losing finished epochs).
-//! Both files are written atomically (temporary file + rename).
-//! Local to this crate until `nf-core`'s checkpoints land.
+//! Checkpoints of part models through [`nf_core::checkpoint`]: a folder with
+//! `model.safetensors` (hypernetwork, latents, twists, scales) and `model.json` beside it (the
+//! nf-core envelope — format, version, hash of the weights — around this crate's description:
+//! kind tag, name, training configuration, epochs done, loss history).
+//!
+//! Writes are atomic (nf-core: temporary files + rename, weights first, then the config that
+//! records their hash); loads are all-or-nothing (every tensor's name, dtype and shape is checked
+//! before any variable is assigned) and refuse a model of another kind with a message naming it.
+//!
+//! Resuming: the weights and the epoch count are restored, so no finished epoch is lost; the
+//! Adam moments are not stored ([`nf_core::fused::FusedAdam`] exposes no state), so a resumed
+//! run restarts Adam's moments and bias correction at the epoch it resumes from.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::{Device, Tensor};
+use candle_core::{Device, Var};
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::error::{Error, Result};
 use crate::train::{EpochStats, PartModel};
 
-/// The value of `kind` in `model.json`.
+/// The value of `kind` in the description of a part model.
 pub const KIND: &str = "grasp-transfer-part-model";
+
+/// Version of the description; 1 was this crate's own pre-nf-core format.
+const VERSION: u32 = 2;
+
+/// Name of the weights file inside a model folder (the config is `model.json` beside it).
+const WEIGHTS: &str = "model.safetensors";
 
 #[derive(Serialize, Deserialize)]
 struct Meta {
@@ -24,7 +36,6 @@ struct Meta {
     name: String,
     train_config: TrainConfig,
     epochs_done: usize,
-    adam_step: usize,
     history: Vec<EpochStats>,
 }
 
@@ -35,60 +46,6 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     }
 }
 
-fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        path.file_name()
-            .map(|s| s.to_string_lossy())
-            .unwrap_or_default(),
-        std::process::id()
-    ));
-    write(&tmp)?;
-    std::fs::rename(&tmp, path).map_err(io(path))
-}
-
-/// Saves `model` into the folder `dir` (created if missing).
-pub fn save(model: &PartModel, dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let mut tensors: HashMap<String, Tensor> = HashMap::new();
-    for (name, v) in model.net.named_vars() {
-        tensors.insert(name, v.as_tensor().clone());
-    }
-    tensors.insert("latents".into(), model.latents.as_tensor().clone());
-    tensors.insert("twists".into(), model.twists.as_tensor().clone());
-    tensors.insert("scales".into(), model.scales.as_tensor().clone());
-    let mut adam_step = 0;
-    if let Some(adam) = &model.adam {
-        adam_step = adam.step;
-        for (k, t) in adam.state() {
-            tensors.insert(k, t);
-        }
-    }
-    let weights = dir.join("weights.safetensors");
-    write_atomic(&weights, |tmp| {
-        candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::Tensor {
-            context: format!("saving `{}`", tmp.display()),
-            cause: e,
-        })
-    })?;
-    let meta = Meta {
-        kind: KIND.into(),
-        version: 1,
-        name: model.name.clone(),
-        train_config: model.train_config.clone(),
-        epochs_done: model.epochs_done,
-        adam_step,
-        history: model.history.clone(),
-    };
-    let json = serde_json::to_vec_pretty(&meta)
-        .map_err(|e| Error::Invalid(format!("serialising model metadata: {e}")))?;
-    let meta_path = dir.join("model.json");
-    write_atomic(&meta_path, |tmp| {
-        std::fs::write(tmp, &json).map_err(io(tmp))
-    })
-}
-
 fn bad(path: &Path, reason: impl Into<String>) -> Error {
     Error::BadModelFile {
         path: path.to_path_buf(),
@@ -96,7 +53,36 @@ fn bad(path: &Path, reason: impl Into<String>) -> Error {
     }
 }
 
-/// Loads a model saved by [`save`] from the folder `dir` (or from its `model.json`).
+fn named_vars(model: &PartModel) -> Vec<(String, Var)> {
+    let mut v = model.net.named_vars();
+    v.push(("latents".into(), model.latents.clone()));
+    v.push(("twists".into(), model.twists.clone()));
+    v.push(("scales".into(), model.scales.clone()));
+    v
+}
+
+/// Saves `model` into the folder `dir` (created if missing).
+pub fn save(model: &PartModel, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let meta = Meta {
+        kind: KIND.into(),
+        version: VERSION,
+        name: model.name.clone(),
+        train_config: model.train_config.clone(),
+        epochs_done: model.epochs_done,
+        history: model.history.clone(),
+    };
+    let weights = dir.join(WEIGHTS);
+    nf_core::checkpoint::save_vars(&weights, &named_vars(model), &meta).map_err(|e| {
+        Error::SaveModel {
+            path: weights.clone(),
+            reason: e.to_string(),
+        }
+    })
+}
+
+/// Loads a model saved by [`save`] from the folder `dir` (or from its `model.json` or
+/// `model.safetensors`).
 pub fn load(dir: &Path, device: &Device) -> Result<PartModel> {
     let dir: PathBuf = if dir.is_file() {
         dir.parent()
@@ -105,53 +91,53 @@ pub fn load(dir: &Path, device: &Device) -> Result<PartModel> {
     } else {
         dir.to_path_buf()
     };
-    let meta_path = dir.join("model.json");
+    let weights = dir.join(WEIGHTS);
+    let meta_path = nf_core::checkpoint::config_path(&weights);
     if !meta_path.exists() {
         return Err(bad(
             &dir,
             "it has no `model.json` (expected a folder written by training)",
         ));
     }
-    let text = std::fs::read(&meta_path).map_err(io(&meta_path))?;
-    let meta: Meta = serde_json::from_slice(&text)
-        .map_err(|e| bad(&meta_path, format!("not a model description ({e})")))?;
-    if meta.kind != KIND {
+    // The envelope first (format, version), then the kind, then the description itself, so a
+    // checkpoint of another model says what it is instead of a missing-field error.
+    let value: serde_json::Value = nf_core::checkpoint::read_config(&weights).map_err(|e| {
+        let raw = std::fs::read(&meta_path).map_err(io(&meta_path));
+        let old = raw
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .is_some_and(|v| v.get("kind").and_then(|k| k.as_str()) == Some(KIND));
+        if old {
+            bad(
+                &meta_path,
+                "it was written by grasp-transfer's pre-nf-core checkpoint format (version 1); retrain it",
+            )
+        } else {
+            bad(&meta_path, e.to_string())
+        }
+    })?;
+    let kind = value.get("kind").and_then(|k| k.as_str()).unwrap_or("");
+    if kind != KIND {
         return Err(bad(
             &meta_path,
-            format!("its kind is `{}`, expected `{KIND}`", meta.kind),
+            format!("its kind is `{kind}`, expected `{KIND}`"),
         ));
     }
-    let weights = dir.join("weights.safetensors");
-    let tensors = candle_core::safetensors::load(&weights, device)
-        .map_err(|e| bad(&weights, format!("cannot read the weights ({e})")))?;
-    let mut model = PartModel::new(&meta.name, &meta.train_config, device)?;
-    let set = |name: &str, var: &candle_core::Var| -> Result<()> {
-        let t = tensors
-            .get(name)
-            .ok_or_else(|| bad(&weights, format!("tensor `{name}` is missing")))?;
-        if t.dims() != var.dims() {
-            return Err(bad(
-                &weights,
-                format!(
-                    "tensor `{name}` has shape {:?}, the configuration expects {:?}",
-                    t.dims(),
-                    var.dims()
-                ),
-            ));
-        }
-        var.set(t)
-            .map_err(|e| bad(&weights, format!("tensor `{name}`: {e}")))
-    };
-    for (name, v) in model.net.named_vars() {
-        set(&name, &v)?;
+    let meta: Meta = serde_json::from_value(value)
+        .map_err(|e| bad(&meta_path, format!("not a part-model description ({e})")))?;
+    if meta.version != VERSION {
+        return Err(bad(
+            &meta_path,
+            format!(
+                "description version {}, this code reads version {VERSION}",
+                meta.version
+            ),
+        ));
     }
-    set("latents", &model.latents)?;
-    set("twists", &model.twists)?;
-    set("scales", &model.scales)?;
+    let mut model = PartModel::new(&meta.name, &meta.train_config, device)?;
+    nf_core::checkpoint::load_vars(&weights, &named_vars(&model), &meta)
+        .map_err(|e| bad(&weights, format!("cannot read the weights ({e})")))?;
     model.epochs_done = meta.epochs_done;
     model.history = meta.history;
-    let mut adam = model.make_adam()?;
-    adam.load_state(&tensors, meta.adam_step);
-    model.adam = Some(adam);
     Ok(model)
 }

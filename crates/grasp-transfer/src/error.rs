@@ -63,6 +63,14 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// A part model could not be saved.
+    #[error("cannot save the part model to `{path}`: {reason}")]
+    SaveModel {
+        /// The weights file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
     /// A configuration or dataset value is out of range.
     #[error("invalid input: {0}")]
     Invalid(String),

@@ -106,26 +106,10 @@ pub fn flip_x() -> Isometry3<f64> {
 }
 
 /// SE(3) exp of the twist ξ = ⟨ω, u⟩ (rotation first, method spec §2.2):
-/// `R = exp([ω])`, `t = V u` with `V = I + B[ω] + C[ω]²`.
-/// The same map as the batched tensor version in the model, in f64.
+/// `R = exp([ω])`, `t = V u` with `V = I + B[ω] + C[ω]²` — [`lie::se3::exp`] on an array, the
+/// f64 twin of the batched [`lie::tensor::se3_exp`] the model uses.
 pub fn se3_exp(xi: &[f64; 6]) -> Isometry3<f64> {
-    let w = Vector3::new(xi[0], xi[1], xi[2]);
-    let u = Vector3::new(xi[3], xi[4], xi[5]);
-    let theta2 = w.norm_squared();
-    let theta = theta2.sqrt();
-    let (b, c) = if theta < 1e-4 {
-        // Taylor: B = 1/2 − θ²/24, C = 1/6 − θ²/120.
-        (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
-    } else {
-        (
-            (1.0 - theta.cos()) / theta2,
-            (theta - theta.sin()) / (theta2 * theta),
-        )
-    };
-    let wx = w.cross_matrix();
-    let v = Matrix3::identity() + wx * b + wx * wx * c;
-    let rotation = UnitQuaternion::from_scaled_axis(w);
-    Isometry3::from_parts(Translation3::from(v * u), rotation)
+    lie::se3::exp(&nalgebra::Vector6::from_column_slice(xi))
 }
 
 /// The rigid part of a 4×4 similarity/affine matrix: rotation from the polar decomposition

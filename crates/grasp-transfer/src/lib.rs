@@ -6,6 +6,11 @@
 //! [`PartDataset`], and [`transfer`], which fits that model to a novel object's point cloud and
 //! returns grasps in the world frame, best first.
 //!
+//! The building blocks are the shared ones: the hypernetwork, positional encoding, schedule,
+//! fused generated MLP, fused Adam and checkpoints of `nf-core`, the SE(3) exp map of
+//! `lie::tensor` (see [`model`] for the numerical differences from the crate's former local
+//! copies).
+//!
 //! # Quirks of the official code, and what this port does
 //!
 //! 1. **Inverse-scale SDF target** (spec §1.4, §5): the official target is `sdf / a` while the
@@ -27,7 +32,6 @@
 //! 8. **Test-time selection** uses fresh samples after the last step, as the official code; the
 //!    automatic search and collision filtering are additions.
 
-mod adam;
 pub mod alignment;
 mod checkpoint;
 mod config;

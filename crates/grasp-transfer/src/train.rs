@@ -13,11 +13,12 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::adam::Adam;
-use crate::config::TrainConfig;
+use nf_core::ParamGroup;
+use nf_core::fused::FusedAdam;
+
+use crate::config::{ModelConfig, TrainConfig};
 use crate::dataset::{InstancePose, PartDataset};
 use crate::error::{Error, Result, TensorContext};
-use crate::frames::se3_exp;
 use crate::model::{FieldNet, f64_from_tensor, tensor_from_f64, to_canonical};
 
 /// Losses of one epoch (means over its steps).
@@ -56,8 +57,9 @@ pub struct PartModel {
     pub epochs_done: usize,
     /// Loss history, one entry per finished epoch.
     pub history: Vec<EpochStats>,
-    /// Optimiser state (present while training or after loading a checkpoint).
-    pub(crate) adam: Option<Adam>,
+    /// Optimiser state (present while training; a loaded checkpoint starts without, see
+    /// `checkpoint.rs`).
+    pub(crate) adam: Option<FusedAdam>,
 }
 
 impl PartModel {
@@ -117,7 +119,7 @@ impl PartModel {
     }
 
     fn canonical_from_part_rigid_of(&self, xi: &[f64]) -> Isometry3<f64> {
-        se3_exp(&[xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]])
+        lie::se3::exp(&nalgebra::Vector6::from_column_slice(&xi[..6]))
     }
 
     /// The demonstrated grasp in the canonical frame: `canonical_from_grasp = exp(ξ₀)`, instance
@@ -130,7 +132,7 @@ impl PartModel {
     /// Translation hinge `mean_i g(‖t_i‖)`, `g(d) = d` for `d < 0.5`, else `100 d`, over the
     /// instances `idx`.
     fn translation_hinge(&self, twists: &Tensor) -> Result<Tensor> {
-        let (_, t) = crate::model::se3_exp_tensor(twists)?;
+        let (_, t) = lie::tensor::se3_exp_parts(twists).ctx("se3 exp")?;
         let d = (t.sqr().ctx("t2")?.sum(1).ctx("sum")? + 1e-12)
             .ctx("eps")?
             .sqrt()
@@ -141,20 +143,20 @@ impl PartModel {
     }
 
     /// Loss of one step on instances `idx` with samples `coords` `(b, n, 3)` and `targets`
-    /// `(b, n)`. Returns (total, sdf, latent, translation).
+    /// `(b, n)`, mask parameter `alpha`. Returns (total, sdf, latent, translation).
     pub(crate) fn step_loss(
         &self,
         idx: &Tensor,
         coords: &Tensor,
         targets: &Tensor,
-        progress: f64,
+        alpha: f64,
     ) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
         let cfg = &self.train_config;
         let z = self.latents.as_tensor().index_select(idx, 0).ctx("z")?;
         let xi = self.twists.as_tensor().index_select(idx, 0).ctx("xi")?;
         let a = self.scales.as_tensor().index_select(idx, 0).ctx("a")?;
         let x = to_canonical(coords, &xi, &a)?;
-        let f = self.net.sdf(&z, &x, progress)?;
+        let f = self.net.sdf(&z, &x, alpha)?;
         let sdf = (f.clamp(-0.5f32, 0.5f32).ctx("clamp f")?
             - targets.clamp(-0.5f32, 0.5f32).ctx("clamp t")?)
         .ctx("diff")?
@@ -169,23 +171,23 @@ impl PartModel {
         Ok((total, sdf, lat, tr))
     }
 
-    pub(crate) fn make_adam(&self) -> Result<Adam> {
+    /// Adam over the spec's groups (§4.1): hypernetwork `lr_hyper`, latents `lr_latent`,
+    /// twists and scales `lr_pose` (only those that are learned).
+    pub(crate) fn make_adam(&self) -> Result<FusedAdam> {
         let cfg = &self.train_config;
+        let hyper: Vec<Var> = self.net.named_vars().into_iter().map(|(_, v)| v).collect();
         let mut groups = vec![
-            (cfg.lr_hyper, self.net.named_vars()),
-            (
-                cfg.lr_latent,
-                vec![("latents".to_string(), self.latents.clone())],
-            ),
+            ParamGroup::new(hyper, cfg.lr_hyper),
+            ParamGroup::new(vec![self.latents.clone()], cfg.lr_latent),
         ];
         if cfg.learn_pose {
-            let mut pose = vec![("twists".to_string(), self.twists.clone())];
+            let mut pose = vec![self.twists.clone()];
             if cfg.learn_scale {
-                pose.push(("scales".to_string(), self.scales.clone()));
+                pose.push(self.scales.clone());
             }
-            groups.push((cfg.lr_pose, pose));
+            groups.push(ParamGroup::new(pose, cfg.lr_pose));
         }
-        Adam::new(groups)
+        FusedAdam::new(groups).ctx("adam")
     }
 }
 
@@ -228,7 +230,7 @@ pub fn train(
         let poses = model.poses()?;
         let mut order: Vec<usize> = (0..cfg.instances).collect();
         order.shuffle(&mut rng);
-        let progress_frac = epoch as f64 / cfg.epochs as f64;
+        let alpha = ModelConfig::schedule(cfg.epochs).alpha(epoch as f64, cfg.model.pe_bands);
         let mut sums = [0.0f64; 4];
         let mut steps = 0usize;
         for chunk in order.chunks_exact(cfg.batch_size) {
@@ -244,13 +246,14 @@ pub fn train(
             let targets = Tensor::from_vec(targets, (b, n), &device).ctx("targets")?;
             let idx: Vec<u32> = chunk.iter().map(|&i| i as u32).collect();
             let idx = Tensor::from_vec(idx, b, &device).ctx("idx")?;
-            let (total, sdf, lat, tr) = model.step_loss(&idx, &coords, &targets, progress_frac)?;
+            let (total, sdf, lat, tr) = model.step_loss(&idx, &coords, &targets, alpha)?;
             let grads = total.backward().ctx("backward")?;
             model
                 .adam
                 .as_mut()
                 .unwrap_or_else(|| unreachable!("the optimiser was created above"))
-                .step(&grads)?;
+                .step(&grads)
+                .ctx("adam step")?;
             for (s, t) in sums.iter_mut().zip([&total, &sdf, &lat, &tr]) {
                 *s += t.to_scalar::<f32>().ctx("loss value")? as f64;
             }

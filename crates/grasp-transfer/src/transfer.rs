@@ -22,13 +22,16 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
-use crate::adam::Adam;
+use nf_core::ParamGroup;
+use nf_core::fused::FusedAdam;
+
 use crate::config::TransferConfig;
 use crate::error::{Error, Result, TensorContext};
 use crate::frames::{
     UnitSphere, bbox, flip_x, grasp_rotation_error, se3_exp, strip_scale, translation_error,
 };
 use crate::gripper::colliding_points;
+use crate::model::FieldNet;
 use crate::model::{f64_from_tensor, to_canonical};
 use crate::train::PartModel;
 
@@ -186,6 +189,7 @@ fn learned(twists: &[f64], scales: &[f64], h: usize) -> (Isometry3<f64>, f64) {
 }
 
 /// Draws the step's samples of every alive hypothesis: `(coords (H·n·3), targets (H·n))`.
+/// `twists` and `scales` hold the current values of all hypotheses (alive or not).
 fn draw(
     hyps: &[Hypothesis],
     alive: &[usize],
@@ -198,9 +202,9 @@ fn draw(
     let (ns, nf) = (config.surface_per_step, config.free_per_step);
     let mut coords = Vec::with_capacity(alive.len() * (ns + nf) * 3);
     let mut targets = Vec::with_capacity(alive.len() * (ns + nf));
-    for (slot, &h) in alive.iter().enumerate() {
+    for &h in alive {
         let hyp = &hyps[h];
-        let (rigid, a) = learned(twists, scales, slot);
+        let (rigid, a) = learned(twists, scales, h);
         let inside = |p: &[f32; 3]| {
             let q = rigid * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             q.coords.norm() * a.abs() < config.radius
@@ -242,11 +246,13 @@ fn draw(
     (coords, targets)
 }
 
+/// The fitted variables of all hypotheses (pruned ones stay in the tensors but get no
+/// gradient), so the optimiser keeps every alive hypothesis' moments through successive halving.
 struct FitState {
     latents: Var,
     twists: Var,
     scales: Var,
-    adam: Adam,
+    adam: FusedAdam,
 }
 
 impl FitState {
@@ -254,14 +260,11 @@ impl FitState {
         let z = Var::zeros((h, latent_dim), candle_core::DType::F32, dev).ctx("fit latents")?;
         let xi = Var::zeros((h, 6), candle_core::DType::F32, dev).ctx("fit twists")?;
         let a = Var::ones((h, 1), candle_core::DType::F32, dev).ctx("fit scales")?;
-        let adam = Adam::new(vec![(
+        let adam = FusedAdam::new(vec![ParamGroup::new(
+            vec![z.clone(), xi.clone(), a.clone()],
             lr,
-            vec![
-                ("latents".into(), z.clone()),
-                ("twists".into(), xi.clone()),
-                ("scales".into(), a.clone()),
-            ],
-        )])?;
+        )])
+        .ctx("fit adam")?;
         Ok(Self {
             latents: z,
             twists: xi,
@@ -270,59 +273,40 @@ impl FitState {
         })
     }
 
-    /// Keeps the rows `keep` of every tensor, optimiser moments included.
-    fn select(&mut self, keep: &[usize]) -> Result<()> {
-        let dev = self.latents.device().clone();
-        let idx = Tensor::from_vec(
-            keep.iter().map(|&k| k as u32).collect::<Vec<_>>(),
-            keep.len(),
-            &dev,
-        )
-        .ctx("keep")?;
-        let pick = |v: &Var| -> Result<Var> {
-            Var::from_tensor(&v.as_tensor().index_select(&idx, 0).ctx("select")?).ctx("select var")
-        };
-        let z = pick(&self.latents)?;
-        let xi = pick(&self.twists)?;
-        let a = pick(&self.scales)?;
-        let mut adam = Adam::new(vec![(
-            self.adam.groups[0].lr,
-            vec![
-                ("latents".into(), z.clone()),
-                ("twists".into(), xi.clone()),
-                ("scales".into(), a.clone()),
-            ],
-        )])?;
-        for (new, old) in adam.groups[0]
-            .vars
-            .iter_mut()
-            .zip(&self.adam.groups[0].vars)
-        {
-            new.2 = old.2.index_select(&idx, 0).ctx("select m")?;
-            new.3 = old.3.index_select(&idx, 0).ctx("select v")?;
+    /// Latents `(H, l)`, twists `(H, 6)` and scales `(H, 1)` of the hypotheses `alive`
+    /// (all rows, without a copy, when every hypothesis is alive).
+    fn rows(&self, alive: &[usize]) -> Result<(Tensor, Tensor, Tensor)> {
+        let all = (
+            self.latents.as_tensor().clone(),
+            self.twists.as_tensor().clone(),
+            self.scales.as_tensor().clone(),
+        );
+        if alive.len() == self.latents.dims()[0] {
+            return Ok(all);
         }
-        adam.step = self.adam.step;
-        *self = Self {
-            latents: z,
-            twists: xi,
-            scales: a,
-            adam,
-        };
-        Ok(())
+        let idx = Tensor::from_vec(
+            alive.iter().map(|&k| k as u32).collect::<Vec<_>>(),
+            alive.len(),
+            self.latents.device(),
+        )
+        .ctx("alive")?;
+        let pick = |t: &Tensor| t.index_select(&idx, 0).ctx("select alive");
+        Ok((pick(&all.0)?, pick(&all.1)?, pick(&all.2)?))
     }
 }
 
 /// Per-hypothesis losses: `(total for the optimiser, per-hypothesis selection score (H))`.
 fn losses(
-    model: &PartModel,
+    net: &FieldNet,
     st: &FitState,
+    alive: &[usize],
     coords: &Tensor,
     targets: &Tensor,
     config: &TransferConfig,
 ) -> Result<(Tensor, Tensor)> {
-    let a3 = st.scales.as_tensor().repeat((1, 3)).ctx("a3")?;
-    let x = to_canonical(coords, st.twists.as_tensor(), &a3)?;
-    let f = model.net.sdf_frozen(st.latents.as_tensor(), &x, 1.0)?;
+    let (z, xi, a) = st.rows(alive)?;
+    let x = to_canonical(coords, &xi, &a)?;
+    let f = net.sdf(&z, &x, net.config.all_bands())?;
     let l1 = (f.abs().ctx("abs f")?.clamp(-0.5f32, 0.5f32).ctx("clamp")?
         - targets
             .abs()
@@ -334,16 +318,10 @@ fn losses(
     .ctx("abs")?
     .mean(1)
     .ctx("mean per hyp")?;
-    let z2 = st
-        .latents
-        .as_tensor()
-        .sqr()
-        .ctx("z2")?
-        .mean(1)
-        .ctx("z2 mean")?;
+    let z2 = z.sqr().ctx("z2")?.mean(1).ctx("z2 mean")?;
     let score =
         ((&l1 * config.w_sdf).ctx("w")? + (&z2 * config.w_latent).ctx("w")?).ctx("score")?;
-    let prior = ((st.scales.as_tensor() - 1.0)
+    let prior = ((a - 1.0)
         .ctx("a-1")?
         .sqr()
         .ctx("sq")?
@@ -458,6 +436,8 @@ pub fn transfer(
     let n_hyp = hyps.len();
     let mut alive: Vec<usize> = (0..n_hyp).collect();
     let mut st = FitState::new(n_hyp, model.net.config.latent_dim, config.lr, &dev)?;
+    // The hypernetwork is frozen at test time (spec §5): no gradient reaches it.
+    let net = model.net.frozen()?;
     // Successive halving in the automatic search: prune at evenly spaced steps of the first half.
     let mut prune_at = Vec::new();
     if auto && n_hyp > config.search_keep.max(1) {
@@ -478,10 +458,9 @@ pub fn transfer(
         let h = alive.len();
         let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("fit coords")?;
         let targets = Tensor::from_vec(t, (h, n), &dev).ctx("fit targets")?;
-        let (total, score) = losses(model, &st, &coords, &targets, config)?;
+        let (total, score) = losses(&net, &st, &alive, &coords, &targets, config)?;
         let grads = total.backward().ctx("fit backward")?;
-        // Only the fit variables have gradients applied; the hypernetwork stays frozen.
-        st.adam.step(&grads)?;
+        st.adam.step(&grads).ctx("fit adam step")?;
         let tv = total.to_scalar::<f32>().ctx("fit loss")? as f64;
         if !tv.is_finite() {
             return Err(Error::Invalid(format!(
@@ -499,7 +478,6 @@ pub fn transfer(
                 .min(alive.len());
             let mut keep: Vec<usize> = order[..keep_n].to_vec();
             keep.sort_unstable();
-            st.select(&keep)?;
             alive = keep.iter().map(|&k| alive[k]).collect();
         }
     }
@@ -510,7 +488,7 @@ pub fn transfer(
     let h = alive.len();
     let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("sel coords")?;
     let targets = Tensor::from_vec(t, (h, n), &dev).ctx("sel targets")?;
-    let (_, score) = losses(model, &st, &coords, &targets, config)?;
+    let (_, score) = losses(&net, &st, &alive, &coords, &targets, config)?;
     let score = f64_from_tensor(&score)?;
     let latents = f64_from_tensor(st.latents.as_tensor())?;
     let canonical_from_grasp = model.canonical_from_grasp()?;
@@ -525,7 +503,7 @@ pub fn transfer(
             break;
         }
         let hyp = &hyps[alive[slot]];
-        let (rigid, a) = learned(&twists, &scales, slot);
+        let (rigid, a) = learned(&twists, &scales, alive[slot]);
         let mut p = rigid.to_homogeneous();
         for r in 0..3 {
             for c in 0..4 {
@@ -567,7 +545,7 @@ pub fn transfer(
         grasps.push(Grasp {
             world_from_gripper,
             fit_loss: score[slot],
-            latent: latents[slot * ld..(slot + 1) * ld]
+            latent: latents[alive[slot] * ld..(alive[slot] + 1) * ld]
                 .iter()
                 .map(|&v| v as f32)
                 .collect(),
@@ -626,7 +604,7 @@ pub fn local_surface(
             let x = Tensor::from_vec(flat, (1, n, 3), &dev).ctx("mesh points")?;
             model
                 .net
-                .sdf(&z, &x, 1.0)?
+                .sdf(&z, &x, model.net.config.all_bands())?
                 .flatten_all()
                 .ctx("mesh flat")?
                 .to_vec1()

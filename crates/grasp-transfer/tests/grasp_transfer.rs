@@ -193,18 +193,23 @@ fn fast_transfer() -> TransferConfig {
 
 #[test]
 fn training_reduces_the_loss_and_keeps_poses_finite() {
-    let cfg = small_config(40);
-    let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
-    let mut losses = Vec::new();
-    train(&mut model, &dataset(4), None, &mut |s| {
-        losses.push(s.sdf);
-        true
-    })
-    .unwrap();
-    assert_eq!(losses.len(), 40);
-    let first: f64 = losses[..3].iter().sum::<f64>() / 3.0;
-    let last: f64 = losses[37..].iter().sum::<f64>() / 3.0;
-    assert!(last < 0.85 * first, "sdf loss {first} → {last}");
+    // The shared model's run: SHARED_EPOCHS epochs, one step each. The SDF term sits near its
+    // initial plateau until the coarse-to-fine bands are open (half the run), then must fall
+    // well below it (measured: ≈ 56 → ≈ 17).
+    let model = shared_model();
+    let losses: Vec<f64> = model.history.iter().map(|s| s.sdf).collect();
+    assert_eq!(losses.len(), SHARED_EPOCHS);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (first, last) = (mean(&losses[..5]), mean(&losses[SHARED_EPOCHS - 5..]));
+    assert!(last < 0.5 * first, "sdf loss {first} → {last}");
+    assert!(model.history.iter().all(|s| s.loss.is_finite()));
+    let poses = model.poses().unwrap();
+    assert!(
+        poses
+            .iter()
+            .all(|p| p.translation.iter().all(|v| v.is_finite())
+                && p.scale.iter().all(|v| v.is_finite() && *v > 0.0))
+    );
     assert!(
         model
             .canonical_from_grasp()
@@ -272,65 +277,125 @@ fn flipped_candidate_gives_the_same_grasp_modulo_symmetry() {
     assert!(grasp_rotation_error(&ga, &gb) < 5f64.to_radians());
 }
 
+fn values(t: &candle_core::Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1().unwrap()
+}
+
 #[test]
 fn checkpoint_round_trip_and_resume() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model");
+    let dev = candle_core::Device::Cpu;
     let cfg = small_config(6);
-    let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
     let ds = dataset(4);
-    // Stop after 3 epochs (checkpointed), reload and continue to 6: same numbers as 6 epochs
-    // in one go.
+    // Stop after 3 epochs (checkpointed on stop).
+    let mut model = PartModel::new("torus", &cfg, &dev).unwrap();
     train(&mut model, &ds, Some(&path), &mut |s| s.epoch < 2).unwrap();
-    let mut resumed = grasp_transfer::load_model(&path, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(model.epochs_done, 3);
+    // Round trip: every variable bit-identical, history and epoch count kept.
+    let mut resumed = grasp_transfer::load_model(&path, &dev).unwrap();
     assert_eq!(resumed.epochs_done, 3);
-    train(&mut resumed, &ds, None, &mut |_| true).unwrap();
-    let mut straight = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
-    train(&mut straight, &ds, None, &mut |_| true).unwrap();
-    let a: Vec<f32> = resumed
-        .latents
-        .as_tensor()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let b: Vec<f32> = straight
-        .latents
-        .as_tensor()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let diff = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
-    assert!(diff < 1e-5, "resumed and straight runs differ by {diff}");
+    // (Losses pass through JSON: equal to ~1e-15 relative, serde_json's float parsing.)
+    let same_history = |a: &[grasp_transfer::EpochStats], b: &[grasp_transfer::EpochStats]| {
+        a.len() == b.len()
+            && a.iter().zip(b).all(|(x, y)| {
+                x.epoch == y.epoch
+                    && [(x.loss, y.loss), (x.sdf, y.sdf), (x.latent, y.latent)]
+                        .iter()
+                        .all(|(p, q)| (p - q).abs() <= 1e-12 * q.abs().max(1.0))
+            })
+    };
+    assert!(same_history(&resumed.history, &model.history));
+    let (a, b) = (model.net.named_vars(), resumed.net.named_vars());
+    assert_eq!(a.len(), b.len());
+    for ((na, va), (nb, vb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert_eq!(values(va.as_tensor()), values(vb.as_tensor()), "{na}");
+    }
+    for (x, y) in [
+        (&model.latents, &resumed.latents),
+        (&model.twists, &resumed.twists),
+        (&model.scales, &resumed.scales),
+    ] {
+        assert_eq!(values(x.as_tensor()), values(y.as_tensor()));
+    }
+    // Resuming continues at epoch 3 and loses no finished epoch. Independent truth: a straight
+    // 6-epoch run; its epoch-3 loss is computed from the weights after epoch 2 on the same
+    // samples (one RNG per epoch), so the resumed run's epoch-3 loss must equal it. (Later
+    // epochs differ slightly: Adam's moments restart on resume, see checkpoint.rs.)
+    let mut seen = Vec::new();
+    train(&mut resumed, &ds, Some(&path), &mut |s| {
+        seen.push(s.epoch);
+        true
+    })
+    .unwrap();
+    assert_eq!(seen, vec![3, 4, 5]);
     assert_eq!(resumed.history.len(), 6);
-    // A file of the wrong kind is refused with a clear message.
+    assert!(same_history(&resumed.history[..3], &model.history));
+    let mut straight = PartModel::new("torus", &cfg, &dev).unwrap();
+    train(&mut straight, &ds, None, &mut |_| true).unwrap();
+    let (r3, s3) = (resumed.history[3].loss, straight.history[3].loss);
+    assert!(
+        (r3 - s3).abs() <= 1e-5 * s3.abs(),
+        "epoch 3: resumed {r3}, straight {s3}"
+    );
+    // A fresh model would not give that loss (the check above can fail).
+    let fresh = straight.history[0].loss;
+    assert!((fresh - s3).abs() > 1e-3 * s3.abs(), "{fresh} vs {s3}");
+    assert_eq!(
+        grasp_transfer::load_model(&path, &dev).unwrap().epochs_done,
+        6
+    );
+
+    let msg = |p: &std::path::Path| {
+        grasp_transfer::load_model(p, &dev)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    // A genuine nf-core checkpoint of another model kind is refused, naming both kinds.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    let v = candle_core::Var::zeros(3, candle_core::DType::F32, &dev).unwrap();
+    nf_core::checkpoint::save_vars(
+        &other.join("model.safetensors"),
+        &[("w", v)],
+        &serde_json::json!({"kind": "nfmp-image", "config": {}}),
+    )
+    .unwrap();
+    let err = msg(&other);
+    assert!(
+        err.contains("not a grasp-transfer part model")
+            && err.contains("`nfmp-image`")
+            && err.contains(grasp_transfer::MODEL_KIND),
+        "{err}"
+    );
+    // A description that is no nf-core checkpoint at all.
     let wrong = dir.path().join("wrong");
     std::fs::create_dir_all(&wrong).unwrap();
     std::fs::write(wrong.join("model.json"), br#"{"kind":"nfmp-model"}"#).unwrap();
-    let err = grasp_transfer::load_model(&wrong, &candle_core::Device::Cpu)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = msg(&wrong);
     assert!(err.contains("not a grasp-transfer part model"), "{err}");
-    // So is a folder without a model, and damaged weights.
+    // This crate's former (version 1) format is named as such.
+    let old = dir.path().join("old");
+    std::fs::create_dir_all(&old).unwrap();
+    std::fs::write(
+        old.join("model.json"),
+        format!(r#"{{"kind":"{}","version":1}}"#, grasp_transfer::MODEL_KIND),
+    )
+    .unwrap();
+    assert!(msg(&old).contains("pre-nf-core"), "{}", msg(&old));
+    // A folder without a model.
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let err = grasp_transfer::load_model(&empty, &candle_core::Device::Cpu)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("no `model.json`"), "{err}");
-    std::fs::write(path.join("weights.safetensors"), b"not safetensors").unwrap();
-    let err = grasp_transfer::load_model(&path, &candle_core::Device::Cpu)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("cannot read the weights"), "{err}");
+    assert!(msg(&empty).contains("no `model.json`"), "{}", msg(&empty));
+    // Damaged weights are refused and the file named.
+    std::fs::write(path.join("model.safetensors"), b"not safetensors").unwrap();
+    let err = msg(&path);
+    assert!(
+        err.contains("cannot read the weights") && err.contains("model.safetensors"),
+        "{err}"
+    );
 }
 
 #[test]
