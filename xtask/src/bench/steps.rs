@@ -8,9 +8,15 @@
 //! `gflop` plus `gflops` (at the median), `threads`, `path` (`plain` candle ops or `fused`
 //! kernels of `nf_core::fused`) and `commit`.
 //!
-//! Pieces `nf-core` does not provide are built here from candle ops: the peers' se(3) exp
-//! comes from `lie::tensor::se3_exp_parts` (closed form with a series near 0, the same map),
-//! the losses are plain candle expressions.
+//! The `plain` path is candle's ops only: `nf_core::mlp_forward`,
+//! `PositionalEncoding::forward_plain`, candle expressions for the pose-and-scale map and the
+//! losses, and `nf_core::Adam`. The `fused` path replaces every MLP with
+//! `nf_core::fused::fused_mlp`, every encoding with `nf_core::fused::positional_encoding`,
+//! the pose-and-scale map with `nf_core::fused::pose_transform`, the MSE and clamped-L1 losses
+//! with `nf_core::fused::{mse, clamped_l1}`, and Adam with `nf_core::fused::FusedAdam`.
+//! In both, the peers' se(3) exp comes from `lie::tensor::se3_exp_parts` (closed form with a
+//! series near 0, the same map), and the small penalties (translation, codes, deformation)
+//! are candle expressions.
 //!
 //! `--vs-peers` runs the peer scripts (PyTorch and/or JAX, whichever imports in
 //! `$NF_PEER_PYTHON`, default `python3`) alternately with the project's cases and prints the
@@ -53,7 +59,9 @@ pub struct StepsArgs {
     /// Only these cases (comma-separated); default all four.
     #[arg(long, value_delimiter = ',')]
     pub cases: Vec<String>,
-    /// Which implementation: `plain` (candle ops), `fused` (nf_core::fused kernels) or `both`.
+    /// Which implementation: `plain` (candle ops), `fused` (nf_core::fused kernels), `both`
+    /// (= `plain,fused`), `fused-head` (`fused` + `HeadAdam` in hyper-sdf-step) or a
+    /// comma-separated list of these.
     #[arg(long, default_value = "both")]
     pub path: String,
     /// Also run the peers' scripts (PyTorch / JAX) alternately and print the ratios.
@@ -66,8 +74,11 @@ pub struct StepsArgs {
 pub enum StepPath {
     /// candle's plain ops and `nf_core::Adam`.
     Plain,
-    /// `nf_core::fused` kernels for the generated-weights MLP and Adam.
+    /// `nf_core::fused` kernels: MLPs, encodings, pose map, losses and Adam.
     Fused,
+    /// `Fused`, and in `hyper-sdf-step` the hypernetwork heads' last-layer weights stepped by
+    /// `nf_core::fused::HeadAdam` inside the backward (no candle gradient for them).
+    FusedHead,
 }
 
 impl StepPath {
@@ -75,6 +86,7 @@ impl StepPath {
         match self {
             StepPath::Plain => "plain",
             StepPath::Fused => "fused",
+            StepPath::FusedHead => "fused-head",
         }
     }
 }
@@ -132,7 +144,28 @@ fn normal(rng: &mut ChaCha8Rng, shape: &[usize], std: f32) -> candle_core::Resul
 fn run_mlp(path: StepPath, params: &MlpParams, x: &Tensor) -> candle_core::Result<Tensor> {
     match path {
         StepPath::Plain => nf_core::mlp_forward(params, x),
-        StepPath::Fused => nf_core::fused::fused_mlp(params, x),
+        StepPath::Fused | StepPath::FusedHead => nf_core::fused::fused_mlp(params, x),
+    }
+}
+
+/// Γ(x; α), by path.
+fn encode(
+    path: StepPath,
+    enc: &PositionalEncoding,
+    x: &Tensor,
+    alpha: f64,
+) -> candle_core::Result<Tensor> {
+    match path {
+        StepPath::Plain => enc.forward_plain(x, alpha),
+        StepPath::Fused | StepPath::FusedHead => nf_core::fused::positional_encoding(enc, x, alpha),
+    }
+}
+
+/// Mean squared error, by path.
+fn mse(path: StepPath, pred: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    match path {
+        StepPath::Plain => (pred - target)?.sqr()?.mean_all(),
+        StepPath::Fused | StepPath::FusedHead => nf_core::fused::mse(pred, target),
     }
 }
 
@@ -146,7 +179,9 @@ impl Opt {
     fn new(path: StepPath, groups: Vec<ParamGroup>) -> candle_core::Result<Self> {
         Ok(match path {
             StepPath::Plain => Opt::Plain(Adam::new(groups)?),
-            StepPath::Fused => Opt::Fused(nf_core::fused::FusedAdam::new(groups)?),
+            StepPath::Fused | StepPath::FusedHead => {
+                Opt::Fused(nf_core::fused::FusedAdam::new(groups)?)
+            }
         })
     }
 
@@ -171,7 +206,7 @@ fn mlp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepFn
     let gflop = 3.0 * 16384.0 * flops_per_point(&dims) / 1e9;
     let step = move || {
         let f = run_mlp(path, &params, &x)?;
-        let loss = (f - &y)?.sqr()?.mean_all()?;
+        let loss = mse(path, &f, &y)?;
         opt.backward_step(&loss)
     };
     Ok((Box::new(step), gflop))
@@ -212,9 +247,32 @@ fn hyper_sdf_step(
     let z = Var::from_tensor(&normal(rng, &[n_inst, 128], 0.01)?)?;
     let xi = Var::zeros((n_inst, 6), DType::F32, &dev)?;
     let s = Var::ones((n_inst, if train { 3 } else { 1 }), DType::F32, &dev)?;
+    // fused-head (training only): the heads' last-layer weights are stepped inside the
+    // backward by `HeadAdam` with the hypernetwork group's settings, the rest by FusedAdam.
+    let head_adam = if train && path == StepPath::FusedHead {
+        Some(nf_core::fused::HeadAdam::new(
+            &hyper,
+            AdamConfig::with_lr(1e-4),
+        )?)
+    } else {
+        None
+    };
+    let hyper_vars = match &head_adam {
+        Some(h) => {
+            let last: Vec<_> = h.vars().iter().map(|v| v.as_tensor().id()).collect();
+            hyper
+                .vars()?
+                .into_iter()
+                .filter(|v| !last.contains(&v.as_tensor().id()))
+                .collect()
+        }
+        // The frozen grasp-fit hypernetwork has no variables.
+        None if train => hyper.vars()?,
+        None => vec![],
+    };
     let groups = if train {
         vec![
-            ParamGroup::new(hyper.vars()?, 1e-4),
+            ParamGroup::new(hyper_vars, 1e-4),
             ParamGroup::new(vec![z.clone()], 1e-4),
             ParamGroup::new(vec![xi.clone(), s.clone()], 1e-3),
         ]
@@ -229,17 +287,30 @@ fn hyper_sdf_step(
     let step = move || {
         let (r, t) = lie::tensor::se3_exp_parts(xi.as_tensor())?;
         // x' = (R x + t) · s, per instance.
-        let xp = x
-            .matmul(&r.transpose(1, 2)?)?
-            .broadcast_add(&t.unsqueeze(1)?)?
-            .broadcast_mul(&s.as_tensor().unsqueeze(1)?)?;
-        let feats = enc.forward(&xp, 5.0)?;
-        let generated = hyper.forward(z.as_tensor())?;
+        let xp = match path {
+            StepPath::Plain => x
+                .matmul(&r.transpose(1, 2)?)?
+                .broadcast_add(&t.unsqueeze(1)?)?
+                .broadcast_mul(&s.as_tensor().unsqueeze(1)?)?,
+            StepPath::Fused | StepPath::FusedHead => {
+                nf_core::fused::pose_transform(&x, &r, &t, s.as_tensor())?
+            }
+        };
+        let feats = encode(path, &enc, &xp, 5.0)?;
+        let generated = match &head_adam {
+            Some(h) => hyper.forward_fused_adam(z.as_tensor(), h)?,
+            None => hyper.forward(z.as_tensor())?,
+        };
         let f = run_mlp(path, &generated, &feats)?;
-        let l_sdf = ((f.clamp(-0.5f32, 0.5f32)? - &y_clamped)?
-            .abs()?
-            .mean_all()?
-            * 3e3)?;
+        let l_sdf = match path {
+            StepPath::Plain => (f.clamp(-0.5f32, 0.5f32)? - &y_clamped)?
+                .abs()?
+                .mean_all()?,
+            StepPath::Fused | StepPath::FusedHead => {
+                nf_core::fused::clamped_l1(&f, &y_clamped, 0.5)?
+            }
+        };
+        let l_sdf = (l_sdf * 3e3)?;
         let tn = t.sqr()?.sum(1)?.sqrt()?;
         let far = tn.ge(0.5)?;
         let l_t = far.where_cond(&(&tn * 100.0)?, &tn)?.mean_all()?;
@@ -310,13 +381,13 @@ fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepF
         / 1e9;
     let step = move || {
         let c = codes.as_tensor();
-        let dx = run_mlp(path, &hdef.forward(c)?, &enc_def.forward(&px, 2.0)?)?;
+        let dx = run_mlp(path, &hdef.forward(c)?, &encode(path, &enc_def, &px, 2.0)?)?;
         let warped = (&px + &dx)?.reshape((n_scene * n_pix, 2))?;
-        let col =
-            run_mlp(path, &tpl, &enc_tpl.forward(&warped, 8.0)?)?.reshape((n_scene, n_pix, 3))?;
-        let qp = run_mlp(path, &hmp.forward(c)?, &enc_mp.forward(&tt, 8.0)?)?;
-        let l_rgb = ((col - &rgb)?.sqr()?.mean_all()? * 3e4)?;
-        let l_q = ((qp - &q)?.sqr()?.mean_all()? * 1e5)?;
+        let col = run_mlp(path, &tpl, &encode(path, &enc_tpl, &warped, 8.0)?)?
+            .reshape((n_scene, n_pix, 3))?;
+        let qp = run_mlp(path, &hmp.forward(c)?, &encode(path, &enc_mp, &tt, 8.0)?)?;
+        let l_rgb = (mse(path, &col, &rgb)? * 3e4)?;
+        let l_q = (mse(path, &qp, &q)? * 1e5)?;
         let l_dx = (((dx.sqr()?.sum(2)? + 1e-12)?.sqrt()?.mean_all()?) * 0.1)?;
         let l_c = (c.sqr()?.mean_all()? * 1e6)?;
         let loss = (((l_rgb + l_q)? + l_dx)? + l_c)?;
@@ -454,7 +525,17 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
         "plain" => vec![StepPath::Plain],
         "fused" => vec![StepPath::Fused],
         "both" => vec![StepPath::Plain, StepPath::Fused],
-        other => anyhow::bail!("--path `{other}`: expected plain, fused or both"),
+        list => list
+            .split(',')
+            .map(|p| match p.trim() {
+                "plain" => Ok(StepPath::Plain),
+                "fused" => Ok(StepPath::Fused),
+                "fused-head" => Ok(StepPath::FusedHead),
+                other => anyhow::bail!(
+                    "--path `{other}`: expected plain, fused, fused-head, both or a comma-separated list"
+                ),
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
     };
     let commit = git_commit();
     let threads = candle_core::utils::get_num_threads();
