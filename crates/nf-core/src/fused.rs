@@ -60,7 +60,7 @@ mod loss;
 mod pose;
 
 pub use encoding::{ENC_BLOCK_ROWS, positional_encoding};
-pub use head::{HEAD_COLS, HeadAdam};
+pub use head::{HEAD_COLS, HeadAdam, linear};
 pub use loss::{LOSS_BLOCK, Loss, clamped_l1, mse};
 pub use pose::{POSE_BLOCK_ROWS, pose_transform, pose_transform_plain};
 

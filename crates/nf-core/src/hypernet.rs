@@ -143,6 +143,11 @@ impl HyperNetwork {
 
     /// Generates the target parameters. `z`: `(B, latent_dim)` → weights `(B, in, out)` and
     /// biases `(B, out)` per layer.
+    ///
+    /// Each head's last layer runs as [`crate::fused::linear`] (for `f32` CPU tensors, unless
+    /// the fused kernels are switched off): the same values and gradients as
+    /// [`HyperNetwork::forward_plain`], but no gradient is computed for a last-layer weight
+    /// that does not track gradients (a frozen, detached hypernetwork).
     pub fn forward(&self, z: &Tensor) -> Result<MlpParams> {
         let (b, l) = z.dims2()?;
         if l != self.config.latent_dim {
@@ -152,19 +157,62 @@ impl HyperNetwork {
                 z.shape()
             );
         }
+        self.generate(b, |head| head_forward(head, z, crate::fused::linear))
+    }
+
+    /// [`HyperNetwork::forward`] from candle's plain ops only (every head through
+    /// [`mlp_forward`]), whatever the fused switch.
+    pub fn forward_plain(&self, z: &Tensor) -> Result<MlpParams> {
+        let (b, l) = z.dims2()?;
+        if l != self.config.latent_dim {
+            candle_core::bail!(
+                "hypernetwork expects latent dim {}, got {:?}",
+                self.config.latent_dim,
+                z.shape()
+            );
+        }
+        self.generate(b, |head| mlp_forward(head, z))
+    }
+
+    /// The target parameters from `run(head)` per head (weight heads reshaped to
+    /// `(B, in, out)`).
+    fn generate(&self, b: usize, run: impl Fn(&MlpParams) -> Result<Tensor>) -> Result<MlpParams> {
         let layers = self
             .target
             .iter()
             .zip(self.weight_heads.iter().zip(&self.bias_heads))
             .map(|(&(i, o), (wh, bh))| {
                 Ok(Layer {
-                    weight: mlp_forward(wh, z)?.reshape((b, i, o))?,
-                    bias: mlp_forward(bh, z)?,
+                    weight: run(wh)?.reshape((b, i, o))?,
+                    bias: run(bh)?,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(MlpParams { layers })
     }
+}
+
+/// One head on codes `z` `(B, latent)`: its hidden layers (candle ops, ReLU), then the last
+/// layer as `last(h, W) + b`. With `last` = [`crate::fused::linear`] this is exactly
+/// [`mlp_forward`] of the head, but the backward computes no gradient for a frozen W.
+fn head_forward(
+    head: &MlpParams,
+    z: &Tensor,
+    last: impl Fn(&Tensor, &Tensor) -> Result<Tensor>,
+) -> Result<Tensor> {
+    let n = head.layers.len();
+    let Some(l) = head.layers.last() else {
+        candle_core::bail!("hypernetwork head without layers");
+    };
+    let hidden = if n > 1 {
+        let body = MlpParams {
+            layers: head.layers[..n - 1].to_vec(),
+        };
+        mlp_forward(&body, z)?.relu()?
+    } else {
+        z.clone()
+    };
+    last(&hidden, &l.weight)?.broadcast_add(&l.bias)
 }
 
 impl HyperNetwork {
@@ -199,33 +247,7 @@ impl HyperNetwork {
                 z.shape()
             );
         }
-        let run = |head: &MlpParams| -> Result<Tensor> {
-            let n = head.layers.len();
-            let Some(last) = head.layers.last() else {
-                candle_core::bail!("hypernetwork head without layers");
-            };
-            let hidden = if n > 1 {
-                let body = MlpParams {
-                    layers: head.layers[..n - 1].to_vec(),
-                };
-                mlp_forward(&body, z)?.relu()?
-            } else {
-                z.clone()
-            };
-            adam.layer(&hidden, &last.weight)?.broadcast_add(&last.bias)
-        };
-        let layers = self
-            .target
-            .iter()
-            .zip(self.weight_heads.iter().zip(&self.bias_heads))
-            .map(|(&(i, o), (wh, bh))| {
-                Ok(Layer {
-                    weight: run(wh)?.reshape((b, i, o))?,
-                    bias: run(bh)?,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(MlpParams { layers })
+        self.generate(b, |head| head_forward(head, z, |h, w| adam.layer(h, w)))
     }
 }
 

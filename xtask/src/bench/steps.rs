@@ -9,11 +9,13 @@
 //! kernels of `nf_core::fused`) and `commit`.
 //!
 //! The `plain` path is candle's ops only: `nf_core::mlp_forward`,
-//! `PositionalEncoding::forward_plain`, candle expressions for the pose-and-scale map and the
-//! losses, and `nf_core::Adam`. The `fused` path replaces every MLP with
-//! `nf_core::fused::fused_mlp`, every encoding with `nf_core::fused::positional_encoding`,
-//! the pose-and-scale map with `nf_core::fused::pose_transform`, the MSE and clamped-L1 losses
-//! with `nf_core::fused::{mse, clamped_l1}`, and Adam with `nf_core::fused::FusedAdam`.
+//! `HyperNetwork::forward_plain`, `PositionalEncoding::forward_plain`, candle expressions for
+//! the pose-and-scale map and the losses, and `nf_core::Adam`. The `fused` path replaces
+//! every MLP with `nf_core::fused::fused_mlp`, every encoding with
+//! `nf_core::fused::positional_encoding`, the hypernetwork heads' last layers with
+//! `nf_core::fused::linear` (`HyperNetwork::forward`), the pose-and-scale map with
+//! `nf_core::fused::pose_transform`, the MSE and clamped-L1 losses with
+//! `nf_core::fused::{mse, clamped_l1}`, and Adam with `nf_core::fused::FusedAdam`.
 //! In both, the peers' se(3) exp comes from `lie::tensor::se3_exp_parts` (closed form with a
 //! series near 0, the same map), and the small penalties (translation, codes, deformation)
 //! are candle expressions.
@@ -161,6 +163,19 @@ fn encode(
     }
 }
 
+/// The hypernetwork's generated weights, by path (fused: the heads' last layers as
+/// `nf_core::fused::linear`, no gradient for frozen weights).
+fn generate(
+    path: StepPath,
+    hyper: &nf_core::HyperNetwork,
+    z: &Tensor,
+) -> candle_core::Result<MlpParams> {
+    match path {
+        StepPath::Plain => hyper.forward_plain(z),
+        StepPath::Fused | StepPath::FusedHead => hyper.forward(z),
+    }
+}
+
 /// Mean squared error, by path.
 fn mse(path: StepPath, pred: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
     match path {
@@ -299,7 +314,7 @@ fn hyper_sdf_step(
         let feats = encode(path, &enc, &xp, 5.0)?;
         let generated = match &head_adam {
             Some(h) => hyper.forward_fused_adam(z.as_tensor(), h)?,
-            None => hyper.forward(z.as_tensor())?,
+            None => generate(path, &hyper, z.as_tensor())?,
         };
         let f = run_mlp(path, &generated, &feats)?;
         let l_sdf = match path {
@@ -381,11 +396,19 @@ fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepF
         / 1e9;
     let step = move || {
         let c = codes.as_tensor();
-        let dx = run_mlp(path, &hdef.forward(c)?, &encode(path, &enc_def, &px, 2.0)?)?;
+        let dx = run_mlp(
+            path,
+            &generate(path, &hdef, c)?,
+            &encode(path, &enc_def, &px, 2.0)?,
+        )?;
         let warped = (&px + &dx)?.reshape((n_scene * n_pix, 2))?;
         let col = run_mlp(path, &tpl, &encode(path, &enc_tpl, &warped, 8.0)?)?
             .reshape((n_scene, n_pix, 3))?;
-        let qp = run_mlp(path, &hmp.forward(c)?, &encode(path, &enc_mp, &tt, 8.0)?)?;
+        let qp = run_mlp(
+            path,
+            &generate(path, &hmp, c)?,
+            &encode(path, &enc_mp, &tt, 8.0)?,
+        )?;
         let l_rgb = (mse(path, &col, &rgb)? * 3e4)?;
         let l_q = (mse(path, &qp, &q)? * 1e5)?;
         let l_dx = (((dx.sqr()?.sum(2)? + 1e-12)?.sqrt()?.mean_all()?) * 0.1)?;

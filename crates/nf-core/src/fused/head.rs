@@ -119,19 +119,19 @@ impl HeadAdam {
             b,
             k,
             m,
-            config: self.config.clone(),
-            moments: moments.clone(),
+            adam: Some((self.config.clone(), moments.clone())),
         };
         h.contiguous()?.apply_op2(weight, op)
     }
 }
 
+/// y = h·W; the backward returns ∂L/∂h when h tracks gradients and, for W, either steps it
+/// with Adam (`adam`) or returns ∂L/∂W when W tracks gradients (none for a frozen W).
 struct HeadOp {
     b: usize,
     k: usize,
     m: usize,
-    config: Arc<Mutex<AdamConfig>>,
-    moments: Arc<Mutex<Moments>>,
+    adam: Option<(Arc<Mutex<AdamConfig>>, Arc<Mutex<Moments>>)>,
 }
 
 fn blocks(m: usize) -> Vec<(usize, usize)> {
@@ -195,53 +195,92 @@ impl candle_core::CustomOp2 for HeadOp {
         let g = grad_res.contiguous()?;
         let bl = blocks(m);
         // ∂L/∂h = g·Wᵀ, before W changes: parts of the column blocks, summed.
-        let parts = (2 * rayon::current_num_threads().max(1))
-            .min(bl.len())
-            .max(1);
-        let per = bl.len().div_ceil(parts);
-        let mut partial = vec![0.0f32; parts * b * k];
-        {
-            let (ws, wl) = weight.storage_and_layout();
-            let (gs, gl) = g.storage_and_layout();
-            let w = cpu_f32(&ws, wl, "head weight")?;
-            let gv = cpu_f32(&gs, gl, "head output gradient")?;
-            partial
-                .par_chunks_mut(b * k)
-                .enumerate()
-                .for_each(|(q, dst)| {
-                    for &(c0, c1) in bl.iter().skip(q * per).take(per) {
-                        // SAFETY: g columns c0..c1 (row stride m), W columns c0..c1 read as
-                        // (cols × k) with strides (1, m), dst b×k; in bounds, no aliasing.
-                        unsafe {
-                            matmul(
-                                b,
-                                k,
-                                c1 - c0,
-                                dst.as_mut_ptr(),
-                                k,
-                                true,
-                                gv.as_ptr().add(c0),
-                                m,
-                                1,
-                                w.as_ptr().add(c0),
-                                1,
-                                m,
-                            )
-                        };
-                    }
+        let gh = if h.track_op() {
+            let parts = (2 * rayon::current_num_threads().max(1))
+                .min(bl.len())
+                .max(1);
+            let per = bl.len().div_ceil(parts);
+            let mut partial = vec![0.0f32; parts * b * k];
+            {
+                let (ws, wl) = weight.storage_and_layout();
+                let (gs, gl) = g.storage_and_layout();
+                let w = cpu_f32(&ws, wl, "head weight")?;
+                let gv = cpu_f32(&gs, gl, "head output gradient")?;
+                partial
+                    .par_chunks_mut(b * k)
+                    .enumerate()
+                    .for_each(|(q, dst)| {
+                        for &(c0, c1) in bl.iter().skip(q * per).take(per) {
+                            // SAFETY: g columns c0..c1 (row stride m), W columns c0..c1 read
+                            // as (cols × k) with strides (1, m), dst b×k; in bounds.
+                            unsafe {
+                                matmul(
+                                    b,
+                                    k,
+                                    c1 - c0,
+                                    dst.as_mut_ptr(),
+                                    k,
+                                    true,
+                                    gv.as_ptr().add(c0),
+                                    m,
+                                    1,
+                                    w.as_ptr().add(c0),
+                                    1,
+                                    m,
+                                )
+                            };
+                        }
+                    });
+            }
+            let mut gh = vec![0.0f32; b * k];
+            for p in partial.chunks_exact(b * k) {
+                super::simd::add(&mut gh, p);
+            }
+            Some(Tensor::from_vec(gh, (b, k), h.device())?)
+        } else {
+            None
+        };
+        let Some((config, moments)) = &self.adam else {
+            // Plain linear: ∂L/∂W = hᵀ·g only for a W that tracks gradients.
+            if !weight.track_op() {
+                return Ok((gh, None));
+            }
+            let mut gw = vec![0.0f32; k * m];
+            {
+                let (hs, hl) = h.storage_and_layout();
+                let (gs, gl) = g.storage_and_layout();
+                let hv = cpu_f32(&hs, hl, "head input")?;
+                let gv = cpu_f32(&gs, gl, "head output gradient")?;
+                let gw_p = SendPtr(gw.as_mut_ptr());
+                bl.par_iter().for_each(|&(c0, c1)| {
+                    // SAFETY: gw columns c0..c1 (row stride m) are this task's alone; hᵀ is
+                    // (k × b) with strides (1, k); g columns c0..c1 (row stride m).
+                    unsafe {
+                        matmul(
+                            k,
+                            c1 - c0,
+                            b,
+                            gw_p.ptr().add(c0),
+                            m,
+                            false,
+                            hv.as_ptr(),
+                            1,
+                            k,
+                            gv.as_ptr().add(c0),
+                            m,
+                            1,
+                        )
+                    };
                 });
-        }
-        let mut gh = vec![0.0f32; b * k];
-        for p in partial.chunks_exact(b * k) {
-            super::simd::add(&mut gh, p);
-        }
-        let gh = Tensor::from_vec(gh, (b, k), h.device())?;
+            }
+            return Ok((gh, Some(Tensor::from_vec(gw, (k, m), weight.device())?)));
+        };
         // ∂L/∂W fused with Adam, in place.
-        let config = match self.config.lock() {
+        let config = match config.lock() {
             Ok(c) => *c,
             Err(_) => candle_core::bail!("head adam: poisoned config lock"),
         };
-        let t = match self.moments.lock() {
+        let t = match moments.lock() {
             Ok(mut mo) => {
                 mo.t += 1;
                 mo.t
@@ -254,11 +293,42 @@ impl candle_core::CustomOp2 for HeadOp {
             m,
             config,
             t,
-            moments: self.moments.clone(),
+            moments: moments.clone(),
         };
         weight.inplace_op3(h, &g, &op)?;
-        Ok((Some(gh), None))
+        Ok((gh, None))
     }
+}
+
+/// y = x·W for `x` `(B, K)` and `w` `(K, M)` → `(B, M)` as one op whose backward computes
+/// only the gradients that are needed: none for an operand that does not track gradients
+/// (candle's `matmul` backward computes both, e.g. 211 MB for grasp transfer's frozen
+/// hypernetwork at every fitting step). Column blocks of [`HEAD_COLS`] over rayon's threads.
+/// Non-`f32` or non-CPU operands, or the fused kernels switched off
+/// ([`super::set_enabled`]), run `x.matmul(w)`.
+pub fn linear(x: &Tensor, w: &Tensor) -> Result<Tensor> {
+    let (b, k) = x.dims2()?;
+    let (kw, m) = w.dims2()?;
+    if kw != k {
+        candle_core::bail!("linear: input {:?} for weight {:?}", x.shape(), w.shape());
+    }
+    let fusable = super::enabled()
+        && x.dtype() == DType::F32
+        && w.dtype() == DType::F32
+        && x.device().is_cpu()
+        && w.device().is_cpu();
+    if !fusable || b == 0 || m == 0 || k == 0 {
+        return x.matmul(w);
+    }
+    x.contiguous()?.apply_op2(
+        &w.contiguous()?,
+        HeadOp {
+            b,
+            k,
+            m,
+            adam: None,
+        },
+    )
 }
 
 thread_local! {
@@ -427,7 +497,7 @@ mod tests {
             (mlp_forward(params, &x)? - &y)?.sqr()?.mean_all()
         };
         for step in 0..3 {
-            let lp = loss(&hp.forward(zp.as_tensor())?)?;
+            let lp = loss(&hp.forward_plain(zp.as_tensor())?)?;
             let lf = loss(&hf.forward_fused_adam(zf.as_tensor(), &head)?)?;
             // Step 0 from identical values; later steps from values that differ by f32
             // rounding amplified by Adam's sign-like first steps, hence 1e-4.
@@ -470,6 +540,105 @@ mod tests {
             .zip(hi.last_layer_weights()?)
         {
             assert!(rel_err(a.as_tensor(), b.as_tensor())? > 1e-3);
+        }
+        Ok(())
+    }
+
+    /// `linear` against `matmul`: values to 1e-5, gradients to 1e-4 (relative), with M over
+    /// several column blocks; a detached weight gets no gradient, a detached input none.
+    #[test]
+    fn linear_matches_matmul_and_skips_frozen_operands() -> Result<()> {
+        use crate::fused::tests::rand_t;
+        let mut rng = ChaCha8Rng::seed_from_u64(61);
+        for (b, k, m) in [
+            (16usize, 256usize, 2 * HEAD_COLS + 77),
+            (3, 5, 7),
+            (32, 64, 1),
+        ] {
+            let x = Var::from_tensor(&rand_t(&mut rng, &[b, k], 1.0)?)?;
+            let w = Var::from_tensor(&rand_t(&mut rng, &[k, m], 1.0)?)?;
+            let probe = rand_t(&mut rng, &[b, m], 1.0)?;
+            let yf = linear(x.as_tensor(), w.as_tensor())?;
+            let yp = x.as_tensor().matmul(w.as_tensor())?;
+            assert!(rel_err(&yf, &yp)? < 1e-5, "values b={b} k={k} m={m}");
+            let gf = (&yf * &probe)?.sum_all()?.backward()?;
+            let gp = (&yp * &probe)?.sum_all()?.backward()?;
+            for v in [&x, &w] {
+                let e = rel_err(
+                    gf.get(v.as_tensor()).expect("fused"),
+                    gp.get(v.as_tensor()).expect("plain"),
+                )?;
+                assert!(e < 1e-4, "grad {:?} b={b} k={k} m={m}: {e}", v.shape());
+            }
+            // Frozen weight: only the input gradient, equal to the plain one.
+            let wd = w.as_tensor().detach();
+            let g = (linear(x.as_tensor(), &wd)? * &probe)?
+                .sum_all()?
+                .backward()?;
+            assert!(g.get(&wd).is_none());
+            let e = rel_err(
+                g.get(x.as_tensor()).expect("input grad"),
+                gp.get(x.as_tensor()).expect("plain"),
+            )?;
+            assert!(e < 1e-4);
+            // Frozen input: only the weight gradient.
+            let xd = x.as_tensor().detach();
+            let g = (linear(&xd, w.as_tensor())? * &probe)?
+                .sum_all()?
+                .backward()?;
+            assert!(g.get(&xd).is_none());
+            let e = rel_err(
+                g.get(w.as_tensor()).expect("weight grad"),
+                gp.get(w.as_tensor()).expect("plain"),
+            )?;
+            assert!(e < 1e-4);
+        }
+        assert!(
+            linear(
+                &rand_t(&mut rng, &[2, 3], 1.0)?,
+                &rand_t(&mut rng, &[4, 3], 1.0)?
+            )
+            .is_err()
+        );
+        Ok(())
+    }
+
+    /// `HyperNetwork::forward` (fused last layers) against `forward_plain`, f32: generated
+    /// values to 1e-5 and gradients w.r.t. every hypernetwork variable and the codes to 1e-4.
+    #[test]
+    fn hypernetwork_forward_matches_forward_plain() -> Result<()> {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, &mut ChaCha8Rng::seed_from_u64(62), DType::F32, &dev);
+        let cfg = HyperNetworkConfig {
+            latent_dim: 6,
+            hidden: vec![16, 16],
+        };
+        let h = hypernetwork(&cfg, &[(3, 400), (400, 2)], vb)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(63);
+        let z =
+            Var::from_tensor(&crate::testing::randn(&mut rng, (4, 6), 1.0)?.to_dtype(DType::F32)?)?;
+        let pf = h.forward(z.as_tensor())?;
+        let pp = h.forward_plain(z.as_tensor())?;
+        let (tf, tp) = (pf.tensors(), pp.tensors());
+        let mut lf = Tensor::zeros((), DType::F32, &dev)?;
+        let mut lp = Tensor::zeros((), DType::F32, &dev)?;
+        for (a, b) in tf.iter().zip(&tp) {
+            assert_eq!(a.dims(), b.dims());
+            assert!(rel_err(a, b)? < 1e-5);
+            let probe = crate::fused::tests::rand_t(&mut rng, a.dims(), 1.0)?;
+            lf = (lf + (a * &probe)?.sum_all()?)?;
+            lp = (lp + (b * &probe)?.sum_all()?)?;
+        }
+        let (gf, gp) = (lf.backward()?, lp.backward()?);
+        let mut vars = h.vars()?;
+        vars.push(z.clone());
+        for v in &vars {
+            let e = rel_err(
+                gf.get(v.as_tensor()).expect("fused"),
+                gp.get(v.as_tensor()).expect("plain"),
+            )?;
+            assert!(e < 1e-4, "{:?}: {e}", v.shape());
         }
         Ok(())
     }
