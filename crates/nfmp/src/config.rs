@@ -34,6 +34,13 @@ pub struct NfmpConfig {
     pub t_start: f64,
     /// Last time stamp of the training trajectories (output time axis).
     pub t_end: f64,
+    /// Per-joint offset (rad) added to the motion field's output: q(t) = M_z(t) + offset.
+    /// Training sets it to the mean joint value of the training trajectories, so the field
+    /// learns the variation around it instead of first having to move its generated biases by
+    /// up to ~2.4 rad at lr 1e-3 (a deviation from the official code, which has no offset; see
+    /// the crate README). Empty (the default, and older checkpoints) means no offset.
+    #[serde(default)]
+    pub joint_offset: Vec<f64>,
 }
 
 impl NfmpConfig {
@@ -53,6 +60,7 @@ impl NfmpConfig {
             steps,
             t_start: 0.0,
             t_end: 1.0,
+            joint_offset: Vec::new(),
         }
     }
 }
@@ -113,6 +121,14 @@ pub struct TrainConfig {
     pub validate_after: usize,
     /// Inference settings used by validation.
     pub validation: InferConfig,
+    /// Add the training set's mean joint values to the motion field's output
+    /// ([`NfmpConfig::joint_offset`]; true by default, false is the official code).
+    #[serde(default = "yes")]
+    pub joint_offset: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl TrainConfig {
@@ -133,6 +149,7 @@ impl TrainConfig {
             validate_every: 20,
             validate_after: 1000,
             validation: InferConfig::official(),
+            joint_offset: true,
         }
     }
 }

@@ -4,8 +4,8 @@
 //! coarse-to-fine schedule replayed at epoch = 5·step. The motion field then gives q(t) at any resolution.
 
 use candle_core::{Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use nf_core::RateSchedule;
+use nf_core::fused::{FusedAdam, mse};
+use nf_core::{ParamGroup, RateSchedule};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::InferConfig;
@@ -119,20 +119,14 @@ pub(crate) fn fit_weights(
     cfg: &InferConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Tensor, f64)> {
+    // Only the logits are fitted: a detached copy of the networks spares their gradients.
+    let frozen = model.frozen()?;
+    let model = &frozen;
     let dev = model.device();
     let n = model.config().n_train;
     let b = scenes.len();
     let logits = Var::zeros((b, n), candle_core::DType::F32, dev)?;
-    let mut opt = AdamW::new(
-        vec![logits.clone()],
-        ParamsAdamW {
-            lr: cfg.lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-        },
-    )?;
+    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
     let e = model.embeddings().as_tensor().detach();
     let mut last = f64::NAN;
     for it in 0..cfg.steps {
@@ -141,15 +135,14 @@ pub(crate) fn fit_weights(
         let z = w.matmul(&e)?;
         let (x, y) = sample_pixels(scenes, coords, cfg.pixels_per_scene, rng, dev)?;
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
-        let loss = ((rgb - y)?.sqr()?.mean_all()? * 3e4)?;
+        let loss = (mse(&rgb, &y)? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
         if !last.is_finite() {
             return Err(Error::Config(format!(
                 "scene loss became {last} at inference step {it}"
             )));
         }
-        let grads = loss.backward()?;
-        opt.step(&grads)?;
+        opt.backward_step(&loss)?;
     }
     let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
     Ok((w, last))

@@ -55,6 +55,42 @@ fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> Fiel
     c
 }
 
+/// The networks of a model, built from a variable builder (fresh, or detached copies).
+struct Nets {
+    template: Field,
+    deform: Field,
+    motion: Field,
+    hyper_deform: HyperNetwork,
+    hyper_motion: HyperNetwork,
+}
+
+impl Nets {
+    fn build(config: &NfmpConfig, vb: &candle_nn::VarBuilder) -> Result<Self> {
+        let h = config.hidden;
+        let template = field(&field_cfg(2, 3, config.scene_bands, h), vb.pp("template"))?;
+        let deform = field(&field_cfg(2, 2, config.deform_bands, h), vb.pp("deform"))?;
+        let motion = field(
+            &field_cfg(1, config.dof, config.motion_bands, h),
+            vb.pp("motion"),
+        )?;
+        let hcfg = HyperNetworkConfig {
+            latent_dim: config.latent_dim,
+            hidden: vec![config.hyper_hidden; 3],
+        };
+        let hyper_deform =
+            hypernetwork(&hcfg, &deform.config().layer_dims(), vb.pp("hyper_deform"))?;
+        let hyper_motion =
+            hypernetwork(&hcfg, &motion.config().layer_dims(), vb.pp("hyper_motion"))?;
+        Ok(Self {
+            template,
+            deform,
+            motion,
+            hyper_deform,
+            hyper_motion,
+        })
+    }
+}
+
 impl NfmpModel {
     /// A model with fresh weights drawn from `rng` and all codes zero.
     pub fn new(config: &NfmpConfig, rng: &mut ChaCha8Rng, device: &Device) -> Result<Self> {
@@ -76,39 +112,70 @@ impl NfmpModel {
         {
             return Err(Error::Config(format!("zero-sized model: {config:?}")));
         }
+        if !config.joint_offset.is_empty() && config.joint_offset.len() != config.dof {
+            return Err(Error::Config(format!(
+                "joint offset of {} values for {} joints",
+                config.joint_offset.len(),
+                config.dof
+            )));
+        }
+        if config.joint_offset.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Config(format!(
+                "joint offset is not finite: {:?}",
+                config.joint_offset
+            )));
+        }
         let vb = seeded_var_builder(&varmap, rng, DType::F32, device);
-        let h = config.hidden;
-        let template = field(&field_cfg(2, 3, config.scene_bands, h), vb.pp("template"))?;
-        let deform = field(&field_cfg(2, 2, config.deform_bands, h), vb.pp("deform"))?;
-        let motion = field(
-            &field_cfg(1, config.dof, config.motion_bands, h),
-            vb.pp("motion"),
-        )?;
-        let hcfg = HyperNetworkConfig {
-            latent_dim: config.latent_dim,
-            hidden: vec![config.hyper_hidden; 3],
-        };
-        let hyper_deform =
-            hypernetwork(&hcfg, &deform.config().layer_dims(), vb.pp("hyper_deform"))?;
-        let hyper_motion =
-            hypernetwork(&hcfg, &motion.config().layer_dims(), vb.pp("hyper_motion"))?;
+        let nets = Nets::build(config, &vb)?;
         let emb = vb.get_with_hints(
             (config.n_train, config.latent_dim),
             "embeddings",
             candle_nn::Init::Const(0.0),
         )?;
         let embeddings = nf_core::var_of(&emb)?;
-        Ok(Self {
+        Ok(Self::assemble(config, varmap, device, nets, embeddings))
+    }
+
+    fn assemble(
+        config: &NfmpConfig,
+        varmap: VarMap,
+        device: &Device,
+        nets: Nets,
+        embeddings: Var,
+    ) -> Self {
+        Self {
             config: config.clone(),
             varmap,
             device: device.clone(),
-            template,
-            deform,
-            motion,
-            hyper_deform,
-            hyper_motion,
+            template: nets.template,
+            deform: nets.deform,
+            motion: nets.motion,
+            hyper_deform: nets.hyper_deform,
+            hyper_motion: nets.hyper_motion,
             embeddings,
-        })
+        }
+    }
+
+    /// The same model with every network weight detached (same storage, no gradient
+    /// tracking): inference fits only its logits, so backpropagation then stops at the
+    /// generated weights and the template's input instead of also computing the gradients of
+    /// every hypernetwork and template weight. The codes are the same variable.
+    pub(crate) fn frozen(&self) -> Result<Self> {
+        let map: std::collections::HashMap<String, Tensor> = {
+            let data = self.varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+            data.iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+                .collect()
+        };
+        let vb = candle_nn::VarBuilder::from_tensors(map, DType::F32, &self.device);
+        let nets = Nets::build(&self.config, &vb)?;
+        Ok(Self::assemble(
+            &self.config,
+            VarMap::new(),
+            &self.device,
+            nets,
+            self.embeddings.clone(),
+        ))
     }
 
     /// The configuration.
@@ -170,10 +237,17 @@ impl NfmpModel {
         Ok((rgb, dx))
     }
 
-    /// Joint values for codes `z` `(B, latent)` at centred times `t` `(B, T, 1)` → `(B, T, dof)`.
+    /// Joint values for codes `z` `(B, latent)` at centred times `t` `(B, T, 1)` → `(B, T, dof)`:
+    /// the generated motion field plus [`NfmpConfig::joint_offset`].
     pub fn motion(&self, z: &Tensor, t: &Tensor, alpha: f64) -> Result<Tensor> {
         let params = self.hyper_motion.forward(z)?;
-        Ok(self.motion.forward_generated(&params, t, alpha)?)
+        let q = self.motion.forward_generated(&params, t, alpha)?;
+        if self.config.joint_offset.is_empty() {
+            return Ok(q);
+        }
+        let off: Vec<f32> = self.config.joint_offset.iter().map(|&v| v as f32).collect();
+        let off = Tensor::from_vec(off, (1, 1, self.config.dof), &self.device)?;
+        Ok(q.broadcast_add(&off)?)
     }
 
     /// All bands on (evaluation): α for the scene, deformation and motion fields.

@@ -6,7 +6,8 @@
 //! training scenes scored by the trajectory error; the best state is kept.
 
 use candle_core::{D, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use nf_core::ParamGroup;
+use nf_core::fused::{FusedAdam, mse};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -95,21 +96,20 @@ pub fn train(
     mcfg.hyper_hidden = cfg.hyper_hidden;
     mcfg.t_start = t0[0];
     mcfg.t_end = t0[t0.len() - 1];
+    if cfg.joint_offset {
+        mcfg.joint_offset = joint_means(demos);
+    }
     let model = NfmpModel::new(&mcfg, rng, device)?;
     let data: Vec<DemoData> = demos
         .iter()
         .map(|d| DemoData::new(&d.scene, &d.trajectory))
         .collect();
     let coords = pixel_coords(mcfg.width, mcfg.height);
-    let adam = |lr: f64| ParamsAdamW {
-        lr,
-        beta1: 0.9,
-        beta2: 0.999,
-        eps: 1e-8,
-        weight_decay: 0.0,
-    };
-    let mut opt_net = AdamW::new(model.network_vars(), adam(cfg.lr_networks))?;
-    let mut opt_emb = AdamW::new(vec![model.embeddings().clone()], adam(cfg.lr_embeddings))?;
+    // torch Adam (β = (0.9, 0.999), ε = 1e-8, no weight decay), one group per learning rate.
+    let mut opt = FusedAdam::new(vec![
+        ParamGroup::new(model.network_vars(), cfg.lr_networks),
+        ParamGroup::new(vec![model.embeddings().clone()], cfg.lr_embeddings),
+    ])?;
     let w = cfg.loss;
     let mut order: Vec<usize> = (0..n).collect();
     let mut report = TrainReport {
@@ -138,8 +138,8 @@ pub fn train(
             let z = model.embeddings().as_tensor().index_select(&ids, 0)?;
             let (rgb, dx) = model.scene(&z, &x, a_s, a_d)?;
             let qh = model.motion(&z, &t, a_m)?;
-            let l_scene = ((rgb - y)?.sqr()?.mean_all()? * w.scene)?;
-            let l_motion = ((qh - q)?.sqr()?.mean_all()? * w.motion)?;
+            let l_scene = (mse(&rgb, &y)? * w.scene)?;
+            let l_motion = (mse(&qh, &q)? * w.motion)?;
             let l_def = ((dx.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?.mean_all()? * w.deformation)?;
             let l_code = (z.sqr()?.mean_all()? * w.code)?;
             let total = (((&l_scene + &l_motion)? + &l_def)? + &l_code)?;
@@ -153,9 +153,7 @@ pub fn train(
                     "training loss became non-finite at epoch {epoch}"
                 )));
             }
-            let grads = total.backward()?;
-            opt_net.step(&grads)?;
-            opt_emb.step(&grads)?;
+            opt.backward_step(&total)?;
             steps += 1;
         }
         let k = steps.max(1) as f64;
@@ -189,6 +187,22 @@ pub fn train(
     }
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
+}
+
+/// Mean of every joint over all steps of all demonstrations (rad).
+fn joint_means(demos: &[Demonstration]) -> Vec<f64> {
+    let dof = demos[0].trajectory.dof();
+    let mut sum = vec![0.0; dof];
+    let mut count = 0usize;
+    for d in demos {
+        for row in d.trajectory.q().chunks_exact(dof) {
+            for (s, v) in sum.iter_mut().zip(row) {
+                *s += v;
+            }
+            count += 1;
+        }
+    }
+    sum.into_iter().map(|s| s / count.max(1) as f64).collect()
 }
 
 /// Full inference on the training scenes; mean trajectory error (degrees).

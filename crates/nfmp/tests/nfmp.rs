@@ -268,21 +268,19 @@ fn tiny_infer_config() -> InferConfig {
     c
 }
 
-#[test]
-fn tiny_model_reproduces_training_trajectories_and_picks_the_right_demo() {
+/// Trains the tiny model with `seed` and checks that scene-only inference on each training
+/// scene recovers its own trajectory (< 3°) with the largest weight on its own demonstration.
+fn tiny_model_round_trip(seed: u64) {
     let demos = toy_demos(&[0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]);
-    // This tiny run (500 epochs × 2 steps) does not converge for every seed: measured on this
-    // machine, seed 1 passes (0.45–1.45 deg, right weights), seed 2 leaves the motion loss high
-    // (5.3 deg on scene 0) and seed 7 leaves the scene loss stuck. NFMP_TEST_SEED overrides it.
-    let seed = std::env::var("NFMP_TEST_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(1);
+    let mut cfg = tiny_train_config();
+    if std::env::var("NFMP_TEST_NO_OFFSET").is_ok() {
+        cfg.joint_offset = false;
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     let (model, report) = train(
         &demos,
-        &tiny_train_config(),
+        &cfg,
         &mut rng,
         &candle_core::Device::Cpu,
         &mut |_| {},
@@ -310,6 +308,24 @@ fn tiny_model_reproduces_training_trajectories_and_picks_the_right_demo() {
         assert!(err < 3.0, "scene {i}: {err} deg");
         assert_eq!(best, i, "scene {i}: weights {:?}", r.weights);
     }
+}
+
+// Before the motion field had its joint offset, this budget (500 epochs × 2 steps) converged
+// for seed 1 only (seed 2 left the motion loss high, seed 7 the scene loss); three seeds now.
+// NFMP_TEST_NO_OFFSET=1 trains without the offset (the official code) for comparison.
+#[test]
+fn tiny_model_reproduces_training_trajectories_seed_1() {
+    tiny_model_round_trip(1);
+}
+
+#[test]
+fn tiny_model_reproduces_training_trajectories_seed_2() {
+    tiny_model_round_trip(2);
+}
+
+#[test]
+fn tiny_model_reproduces_training_trajectories_seed_7() {
+    tiny_model_round_trip(7);
 }
 
 #[test]
