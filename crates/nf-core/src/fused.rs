@@ -9,7 +9,8 @@
 //! [`fused_mlp`] computes exactly what [`crate::mlp_forward`] computes (y = x·W + b per layer,
 //! ReLU on all but the last), but in one [`candle_core::CustomOp2`] over the points and one
 //! packed parameter tensor `(B, P)` (per instance: W₀ row-major, b₀, W₁, b₁, …). The forward
-//! splits the rows of every instance into chunks of [`CHUNK_ROWS`] and runs all layers of a
+//! splits the rows of every instance into chunks of [`chunk_rows`] rows (default
+//! [`CHUNK_ROWS`]) and runs all layers of a
 //! chunk on one thread (rayon over (instance, chunk)), so a chunk's activations stay in that
 //! thread's L2 between layers; matmuls go straight to the `gemm` crate (single-threaded per
 //! call; AVX-512 micro-kernels chosen at run time with its `x86-v4` feature). The hidden
@@ -44,7 +45,7 @@
 //! pre-activation is exactly 0.
 
 use std::cell::RefCell;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use candle_core::backprop::GradStore;
@@ -104,8 +105,8 @@ pub fn mlp(params: &MlpParams, x: &Tensor) -> Result<Tensor> {
     }
 }
 
-/// Rows of one instance processed together by one thread (activations of a 256-wide layer:
-/// 256 KiB per layer and chunk).
+/// Default rows of one instance processed together by one thread (activations of a
+/// 256-wide layer: 256 KiB per layer and chunk); see [`set_chunk_rows`].
 pub const CHUNK_ROWS: usize = 256;
 
 /// Layer geometry of a packed MLP.
@@ -123,10 +124,12 @@ struct Geometry {
     b: usize,
     /// Rows (points) per instance.
     n: usize,
+    /// Rows per chunk (forward and backward of one chunk on one thread).
+    chunk: usize,
 }
 
 impl Geometry {
-    fn new(layers: Vec<(usize, usize)>, b: usize, n: usize) -> Self {
+    fn new(layers: Vec<(usize, usize)>, b: usize, n: usize, chunk: usize) -> Self {
         let (mut w_off, mut b_off, mut p) = (vec![], vec![], 0);
         for &(i, o) in &layers {
             w_off.push(p);
@@ -141,6 +144,7 @@ impl Geometry {
             p,
             b,
             n,
+            chunk: chunk.max(1),
         }
     }
 
@@ -180,8 +184,8 @@ impl Geometry {
         (0..self.b)
             .flat_map(|bi| {
                 (0..self.n)
-                    .step_by(CHUNK_ROWS)
-                    .map(move |r| (bi, r, (r + CHUNK_ROWS).min(self.n)))
+                    .step_by(self.chunk)
+                    .map(move |r| (bi, r, (r + self.chunk).min(self.n)))
             })
             .collect()
     }
@@ -190,7 +194,7 @@ impl Geometry {
     fn parts_per_instance(&self) -> usize {
         let threads = rayon::current_num_threads().max(1);
         let want = (2 * threads).div_ceil(self.b.max(1));
-        want.clamp(1, self.n.div_ceil(CHUNK_ROWS).max(1))
+        want.clamp(1, self.n.div_ceil(self.chunk).max(1))
     }
 }
 
@@ -424,7 +428,7 @@ fn backward_kernel(
 ) {
     let (act_off, _) = g.act_offsets();
     let parts = g.parts_per_instance();
-    let n_chunks = g.n.div_ceil(CHUNK_ROWS);
+    let (chunk, n_chunks) = (g.chunk, g.n.div_ceil(g.chunk));
     let chunks_per_part = n_chunks.div_ceil(parts);
     // One gradient accumulator per (instance, part) when parts > 1; else gp directly.
     let mut accs = if parts > 1 {
@@ -452,16 +456,16 @@ fn backward_kernel(
         let pk = &packed[bi * g.p..(bi + 1) * g.p];
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
-            if s.len() < 2 * CHUNK_ROWS * width {
-                s.resize(2 * CHUNK_ROWS * width, 0.0);
+            if s.len() < 2 * chunk * width {
+                s.resize(2 * chunk * width, 0.0);
             }
-            let (sa, sb) = s.split_at_mut(CHUNK_ROWS * width);
+            let (sa, sb) = s.split_at_mut(chunk * width);
             let bufs = [sa, sb];
             let c0 = q * chunks_per_part;
             let c1 = ((q + 1) * chunks_per_part).min(n_chunks);
             for c in c0..c1 {
-                let r0 = c * CHUNK_ROWS;
-                let rows = (r0 + CHUNK_ROWS).min(g.n) - r0;
+                let r0 = c * chunk;
+                let rows = (r0 + chunk).min(g.n) - r0;
                 let row0 = bi * g.n + r0;
                 let o_last = g.out_dim();
                 // dz of the current layer: first the output gradient, then a scratch buffer.
@@ -503,7 +507,7 @@ fn backward_kernel(
                         bufs[1 - cur].as_mut_ptr()
                     };
                     let w = pk[g.w_off[l]..].as_ptr();
-                    // SAFETY: din rows×i (scratch holds CHUNK_ROWS·width ≥ rows·i), dz, w in bounds.
+                    // SAFETY: din rows×i (scratch holds chunk·width ≥ rows·i), dz, w in bounds.
                     unsafe { matmul(rows, i, o, din, i, false, dz, o, 1, w, 1, o) };
                     if l > 0 {
                         let din_s = &mut bufs[1 - cur][..rows * i];
@@ -627,6 +631,37 @@ impl candle_core::CustomOp2 for FusedMlpOp {
 /// Differentiable w.r.t. `x` and every weight and bias. Non-`f32` or non-CPU inputs run the
 /// plain [`crate::mlp_forward`].
 pub fn fused_mlp(params: &MlpParams, x: &Tensor) -> Result<Tensor> {
+    fused_mlp_chunked(params, x, chunk_rows())
+}
+
+/// Rows per chunk of [`fused_mlp`]: [`CHUNK_ROWS`] unless changed with [`set_chunk_rows`]
+/// or `NF_CORE_CHUNK_ROWS` in the environment at the first call.
+pub fn chunk_rows() -> usize {
+    match CHUNK.load(Ordering::Relaxed) {
+        0 => {
+            let n = std::env::var("NF_CORE_CHUNK_ROWS")
+                .ok()
+                .and_then(|v| v.trim().parse::<usize>().ok())
+                .filter(|&n| n > 0)
+                .unwrap_or(CHUNK_ROWS);
+            let _ = CHUNK.compare_exchange(0, n, Ordering::Relaxed, Ordering::Relaxed);
+            CHUNK.load(Ordering::Relaxed)
+        }
+        n => n,
+    }
+}
+
+/// Sets the rows per chunk of [`fused_mlp`] for the process (a tuning knob for benchmarks;
+/// results differ only by f32 summation order). `0` restores [`CHUNK_ROWS`].
+pub fn set_chunk_rows(rows: usize) {
+    CHUNK.store(if rows == 0 { CHUNK_ROWS } else { rows }, Ordering::Relaxed);
+}
+
+/// Rows per chunk in use (0: not read yet).
+static CHUNK: AtomicUsize = AtomicUsize::new(0);
+
+/// [`fused_mlp`] with `chunk` rows per chunk.
+fn fused_mlp_chunked(params: &MlpParams, x: &Tensor, chunk: usize) -> Result<Tensor> {
     let batch = params.batch()?;
     if params.layers.is_empty() {
         candle_core::bail!("fused mlp: no layers");
@@ -674,7 +709,7 @@ pub fn fused_mlp(params: &MlpParams, x: &Tensor) -> Result<Tensor> {
         pieces.push(l.bias.reshape((b, wo))?);
     }
     let packed = Tensor::cat(&pieces, 1)?.contiguous()?;
-    let geometry = Geometry::new(dims, b, n);
+    let geometry = Geometry::new(dims, b, n, chunk);
     if n == 0 {
         return Tensor::zeros(out_shape, DType::F32, x.device());
     }
@@ -906,6 +941,17 @@ mod tests {
 
     /// Fused vs plain: outputs and gradients of Σ probe·f w.r.t. every weight, bias and x.
     fn check(b: usize, n: usize, dims: &[usize], shared: bool, seed: u64) -> Result<()> {
+        check_chunked(b, n, dims, shared, seed, CHUNK_ROWS)
+    }
+
+    fn check_chunked(
+        b: usize,
+        n: usize,
+        dims: &[usize],
+        shared: bool,
+        seed: u64,
+        chunk: usize,
+    ) -> Result<()> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (params, vars) = if shared {
             let mut vars = vec![];
@@ -934,7 +980,7 @@ mod tests {
         let x = Var::from_tensor(&rand_t(&mut rng, &x_shape, 1.0)?)?;
         let probe = rand_t(&mut rng, &y_shape, 1.0)?;
         let f_plain = mlp_forward(&params, x.as_tensor())?;
-        let f_fused = fused_mlp(&params, x.as_tensor())?;
+        let f_fused = fused_mlp_chunked(&params, x.as_tensor(), chunk)?;
         assert_eq!(f_fused.dims(), f_plain.dims());
         let e = rel_err(&f_fused, &f_plain)?;
         assert!(
@@ -963,6 +1009,14 @@ mod tests {
         check(3, 2 * CHUNK_ROWS + 37, &[3, 16, 24, 1], false, 1)?;
         check(1, 300, &[33, 32, 32, 2], false, 2)?;
         check(5, 7, &[1, 8, 6], false, 3)?;
+        Ok(())
+    }
+
+    #[test]
+    fn other_chunk_sizes_match_plain_ops() -> Result<()> {
+        check_chunked(3, 1100, &[3, 16, 24, 1], false, 9, 512)?;
+        check_chunked(1, 1100, &[3, 32, 32, 1], true, 10, 512)?;
+        check_chunked(2, 301, &[5, 8, 2], false, 11, 100)?;
         Ok(())
     }
 
