@@ -143,6 +143,108 @@ struct TaskResult {
     subsets: Vec<SubsetResult>,
     /// Blending weights of the NFMP model trained on every demonstration, per scene of the first unseen test split.
     nfmp_weights_first_unseen_split: Vec<Vec<f32>>,
+    /// How linear the trajectories are in the task parameters, per split.
+    linearity: Vec<Linearity>,
+}
+
+/// The least-squares affine map from the task parameters to the whole joint trajectory
+/// (steps × joints numbers), fitted on one split and scored on that same split: the share of
+/// the variance it explains and its error in the metric's units. TP-ProMP is such a map (on
+/// basis weights), so a high R² favours it.
+#[derive(Clone, Debug, Serialize)]
+struct Linearity {
+    split: String,
+    /// 1 − Σ residual² / Σ (q − mean q)², over every step, joint and scene of the split.
+    r2: f64,
+    /// The affine fit's mean joint error (degrees, the metric of spec §5.1), in-sample.
+    fit_error_deg: f64,
+}
+
+/// Fits q = A·[1, p] by least squares over the demonstrations of `split` and scores it there.
+fn linearity(split: &Split) -> anyhow::Result<Linearity> {
+    let demos = &split.demos;
+    let p: Vec<&[f64]> = demos
+        .iter()
+        .map(|d| {
+            d.task_params
+                .as_deref()
+                .context("a demonstration without task parameters")
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let k = p[0].len() + 1;
+    let x: Vec<Vec<f64>> = p
+        .iter()
+        .map(|v| std::iter::once(1.0).chain(v.iter().copied()).collect())
+        .collect();
+    // Normal equations XᵀX a = Xᵀy, one right-hand side per output number.
+    let mut xtx = vec![vec![0.0; k]; k];
+    for r in &x {
+        for i in 0..k {
+            for j in 0..k {
+                xtx[i][j] += r[i] * r[j];
+            }
+        }
+    }
+    let n_out = demos[0].trajectory.q().len();
+    let mut xty = vec![vec![0.0; n_out]; k];
+    for (r, d) in x.iter().zip(demos) {
+        for (i, ri) in r.iter().enumerate() {
+            for (acc, q) in xty[i].iter_mut().zip(d.trajectory.q()) {
+                *acc += ri * q;
+            }
+        }
+    }
+    // Gauss-Jordan with partial pivoting on the k × k system (k ≤ 4).
+    for c in 0..k {
+        let piv = (c..k)
+            .max_by(|&a, &b| xtx[a][c].abs().total_cmp(&xtx[b][c].abs()))
+            .unwrap_or(c);
+        anyhow::ensure!(xtx[piv][c].abs() > 1e-12, "singular task-parameter design");
+        xtx.swap(c, piv);
+        xty.swap(c, piv);
+        for r in 0..k {
+            if r != c {
+                let f = xtx[r][c] / xtx[c][c];
+                for j in 0..k {
+                    xtx[r][j] -= f * xtx[c][j];
+                }
+                let (src, dst) = if r < c {
+                    let (a, b) = xty.split_at_mut(c);
+                    (&b[0], &mut a[r])
+                } else {
+                    let (a, b) = xty.split_at_mut(r);
+                    (&a[c], &mut b[0])
+                };
+                for (d, s) in dst.iter_mut().zip(src.iter()) {
+                    *d -= f * s;
+                }
+            }
+        }
+    }
+    let coef: Vec<Vec<f64>> = (0..k)
+        .map(|i| xty[i].iter().map(|v| v / xtx[i][i]).collect())
+        .collect();
+    let mean: Vec<f64> = (0..n_out)
+        .map(|o| demos.iter().map(|d| d.trajectory.q()[o]).sum::<f64>() / demos.len() as f64)
+        .collect();
+    let (mut ss_res, mut ss_tot, mut err) = (0.0, 0.0, 0.0);
+    for (r, d) in x.iter().zip(demos) {
+        let pred: Vec<f64> = (0..n_out)
+            .map(|o| (0..k).map(|i| r[i] * coef[i][o]).sum())
+            .collect();
+        let q = d.trajectory.q();
+        for o in 0..n_out {
+            ss_res += (q[o] - pred[o]).powi(2);
+            ss_tot += (q[o] - mean[o]).powi(2);
+        }
+        let fit = nfmp::Trajectory::new(d.trajectory.t().to_vec(), pred, d.trajectory.dof())?;
+        err += nfmp::mean_joint_error_deg(&fit, &d.trajectory)?;
+    }
+    Ok(Linearity {
+        split: split.name.clone(),
+        r2: 1.0 - ss_res / ss_tot,
+        fit_error_deg: err / demos.len() as f64,
+    })
 }
 
 fn split_result(split: &Split, errs: Vec<f64>) -> SplitResult {
@@ -354,6 +456,10 @@ fn run_task(
         generation_seconds,
         subsets: results,
         nfmp_weights_first_unseen_split: weights_fig,
+        linearity: splits
+            .iter()
+            .map(linearity)
+            .collect::<anyhow::Result<Vec<_>>>()?,
     })
 }
 
@@ -527,6 +633,18 @@ fn markdown(
         }
         let _ = writeln!(
             s,
+            "Linearity of the generated trajectories in the task parameters (least-squares affine map from the parameters to all steps × joints values of a trajectory, fitted and scored on each split itself): {}. TP-ProMP is an affine map of this kind, so the closer R² is to 1, the more the benchmark favours it.\n",
+            t.linearity
+                .iter()
+                .map(|l| format!(
+                    "{} R² = {:.4} (fit error {:.2}°)",
+                    l.split, l.r2, l.fit_error_deg
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let _ = writeln!(
+            s,
             "Figures: `{0}_scenes.png` (top: ground truth of four scenes of the first unseen split; bottom: NFMP's reconstruction from the fitted convex code), `{0}_trajectories.png` (one panel per joint for scene 5 of that split: black truth, blue NFMP, orange CNMP, green CNN-CNMP, purple TP-ProMP), `{0}_errors.png` (per-scene error on the largest split, same colours, grid line every 5°), `{0}_weights.png` (NFMP blending weights, one row per scene of the first unseen split, one column per training demonstration; dark = large).\n",
             t.task
         );
@@ -559,4 +677,54 @@ fn markdown(
         claim_rows.len()
     );
     (s, summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A split of 2-parameter demonstrations with q_j(t) = f(p, t, j) on a 3 × 3 grid.
+    fn split(f: impl Fn(&[f64], f64, usize) -> f64) -> Split {
+        let mut demos = Vec::new();
+        for a in 0..3 {
+            for b in 0..3 {
+                let p = vec![a as f64 * 0.1, b as f64 * 0.2 - 0.2];
+                let t: Vec<f64> = (0..5).map(|i| i as f64 / 4.0).collect();
+                let q: Vec<f64> = t
+                    .iter()
+                    .flat_map(|&t| (0..2).map(|j| f(&p, t, j)).collect::<Vec<_>>())
+                    .collect();
+                demos.push(Demonstration {
+                    name: format!("d{a}{b}"),
+                    scene: nfmp::SceneImage::new(1, 1, vec![0, 0, 0]).unwrap(),
+                    trajectory: nfmp::Trajectory::new(t, q, 2).unwrap(),
+                    task_params: Some(p),
+                });
+            }
+        }
+        Split {
+            name: "s".into(),
+            n: 3,
+            demos,
+        }
+    }
+
+    #[test]
+    fn affine_family_is_explained_exactly() {
+        let l = linearity(&split(|p, t, j| {
+            0.3 + (1.0 + j as f64) * p[0] * t - 2.0 * p[1] + t * t
+        }))
+        .unwrap();
+        assert!((l.r2 - 1.0).abs() < 1e-12, "{l:?}");
+        assert!(l.fit_error_deg < 1e-9, "{l:?}");
+    }
+
+    #[test]
+    fn quadratic_family_is_not() {
+        // q = p0² with p0 ∈ {0, 0.1, 0.2} (each three times): by hand, the centred values are
+        // (−5, −2, 7)/3·0.01 (sum of squares 78/9·1e-4) and the best line leaves (1, −2, 1)/3·0.01
+        // (6/9·1e-4), so R² = 1 − 6/78 = 12/13.
+        let l = linearity(&split(|p, _, _| p[0] * p[0])).unwrap();
+        assert!((l.r2 - 12.0 / 13.0).abs() < 1e-9, "{l:?}");
+    }
 }

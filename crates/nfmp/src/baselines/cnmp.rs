@@ -13,9 +13,9 @@
 //! box-downsampled first ([`CnmpConfig::image_size`]) to keep CPU runs short.
 
 use candle_core::{D, DType, Device, Tensor};
-use candle_nn::{
-    AdamW, Conv2d, Conv2dConfig, Linear, Module, Optimizer, ParamsAdamW, VarBuilder, VarMap,
-};
+use candle_nn::{Conv2d, Conv2dConfig, Linear, Module, VarBuilder, VarMap};
+use nf_core::fused::{FusedAdam, fused_mlp};
+use nf_core::{Layer, MlpParams, ParamGroup};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -75,16 +75,28 @@ fn mlp(dims: &[usize], vb: VarBuilder) -> Result<Vec<Linear>> {
         .collect::<candle_core::Result<Vec<_>>>()?)
 }
 
-/// `x` `(B, N, in)` → `(B, N, out)`, run as one `(B·N, in)` matrix (much faster than a batched matmul in candle).
+/// `x` `(B, N, in)` → `(B, N, out)`: the ReLU MLP (no activation after the last layer) as one
+/// `(B·N, in)` matrix through nf-core's fused MLP kernel (forward and backward in one op);
+/// the candle `Linear` weights `(out, in)` are passed transposed, so their gradients are the
+/// usual ones.
 fn run(layers: &[Linear], x: &Tensor) -> Result<Tensor> {
     let (b, n, i) = x.dims3()?;
-    let mut h = x.reshape((b * n, i))?;
-    for (k, l) in layers.iter().enumerate() {
-        h = l.forward(&h)?;
-        if k + 1 < layers.len() {
-            h = h.relu()?;
-        }
-    }
+    let params = MlpParams {
+        layers: layers
+            .iter()
+            .map(|l| {
+                let bias = l
+                    .bias()
+                    .cloned()
+                    .ok_or_else(|| Error::Config("cnmp layer without a bias".into()))?;
+                Ok(Layer {
+                    weight: l.weight().t()?,
+                    bias,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?,
+    };
+    let h = fused_mlp(&params, &x.reshape((b * n, i))?)?;
     let o = h.dim(1)?;
     Ok(h.reshape((b, n, o))?)
 }
@@ -301,16 +313,8 @@ pub fn train_cnmp(
         cnn,
         _varmap: varmap.clone(),
     };
-    let mut opt = AdamW::new(
-        varmap.all_vars(),
-        ParamsAdamW {
-            lr: cfg.lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-        },
-    )?;
+    // torch Adam (β = (0.9, 0.999), ε = 1e-8, no weight decay).
+    let mut opt = FusedAdam::new(vec![ParamGroup::new(varmap.all_vars(), cfg.lr)])?;
     let times: Vec<Vec<f32>> = demos.iter().map(|d| centred_t(&d.trajectory)).collect();
     let batch = cfg.batch.min(demos.len());
     for it in 0..cfg.iterations {
