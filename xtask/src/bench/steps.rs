@@ -62,7 +62,7 @@ pub struct StepsArgs {
     #[arg(long, value_delimiter = ',')]
     pub cases: Vec<String>,
     /// Which implementation: `plain` (candle ops), `fused` (nf_core::fused kernels), `both`
-    /// (= `plain,fused`), `fused-head` (`fused` + `HeadAdam` in hyper-sdf-step) or a
+    /// (= `plain,fused`), `fused-head` (`fused` + `HeadAdam` for the training cases' hypernetworks) or a
     /// comma-separated list of these.
     #[arg(long, default_value = "both")]
     pub path: String,
@@ -78,8 +78,9 @@ pub enum StepPath {
     Plain,
     /// `nf_core::fused` kernels: MLPs, encodings, pose map, losses and Adam.
     Fused,
-    /// `Fused`, and in `hyper-sdf-step` the hypernetwork heads' last-layer weights stepped by
-    /// `nf_core::fused::HeadAdam` inside the backward (no candle gradient for them).
+    /// `Fused`, and in `hyper-sdf-step` and `nfmp-step` the hypernetwork heads' last-layer
+    /// weights stepped by `nf_core::fused::HeadAdam` inside the backward (no candle gradient
+    /// for them).
     FusedHead,
 }
 
@@ -169,10 +170,42 @@ fn generate(
     path: StepPath,
     hyper: &nf_core::HyperNetwork,
     z: &Tensor,
+    head: Option<&nf_core::fused::HeadAdam>,
 ) -> candle_core::Result<MlpParams> {
-    match path {
-        StepPath::Plain => hyper.forward_plain(z),
-        StepPath::Fused | StepPath::FusedHead => hyper.forward(z),
+    match (path, head) {
+        (StepPath::Plain, _) => hyper.forward_plain(z),
+        (_, Some(h)) => hyper.forward_fused_adam(z, h),
+        (StepPath::Fused | StepPath::FusedHead, None) => hyper.forward(z),
+    }
+}
+
+/// `fused-head` only: Adam with learning rate `lr` inside the backward for the last-layer
+/// weights of `hyper`'s heads.
+fn head_adam(
+    path: StepPath,
+    hyper: &nf_core::HyperNetwork,
+    lr: f64,
+) -> candle_core::Result<Option<nf_core::fused::HeadAdam>> {
+    if path == StepPath::FusedHead {
+        Ok(Some(nf_core::fused::HeadAdam::new(
+            hyper,
+            AdamConfig::with_lr(lr),
+        )?))
+    } else {
+        Ok(None)
+    }
+}
+
+/// `vars` without the weights that `head` steps.
+fn without_head(vars: Vec<Var>, head: Option<&nf_core::fused::HeadAdam>) -> Vec<Var> {
+    match head {
+        Some(h) => {
+            let ids: Vec<_> = h.vars().iter().map(|v| v.as_tensor().id()).collect();
+            vars.into_iter()
+                .filter(|v| !ids.contains(&v.as_tensor().id()))
+                .collect()
+        }
+        None => vars,
     }
 }
 
@@ -264,26 +297,16 @@ fn hyper_sdf_step(
     let s = Var::ones((n_inst, if train { 3 } else { 1 }), DType::F32, &dev)?;
     // fused-head (training only): the heads' last-layer weights are stepped inside the
     // backward by `HeadAdam` with the hypernetwork group's settings, the rest by FusedAdam.
-    let head_adam = if train && path == StepPath::FusedHead {
-        Some(nf_core::fused::HeadAdam::new(
-            &hyper,
-            AdamConfig::with_lr(1e-4),
-        )?)
+    let head = if train {
+        head_adam(path, &hyper, 1e-4)?
     } else {
         None
     };
-    let hyper_vars = match &head_adam {
-        Some(h) => {
-            let last: Vec<_> = h.vars().iter().map(|v| v.as_tensor().id()).collect();
-            hyper
-                .vars()?
-                .into_iter()
-                .filter(|v| !last.contains(&v.as_tensor().id()))
-                .collect()
-        }
-        // The frozen grasp-fit hypernetwork has no variables.
-        None if train => hyper.vars()?,
-        None => vec![],
+    // The frozen grasp-fit hypernetwork has no variables.
+    let hyper_vars = if train {
+        without_head(hyper.vars()?, head.as_ref())
+    } else {
+        vec![]
     };
     let groups = if train {
         vec![
@@ -312,10 +335,7 @@ fn hyper_sdf_step(
             }
         };
         let feats = encode(path, &enc, &xp, 5.0)?;
-        let generated = match &head_adam {
-            Some(h) => hyper.forward_fused_adam(z.as_tensor(), h)?,
-            None => generate(path, &hyper, z.as_tensor())?,
-        };
+        let generated = generate(path, &hyper, z.as_tensor(), head.as_ref())?;
         let f = run_mlp(path, &generated, &feats)?;
         let l_sdf = match path {
             StepPath::Plain => (f.clamp(-0.5f32, 0.5f32)? - &y_clamped)?
@@ -373,8 +393,10 @@ fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepF
         .broadcast_as((n_scene, n_t, 1))?
         .contiguous()?;
     let q = normal(rng, &[n_scene, n_t, 6], 1.0)?;
-    let mut net_vars = hdef.vars()?;
-    net_vars.extend(hmp.vars()?);
+    // fused-head: the last-layer weights of both hypernetworks stepped inside the backward.
+    let (head_def, head_mp) = (head_adam(path, &hdef, 1e-3)?, head_adam(path, &hmp, 1e-3)?);
+    let mut net_vars = without_head(hdef.vars()?, head_def.as_ref());
+    net_vars.extend(without_head(hmp.vars()?, head_mp.as_ref()));
     net_vars.extend(
         tpl.tensors()
             .iter()
@@ -398,7 +420,7 @@ fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepF
         let c = codes.as_tensor();
         let dx = run_mlp(
             path,
-            &generate(path, &hdef, c)?,
+            &generate(path, &hdef, c, head_def.as_ref())?,
             &encode(path, &enc_def, &px, 2.0)?,
         )?;
         let warped = (&px + &dx)?.reshape((n_scene * n_pix, 2))?;
@@ -406,7 +428,7 @@ fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepF
             .reshape((n_scene, n_pix, 3))?;
         let qp = run_mlp(
             path,
-            &generate(path, &hmp, c)?,
+            &generate(path, &hmp, c, head_mp.as_ref())?,
             &encode(path, &enc_mp, &tt, 8.0)?,
         )?;
         let l_rgb = (mse(path, &col, &rgb)? * 3e4)?;
