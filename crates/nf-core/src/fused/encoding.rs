@@ -4,8 +4,9 @@
 //! Output per row, exactly as [`crate::PositionalEncoding::forward_plain`]: the raw
 //! coordinates x₀ … x_{n−1}, then per coordinate c the L sines w_m·sin(f_m·x_c) and the L
 //! cosines w_m·cos(f_m·x_c), f_m = 2^m·π and w_m = w_m(α) rounded to `f32` as the plain path
-//! does; the argument f_m·x_c is the same `f32` product, so the values agree with the plain
-//! ops to the last bit of `f32::sin` / `f32::cos`.
+//! does; the argument f_m·x_c is the same `f32` product and sine and cosine are the same
+//! `f32::sin` / `f32::cos` candle calls, so the values should agree with the plain ops to the
+//! last bit (the tests check 1e-5 relative).
 //!
 //! Backward: ∂L/∂x_c = g_raw,c + Σ_m w_m·f_m·(cos(f_m x_c)·g_sin,cm − sin(f_m x_c)·g_cos,cm),
 //! with sine and cosine recomputed (nothing is stored between forward and backward).
