@@ -106,11 +106,18 @@ pub fn quick_train_config(epochs: usize) -> nfmp::TrainConfig {
     c
 }
 
+/// The start logit of inference on the training code nearest to the scene
+/// ([`nfmp::InferConfig::start_logit`]; the official code starts at uniform weights). Chosen
+/// from {2, 3, 4, 6} as the value with the smallest error of inference on the training scenes
+/// (the model-selection criterion) for one quick reach-into-hole model (see `docs/experiments.md`).
+pub const START_LOGIT: f64 = 4.0;
+
 /// The reduced CPU inference configuration.
 pub fn quick_infer_config() -> nfmp::InferConfig {
     let mut c = nfmp::InferConfig::official();
     c.pixels_per_scene = 1024;
     c.batch = 32;
+    c.start_logit = START_LOGIT;
     c
 }
 

@@ -4,7 +4,8 @@
 //! scenes (does it pick its own demonstration?) and on a test folder, with timings.
 //!
 //! `cargo run --release -p nfmp --example diagnose -- <train_dir> <test_dir>`
-//! Variables: `EPOCHS` (300), `HIDDEN` (64), `PIXELS` (256), `ISTEPS` (100), `IPIXELS` (256), `SEED` (0).
+//! Variables: `EPOCHS` (300), `HIDDEN` (64), `PIXELS` (256), `ISTEPS` (100), `IPIXELS` (256), `SEED` (0),
+//! `VARIANTS` (4: how many of the inference variants to run), `TRACE` (a training scene to trace).
 
 use candle_core::{Device, Tensor};
 use nfmp::{
@@ -31,6 +32,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     icfg.c2f_scale = 1000.0 / icfg.steps as f64;
     icfg.pixels_per_scene = env("IPIXELS", 256);
     icfg.batch = 64;
+    icfg.start_logit = std::env::var("START")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
     let mut cfg = TrainConfig::official();
     cfg.hidden = env("HIDDEN", 64);
     cfg.epochs = epochs;
@@ -42,6 +47,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rng = ChaCha8Rng::seed_from_u64(env("SEED", 0) as u64);
     let dev = Device::Cpu;
     let t0 = std::time::Instant::now();
+    let saved = std::env::var("MODEL").ok().map(std::path::PathBuf::from);
+    if let Some(p) = saved.as_ref().filter(|p| p.exists()) {
+        let model = nfmp::NfmpModel::load(p, &dev)?;
+        eprintln!("loaded {}", p.display());
+        return evaluate(&model, &demos, test_dir, &icfg, &mut rng, &dev);
+    }
     let (model, report) = train(&demos, &cfg, &mut rng, &dev, &mut |p| {
         if let nfmp::Progress::Epoch(l) = p
             && l.epoch % 50 == 0
@@ -66,12 +77,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     })?;
     let train_s = t0.elapsed().as_secs_f64();
     eprintln!("train {train_s:.1} s, kept epoch {}", report.best_epoch);
+    if let Some(p) = &saved {
+        model.save(p)?;
+    }
+    evaluate(&model, &demos, test_dir, &icfg, &mut rng, &dev)
+}
+
+fn evaluate(
+    model: &nfmp::NfmpModel,
+    demos: &[nfmp::Demonstration],
+    test_dir: Option<std::path::PathBuf>,
+    icfg: &InferConfig,
+    rng: &mut ChaCha8Rng,
+    dev: &Device,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (model, dev) = (model, dev.clone());
     // Motion fit with the training codes themselves.
     let z = model.embeddings().as_tensor().detach();
-    let direct = generate(&model, &z, 0)?;
+    let direct = generate(model, &z, 0)?;
     let errs: Vec<f64> = direct
         .iter()
-        .zip(&demos)
+        .zip(demos)
         .map(|(p, d)| mean_joint_error_deg(p, &d.trajectory))
         .collect::<Result<_, _>>()?;
     eprintln!(
@@ -100,17 +126,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("all pixels", icfg.c2f_scale, 1 << 30, icfg.steps),
         ("no c2f, all pixels", 1e6, 1 << 30, icfg.steps),
     ];
-    for (label, scale, px, steps) in variants {
+    let keep = env("VARIANTS", 4);
+    for (label, scale, px, steps) in variants.into_iter().take(keep) {
         let mut vc = icfg.clone();
         vc.c2f_scale = scale;
         vc.pixels_per_scene = px.min(scenes[0].width * scenes[0].height);
         vc.steps = steps;
         let t1 = std::time::Instant::now();
-        let inf = infer_many(&model, &scenes, &vc, false, &mut rng)?;
+        let inf = infer_many(model, &scenes, &vc, false, rng)?;
         let mut right = 0;
         let mut tot = 0.0;
         let mut picks = Vec::new();
-        for (i, (r, d)) in inf.iter().zip(&demos).enumerate() {
+        for (i, (r, d)) in inf.iter().zip(demos).enumerate() {
             let e = mean_joint_error_deg(&r.trajectory, &d.trajectory)?;
             let best = r
                 .weights
@@ -134,7 +161,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let test = read_demos(td)?;
             let t2 = std::time::Instant::now();
             let ts: Vec<_> = test.iter().map(|d| d.scene.clone()).collect();
-            let inf = infer_many(&model, &ts, &vc, false, &mut rng)?;
+            let inf = infer_many(model, &ts, &vc, false, rng)?;
             let e: Vec<f64> = inf
                 .iter()
                 .zip(&test)
@@ -152,7 +179,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n = demos.len();
     let mut renders = Vec::new();
     for j in 0..n {
-        renders.push(nfmp::render_scene(&model, &z.narrow(0, j, 1)?)?);
+        renders.push(nfmp::render_scene(model, &z.narrow(0, j, 1)?)?);
     }
     let mut diag_best = 0;
     for (i, d) in demos.iter().enumerate() {
@@ -187,7 +214,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let _ = Tensor::zeros(1, candle_core::DType::F32, &dev)?;
     if let Ok(k) = std::env::var("TRACE") {
         let k: usize = k.parse()?;
-        trace(&model, &demos[k].scene, &dev)?;
+        trace(model, &demos[k].scene, &dev)?;
     }
     Ok(())
 }

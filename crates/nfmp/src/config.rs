@@ -170,6 +170,15 @@ pub struct InferConfig {
     pub batch: usize,
     /// Output time steps of the trajectory (0: the training resolution).
     pub out_steps: usize,
+    /// Start of the logits: 0 (official) starts every scene at uniform weights (the mean
+    /// code); a value s > 0 first renders every training code with all bands on, and starts
+    /// each scene's logits at s for the training code whose rendering is closest to the scene
+    /// (full-image MSE) and 0 elsewhere. A deviation from the official code: with small objects
+    /// that move farther than their size between training scenes, the photometric loss of a
+    /// blend has no gradient towards a far-away match, and the uniform start converges to a
+    /// wrong blend (see the crate README).
+    #[serde(default)]
+    pub start_logit: f64,
 }
 
 impl InferConfig {
@@ -182,6 +191,7 @@ impl InferConfig {
             c2f_scale: 5.0,
             batch: 40,
             out_steps: 0,
+            start_logit: 0.0,
         }
     }
 }

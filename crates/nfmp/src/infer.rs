@@ -125,7 +125,16 @@ pub(crate) fn fit_weights(
     let dev = model.device();
     let n = model.config().n_train;
     let b = scenes.len();
-    let logits = Var::zeros((b, n), candle_core::DType::F32, dev)?;
+    let logits = if cfg.start_logit > 0.0 {
+        let start = nearest_training_codes(model, scenes)?;
+        let mut v = vec![0f32; b * n];
+        for (k, &j) in start.iter().enumerate() {
+            v[k * n + j] = cfg.start_logit as f32;
+        }
+        Var::from_tensor(&Tensor::from_vec(v, (b, n), dev)?)?
+    } else {
+        Var::zeros((b, n), candle_core::DType::F32, dev)?
+    };
     let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
     let e = model.embeddings().as_tensor().detach();
     let mut last = f64::NAN;
@@ -146,6 +155,48 @@ pub(crate) fn fit_weights(
     }
     let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
     Ok((w, last))
+}
+
+/// For each scene, the training code whose rendering (all bands on, every pixel) has the
+/// smallest mean squared colour error against it.
+fn nearest_training_codes(model: &NfmpModel, scenes: &[&SceneData]) -> Result<Vec<usize>> {
+    let e = model.embeddings().as_tensor().detach();
+    let n = model.config().n_train;
+    let renders = (0..n)
+        .map(|j| render_rgb(model, &e.narrow(0, j, 1)?))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(scenes
+        .iter()
+        .map(|s| {
+            let se = |r: &Vec<f32>| -> f64 {
+                r.chunks_exact(3)
+                    .zip(&s.rgb)
+                    .map(|(p, q)| (0..3).map(|c| ((p[c] - q[c]) as f64).powi(2)).sum::<f64>())
+                    .sum()
+            };
+            renders
+                .iter()
+                .map(se)
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(0, |(j, _)| j)
+        })
+        .collect())
+}
+
+/// Centred colours (row-major, 3 per pixel) of the scene of one code `z` `(1, latent)`, all bands on.
+fn render_rgb(model: &NfmpModel, z: &Tensor) -> Result<Vec<f32>> {
+    let c = model.config();
+    let coords = pixel_coords(c.width, c.height);
+    let (a_s, a_d, _) = model.full_alphas();
+    let mut out = Vec::with_capacity(coords.len() * 3);
+    for chunk in coords.chunks(4096) {
+        let flat: Vec<f32> = chunk.iter().flat_map(|p| p.iter().copied()).collect();
+        let x = Tensor::from_vec(flat, (1, chunk.len(), 2), model.device())?;
+        let (rgb, _) = model.scene(z, &x, a_s, a_d)?;
+        out.extend(rgb.flatten_all()?.to_vec1::<f32>()?);
+    }
+    Ok(out)
 }
 
 /// Trajectories of codes `z` `(B, latent)` at `steps` uniform times (0: the training resolution), all bands on.
@@ -172,15 +223,6 @@ pub fn generate(model: &NfmpModel, z: &Tensor, steps: usize) -> Result<Vec<Traje
 /// The scene image of one code `z` `(1, latent)`, all bands on, evaluated in chunks of pixels.
 pub fn render_scene(model: &NfmpModel, z: &Tensor) -> Result<SceneImage> {
     let c = model.config();
-    let coords = pixel_coords(c.width, c.height);
-    let (a_s, a_d, _) = model.full_alphas();
-    let mut bytes = Vec::with_capacity(coords.len() * 3);
-    for chunk in coords.chunks(4096) {
-        let flat: Vec<f32> = chunk.iter().flat_map(|p| p.iter().copied()).collect();
-        let x = Tensor::from_vec(flat, (1, chunk.len(), 2), model.device())?;
-        let (rgb, _) = model.scene(z, &x, a_s, a_d)?;
-        let v = rgb.squeeze(0)?.flatten_all()?.to_vec1::<f32>()?;
-        bytes.extend(v.into_iter().map(to_byte));
-    }
+    let bytes = render_rgb(model, z)?.into_iter().map(to_byte).collect();
     SceneImage::new(c.width, c.height, bytes)
 }

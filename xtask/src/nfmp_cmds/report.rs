@@ -67,9 +67,10 @@ pub fn mode_config(mode: Mode) -> ModeConfig {
             }
         }
         Mode::Quick => {
-            let mut nfmp = super::quick_train_config(300);
+            let mut nfmp = super::quick_train_config(600);
             nfmp.pixels_per_scene = 256;
-            nfmp.validate_every = 0;
+            // Model selection by inference on the training scenes at epochs 400, 500 and 600.
+            nfmp.validate_every = 100;
             nfmp.validate_after = 300;
             let mut infer = super::quick_infer_config();
             infer.steps = 100;
@@ -89,8 +90,10 @@ pub fn mode_config(mode: Mode) -> ModeConfig {
             }
         }
         Mode::Full => {
-            let nfmp = TrainConfig::official();
-            let infer = InferConfig::official();
+            let mut nfmp = TrainConfig::official();
+            let mut infer = InferConfig::official();
+            infer.start_logit = super::START_LOGIT;
+            nfmp.validation.start_logit = super::START_LOGIT;
             ModeConfig {
                 image_size: 128,
                 nfmp,
@@ -540,6 +543,14 @@ fn markdown(
         cfg.infer.lr,
         cfg.infer.pixels_per_scene,
         cfg.infer.c2f_scale
+    );
+    let _ = writeln!(
+        s,
+        "- Deviations from the official code (crate README): the motion field adds the training set's mean joint values ({}); inference starts each scene's logits at {} on the training code whose rendering is closest to the scene (0 would be the official uniform start); validation (inference on the training scenes, the best kept) every {} epochs after epoch {}.",
+        if cfg.nfmp.joint_offset { "on" } else { "off" },
+        cfg.infer.start_logit,
+        cfg.nfmp.validate_every,
+        cfg.nfmp.validate_after
     );
     let _ = writeln!(
         s,
