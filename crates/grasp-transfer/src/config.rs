@@ -159,6 +159,10 @@ fn yes() -> bool {
     true
 }
 
+fn support_range() -> (f64, f64) {
+    (0.02, 0.5)
+}
+
 /// Transfer onto a point cloud (method spec §5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TransferConfig {
@@ -200,6 +204,17 @@ pub struct TransferConfig {
     pub search_orientations: usize,
     /// Automatic candidate search: hypotheses kept after successive halving (then fitted to the end).
     pub search_keep: usize,
+    /// Automatic candidate search: orient each centre's hypotheses by the cloud's normal there
+    /// (approach = inward normal, `search_orientations` rolls about it) instead of uniformly
+    /// random rotations.
+    #[serde(default = "yes")]
+    pub search_normal_aligned: bool,
+    /// Automatic candidate search: the plausible share of the (subsampled) cloud inside a
+    /// hypothesis' local ball, `(min, max)`. Hypotheses outside are ranked after all others, in
+    /// pruning and selection: a ball that grazes the cloud fits a few points perfectly, and one
+    /// scaled up over the whole object is no local surface. `(0, 1)` turns it off.
+    #[serde(default = "support_range")]
+    pub search_support: (f64, f64),
     /// How many grasps to return (best first, after removing near-duplicates and collisions).
     pub top_k: usize,
     /// Whether grasps whose open gripper collides with the cloud are removed.
@@ -235,6 +250,8 @@ impl TransferConfig {
             search_centres: 16,
             search_orientations: 8,
             search_keep: 16,
+            search_normal_aligned: true,
+            search_support: (0.02, 0.5),
             top_k: 5,
             filter_collisions: true,
             mesh_resolution: 32,

@@ -52,6 +52,10 @@ pub struct Grasp {
     pub candidate: Option<usize>,
     /// Cloud points inside the open gripper (`None` when not checked).
     pub colliding_points: Option<usize>,
+    /// Observed points (of the possibly subsampled cloud) inside the fitted local ball: how
+    /// much of the cloud supports the fit.
+    #[serde(default)]
+    pub support: usize,
     /// Reconstructed local surface in the world frame: vertices (empty when not requested).
     pub surface_vertices: Vec<[f64; 3]>,
     /// Reconstructed local surface: triangles.
@@ -151,6 +155,68 @@ fn farthest_point_sampling(
     out
 }
 
+/// Outward unit normal of the cloud at `c`: the least-variance direction of its `k` nearest
+/// points (PCA), signed to point away from the cloud's centroid `centroid`. `None` when the
+/// neighbourhood is degenerate.
+fn outward_normal(
+    points: &[Point3<f64>],
+    c: &Point3<f64>,
+    centroid: &Point3<f64>,
+    k: usize,
+) -> Option<nalgebra::Vector3<f64>> {
+    let mut d: Vec<(f64, usize)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| ((p - c).norm_squared(), i))
+        .collect();
+    let k = k.clamp(3, points.len());
+    d.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+    let near: Vec<&Point3<f64>> = d[..k].iter().map(|&(_, i)| &points[i]).collect();
+    let mean = near
+        .iter()
+        .fold(nalgebra::Vector3::zeros(), |m, p| m + p.coords)
+        / k as f64;
+    let cov = near.iter().fold(nalgebra::Matrix3::zeros(), |m, p| {
+        let v = p.coords - mean;
+        m + v * v.transpose()
+    });
+    let eig = nalgebra::SymmetricEigen::new(cov);
+    let (imin, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |a, (i, &v)| if v < a.1 { (i, v) } else { a },
+        );
+    let n = eig
+        .eigenvectors
+        .column(imin)
+        .into_owned()
+        .try_normalize(1e-12)?;
+    Some(if n.dot(&(c - centroid)) < 0.0 { -n } else { n })
+}
+
+/// The frame at `c` whose approach axis `x` is `−normal` (into the surface, the convention of
+/// every part frame: the gripper approaches along +x), turned by `roll` about `x`.
+fn approach_frame(c: &Point3<f64>, normal: &nalgebra::Vector3<f64>, roll: f64) -> Isometry3<f64> {
+    let x = -normal;
+    let helper = if x.z.abs() < 0.9 {
+        nalgebra::Vector3::z()
+    } else {
+        nalgebra::Vector3::x()
+    };
+    let y0 = helper.cross(&x).normalize();
+    let z0 = x.cross(&y0);
+    let y = y0 * roll.cos() + z0 * roll.sin();
+    let z = x.cross(&y);
+    let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+    Isometry3::from_parts(
+        Translation3::from(c.coords),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
 fn random_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
     let n = Normal::new(0.0, 1.0).expect("unit normal");
     let q = nalgebra::Quaternion::new(n.sample(rng), n.sample(rng), n.sample(rng), n.sample(rng));
@@ -171,6 +237,15 @@ fn unsigned_distances(queries: &[Point3<f64>], points: &[Point3<f64>]) -> Vec<f6
         .collect()
 }
 
+/// Hypothesis slots best first: those with `support` (observed points in their ball) inside
+/// `range` before the others, each group by increasing `score`.
+fn ranking(score: &[f64], support: &[usize], range: (usize, usize)) -> Vec<usize> {
+    let out = |k: usize| support[k] < range.0 || support[k] > range.1;
+    let mut order: Vec<usize> = (0..score.len()).collect();
+    order.sort_by(|&a, &b| out(a).cmp(&out(b)).then(score[a].total_cmp(&score[b])));
+    order
+}
+
 fn to_f32(p: &Point3<f64>) -> [f32; 3] {
     [p.x as f32, p.y as f32, p.z as f32]
 }
@@ -188,8 +263,9 @@ fn learned(twists: &[f64], scales: &[f64], h: usize) -> (Isometry3<f64>, f64) {
     (se3_exp(&xi), scales[h])
 }
 
-/// Draws the step's samples of every alive hypothesis: `(coords (H·n·3), targets (H·n))`.
-/// `twists` and `scales` hold the current values of all hypotheses (alive or not).
+/// Draws the step's samples of every alive hypothesis: `(coords (H·n·3), targets (H·n),
+/// observed points inside each ball (H))`. `twists` and `scales` hold the current values of
+/// all hypotheses (alive or not).
 fn draw(
     hyps: &[Hypothesis],
     alive: &[usize],
@@ -198,8 +274,9 @@ fn draw(
     free_udf: &[f64],
     config: &TransferConfig,
     rng: &mut ChaCha8Rng,
-) -> (Vec<f32>, Vec<f32>) {
+) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
     let (ns, nf) = (config.surface_per_step, config.free_per_step);
+    let mut support = Vec::with_capacity(alive.len());
     let mut coords = Vec::with_capacity(alive.len() * (ns + nf) * 3);
     let mut targets = Vec::with_capacity(alive.len() * (ns + nf));
     for &h in alive {
@@ -215,6 +292,7 @@ fn draw(
         let free: Vec<usize> = (0..hyp.free.len())
             .filter(|&k| inside(&hyp.free[k]))
             .collect();
+        support.push(obs.len());
         // An empty ball falls back to the whole set: the hypothesis then scores badly instead of
         // fitting a single repeated point (the official fallback).
         let obs_all: Vec<usize>;
@@ -243,7 +321,7 @@ fn draw(
             targets.push(free_udf[j] as f32 * k);
         }
     }
-    (coords, targets)
+    (coords, targets, support)
 }
 
 /// The fitted variables of all hypotheses (pruned ones stay in the tensors but get no
@@ -385,12 +463,36 @@ pub fn transfer(
     let auto = candidates.is_empty();
     if auto {
         let centres = farthest_point_sampling(&pn, config.search_centres, &mut rng);
+        let centroid = Point3::origin(); // the normalisation centres the cloud on its mean
+        let k = config.search_orientations.max(1);
         for c in &centres {
-            for _ in 0..config.search_orientations {
-                let b =
-                    Isometry3::from_parts(Translation3::from(c.coords), random_rotation(&mut rng));
-                bases.push((b, false, None));
-                bases.push((b * flip_x(), true, None));
+            let normal = if config.search_normal_aligned {
+                outward_normal(&pn, c, &centroid, 24)
+            } else {
+                None
+            };
+            match normal {
+                // Approach along the inward normal, rolls evenly spaced over [0, π) from a
+                // random offset (the flips cover [π, 2π)).
+                Some(n) => {
+                    let offset = rng.random_range(0.0..std::f64::consts::PI / k as f64);
+                    for j in 0..k {
+                        let roll = offset + std::f64::consts::PI * j as f64 / k as f64;
+                        let b = approach_frame(c, &n, roll);
+                        bases.push((b, false, None));
+                        bases.push((b * flip_x(), true, None));
+                    }
+                }
+                None => {
+                    for _ in 0..k {
+                        let b = Isometry3::from_parts(
+                            Translation3::from(c.coords),
+                            random_rotation(&mut rng),
+                        );
+                        bases.push((b, false, None));
+                        bases.push((b * flip_x(), true, None));
+                    }
+                }
             }
         }
     } else {
@@ -450,11 +552,21 @@ pub fn transfer(
         }
     }
     let n = config.surface_per_step + config.free_per_step;
+    // The automatic search ranks hypotheses whose ball holds an implausible share of the cloud
+    // last (a ball that grazes the cloud fits two points perfectly; one blown up over the whole
+    // object is no local surface); candidate frames keep the official ranking by loss alone.
+    let support_range = if auto {
+        let (lo, hi) = config.search_support;
+        let m = pn.len() as f64;
+        ((lo * m).ceil() as usize, (hi * m).floor() as usize)
+    } else {
+        (0, usize::MAX)
+    };
     let mut loss_curve = Vec::with_capacity(config.steps);
     for step in 0..config.steps {
         let twists = f64_from_tensor(st.twists.as_tensor())?;
         let scales = f64_from_tensor(st.scales.as_tensor())?;
-        let (c, t) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
+        let (c, t, support) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
         let h = alive.len();
         let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("fit coords")?;
         let targets = Tensor::from_vec(t, (h, n), &dev).ctx("fit targets")?;
@@ -468,12 +580,16 @@ pub fn transfer(
             )));
         }
         loss_curve.push(tv);
+        // Halve once per pruning point at this step (several may coincide).
+        let mut halvings = 0;
         while prune_at.first() == Some(&(step + 1)) {
             prune_at.remove(0);
+            halvings += 1;
+        }
+        if halvings > 0 {
             let s = f64_from_tensor(&score)?;
-            let mut order: Vec<usize> = (0..alive.len()).collect();
-            order.sort_by(|&a, &b| s[a].total_cmp(&s[b]));
-            let keep_n = (alive.len() / 2)
+            let order = ranking(&s, &support, support_range);
+            let keep_n = (alive.len() >> halvings.min(usize::BITS as usize - 1))
                 .max(config.search_keep.max(1))
                 .min(alive.len());
             let mut keep: Vec<usize> = order[..keep_n].to_vec();
@@ -484,7 +600,7 @@ pub fn transfer(
     // Selection: fresh samples, no optimiser step.
     let twists = f64_from_tensor(st.twists.as_tensor())?;
     let scales = f64_from_tensor(st.scales.as_tensor())?;
-    let (c, t) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
+    let (c, t, support) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
     let h = alive.len();
     let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("sel coords")?;
     let targets = Tensor::from_vec(t, (h, n), &dev).ctx("sel targets")?;
@@ -493,8 +609,7 @@ pub fn transfer(
     let latents = f64_from_tensor(st.latents.as_tensor())?;
     let canonical_from_grasp = model.canonical_from_grasp()?;
     let world_from_normalised = norm.inverse_matrix();
-    let mut order: Vec<usize> = (0..h).collect();
-    order.sort_by(|&a, &b| score[a].total_cmp(&score[b]));
+    let order = ranking(&score, &support, support_range);
     let mut grasps: Vec<Grasp> = Vec::new();
     let mut removed = 0;
     let ld = model.net.config.latent_dim;
@@ -553,6 +668,7 @@ pub fn transfer(
             flipped: hyp.flipped,
             candidate: hyp.candidate,
             colliding_points: Some(collisions),
+            support: support[slot],
             surface_vertices: Vec::new(),
             surface_triangles: Vec::new(),
         });
@@ -646,4 +762,50 @@ pub fn transfer_local_surface(
         res,
         level,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn outward_normal_of_a_sphere_is_radial() {
+        // Independent truth: on a sphere about the centroid the outward normal is the radius.
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let pts: Vec<Point3<f64>> = (0..3000)
+            .map(|_| Point3::from(random_rotation(&mut rng) * Vector3::new(0.0, 0.0, 0.8)))
+            .collect();
+        for c in &pts[..20] {
+            let n = outward_normal(&pts, c, &Point3::origin(), 24).unwrap();
+            let radial = c.coords.normalize();
+            assert!(n.dot(&radial) > 0.99, "{n:?} vs {radial:?}");
+        }
+    }
+
+    #[test]
+    fn approach_frame_points_into_the_surface_and_rolls_about_it() {
+        let c = Point3::new(0.1, -0.2, 0.3);
+        let n = Vector3::new(1.0, 2.0, -0.5).normalize();
+        let a = approach_frame(&c, &n, 0.0);
+        let b = approach_frame(&c, &n, 0.7);
+        for f in [&a, &b] {
+            let r = f.rotation.to_rotation_matrix();
+            let x = r.matrix().column(0).into_owned();
+            assert!((x + n).norm() < 1e-12, "approach {x:?} is not −n");
+            assert!((r.matrix().determinant() - 1.0).abs() < 1e-12);
+            assert!((f.translation.vector - c.coords).norm() < 1e-15);
+        }
+        // b = a turned by 0.7 rad about the approach axis.
+        let rel = a.rotation.inverse() * b.rotation;
+        let axis_angle = rel.scaled_axis();
+        assert!(
+            (axis_angle - Vector3::new(0.7, 0.0, 0.0)).norm() < 1e-12,
+            "{axis_angle:?}"
+        );
+        // A normal along ±z (the helper switches) still gives a proper frame.
+        let up = approach_frame(&c, &Vector3::z(), 0.3);
+        let x = up.rotation * Vector3::x();
+        assert!((x + Vector3::z()).norm() < 1e-12);
+    }
 }
