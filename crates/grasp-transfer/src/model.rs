@@ -13,8 +13,9 @@
 //!   α from [`nf_core::WindowSchedule`] ([`ModelConfig::schedule`]);
 //! - the generated MLP runs through [`nf_core::fused::mlp`] (the fused CPU kernel unless
 //!   `NF_CORE_FUSED=0`);
-//! - the pose is [`lie::tensor::se3_exp`] and [`lie::tensor::transform_points`], then the
-//!   per-axis scale.
+//! - the pose is [`lie::tensor::se3_exp_parts`] and [`nf_core::fused::pose_transform`]
+//!   (x' = a ⊙ (R x + t)); the clamped-L1 losses are [`nf_core::fused::Loss`] (train.rs,
+//!   transfer.rs).
 //!
 //! Numerical differences from the crate's former local copies (same maths, measured effect in
 //! `docs/experiments.md`): the fused MLP's ReLU derivative at exactly 0 is 0 (candle's is 1);
@@ -187,7 +188,8 @@ impl ModelConfig {
 
 /// Per-instance pose parameters as tensors: twists `(b, 6)` ⟨ω, u⟩ and scales `(b, 3)` (or
 /// `(b, 1)`, isotropic). Maps `points` `(b, n, 3)` (part frame) to the canonical frame:
-/// `x' = a ⊙ (R x + t)` with `[R | t] = exp(ξ)` ([`lie::tensor::se3_exp`]). Returns `(b, n, 3)`.
+/// `x' = a ⊙ (R x + t)` with `(R, t) = exp(ξ)` ([`lie::tensor::se3_exp_parts`]), applied by
+/// [`nf_core::fused::pose_transform`] (one fused op for `f32` CPU tensors). Returns `(b, n, 3)`.
 pub fn to_canonical(points: &Tensor, twists: &Tensor, scales: &Tensor) -> Result<Tensor> {
     let (b, _, _) = points.dims3().ctx("to_canonical points")?;
     let (bs, k) = scales.dims2().ctx("to_canonical scales")?;
@@ -198,11 +200,8 @@ pub fn to_canonical(points: &Tensor, twists: &Tensor, scales: &Tensor) -> Result
             points.dims()
         )));
     }
-    let rt = lie::tensor::se3_exp(twists).ctx("se3 exp")?;
-    lie::tensor::transform_points(&rt, points)
-        .ctx("transform points")?
-        .broadcast_mul(&scales.unsqueeze(1).ctx("scale")?)
-        .ctx("scale mul")
+    let (rot, trans) = lie::tensor::se3_exp_parts(twists).ctx("se3 exp")?;
+    nf_core::fused::pose_transform(points, &rot, &trans, scales).ctx("pose transform")
 }
 
 /// `f32` tensor from `f64` values (the one named crossing from geometry to tensors).

@@ -157,13 +157,8 @@ impl PartModel {
         let a = self.scales.as_tensor().index_select(idx, 0).ctx("a")?;
         let x = to_canonical(coords, &xi, &a)?;
         let f = self.net.sdf(&z, &x, alpha)?;
-        let sdf = (f.clamp(-0.5f32, 0.5f32).ctx("clamp f")?
-            - targets.clamp(-0.5f32, 0.5f32).ctx("clamp t")?)
-        .ctx("diff")?
-        .abs()
-        .ctx("abs")?
-        .mean_all()
-        .ctx("mean")?;
+        // mean |clamp₀.₅(f) − clamp₀.₅(s)| (spec §3), one fused op for f32 CPU tensors.
+        let sdf = nf_core::fused::clamped_l1(&f, targets, 0.5).ctx("clamped l1")?;
         let sdf = (sdf * cfg.w_sdf).ctx("w_sdf")?;
         let lat = (z.sqr().ctx("z2")?.mean_all().ctx("zmean")? * cfg.w_latent).ctx("w_lat")?;
         let tr = self.translation_hinge(&xi)?;

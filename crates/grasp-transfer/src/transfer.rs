@@ -385,17 +385,10 @@ fn losses(
     let (z, xi, a) = st.rows(alive)?;
     let x = to_canonical(coords, &xi, &a)?;
     let f = net.sdf(&z, &x, net.config.all_bands())?;
-    let l1 = (f.abs().ctx("abs f")?.clamp(-0.5f32, 0.5f32).ctx("clamp")?
-        - targets
-            .abs()
-            .ctx("abs u")?
-            .clamp(-0.5f32, 0.5f32)
-            .ctx("clamp")?)
-    .ctx("diff")?
-    .abs()
-    .ctx("abs")?
-    .mean(1)
-    .ctx("mean per hyp")?;
+    // Per hypothesis mean |clamp₀.₅(|f|) − clamp₀.₅(|u|)| (spec §3), one fused op for f32 CPU.
+    let l1 = nf_core::fused::Loss::UnsignedClampedL1 { delta: 0.5 }
+        .per_instance(&f, targets)
+        .ctx("unsigned clamped l1")?;
     let z2 = z.sqr().ctx("z2")?.mean(1).ctx("z2 mean")?;
     let score =
         ((&l1 * config.w_sdf).ctx("w")? + (&z2 * config.w_latent).ctx("w")?).ctx("score")?;

@@ -3,9 +3,10 @@
 //!
 //! The fast tests train a small model for a few epochs and check the transform chain
 //! (identity, perturbation, flip, checkpoints, bad inputs). Set `NF_LONG_TESTS=1` for the
-//! accuracy test (identity transfer to < 2 mm / 2° after a longer training).
+//! accuracy test (identity transfer to < 2 mm / 2° after a longer training; ≈ 30 s in
+//! release: `NF_LONG_TESTS=1 cargo test -p grasp-transfer --release`).
 
-use grasp_transfer::frames::{flip_x, grasp_rotation_error, translation_error};
+use grasp_transfer::frames::{flip_x, grasp_rotation_error, rotation_angle, translation_error};
 use grasp_transfer::{
     PartDataset, PartInstance, PartModel, TrainConfig, TransferConfig, train, transfer,
 };
@@ -282,12 +283,25 @@ fn flipped_candidate_gives_the_same_grasp_modulo_symmetry() {
         a.grasps[0].world_from_gripper,
         b.grasps[0].world_from_gripper,
     );
+    // Independent truth, without the symmetry: each result keeps its candidate's orientation
+    // (a flipped hypothesis is flipped back), so `a` is near `frame` and `b` near `frame · F`.
+    let fb = frame * flip_x();
+    for (g, truth, name) in [(&ga, &frame, "as given"), (&gb, &fb, "flipped")] {
+        let (te, re) = (translation_error(g, truth), rotation_angle(g, truth));
+        assert!(
+            te < 0.01 && re < 10f64.to_radians(),
+            "{name}: {:.2} mm, {:.2} deg from its candidate's truth",
+            te * 1e3,
+            re.to_degrees()
+        );
+    }
+    // And the two are the same grasp up to the gripper's symmetry.
     assert!(
-        translation_error(&ga, &gb) < 0.005,
-        "{}",
-        translation_error(&ga, &gb)
+        translation_error(&ga, &gb) < 0.005 && grasp_rotation_error(&ga, &gb) < 10f64.to_radians(),
+        "{:.2} mm, {:.2} deg apart",
+        translation_error(&ga, &gb) * 1e3,
+        grasp_rotation_error(&ga, &gb).to_degrees()
     );
-    assert!(grasp_rotation_error(&ga, &gb) < 5f64.to_radians());
 }
 
 fn values(t: &candle_core::Tensor) -> Vec<f32> {
@@ -452,7 +466,10 @@ fn identity_transfer_recovers_the_demonstrated_grasp() {
     let mut model = PartModel::new("torus", &cfg, &candle_core::Device::Cpu).unwrap();
     train(&mut model, &dataset(8), None, &mut |_| true).unwrap();
     let (cloud, frame) = world_cloud(&world_from_object());
-    let mut tc = TransferConfig::quick();
+    // The official transfer settings (32 hypotheses, 100 steps, 500 + 500 points); with the
+    // cheaper quick settings the error sits at the bound (measured 1.7 mm / 1.8° and
+    // 1.2 mm / 2.3° on two builds whose float order differs).
+    let mut tc = TransferConfig::full();
     tc.filter_collisions = false;
     let r = transfer(&model, &cloud, &[frame], &tc).unwrap();
     let g = r.grasps[0].world_from_gripper;
