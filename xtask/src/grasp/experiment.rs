@@ -108,6 +108,23 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
+/// Errors (mm, degrees) of `g` against the nearest frame equivalent to the true rim frame
+/// under the object's rotational symmetry about its vertical axis (the true frame turned about
+/// the object's z axis, 0.5° grid, nearest by translation).
+fn nearest_rim_error(g: &Isometry3<f64>, obs: &grasp_transfer::parts::Observation) -> (f64, f64) {
+    let object_from_part = obs.world_from_object.inverse() * obs.world_from_part;
+    (0..720)
+        .map(|k| {
+            let turn = Isometry3::rotation(Vector3::new(0.0, 0.0, (k as f64 * 0.5).to_radians()));
+            let f = obs.world_from_object * turn * object_from_part;
+            (
+                translation_error(g, &f) * 1e3,
+                grasp_rotation_error(g, &f).to_degrees(),
+            )
+        })
+        .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a })
+}
+
 fn evaluate(
     part: Part,
     model: &PartModel,
@@ -186,6 +203,28 @@ fn evaluate(
                     cat.name(),
                     obs.cloud.len()
                 );
+                if part == Part::Rim && cands.is_empty() {
+                    // The rim is one of a body of revolution's equivalent rim frames: also
+                    // measure against the nearest of them.
+                    let (st, sr) = nearest_rim_error(&g, &obs);
+                    let name = "automatic search, nearest rim point".to_string();
+                    eprintln!(
+                        "  {} {:<8} #{k} {name:<22} {st:7.1} mm {sr:6.1}°",
+                        part.name(),
+                        cat.name()
+                    );
+                    out.push(ObjectResult {
+                        category: cat.name().to_string(),
+                        setting: name,
+                        translation_mm: st,
+                        rotation_deg: sr,
+                        success: st <= SUCCESS_MM && sr <= SUCCESS_DEG,
+                        collision_free,
+                        seconds: secs,
+                        points: obs.cloud.len(),
+                        fit_loss: best.fit_loss,
+                    });
+                }
                 out.push(ObjectResult {
                     category: cat.name().to_string(),
                     setting,
@@ -362,7 +401,7 @@ pub(crate) fn run_and_report(
     );
     let _ = writeln!(
         md,
-        "Baseline: returning the candidate frame unchanged has exactly 10 mm and 10° error by construction; the column *better than candidate* counts objects where the transferred grasp beats it on both errors.\nFor rims, the ground truth is one point of a rotationally symmetric rim, so the automatic search is measured against a point it has no reason to prefer.\n\n| part | category | setting | n | translation error mm (median / mean) | rotation error deg (median / mean) | success | better than candidate | collision-free | s/object |"
+        "Baseline: returning the candidate frame unchanged has exactly 10 mm and 10° error by construction; the column *better than candidate* counts objects where the transferred grasp beats it on both errors.\nFor rims, the ground truth is one point of a rotationally symmetric rim, so the automatic search is measured against a point it has no reason to prefer; the row *automatic search, nearest rim point* measures the same grasp against the nearest equivalent frame (the true frame turned about the object's vertical axis, 0.5° steps).\nThe automatic search (beyond the official code) orients its hypotheses by the cloud's normal at farthest-point-sampled centres (approach along the inward normal, rolls about it) and ranks hypotheses whose local ball holds under 2 % or over 50 % of the cloud last.\n\n| part | category | setting | n | translation error mm (median / mean) | rotation error deg (median / mean) | success | better than candidate | collision-free | s/object |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     let mut totals = Vec::new();
