@@ -5,7 +5,9 @@
 //!
 //! `cargo run --release -p nfmp --example diagnose -- <train_dir> <test_dir>`
 //! Variables: `EPOCHS` (300), `HIDDEN` (64), `PIXELS` (256), `ISTEPS` (100), `IPIXELS` (256), `SEED` (0),
-//! `VARIANTS` (4: how many of the inference variants to run), `TRACE` (a training scene to trace).
+//! `VARIANTS` (3: how many of the inference variants to run), `TRACE` (a training scene to trace),
+//! `MODEL` (a checkpoint to load, or to write after training), `START` (inference start logit, 0),
+//! `EXIT_AFTER` (time the first n epochs and stop).
 
 use candle_core::{Device, Tensor};
 use nfmp::{
@@ -53,7 +55,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         eprintln!("loaded {}", p.display());
         return evaluate(&model, &demos, test_dir, &icfg, &mut rng, &dev);
     }
+    // EXIT_AFTER=n: print the wall time of each of the first n epochs and stop (a timing probe).
+    let exit_after = env("EXIT_AFTER", 0);
+    let mut last = std::time::Instant::now();
     let (model, report) = train(&demos, &cfg, &mut rng, &dev, &mut |p| {
+        if let nfmp::Progress::Epoch(l) = p
+            && exit_after > 0
+        {
+            eprintln!("epoch {} took {:.2} s", l.epoch, last.elapsed().as_secs_f64());
+            last = std::time::Instant::now();
+            if l.epoch + 1 >= exit_after {
+                std::process::exit(0);
+            }
+        }
         if let nfmp::Progress::Epoch(l) = p
             && l.epoch % 50 == 0
         {
