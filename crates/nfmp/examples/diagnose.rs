@@ -62,7 +62,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let nfmp::Progress::Epoch(l) = p
             && exit_after > 0
         {
-            eprintln!("epoch {} took {:.2} s", l.epoch, last.elapsed().as_secs_f64());
+            eprintln!(
+                "epoch {} took {:.2} s",
+                l.epoch,
+                last.elapsed().as_secs_f64()
+            );
             last = std::time::Instant::now();
             if l.epoch + 1 >= exit_after {
                 std::process::exit(0);

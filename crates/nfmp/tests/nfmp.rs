@@ -293,8 +293,13 @@ fn tiny_model_round_trip(seed: u64) {
         report.epochs.last()
     );
     let scenes: Vec<SceneImage> = demos.iter().map(|d| d.scene.clone()).collect();
-    let inf = infer_many(&model, &scenes, &tiny_infer_config(), true, &mut rng).unwrap();
-    for (i, (r, d)) in inf.iter().zip(&demos).enumerate() {
+    // The official uniform start, and the nearest-training-code start of the xtask commands.
+    let mut near = tiny_infer_config();
+    near.start_logit = 4.0;
+    let mut inf = infer_many(&model, &scenes, &tiny_infer_config(), true, &mut rng).unwrap();
+    inf.extend(infer_many(&model, &scenes, &near, false, &mut rng).unwrap());
+    for (k, r) in inf.iter().enumerate() {
+        let (i, d) = (k % demos.len(), &demos[k % demos.len()]);
         let err = mean_joint_error_deg(&r.trajectory, &d.trajectory).unwrap();
         let best = r
             .weights
@@ -372,6 +377,43 @@ fn baselines_reject_missing_task_parameters() {
     demos[1].task_params = None;
     let e = nfmp::fit_tp_promp(&demos, &nfmp::ProMpConfig::default()).unwrap_err();
     assert!(e.to_string().contains("d1"), "{e}");
+}
+
+#[test]
+fn joint_offset_shifts_the_motion_by_exactly_its_values() {
+    // Two models with the same seed (so the same weights), one with a joint offset.
+    let mut cfg = nfmp::NfmpConfig::official(2, 16, 16, 3, 20);
+    cfg.hidden = 8;
+    cfg.latent_dim = 4;
+    cfg.hyper_hidden = 4;
+    let dev = candle_core::Device::Cpu;
+    let plain = nfmp::NfmpModel::new(&cfg, &mut ChaCha8Rng::seed_from_u64(5), &dev).unwrap();
+    cfg.joint_offset = vec![0.75, -2.25];
+    let shifted = nfmp::NfmpModel::new(&cfg, &mut ChaCha8Rng::seed_from_u64(5), &dev).unwrap();
+    let z = candle_core::Tensor::from_vec(
+        vec![0.01f32, -0.02, 0.03, 0.0, 0.0, 0.01, 0.0, -0.01],
+        (2, 4),
+        &dev,
+    )
+    .unwrap();
+    let t =
+        candle_core::Tensor::from_vec(vec![-0.5f32, 0.0, 0.5, -0.25, 0.1, 0.4], (2, 3, 1), &dev)
+            .unwrap();
+    let a = plain.motion(&z, &t, 8.0).unwrap().to_vec3::<f32>().unwrap();
+    let b = shifted
+        .motion(&z, &t, 8.0)
+        .unwrap()
+        .to_vec3::<f32>()
+        .unwrap();
+    for (ra, rb) in a.iter().flatten().zip(b.iter().flatten()) {
+        assert!((rb[0] - ra[0] - 0.75).abs() < 1e-6, "{ra:?} {rb:?}");
+        assert!((rb[1] - ra[1] + 2.25).abs() < 1e-6, "{ra:?} {rb:?}");
+    }
+    // An offset of the wrong length or not finite is refused.
+    cfg.joint_offset = vec![1.0];
+    assert!(nfmp::NfmpModel::new(&cfg, &mut ChaCha8Rng::seed_from_u64(5), &dev).is_err());
+    cfg.joint_offset = vec![1.0, f64::NAN];
+    assert!(nfmp::NfmpModel::new(&cfg, &mut ChaCha8Rng::seed_from_u64(5), &dev).is_err());
 }
 
 fn tiny_model() -> nfmp::NfmpModel {
