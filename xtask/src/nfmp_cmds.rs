@@ -42,7 +42,7 @@ pub struct TrainArgs {
     /// Model file to write (`.safetensors`; its config goes beside it as `.json`).
     #[arg(long)]
     out: PathBuf,
-    /// Reduced CPU configuration (width 64, 2048 pixels, 600 epochs) instead of the official one.
+    /// Reduced CPU configuration (width 64, 1024 pixels, 600 epochs) instead of the official one.
     #[arg(long)]
     quick: bool,
     /// Epochs (overrides the configuration).

@@ -132,7 +132,8 @@ fn yes() -> bool {
 }
 
 impl TrainConfig {
-    /// The official settings (one restart; spec §3.2).
+    /// The official settings (one restart; spec §3.2), except [`TrainConfig::joint_offset`],
+    /// which is on (set it to false for the official motion field).
     pub fn official() -> Self {
         Self {
             hidden: 256,
