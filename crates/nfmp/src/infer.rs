@@ -75,9 +75,11 @@ pub fn infer_many(
         || cfg.batch == 0
         || cfg.lr.is_nan()
         || cfg.lr <= 0.0
+        || !cfg.start_logit.is_finite()
+        || cfg.start_logit < 0.0
     {
         return Err(Error::Config(format!(
-            "inference needs steps, pixels, batch > 0 and lr > 0: {cfg:?}"
+            "inference needs steps, pixels, batch > 0, lr > 0 and a finite start logit >= 0: {cfg:?}"
         )));
     }
     let coords = pixel_coords(c.width, c.height);
@@ -225,4 +227,40 @@ pub fn render_scene(model: &NfmpModel, z: &Tensor) -> Result<SceneImage> {
     let c = model.config();
     let bytes = render_rgb(model, z)?.into_iter().map(to_byte).collect();
     SceneImage::new(c.width, c.height, bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn nearest_training_code_of_a_rendered_code_is_that_code() {
+        let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
+        cfg.hidden = 8;
+        cfg.latent_dim = 4;
+        cfg.hyper_hidden = 8;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let dev = candle_core::Device::Cpu;
+        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
+        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
+        model
+            .embeddings()
+            .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
+            .unwrap();
+        let e = model.embeddings().as_tensor().detach();
+        // Scenes rendered from codes 2, 0, 3, 1: each has a zero-error match, its own code.
+        let order = [2usize, 0, 3, 1];
+        let scenes: Vec<SceneData> = order
+            .iter()
+            .map(|&j| {
+                let v = render_rgb(&model, &e.narrow(0, j, 1).unwrap()).unwrap();
+                SceneData {
+                    rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+                }
+            })
+            .collect();
+        let refs: Vec<&SceneData> = scenes.iter().collect();
+        assert_eq!(nearest_training_codes(&model, &refs).unwrap(), order);
+    }
 }

@@ -480,3 +480,18 @@ fn inference_rejects_a_scene_of_another_size() {
         "{e}"
     );
 }
+
+#[test]
+fn inference_rejects_a_bad_start_logit() {
+    let model = tiny_model();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    for bad in [f64::NAN, -1.0, f64::INFINITY] {
+        let mut cfg = tiny_infer_config();
+        cfg.start_logit = bad;
+        let e = nfmp::infer(&model, &image(16, 16, 0), &cfg, &mut rng).unwrap_err();
+        assert!(
+            matches!(e, Error::Config(ref m) if m.contains("start logit")),
+            "{e}"
+        );
+    }
+}
