@@ -73,9 +73,13 @@ impl Preset {
     }
 }
 
-/// candle's element-wise thread pool spin-waits on its workers; on a loaded 2-core machine that
-/// made every fit step 2–3× slower than one thread (measured: 82 → 210 ms). Unless the user
-/// chose, run candle's element-wise ops on one thread (matmuls still use gemm's threads).
+/// candle's element-wise thread pool (`CANDLE_NUM_THREADS`) spin-waits on its workers; on a
+/// loaded 2-core machine that made every fit step 2–3× slower than one thread (measured:
+/// 82 → 210 ms). Unless the user chose, run candle's element-wise ops on one thread; matmuls
+/// and nf-core's fused kernels use the rayon pool (`RAYON_NUM_THREADS`, both cores) either way.
+/// Re-measured with the fused kernels (`examples/search_probe` of grasp-transfer, load ≈ 5):
+/// one quick-preset transfer query 1.23–1.28 s with 1 thread vs 3.78–4.41 s with 2; one
+/// official-size query (full model, 32 hypotheses × 100 steps) 57.9–58.9 s vs 63.9–66.4 s.
 fn candle_threads_default() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         // SAFETY: called at the start of a command, before this command starts worker threads

@@ -10,7 +10,8 @@
 //! cargo run --release -p grasp-transfer --example search_probe -- MODEL_DIR PART [SEED] [REPEATS] [ONLY]
 //! ```
 //!
-//! `PART` is `handle`, `rim` or `cuboid`; the quick transfer preset is used. `REPEATS` > 1
+//! `PART` is `handle`, `rim` or `cuboid`; the quick transfer preset is used (`PROBE_PRESET=full`:
+//! the official settings). `REPEATS` > 1
 //! repeats the perturbed-candidate query and prints the median time (thread-setting checks:
 //! run it with `CANDLE_NUM_THREADS=1` and `=2`); `ONLY` keeps the settings whose name contains it.
 
@@ -80,7 +81,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let obj = sdf_data::generate(cat, &mut rng);
     let obs = observe(&obj, part.kind(), &mut rng, 96)?;
     let perturbed = perturb(&obs.world_from_part, &mut rng, 10.0, 0.01);
-    let mut cfg = TransferConfig::quick();
+    let mut cfg = match std::env::var("PROBE_PRESET").as_deref() {
+        Ok("full") => TransferConfig::full(),
+        _ => TransferConfig::quick(),
+    };
     cfg.seed = seed;
     cfg.filter_collisions = false;
     cfg.mesh_resolution = 0;
