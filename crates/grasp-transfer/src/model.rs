@@ -109,6 +109,39 @@ impl FieldNet {
     /// coarse-to-fine mask parameter ([`ModelConfig::schedule`]; [`ModelConfig::all_bands`]
     /// for all bands on). Returns `(b, n)`.
     pub fn sdf(&self, latents: &Tensor, points: &Tensor, alpha: f64) -> Result<Tensor> {
+        let (b, n, _) = self.check(latents, points)?;
+        let params = self.hyper.forward(latents).ctx("hypernetwork")?;
+        self.mlp(&params, points, alpha, b, n)
+    }
+
+    /// [`FieldNet::sdf`] for a training step: with `heads`, the hypernetwork heads' last
+    /// layers run as nf-core's fused [`nf_core::fused::HeadAdam`] op, so **the backward of a
+    /// loss built on the result steps those weights with Adam** (no gradient is stored for
+    /// them); without, the same as [`FieldNet::sdf`]. Shapes as [`FieldNet::sdf`].
+    pub fn sdf_training(
+        &self,
+        latents: &Tensor,
+        points: &Tensor,
+        alpha: f64,
+        heads: Option<&nf_core::fused::HeadAdam>,
+    ) -> Result<Tensor> {
+        let Some(heads) = heads else {
+            return self.sdf(latents, points, alpha);
+        };
+        let (b, n, _) = self.check(latents, points)?;
+        let params = self
+            .hyper
+            .forward_fused_adam(latents, heads)
+            .ctx("hypernetwork (head adam)")?;
+        self.mlp(&params, points, alpha, b, n)
+    }
+
+    /// The hypernetwork.
+    pub fn hypernetwork(&self) -> &HyperNetwork {
+        &self.hyper
+    }
+
+    fn check(&self, latents: &Tensor, points: &Tensor) -> Result<(usize, usize, usize)> {
         let (b, n, three) = points.dims3().ctx("sdf points")?;
         let (bl, l) = latents.dims2().ctx("sdf latents")?;
         if three != 3 || bl != b || l != self.config.latent_dim {
@@ -119,13 +152,23 @@ impl FieldNet {
                 self.config.latent_dim
             )));
         }
-        let params = self.hyper.forward(latents).ctx("hypernetwork")?;
+        Ok((b, n, three))
+    }
+
+    fn mlp(
+        &self,
+        params: &nf_core::MlpParams,
+        points: &Tensor,
+        alpha: f64,
+        b: usize,
+        n: usize,
+    ) -> Result<Tensor> {
         let x = self
             .config
             .encoding()
             .forward(points, alpha)
             .ctx("encoding")?;
-        nf_core::fused::mlp(&params, &x)
+        nf_core::fused::mlp(params, &x)
             .ctx("generated sdf mlp")?
             .reshape((b, n))
             .ctx("sdf output")

@@ -13,8 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+use nf_core::AdamConfig;
 use nf_core::ParamGroup;
-use nf_core::fused::FusedAdam;
+use nf_core::fused::{FusedAdam, HeadAdam};
 
 use crate::config::{ModelConfig, TrainConfig};
 use crate::dataset::{InstancePose, PartDataset};
@@ -38,6 +39,14 @@ pub struct EpochStats {
     pub seconds: f64,
 }
 
+/// The training optimiser: Adam over the spec's groups, the hypernetwork heads' last-layer
+/// weights (98 % of the parameters) stepped inside the backward by nf-core's [`HeadAdam`]
+/// (same update, same learning rate, no stored gradient), everything else by [`FusedAdam`].
+pub(crate) struct Optimiser {
+    rest: FusedAdam,
+    heads: HeadAdam,
+}
+
 /// A trained (or training) part model: the hypernetwork, every instance's latent, twist and
 /// scale, and the canonical grasp.
 pub struct PartModel {
@@ -59,7 +68,7 @@ pub struct PartModel {
     pub history: Vec<EpochStats>,
     /// Optimiser state (present while training; a loaded checkpoint starts without, see
     /// `checkpoint.rs`).
-    pub(crate) adam: Option<FusedAdam>,
+    pub(crate) adam: Option<Optimiser>,
 }
 
 impl PartModel {
@@ -156,7 +165,9 @@ impl PartModel {
         let xi = self.twists.as_tensor().index_select(idx, 0).ctx("xi")?;
         let a = self.scales.as_tensor().index_select(idx, 0).ctx("a")?;
         let x = to_canonical(coords, &xi, &a)?;
-        let f = self.net.sdf(&z, &x, alpha)?;
+        // With the optimiser's head Adam the backward of this loss steps the heads' last layers.
+        let heads = self.adam.as_ref().map(|o| &o.heads);
+        let f = self.net.sdf_training(&z, &x, alpha, heads)?;
         // mean |clamp₀.₅(f) − clamp₀.₅(s)| (spec §3), one fused op for f32 CPU tensors.
         let sdf = nf_core::fused::clamped_l1(&f, targets, 0.5).ctx("clamped l1")?;
         let sdf = (sdf * cfg.w_sdf).ctx("w_sdf")?;
@@ -168,9 +179,19 @@ impl PartModel {
 
     /// Adam over the spec's groups (§4.1): hypernetwork `lr_hyper`, latents `lr_latent`,
     /// twists and scales `lr_pose` (only those that are learned).
-    pub(crate) fn make_adam(&self) -> Result<FusedAdam> {
+    pub(crate) fn make_adam(&self) -> Result<Optimiser> {
         let cfg = &self.train_config;
-        let hyper: Vec<Var> = self.net.named_vars().into_iter().map(|(_, v)| v).collect();
+        let heads = HeadAdam::new(self.net.hypernetwork(), AdamConfig::with_lr(cfg.lr_hyper))
+            .ctx("head adam")?;
+        let in_heads: std::collections::HashSet<_> =
+            heads.vars().iter().map(|v| v.as_tensor().id()).collect();
+        let hyper: Vec<Var> = self
+            .net
+            .named_vars()
+            .into_iter()
+            .map(|(_, v)| v)
+            .filter(|v| !in_heads.contains(&v.as_tensor().id()))
+            .collect();
         let mut groups = vec![
             ParamGroup::new(hyper, cfg.lr_hyper),
             ParamGroup::new(vec![self.latents.clone()], cfg.lr_latent),
@@ -182,7 +203,8 @@ impl PartModel {
             }
             groups.push(ParamGroup::new(pose, cfg.lr_pose));
         }
-        FusedAdam::new(groups).ctx("adam")
+        let rest = FusedAdam::new(groups).ctx("adam")?;
+        Ok(Optimiser { rest, heads })
     }
 }
 
@@ -247,6 +269,7 @@ pub fn train(
                 .adam
                 .as_mut()
                 .unwrap_or_else(|| unreachable!("the optimiser was created above"))
+                .rest
                 .step(&grads)
                 .ctx("adam step")?;
             for (s, t) in sums.iter_mut().zip([&total, &sdf, &lat, &tr]) {
@@ -300,4 +323,82 @@ pub fn pose_spread(model: &PartModel) -> Result<f64> {
         s += c.acos();
     }
     Ok(s / poses.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn head_adam_steps_like_one_fused_adam_over_everything() {
+        // Independent path: the same model stepped by one FusedAdam over all variables with
+        // candle's gradients (no fused head op). Two steps, same data.
+        let cfg = TrainConfig::smoke();
+        let dev = Device::Cpu;
+        let mut a = PartModel::new("a", &cfg, &dev).unwrap();
+        let b = PartModel::new("b", &cfg, &dev).unwrap();
+        a.adam = Some(a.make_adam().unwrap());
+        let mut all = vec![ParamGroup::new(
+            b.net.named_vars().into_iter().map(|(_, v)| v).collect(),
+            cfg.lr_hyper,
+        )];
+        all.push(ParamGroup::new(vec![b.latents.clone()], cfg.lr_latent));
+        all.push(ParamGroup::new(
+            vec![b.twists.clone(), b.scales.clone()],
+            cfg.lr_pose,
+        ));
+        let mut plain = FusedAdam::new(all).unwrap();
+        let n = 64;
+        let coords: Vec<f32> = (0..4 * n * 3)
+            .map(|k| ((k as f32) * 0.37).sin() * 0.4)
+            .collect();
+        let targets: Vec<f32> = (0..4 * n)
+            .map(|k| ((k as f32) * 0.11).cos() * 0.2)
+            .collect();
+        let coords = Tensor::from_vec(coords, (4, n, 3), &dev).unwrap();
+        let targets = Tensor::from_vec(targets, (4, n), &dev).unwrap();
+        let idx = Tensor::from_vec(vec![0u32, 1, 2, 3], 4, &dev).unwrap();
+        for _ in 0..2 {
+            let (la, ..) = a.step_loss(&idx, &coords, &targets, 5.0).unwrap();
+            let ga = la.backward().unwrap();
+            a.adam.as_mut().unwrap().rest.step(&ga).unwrap();
+            let (lb, ..) = b.step_loss(&idx, &coords, &targets, 5.0).unwrap();
+            plain.step(&lb.backward().unwrap()).unwrap();
+            let (va, vb) = (
+                la.to_scalar::<f32>().unwrap(),
+                lb.to_scalar::<f32>().unwrap(),
+            );
+            assert!((va - vb).abs() <= 1e-5 * vb.abs(), "loss {va} vs {vb}");
+        }
+        let moved = |m: &PartModel| -> Vec<f32> {
+            m.net
+                .named_vars()
+                .iter()
+                .flat_map(|(_, v)| {
+                    v.as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                })
+                .collect()
+        };
+        let (wa, wb) = (moved(&a), moved(&b));
+        let fresh = moved(&PartModel::new("c", &cfg, &dev).unwrap());
+        let diff = wa
+            .iter()
+            .zip(&wb)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        let step = wb
+            .iter()
+            .zip(&fresh)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert!(step > 1e-4, "the weights did not move ({step})");
+        assert!(
+            diff < 1e-3 * step,
+            "head adam {diff} apart, steps of {step}"
+        );
+    }
 }
