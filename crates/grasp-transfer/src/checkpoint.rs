@@ -8,7 +8,8 @@
 //! before any variable is assigned) and refuse a model of another kind with a message naming it.
 //!
 //! Resuming: the weights and the epoch count are restored, so no finished epoch is lost; the
-//! Adam moments are not stored ([`nf_core::fused::FusedAdam`] exposes no state), so a resumed
+//! Adam moments are not stored ([`nf_core::fused::FusedAdam`] and [`nf_core::fused::HeadAdam`]
+//! expose no state), so a resumed
 //! run restarts Adam's moments and bias correction at the epoch it resumes from.
 
 use std::path::{Path, PathBuf};
