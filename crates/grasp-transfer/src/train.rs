@@ -42,9 +42,10 @@ pub struct EpochStats {
 /// The training optimiser: Adam over the spec's groups, the hypernetwork heads' last-layer
 /// weights (98 % of the parameters) stepped inside the backward by nf-core's [`HeadAdam`]
 /// (same update, same learning rate, no stored gradient), everything else by [`FusedAdam`].
+/// Both states go into the checkpoint (`checkpoint.rs`).
 pub(crate) struct Optimiser {
-    rest: FusedAdam,
-    heads: HeadAdam,
+    pub(crate) rest: FusedAdam,
+    pub(crate) heads: HeadAdam,
 }
 
 /// A trained (or training) part model: the hypernetwork, every instance's latent, twist and
@@ -66,8 +67,9 @@ pub struct PartModel {
     pub epochs_done: usize,
     /// Loss history, one entry per finished epoch.
     pub history: Vec<EpochStats>,
-    /// Optimiser state (present while training; a loaded checkpoint starts without, see
-    /// `checkpoint.rs`).
+    /// Optimiser state: present while and after training, and after loading a checkpoint that
+    /// holds one (see `checkpoint.rs`); `None` for a fresh model or one loaded from a
+    /// checkpoint without it (training then starts fresh moments).
     pub(crate) adam: Option<Optimiser>,
 }
 
@@ -209,7 +211,8 @@ impl PartModel {
 }
 
 /// Trains `model` on `dataset` until `model.train_config.epochs`, continuing from
-/// `model.epochs_done` (a loaded checkpoint resumes where it stopped). Every epoch reports to
+/// `model.epochs_done` (a loaded checkpoint resumes where it stopped, with the optimiser state
+/// it saved: the same updates as an uninterrupted run). Every epoch reports to
 /// `progress`, which returns `false` to stop early (the model is then checkpointed and can be
 /// resumed); every `checkpoint_every` epochs (and at the end or stop) the model is saved to
 /// `checkpoint` if given.

@@ -347,9 +347,12 @@ fn checkpoint_round_trip_and_resume() {
         assert_eq!(values(x.as_tensor()), values(y.as_tensor()));
     }
     // Resuming continues at epoch 3 and loses no finished epoch. Independent truth: a straight
-    // 6-epoch run; its epoch-3 loss is computed from the weights after epoch 2 on the same
-    // samples (one RNG per epoch), so the resumed run's epoch-3 loss must equal it. (Later
-    // epochs differ slightly: Adam's moments restart on resume, see checkpoint.rs.)
+    // 6-epoch run of a second model. The samples depend only on the seed and the epoch (one RNG
+    // per epoch) and the checkpoint holds the weights and the complete optimiser state
+    // (moments, step counts), so the resumed run must make exactly the same updates: epochs
+    // 3..6 bit-identical losses and, at the end, bit-identical variables. With the moments
+    // restarted on resume, epoch 3's loss would still agree (it is computed before the first
+    // resumed update) but epochs 4 and 5 and the final weights would not.
     let mut seen = Vec::new();
     train(&mut resumed, &ds, Some(&path), &mut |s| {
         seen.push(s.epoch);
@@ -361,11 +364,38 @@ fn checkpoint_round_trip_and_resume() {
     assert!(same_history(&resumed.history[..3], &model.history));
     let mut straight = PartModel::new("torus", &cfg, &dev).unwrap();
     train(&mut straight, &ds, None, &mut |_| true).unwrap();
-    let (r3, s3) = (resumed.history[3].loss, straight.history[3].loss);
-    assert!(
-        (r3 - s3).abs() <= 1e-5 * s3.abs(),
-        "epoch 3: resumed {r3}, straight {s3}"
-    );
+    assert!(same_history(&resumed.history[..3], &straight.history[..3]));
+    for (r, s) in resumed.history[3..].iter().zip(&straight.history[3..]) {
+        assert_eq!(r.epoch, s.epoch);
+        assert_eq!(
+            [r.loss, r.sdf, r.latent, r.translation].map(f64::to_bits),
+            [s.loss, s.sdf, s.latent, s.translation].map(f64::to_bits),
+            "epoch {}: resumed {r:?}, straight {s:?}",
+            r.epoch
+        );
+    }
+    let bits =
+        |t: &candle_core::Tensor| -> Vec<u32> { values(t).iter().map(|x| x.to_bits()).collect() };
+    let (a, b) = (straight.net.named_vars(), resumed.net.named_vars());
+    for ((na, va), (_, vb)) in a.iter().zip(&b) {
+        assert_eq!(
+            bits(va.as_tensor()),
+            bits(vb.as_tensor()),
+            "{na} after 6 epochs"
+        );
+    }
+    for (x, y, name) in [
+        (&straight.latents, &resumed.latents, "latents"),
+        (&straight.twists, &resumed.twists, "twists"),
+        (&straight.scales, &resumed.scales, "scales"),
+    ] {
+        assert_eq!(
+            bits(x.as_tensor()),
+            bits(y.as_tensor()),
+            "{name} after 6 epochs"
+        );
+    }
+    let s3 = straight.history[3].loss;
     // A fresh model would not give that loss (the check above can fail).
     let fresh = straight.history[0].loss;
     assert!((fresh - s3).abs() > 1e-3 * s3.abs(), "{fresh} vs {s3}");
@@ -373,6 +403,48 @@ fn checkpoint_round_trip_and_resume() {
         grasp_transfer::load_model(&path, &dev).unwrap().epochs_done,
         6
     );
+
+    // A description whose optimiser state does not match its tensors is refused, naming the
+    // tensor (the description is not covered by the weights hash, so it can be edited).
+    let json = path.join("model.json");
+    let good = std::fs::read(&json).unwrap();
+    let mut envelope: serde_json::Value = serde_json::from_slice(&good).unwrap();
+    envelope["config"]["optimiser"]["rest"]["vars"][0]["shape"] = serde_json::json!([1]);
+    std::fs::write(&json, serde_json::to_vec(&envelope).unwrap()).unwrap();
+    let err = grasp_transfer::load_model(&path, &dev)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("optimiser.rest.0.m"), "{err}");
+    std::fs::write(&json, &good).unwrap();
+
+    // A checkpoint of the previous version (2: no optimiser state) still loads, weights,
+    // epochs and history intact (a tracing warning says the moments restart).
+    let v2 = dir.path().join("v2");
+    std::fs::create_dir_all(&v2).unwrap();
+    let mut description = envelope["config"].clone();
+    description["version"] = serde_json::json!(2);
+    description.as_object_mut().unwrap().remove("optimiser");
+    let mut named = resumed.net.named_vars();
+    named.push(("latents".into(), resumed.latents.clone()));
+    named.push(("twists".into(), resumed.twists.clone()));
+    named.push(("scales".into(), resumed.scales.clone()));
+    nf_core::checkpoint::save_vars(&v2.join("model.safetensors"), &named, &description).unwrap();
+    let from_v2 = grasp_transfer::load_model(&v2, &dev).unwrap();
+    assert_eq!(from_v2.epochs_done, 6);
+    assert!(same_history(&from_v2.history, &resumed.history));
+    for ((na, va), (_, vb)) in from_v2
+        .net
+        .named_vars()
+        .iter()
+        .zip(&resumed.net.named_vars())
+    {
+        assert_eq!(
+            bits(va.as_tensor()),
+            bits(vb.as_tensor()),
+            "{na} from version 2"
+        );
+    }
 
     let msg = |p: &std::path::Path| {
         grasp_transfer::load_model(p, &dev)

@@ -29,6 +29,12 @@
 //! with the moments in flat `Vec<f32>` and one pass per variable that reads θ, g, m, v and
 //! writes θ, m, v in place (rayon over blocks for large variables).
 //!
+//! Both optimisers export and import their complete state ([`FusedAdam::state`],
+//! [`FusedAdam::load_state`], [`HeadAdam::state`], [`HeadAdam::load_state`]) as an
+//! [`OptimizerState`]: named `f32` moment tensors plus JSON-serialisable metadata (step
+//! counts, shapes, hyper-parameters), so a training run resumed from a checkpoint continues
+//! with the same Adam update it would have made without the interruption.
+//!
 //! Both fall back or refuse cleanly: [`fused_mlp`] runs the plain path for non-`f32` or
 //! non-CPU tensors; [`FusedAdam`] errors on them.
 //!
@@ -890,6 +896,239 @@ impl FusedAdam {
         let grads = loss.backward()?;
         self.step(&grads)
     }
+
+    /// The complete state (moments, per-variable step counts, every group's hyper-parameters)
+    /// as a copy: see [`OptimizerState`]. Variable `i` is the `i`-th variable over all groups
+    /// in the order given to [`FusedAdam::new`].
+    pub fn state(&self) -> Result<OptimizerState> {
+        let vars = self
+            .groups
+            .iter()
+            .enumerate()
+            .flat_map(|(gi, (_, states))| {
+                states.iter().map(move |s| {
+                    (
+                        gi,
+                        s.var.dims().to_vec(),
+                        s.m.as_slice(),
+                        s.v.as_slice(),
+                        s.t,
+                    )
+                })
+            })
+            .collect();
+        OptimizerState::build(
+            FUSED_ADAM_KIND,
+            self.groups.iter().map(|(c, _)| *c).collect(),
+            vars,
+        )
+    }
+
+    /// Replaces the moments, step counts and hyper-parameters with `state` (from
+    /// [`FusedAdam::state`] of an optimiser with the same groups of variables of the same
+    /// shapes; the variables' values are not part of it). Errors, naming the variable and both
+    /// shapes and element counts, if the kind, the number of groups or variables, a
+    /// variable's group or shape or a tensor's dtype or length does not match; on error
+    /// nothing is changed.
+    pub fn load_state(&mut self, state: &OptimizerState) -> Result<()> {
+        let layout: Vec<(usize, Vec<usize>)> = self
+            .groups
+            .iter()
+            .enumerate()
+            .flat_map(|(gi, (_, states))| states.iter().map(move |s| (gi, s.var.dims().to_vec())))
+            .collect();
+        let mut loaded = state
+            .checked(FUSED_ADAM_KIND, self.groups.len(), &layout)?
+            .into_iter();
+        for ((cfg, states), saved) in self.groups.iter_mut().zip(&state.meta.groups) {
+            *cfg = *saved;
+            for s in states.iter_mut() {
+                let Some((m, v, t)) = loaded.next() else {
+                    unreachable!("checked() returns one entry per variable");
+                };
+                (s.m, s.v, s.t) = (m, v, t);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The complete state of a [`FusedAdam`] or a [`HeadAdam`], to be saved with a training
+/// checkpoint and restored on resume: with it, `k` steps, [`FusedAdam::state`],
+/// [`FusedAdam::load_state`] into a fresh optimiser over copies of the same variables and `m`
+/// more steps give bit-identical variables to `k + m` steps of one optimiser.
+///
+/// Variables are identified by their position in the optimiser (group by group, in the order
+/// they were given to [`FusedAdam::new`]; for [`HeadAdam`], the order of
+/// [`crate::HyperNetwork::last_layer_weights`]), not by name or tensor id, so a state can be
+/// loaded into an optimiser over other (fresh) variables of the same shapes.
+#[derive(Debug, Clone)]
+pub struct OptimizerState {
+    /// The moments: for variable `i`, `"{i}.m"` (first moment) and `"{i}.v"` (second moment),
+    /// each `f32` of shape `(n_i,)` with `n_i` the variable's element count (row-major). The
+    /// tensors that [`FusedAdam::state`] and [`HeadAdam::state`] return are candle variables,
+    /// so [`candle_core::Var::from_tensor`] wraps them without a copy (e.g. for
+    /// [`crate::checkpoint::save_vars`]).
+    pub tensors: Vec<(String, Tensor)>,
+    /// Everything else: small and JSON-serialisable.
+    pub meta: OptimizerMeta,
+}
+
+/// The non-tensor part of an [`OptimizerState`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OptimizerMeta {
+    /// Which optimiser wrote it: [`FUSED_ADAM_KIND`] or [`HEAD_ADAM_KIND`].
+    pub kind: String,
+    /// Hyper-parameters of every group (learning rates as last set by `set_lr`); a
+    /// [`HeadAdam`] has one group.
+    pub groups: Vec<AdamConfig>,
+    /// Every variable, in the optimiser's order.
+    pub vars: Vec<VarMeta>,
+}
+
+/// Per-variable entry of [`OptimizerMeta`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VarMeta {
+    /// Index of its group in [`OptimizerMeta::groups`].
+    pub group: usize,
+    /// The variable's shape.
+    pub shape: Vec<usize>,
+    /// Adam steps it has taken (its own count, as torch: 0 before its first gradient).
+    pub steps: i32,
+}
+
+/// [`OptimizerMeta::kind`] of a [`FusedAdam`].
+pub const FUSED_ADAM_KIND: &str = "nf-core-fused-adam";
+/// [`OptimizerMeta::kind`] of a [`HeadAdam`].
+pub const HEAD_ADAM_KIND: &str = "nf-core-head-adam";
+
+impl OptimizerState {
+    /// Builds the state of one optimiser from its groups and `(group, shape, m, v, steps)` per
+    /// variable.
+    fn build(
+        kind: &str,
+        groups: Vec<AdamConfig>,
+        vars: Vec<(usize, Vec<usize>, &[f32], &[f32], i32)>,
+    ) -> Result<Self> {
+        let dev = candle_core::Device::Cpu;
+        let mut tensors = Vec::with_capacity(2 * vars.len());
+        let mut metas = Vec::with_capacity(vars.len());
+        for (i, (group, shape, m, v, steps)) in vars.into_iter().enumerate() {
+            tensors.push((
+                format!("{i}.m"),
+                Var::from_slice(m, m.len(), &dev)?.into_inner(),
+            ));
+            tensors.push((
+                format!("{i}.v"),
+                Var::from_slice(v, v.len(), &dev)?.into_inner(),
+            ));
+            metas.push(VarMeta {
+                group,
+                shape,
+                steps,
+            });
+        }
+        Ok(Self {
+            tensors,
+            meta: OptimizerMeta {
+                kind: kind.to_string(),
+                groups,
+                vars: metas,
+            },
+        })
+    }
+
+    /// Checks this state against an optimiser of `kind` with `n_groups` groups and variables
+    /// `(group, shape)` and returns every variable's `(m, v, steps)`; nothing is assigned here,
+    /// so a refused state leaves the optimiser untouched.
+    fn checked(
+        &self,
+        kind: &str,
+        n_groups: usize,
+        vars: &[(usize, Vec<usize>)],
+    ) -> Result<Vec<(Vec<f32>, Vec<f32>, i32)>> {
+        let meta = &self.meta;
+        if meta.kind != kind {
+            candle_core::bail!(
+                "optimiser state of kind `{}` cannot be loaded into a `{kind}`",
+                meta.kind
+            );
+        }
+        if meta.groups.len() != n_groups {
+            candle_core::bail!(
+                "optimiser state has {} groups, the optimiser {n_groups}",
+                meta.groups.len()
+            );
+        }
+        if meta.vars.len() != vars.len() {
+            candle_core::bail!(
+                "optimiser state has {} variables, the optimiser {}",
+                meta.vars.len(),
+                vars.len()
+            );
+        }
+        let mut by_name: std::collections::HashMap<&str, &Tensor> =
+            std::collections::HashMap::new();
+        for (name, t) in &self.tensors {
+            if by_name.insert(name.as_str(), t).is_some() {
+                candle_core::bail!("optimiser state holds two tensors named `{name}`");
+            }
+        }
+        let mut out = Vec::with_capacity(vars.len());
+        for (i, ((group, shape), saved)) in vars.iter().zip(&meta.vars).enumerate() {
+            let n: usize = shape.iter().product();
+            let n_saved: usize = saved.shape.iter().product();
+            if saved.group != *group {
+                candle_core::bail!(
+                    "optimiser state: variable {i} is in group {} of the state but in group {group} of the optimiser",
+                    saved.group
+                );
+            }
+            if saved.shape != *shape {
+                candle_core::bail!(
+                    "optimiser state: variable {i} has shape {:?} ({n_saved} elements) in the state but {shape:?} ({n} elements) in the optimiser",
+                    saved.shape
+                );
+            }
+            if saved.steps < 0 {
+                candle_core::bail!(
+                    "optimiser state: variable {i} has a negative step count {}",
+                    saved.steps
+                );
+            }
+            let mut moment = |which: &str| -> Result<Vec<f32>> {
+                let name = format!("{i}.{which}");
+                let Some(t) = by_name.remove(name.as_str()) else {
+                    candle_core::bail!("optimiser state lacks the tensor `{name}`");
+                };
+                if t.dtype() != DType::F32 {
+                    candle_core::bail!(
+                        "optimiser state: tensor `{name}` is {:?}, expected f32",
+                        t.dtype()
+                    );
+                }
+                if t.elem_count() != n {
+                    candle_core::bail!(
+                        "optimiser state: tensor `{name}` has {} elements but variable {i} of shape {shape:?} has {n}",
+                        t.elem_count()
+                    );
+                }
+                t.flatten_all()?.to_vec1::<f32>()
+            };
+            let m = moment("m")?;
+            let v = moment("v")?;
+            out.push((m, v, saved.steps));
+        }
+        if !by_name.is_empty() {
+            let mut extra: Vec<&str> = by_name.keys().copied().collect();
+            extra.sort_unstable();
+            candle_core::bail!(
+                "optimiser state holds tensors the optimiser has no variable for: {}",
+                extra.join(", ")
+            );
+        }
+        Ok(out)
+    }
 }
 
 #[cfg(test)]
@@ -1074,6 +1313,201 @@ mod tests {
         // And it moved: 5 steps of ~lr each.
         let moved = rel_err(va[0].as_tensor(), &init[0])?;
         assert!(moved > 1e-3, "{moved}");
+        Ok(())
+    }
+
+    /// Raw bits of every variable (bit-exact comparison).
+    pub(crate) fn bits(vars: &[Var]) -> Result<Vec<Vec<u32>>> {
+        vars.iter()
+            .map(|v| {
+                Ok(v.as_tensor()
+                    .flatten_all()?
+                    .to_vec1::<f32>()?
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect())
+            })
+            .collect()
+    }
+
+    /// Fresh variables holding copies of `vars`' current values.
+    fn copies(vars: &[Var]) -> Result<Vec<Var>> {
+        vars.iter()
+            .map(|v| Var::from_tensor(&v.as_tensor().copy()?))
+            .collect()
+    }
+
+    /// The metadata through JSON and back, as a checkpoint stores it.
+    pub(crate) fn via_json(state: OptimizerState) -> OptimizerState {
+        let text = serde_json::to_string(&state.meta).expect("meta to json");
+        OptimizerState {
+            tensors: state.tensors,
+            meta: serde_json::from_str(&text).expect("meta from json"),
+        }
+    }
+
+    /// Three variables in two groups (one large: the blocked path; weight decay in group 1);
+    /// variable 2 (shape `last`) gets a gradient only on even steps, so the step counts differ
+    /// per variable.
+    struct Problem {
+        init: Vec<Tensor>,
+        targets: Vec<Tensor>,
+    }
+
+    impl Problem {
+        fn new(last: &[usize]) -> Result<Self> {
+            let mut rng = ChaCha8Rng::seed_from_u64(17);
+            let shapes: [&[usize]; 3] = [&[ADAM_BLOCK * 2 + 5], &[3, 4], last];
+            let init = shapes
+                .iter()
+                .map(|s| rand_t(&mut rng, s, 1.0))
+                .collect::<Result<_>>()?;
+            let targets = shapes
+                .iter()
+                .map(|s| rand_t(&mut rng, s, 1.0))
+                .collect::<Result<_>>()?;
+            Ok(Self { init, targets })
+        }
+
+        fn vars(&self) -> Result<Vec<Var>> {
+            self.init.iter().map(Var::from_tensor).collect()
+        }
+
+        /// Group 0: variables 0 and 2 (optimiser order 0, 1); group 1: variable 1 (order 2).
+        fn adam(&self, v: &[Var]) -> Result<FusedAdam> {
+            FusedAdam::new(vec![
+                ParamGroup::new(vec![v[0].clone(), v[2].clone()], 1e-2),
+                ParamGroup {
+                    vars: vec![v[1].clone()],
+                    config: AdamConfig {
+                        lr: 3e-2,
+                        weight_decay: 0.1,
+                        ..AdamConfig::default()
+                    },
+                },
+            ])
+        }
+
+        fn step(&self, adam: &mut FusedAdam, v: &[Var], step: usize) -> Result<()> {
+            let t = &self.targets;
+            let mut l = ((v[0].as_tensor() - &t[0])?.sqr()?.sum_all()?
+                + (v[1].as_tensor() - &t[1])?.powf(4.0)?.sum_all()?)?;
+            if step.is_multiple_of(2) {
+                l = (l + (v[2].as_tensor() - &t[2])?.sqr()?.sum_all()?)?;
+            }
+            adam.backward_step(&l)
+        }
+    }
+
+    /// k = 3 steps, export (metadata through JSON), import into a fresh optimiser over copies
+    /// of the variables, m = 3 more steps on both: bit-identical variables. Controls (so the
+    /// check can fail): a fresh optimiser without the state, and one with the moments but the
+    /// step counts zeroed, both end elsewhere for every variable.
+    #[test]
+    fn fused_adam_state_round_trip_continues_bit_identically() -> Result<()> {
+        let p = Problem::new(&[7])?;
+        let va = p.vars()?;
+        let mut a = p.adam(&va)?;
+        for s in 0..3 {
+            p.step(&mut a, &va, s)?;
+        }
+        // A learning rate changed after construction is part of the state.
+        a.set_lr(1, 5e-2)?;
+        let state = via_json(a.state()?);
+        // Counted by hand: variable 2 of the problem (optimiser order 1) got gradients at
+        // steps 0 and 2 only.
+        let steps: Vec<i32> = state.meta.vars.iter().map(|v| v.steps).collect();
+        assert_eq!(steps, [3, 2, 3]);
+        assert_eq!(state.meta.groups[1].lr, 5e-2);
+        assert_eq!(state.tensors.len(), 6);
+
+        let vb = copies(&va)?;
+        let mut b = p.adam(&vb)?;
+        b.load_state(&state)?;
+        let vc = copies(&va)?;
+        let mut c = p.adam(&vc)?;
+        c.set_lr(1, 5e-2)?;
+        let vd = copies(&va)?;
+        let mut d = p.adam(&vd)?;
+        let mut zeroed = state.clone();
+        for v in &mut zeroed.meta.vars {
+            v.steps = 0;
+        }
+        d.load_state(&zeroed)?;
+        for s in 3..6 {
+            p.step(&mut a, &va, s)?;
+            p.step(&mut b, &vb, s)?;
+            p.step(&mut c, &vc, s)?;
+            p.step(&mut d, &vd, s)?;
+        }
+        let (ba, bb, bc, bd) = (bits(&va)?, bits(&vb)?, bits(&vc)?, bits(&vd)?);
+        assert_eq!(ba, bb, "resumed optimiser differs");
+        for i in 0..3 {
+            assert_ne!(
+                ba[i], bc[i],
+                "variable {i}: fresh moments gave the same values"
+            );
+            assert_ne!(
+                ba[i], bd[i],
+                "variable {i}: zeroed step counts gave the same values"
+            );
+        }
+        assert_eq!(a.state()?.meta, b.state()?.meta);
+        Ok(())
+    }
+
+    #[test]
+    fn fused_adam_refuses_a_mismatched_state_and_keeps_its_own() -> Result<()> {
+        let p = Problem::new(&[7])?;
+        let va = p.vars()?;
+        let mut a = p.adam(&va)?;
+        p.step(&mut a, &va, 0)?;
+        let state = a.state()?;
+
+        // Problem variable 2 with 8 elements instead of 7: optimiser order 1.
+        let q = Problem::new(&[8])?;
+        let vq = q.vars()?;
+        let mut other = q.adam(&vq)?;
+        let before = other.state()?.meta;
+        let err = other.load_state(&state).unwrap_err().to_string();
+        for part in ["variable 1", "[7]", "[8]", "7 elements", "8 elements"] {
+            assert!(err.contains(part), "`{err}` lacks `{part}`");
+        }
+        assert_eq!(
+            other.state()?.meta,
+            before,
+            "a refused state changed the optimiser"
+        );
+
+        // Fewer variables.
+        let mut fewer = FusedAdam::new(vec![
+            ParamGroup::new(vec![copies(&va[..1])?[0].clone()], 1e-2),
+            ParamGroup::new(copies(&va[1..2])?, 1e-2),
+        ])?;
+        let err = fewer.load_state(&state).unwrap_err().to_string();
+        assert!(err.contains("3 variables") && err.contains("2"), "{err}");
+
+        // A moment tensor of the wrong length, a missing one, an extra one.
+        let vb = copies(&va)?;
+        let mut b = p.adam(&vb)?;
+        let mut short = state.clone();
+        short.tensors[0].1 = Tensor::zeros(5, DType::F32, &Device::Cpu)?;
+        let err = b.load_state(&short).unwrap_err().to_string();
+        assert!(err.contains("`0.m`") && err.contains("5 elements"), "{err}");
+        let mut missing = state.clone();
+        missing.tensors.remove(3);
+        let err = b.load_state(&missing).unwrap_err().to_string();
+        assert!(err.contains("lacks") && err.contains("`1.v`"), "{err}");
+        let mut extra = state.clone();
+        extra
+            .tensors
+            .push(("9.m".into(), Tensor::zeros(1, DType::F32, &Device::Cpu)?));
+        let err = b.load_state(&extra).unwrap_err().to_string();
+        assert!(err.contains("9.m"), "{err}");
+        let mut wrong_kind = state.clone();
+        wrong_kind.meta.kind = HEAD_ADAM_KIND.into();
+        assert!(b.load_state(&wrong_kind).is_err());
+        assert!(b.state()?.meta.vars.iter().all(|v| v.steps == 0));
         Ok(())
     }
 

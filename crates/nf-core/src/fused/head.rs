@@ -23,7 +23,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, DType, Layout, Result, Shape, Tensor, TensorId, Var};
 use rayon::prelude::*;
 
-use super::{SendPtr, adam_block, cpu_f32, cpu_slice, matmul};
+use super::{HEAD_ADAM_KIND, OptimizerState, SendPtr, adam_block, cpu_f32, cpu_slice, matmul};
 use crate::adam::AdamConfig;
 
 /// Columns of W per block of the fused gradient + Adam pass (hidden width 256 → 512 KiB of
@@ -45,6 +45,9 @@ struct Moments {
 pub struct HeadAdam {
     config: Arc<Mutex<AdamConfig>>,
     states: HashMap<TensorId, (Var, Arc<Mutex<Moments>>)>,
+    /// The weights in the order of [`crate::HyperNetwork::last_layer_weights`] (the order of
+    /// [`HeadAdam::vars`] and of [`HeadAdam::state`]).
+    order: Vec<TensorId>,
 }
 
 impl HeadAdam {
@@ -53,6 +56,7 @@ impl HeadAdam {
     /// variables.
     pub fn new(hyper: &crate::HyperNetwork, config: AdamConfig) -> Result<Self> {
         let mut states = HashMap::new();
+        let mut order = vec![];
         for var in hyper.last_layer_weights()? {
             if var.dtype() != DType::F32 || !var.device().is_cpu() || var.rank() != 2 {
                 candle_core::bail!(
@@ -67,17 +71,92 @@ impl HeadAdam {
                 v: vec![0.0; n],
                 t: 0,
             };
-            states.insert(var.as_tensor().id(), (var, Arc::new(Mutex::new(moments))));
+            let id = var.as_tensor().id();
+            if states
+                .insert(id, (var, Arc::new(Mutex::new(moments))))
+                .is_some()
+            {
+                candle_core::bail!("head adam: a last-layer weight appears twice");
+            }
+            order.push(id);
         }
         Ok(Self {
             config: Arc::new(Mutex::new(config)),
             states,
+            order,
         })
     }
 
-    /// The weights it updates (exclude them from other optimisers' groups).
+    /// The weights it updates (exclude them from other optimisers' groups), in the order of
+    /// [`crate::HyperNetwork::last_layer_weights`].
     pub fn vars(&self) -> Vec<Var> {
-        self.states.values().map(|(v, _)| v.clone()).collect()
+        self.order
+            .iter()
+            .filter_map(|id| self.states.get(id))
+            .map(|(v, _)| v.clone())
+            .collect()
+    }
+
+    /// The ordered (weight, moments) pairs.
+    fn ordered(&self) -> Result<Vec<&(Var, Arc<Mutex<Moments>>)>> {
+        self.order
+            .iter()
+            .map(|id| match self.states.get(id) {
+                Some(s) => Ok(s),
+                None => candle_core::bail!("head adam: weight order out of sync with its states"),
+            })
+            .collect()
+    }
+
+    /// The complete state (moments, per-weight step counts, hyper-parameters) as a copy: see
+    /// [`super::OptimizerState`]; one group, variable `i` is the `i`-th weight of
+    /// [`HeadAdam::vars`].
+    pub fn state(&self) -> Result<OptimizerState> {
+        let config = match self.config.lock() {
+            Ok(c) => *c,
+            Err(_) => candle_core::bail!("head adam: poisoned config lock"),
+        };
+        let mut guards = vec![];
+        for (var, moments) in self.ordered()? {
+            match moments.lock() {
+                Ok(g) => guards.push((var.dims().to_vec(), g)),
+                Err(_) => candle_core::bail!("head adam: poisoned state lock"),
+            }
+        }
+        let vars = guards
+            .iter()
+            .map(|(shape, g)| (0, shape.clone(), g.m.as_slice(), g.v.as_slice(), g.t))
+            .collect();
+        OptimizerState::build(HEAD_ADAM_KIND, vec![config], vars)
+    }
+
+    /// Replaces the moments, step counts and hyper-parameters with `state` (from
+    /// [`HeadAdam::state`] of a head Adam over a hypernetwork of the same architecture).
+    /// Errors, naming the weight and both shapes and element counts, if anything does not
+    /// match (see [`super::FusedAdam::load_state`]); on error nothing is changed.
+    pub fn load_state(&self, state: &OptimizerState) -> Result<()> {
+        let ordered = self.ordered()?;
+        let layout: Vec<(usize, Vec<usize>)> = ordered
+            .iter()
+            .map(|(v, _)| (0, v.dims().to_vec()))
+            .collect();
+        let loaded = state.checked(HEAD_ADAM_KIND, 1, &layout)?;
+        // Take every lock before assigning anything, so a poisoned lock changes nothing.
+        let mut guards = Vec::with_capacity(ordered.len());
+        for (_, moments) in &ordered {
+            match moments.lock() {
+                Ok(g) => guards.push(g),
+                Err(_) => candle_core::bail!("head adam: poisoned state lock"),
+            }
+        }
+        let Ok(mut config) = self.config.lock() else {
+            candle_core::bail!("head adam: poisoned config lock");
+        };
+        *config = state.meta.groups[0];
+        for (g, (m, v, t)) in guards.iter_mut().zip(loaded) {
+            **g = Moments { m, v, t };
+        }
+        Ok(())
     }
 
     /// Sets the learning rate (takes effect from the next backward).
@@ -640,6 +719,104 @@ mod tests {
             )?;
             assert!(e < 1e-4, "{:?}: {e}", v.shape());
         }
+        Ok(())
+    }
+
+    /// A hypernetwork with a hidden layer and last layers larger than the /100
+    /// initialisation (so the moments matter), for the state tests.
+    fn state_net(target: &[(usize, usize)]) -> Result<(VarMap, crate::HyperNetwork)> {
+        let dev = Device::Cpu;
+        let cfg = HyperNetworkConfig {
+            latent_dim: 4,
+            hidden: vec![8],
+        };
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, &mut ChaCha8Rng::seed_from_u64(71), DType::F32, &dev);
+        let h = hypernetwork(&cfg, target, vb)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(72);
+        for v in h.vars()? {
+            let s = v.shape().clone();
+            v.set(&crate::testing::randn(&mut rng, s, 0.3)?.to_dtype(DType::F32)?)?;
+        }
+        Ok((vm, h))
+    }
+
+    /// k = 2 backward steps, export (metadata through JSON), import into a fresh `HeadAdam`
+    /// over a second hypernetwork holding copies of the first's values, m = 3 more steps on
+    /// both: every variable bit-identical. Control: a fresh `HeadAdam` with the same learning
+    /// rate but without the state ends elsewhere for every last-layer weight.
+    #[test]
+    fn head_adam_state_round_trip_continues_bit_identically() -> Result<()> {
+        // Weight head 0: 3·600 numbers, 4 column blocks.
+        let target = [(3usize, 600usize), (600, 1)];
+        let mut rng = ChaCha8Rng::seed_from_u64(73);
+        let z = crate::testing::randn(&mut rng, (3, 4), 1.0)?.to_dtype(DType::F32)?;
+        let x = crate::testing::randn(&mut rng, (3, 20, 3), 1.0)?.to_dtype(DType::F32)?;
+        let y = crate::testing::randn(&mut rng, (3, 20, 1), 1.0)?.to_dtype(DType::F32)?;
+        let step = |h: &crate::HyperNetwork, head: &HeadAdam| -> Result<()> {
+            let p = h.forward_fused_adam(&z, head)?;
+            (mlp_forward(&p, &x)? - &y)?.sqr()?.mean_all()?.backward()?;
+            Ok(())
+        };
+        let (_va, ha) = state_net(&target)?;
+        let head_a = HeadAdam::new(&ha, AdamConfig::with_lr(1e-2))?;
+        for _ in 0..2 {
+            step(&ha, &head_a)?;
+        }
+        head_a.set_lr(2e-2)?;
+        let state = crate::fused::tests::via_json(head_a.state()?);
+        assert_eq!(state.meta.vars.len(), 4);
+        assert!(state.meta.vars.iter().all(|v| v.steps == 2));
+        assert_eq!(state.meta.groups, [AdamConfig::with_lr(2e-2)]);
+        let copy_of_a = || -> Result<(VarMap, crate::HyperNetwork)> {
+            let (vm, h) = state_net(&target)?;
+            // Different values first, so a missed copy would show.
+            for (a, b) in ha.vars()?.iter().zip(h.vars()?) {
+                b.set(&(a.as_tensor() * 0.5)?)?;
+                b.set(a.as_tensor())?;
+            }
+            Ok((vm, h))
+        };
+        let (_vb, hb) = copy_of_a()?;
+        let head_b = HeadAdam::new(&hb, AdamConfig::with_lr(1e-2))?;
+        head_b.load_state(&state)?;
+        let (_vc, hc) = copy_of_a()?;
+        let head_c = HeadAdam::new(&hc, AdamConfig::with_lr(2e-2))?;
+        for _ in 0..3 {
+            step(&ha, &head_a)?;
+            step(&hb, &head_b)?;
+            step(&hc, &head_c)?;
+        }
+        use crate::fused::tests::bits;
+        assert_eq!(bits(&ha.vars()?)?, bits(&hb.vars()?)?);
+        let (la, lc) = (
+            bits(&ha.last_layer_weights()?)?,
+            bits(&hc.last_layer_weights()?)?,
+        );
+        for (i, (a, c)) in la.iter().zip(&lc).enumerate() {
+            assert_ne!(a, c, "weight {i}: fresh moments gave the same values");
+        }
+        for w in head_b.vars() {
+            assert_eq!(head_b.steps(w.as_tensor()), Some(5));
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn head_adam_refuses_a_mismatched_state() -> Result<()> {
+        let (_va, ha) = state_net(&[(3, 600), (600, 1)])?;
+        let state = HeadAdam::new(&ha, AdamConfig::default())?.state()?;
+        // Another architecture: weight head 0 is (8, 1800) there, (8, 1803) here.
+        let (_vb, hb) = state_net(&[(3, 601), (601, 1)])?;
+        let head_b = HeadAdam::new(&hb, AdamConfig::default())?;
+        let err = head_b.load_state(&state).unwrap_err().to_string();
+        for part in ["variable 0", "[8, 1800]", "[8, 1803]", "14400", "14424"] {
+            assert!(err.contains(part), "`{err}` lacks `{part}`");
+        }
+        // A FusedAdam's state is not a HeadAdam's.
+        let fused = FusedAdam::new(vec![ParamGroup::new(head_b.vars(), 1e-3)])?;
+        let err = head_b.load_state(&fused.state()?).unwrap_err().to_string();
+        assert!(err.contains(crate::fused::FUSED_ADAM_KIND), "{err}");
         Ok(())
     }
 
