@@ -17,38 +17,12 @@
 
 use std::time::Instant;
 
-use grasp_transfer::frames::{grasp_rotation_error, translation_error};
+use grasp_transfer::frames::{grasp_rotation_error, perturb, translation_error};
 use grasp_transfer::parts::{Part, observe};
 use grasp_transfer::{TransferConfig, load_model, transfer};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
+use nalgebra::{Isometry3, Vector3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-/// The evaluation's candidate perturbation (xtask `experiment.rs`): rotation by `angle_deg`
-/// about a random axis, shift by `shift_m` along a random direction.
-fn perturb(
-    frame: &Isometry3<f64>,
-    rng: &mut ChaCha8Rng,
-    angle_deg: f64,
-    shift_m: f64,
-) -> Isometry3<f64> {
-    let unit = |rng: &mut ChaCha8Rng| loop {
-        let v = Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        if let Some(u) = v.try_normalize(1e-6).filter(|_| v.norm() <= 1.0) {
-            return u;
-        }
-    };
-    let r = UnitQuaternion::from_scaled_axis(unit(rng) * angle_deg.to_radians());
-    let t = unit(rng) * shift_m;
-    Isometry3::from_parts(
-        Translation3::from(frame.translation.vector + t),
-        frame.rotation * r,
-    )
-}
 
 /// Errors (mm, degrees) against the nearest frame equivalent under the object's rotational
 /// symmetry about its vertical axis (rims of bodies of revolution: every point of the rim is

@@ -154,10 +154,50 @@ pub fn iso_matrix(a: &Isometry3<f64>) -> Matrix4<f64> {
     a.to_homogeneous()
 }
 
+/// A candidate frame near `frame`, as the evaluation perturbs the ground truth: `frame` rotated
+/// by exactly `angle_deg` about a random axis (in the frame's own coordinates) and shifted by
+/// exactly `shift_m` along a random direction. Axis and direction are uniform on the sphere
+/// (rejection sampling from the unit ball); every random number comes from `rng`.
+pub fn perturb<R: rand::Rng + ?Sized>(
+    frame: &Isometry3<f64>,
+    rng: &mut R,
+    angle_deg: f64,
+    shift_m: f64,
+) -> Isometry3<f64> {
+    let mut unit = || loop {
+        let v = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if let Some(u) = v.try_normalize(1e-6).filter(|_| v.norm() <= 1.0) {
+            return u;
+        }
+    };
+    let r = UnitQuaternion::from_scaled_axis(unit() * angle_deg.to_radians());
+    let t = unit() * shift_m;
+    Isometry3::from_parts(
+        Translation3::from(frame.translation.vector + t),
+        frame.rotation * r,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn perturb_moves_by_exactly_the_asked_angle_and_shift() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let frame = se3_exp(&[0.3, -0.2, 0.5, 0.1, 0.2, -0.3]);
+        for (deg, m) in [(10.0, 0.01), (45.0, 0.2), (0.0, 0.0)] {
+            let p = perturb(&frame, &mut rng, deg, m);
+            assert_relative_eq!(rotation_angle(&p, &frame).to_degrees(), deg, epsilon = 1e-9);
+            assert_relative_eq!(translation_error(&p, &frame), m, epsilon = 1e-12);
+        }
+    }
 
     #[test]
     fn unit_sphere_round_trip_and_radius() {

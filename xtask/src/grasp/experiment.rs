@@ -8,10 +8,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use grasp_transfer::PartModel;
-use grasp_transfer::frames::{grasp_rotation_error, translation_error};
+use grasp_transfer::frames::{grasp_rotation_error, perturb, translation_error};
 use grasp_transfer::parts::{Part, observe};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
+use nalgebra::{Isometry3, Point3, Vector3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{Preset, plot, rows};
@@ -33,30 +33,6 @@ struct ObjectResult {
     seconds: f64,
     points: usize,
     fit_loss: f64,
-}
-
-fn perturb(
-    frame: &Isometry3<f64>,
-    rng: &mut ChaCha8Rng,
-    angle_deg: f64,
-    shift_m: f64,
-) -> Isometry3<f64> {
-    let unit = |rng: &mut ChaCha8Rng| loop {
-        let v = Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
-        if let Some(u) = v.try_normalize(1e-6).filter(|_| v.norm() <= 1.0) {
-            return u;
-        }
-    };
-    let r = UnitQuaternion::from_scaled_axis(unit(rng) * angle_deg.to_radians());
-    let t = unit(rng) * shift_m;
-    Isometry3::from_parts(
-        Translation3::from(frame.translation.vector + t),
-        frame.rotation * r,
-    )
 }
 
 fn objects_per_category(preset: Preset) -> (usize, u32) {
