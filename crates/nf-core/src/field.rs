@@ -253,6 +253,7 @@ pub const DEFAULT_DTYPE: DType = DType::F32;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fused::tests::rel_err;
     use crate::hypernet::{HyperNetworkConfig, hypernetwork};
     use crate::init::seeded_var_builder;
     use crate::testing::{check_gradients, randn};
@@ -264,19 +265,6 @@ mod tests {
 
     /// Serialises the tests that read or flip the process-wide fused switch.
     static SWITCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-    /// Largest |a − b| over the largest |b| (f32 tensors).
-    fn rel_err(a: &Tensor, b: &Tensor) -> Result<f32> {
-        let a = a.flatten_all()?.to_vec1::<f32>()?;
-        let b = b.flatten_all()?.to_vec1::<f32>()?;
-        assert_eq!(a.len(), b.len());
-        let scale = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
-        let diff = a
-            .iter()
-            .zip(&b)
-            .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-        Ok(diff / scale)
-    }
 
     /// `Field::forward` / `forward_generated` (fused by default for f32 CPU) against the
     /// plain-ops variants: values to 1e-5 and gradients of Σ probe·f with respect to every

@@ -1132,7 +1132,7 @@ impl OptimizerState {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::adam::Adam;
     use crate::mlp::Layer;

@@ -141,6 +141,19 @@ impl HyperNetwork {
             .collect()
     }
 
+    /// The batch size B of codes `z` `(B, latent_dim)`; an error for any other shape.
+    fn batch_of(&self, z: &Tensor) -> Result<usize> {
+        let (b, l) = z.dims2()?;
+        if l != self.config.latent_dim {
+            candle_core::bail!(
+                "hypernetwork expects latent dim {}, got {:?}",
+                self.config.latent_dim,
+                z.shape()
+            );
+        }
+        Ok(b)
+    }
+
     /// Generates the target parameters. `z`: `(B, latent_dim)` → weights `(B, in, out)` and
     /// biases `(B, out)` per layer.
     ///
@@ -149,28 +162,14 @@ impl HyperNetwork {
     /// [`HyperNetwork::forward_plain`], but no gradient is computed for a last-layer weight
     /// that does not track gradients (a frozen, detached hypernetwork).
     pub fn forward(&self, z: &Tensor) -> Result<MlpParams> {
-        let (b, l) = z.dims2()?;
-        if l != self.config.latent_dim {
-            candle_core::bail!(
-                "hypernetwork expects latent dim {}, got {:?}",
-                self.config.latent_dim,
-                z.shape()
-            );
-        }
+        let b = self.batch_of(z)?;
         self.generate(b, |head| head_forward(head, z, crate::fused::linear))
     }
 
     /// [`HyperNetwork::forward`] from candle's plain ops only (every head through
     /// [`mlp_forward`]), whatever the fused switch.
     pub fn forward_plain(&self, z: &Tensor) -> Result<MlpParams> {
-        let (b, l) = z.dims2()?;
-        if l != self.config.latent_dim {
-            candle_core::bail!(
-                "hypernetwork expects latent dim {}, got {:?}",
-                self.config.latent_dim,
-                z.shape()
-            );
-        }
+        let b = self.batch_of(z)?;
         self.generate(b, |head| mlp_forward(head, z))
     }
 
@@ -239,14 +238,7 @@ impl HyperNetwork {
         z: &Tensor,
         adam: &crate::fused::HeadAdam,
     ) -> Result<MlpParams> {
-        let (b, l) = z.dims2()?;
-        if l != self.config.latent_dim {
-            candle_core::bail!(
-                "hypernetwork expects latent dim {}, got {:?}",
-                self.config.latent_dim,
-                z.shape()
-            );
-        }
+        let b = self.batch_of(z)?;
         self.generate(b, |head| head_forward(head, z, |h, w| adam.layer(h, w)))
     }
 }
