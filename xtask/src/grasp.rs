@@ -155,6 +155,30 @@ pub struct EvalArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Size of the whole-object self-alignment experiment (default: `--preset`).
+    #[arg(long, value_enum)]
+    alignment: Option<Preset>,
+}
+
+/// Arguments of `cargo xtask eval grasp-alignment`.
+#[derive(Args)]
+pub struct AlignArgs {
+    /// Size of the run (full: 64 objects, 2000 epochs, batch 4, 8000 samples, latent 256).
+    #[arg(long, value_enum, default_value_t = Preset::Quick)]
+    preset: Preset,
+    /// Category of the whole objects (e.g. mug, kettle, bowl, bottle).
+    #[arg(long, default_value = "mug")]
+    category: String,
+    /// Seed of the objects, their perturbations and the training.
+    #[arg(long, default_value_t = 10)]
+    seed: u64,
+    /// Override the number of training epochs (the Chamfer distances are then measured after
+    /// that many).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Also write the result as JSON.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// Trains (or resumes) one part model with a progress bar; returns it.
@@ -396,8 +420,46 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             .with_context(|| format!("loading `{}`", dir.display()))?;
         models.push((part, m, 0.0));
     }
-    let report = experiment::run_and_report(&models, args.preset, args.seed, &out, None)?;
+    let alignment = args.alignment.unwrap_or(args.preset);
+    let report =
+        experiment::run_and_report(&models, args.preset, alignment, args.seed, &out, None)?;
     println!("report: {}", report.display());
+    Ok(())
+}
+
+/// `cargo xtask eval grasp-alignment`: one run of the whole-object self-alignment experiment
+/// (one category, one seed) with per-epoch progress.
+pub fn align(args: AlignArgs) -> anyhow::Result<()> {
+    candle_threads_default();
+    let category = sdf_data::Category::from_name(&args.category).with_context(|| {
+        format!(
+            "unknown category `{}`; expected one of {}",
+            args.category,
+            sdf_data::Category::ALL.map(|c| c.name()).join(", ")
+        )
+    })?;
+    let (mut cfg, _, _) = experiment::alignment_plan(args.preset, 0);
+    if let Some(e) = args.epochs {
+        cfg.train.epochs = e;
+    }
+    let r = experiment::run_alignment(category, &cfg, args.seed)?;
+    println!(
+        "{} seed {}: Chamfer before {:.5}, after {:.5} ({} epochs, {:.0} s)",
+        r.category,
+        r.seed,
+        experiment::mean(&r.chamfer_before),
+        experiment::mean(&r.chamfer_after),
+        r.epochs,
+        r.seconds
+    );
+    if let Some(out) = &args.out {
+        let json = serde_json::json!({
+            "config": cfg,
+            "commit": util::git_commit(),
+            "result": r,
+        });
+        util::write_atomic(out, serde_json::to_string_pretty(&json)?.as_bytes())?;
+    }
     Ok(())
 }
 
@@ -412,7 +474,12 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         let m = train_part(part, preset, &dir, None, ctx.seed)?;
         models.push((part, m, start.elapsed().as_secs_f64()));
     }
-    let (report, summary) =
-        experiment::run_and_report_with_summary(&models, preset, ctx.seed, &out)?;
+    let (report, summary) = experiment::run_and_report_with_summary(
+        &models,
+        preset,
+        Preset::from(ctx.alignment),
+        ctx.seed,
+        &out,
+    )?;
     Ok(Outcome::Ran { report, summary })
 }

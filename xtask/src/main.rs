@@ -79,6 +79,8 @@ enum TrainTarget {
 enum EvalTarget {
     /// Evaluate grasp transfer on held-out and cross-category objects.
     GraspTransfer(grasp::EvalArgs),
+    /// One run of grasp transfer's whole-object self-alignment experiment.
+    GraspAlignment(grasp::AlignArgs),
     /// Evaluate NFMP and its baselines on unseen scenes.
     Nfmp(nfmp_cmds::EvalArgs),
 }
@@ -97,6 +99,7 @@ fn main() -> std::process::ExitCode {
         },
         Command::Eval { target } => match target {
             EvalTarget::GraspTransfer(args) => grasp::eval(args),
+            EvalTarget::GraspAlignment(args) => grasp::align(args),
             EvalTarget::Nfmp(args) => nfmp_cmds::eval(args),
         },
         Command::Transfer(args) => grasp::transfer(args),

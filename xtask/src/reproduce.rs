@@ -53,6 +53,11 @@ pub struct ReproduceArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Size of grasp transfer's whole-object self-alignment experiment (default: the run's).
+    /// At the paper's size it is 20 trainings of 2000 epochs; `docs/experiments.md` has its
+    /// measured cost on 2 cores.
+    #[arg(long, value_enum)]
+    alignment: Option<Mode>,
 }
 
 /// What a reproduction reports when it finishes.
@@ -70,6 +75,8 @@ pub struct Ctx {
     pub mode: Mode,
     pub out_root: PathBuf,
     pub seed: u64,
+    /// Size of the whole-object self-alignment experiment of grasp transfer.
+    pub alignment: Mode,
 }
 
 pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
@@ -86,6 +93,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             .out
             .unwrap_or_else(|| util::workspace_root().join("target/reproduce")),
         seed: args.seed,
+        alignment: args.alignment.unwrap_or(mode),
     };
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
     let all: [(&str, Target, Repro); 3] = [

@@ -22,7 +22,7 @@ use crate::config::TrainConfig;
 use crate::dataset::PartDataset;
 use crate::error::{Error, Result};
 use crate::parts::{PoolConfig, perturbed_object_instance};
-use crate::train::{PartModel, train};
+use crate::train::{EpochStats, PartModel, train};
 
 /// Settings of one self-alignment run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -68,6 +68,9 @@ pub struct AlignmentResult {
     pub chamfer_before: Vec<f64>,
     /// The same after applying the learned poses.
     pub chamfer_after: Vec<f64>,
+    /// Training epochs that ran (fewer than configured when `progress` stopped it).
+    #[serde(default)]
+    pub epochs: usize,
     /// Wall-clock seconds (sampling + training + evaluation).
     pub seconds: f64,
 }
@@ -110,6 +113,18 @@ pub fn self_alignment(
     config: &AlignmentConfig,
     seed: u64,
 ) -> Result<AlignmentResult> {
+    self_alignment_with_progress(category, config, seed, &mut |_| true)
+}
+
+/// [`self_alignment`], calling `progress` after every training epoch. When it returns `false`
+/// training stops there and the Chamfer distances are measured with the poses learned so far
+/// ([`AlignmentResult::epochs`] says how many epochs ran).
+pub fn self_alignment_with_progress(
+    category: Category,
+    config: &AlignmentConfig,
+    seed: u64,
+    progress: &mut dyn FnMut(&EpochStats) -> bool,
+) -> Result<AlignmentResult> {
     let start = Instant::now();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n = config.train.instances;
@@ -133,7 +148,7 @@ pub fn self_alignment(
     let mut tc = config.train.clone();
     tc.seed = seed;
     let mut model = PartModel::new(category.name(), &tc, &Device::Cpu)?;
-    train(&mut model, &dataset, None, &mut |_| true)?;
+    train(&mut model, &dataset, None, progress)?;
     let poses = model.poses()?;
     let rigid = |p: &crate::dataset::InstancePose| {
         Isometry3::from_parts(
@@ -167,6 +182,7 @@ pub fn self_alignment(
         seed,
         chamfer_before: before,
         chamfer_after: after,
+        epochs: model.epochs_done,
         seconds: start.elapsed().as_secs_f64(),
     })
 }

@@ -62,7 +62,7 @@ pub(crate) fn scene_png(
     )
 }
 
-fn mean(v: &[f64]) -> f64 {
+pub(crate) fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         f64::NAN
     } else {
@@ -218,7 +218,7 @@ fn evaluate(
     Ok(out)
 }
 
-fn alignment_plan(
+pub(crate) fn alignment_plan(
     preset: Preset,
     seed: u64,
 ) -> (
@@ -262,6 +262,30 @@ fn alignment_plan(
     (cfg, cats, seeds.into_iter().map(|s| s + seed).collect())
 }
 
+/// One self-alignment run, printing a progress line every tenth of its epochs.
+pub(crate) fn run_alignment(
+    category: sdf_data::Category,
+    cfg: &grasp_transfer::alignment::AlignmentConfig,
+    seed: u64,
+) -> anyhow::Result<grasp_transfer::alignment::AlignmentResult> {
+    let epochs = cfg.train.epochs;
+    let every = (epochs / 10).max(1);
+    grasp_transfer::alignment::self_alignment_with_progress(category, cfg, seed, &mut |s| {
+        if (s.epoch + 1) % every == 0 || s.epoch + 1 == epochs {
+            eprintln!(
+                "  self-alignment {} seed {seed} epoch {}/{epochs}: loss {:.3} (sdf {:.3}), {:.2} s/epoch",
+                category.name(),
+                s.epoch + 1,
+                s.loss,
+                s.sdf,
+                s.seconds
+            );
+        }
+        true
+    })
+    .with_context(|| format!("self-alignment on {}", category.name()))
+}
+
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let m = mean(v);
     let var = if v.len() > 1 {
@@ -276,6 +300,7 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 pub(crate) fn run_and_report(
     models: &[(Part, PartModel, f64)],
     preset: Preset,
+    alignment_preset: Preset,
     seed: u64,
     out: &Path,
     summary: Option<&mut String>,
@@ -299,13 +324,12 @@ pub(crate) fn run_and_report(
         let r = evaluate(*part, model, preset, seed, &figures, &mut fig_list)?;
         all.push((*part, r));
     }
-    let (acfg, acats, aseeds) = alignment_plan(preset, seed);
+    let (acfg, acats, aseeds) = alignment_plan(alignment_preset, seed);
     let mut alignment = Vec::new();
     for cat in &acats {
         for &s in &aseeds {
             eprintln!("== self-alignment: {} seed {s}", cat.name());
-            let r = grasp_transfer::alignment::self_alignment(*cat, &acfg, s)
-                .with_context(|| format!("self-alignment on {}", cat.name()))?;
+            let r = run_alignment(*cat, &acfg, s)?;
             eprintln!(
                 "  chamfer before {:.5}, after {:.5} ({:.0} s)",
                 mean(&r.chamfer_before),
@@ -326,9 +350,9 @@ pub(crate) fn run_and_report(
     let _ = writeln!(md, "## Training\n");
     let _ = writeln!(
         md,
-        "| part | instances | epochs | batch | samples/instance | model (latent / hidden / hyper) | final loss | final SDF term | mean pose angle vs. instance 0 (deg) | seconds |"
+        "| part | instances | epochs | batch | samples/instance | model (latent / hidden / hyper) | final loss | final SDF term | mean pose angle vs. instance 0 (deg) | training s (sum of epochs) | this run s |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
     for (part, m, secs) in models {
         let c = &m.train_config;
         let last = m.history.last();
@@ -337,7 +361,7 @@ pub(crate) fn run_and_report(
             .unwrap_or(f64::NAN);
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} / {} / {} | {:.2} | {:.2} | {:.2} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {} / {} / {} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} |",
             part.name(),
             c.instances,
             m.epochs_done,
@@ -349,13 +373,14 @@ pub(crate) fn run_and_report(
             last.map(|s| s.loss).unwrap_or(f64::NAN),
             last.map(|s| s.sdf).unwrap_or(f64::NAN),
             spread,
+            training_seconds(m),
             secs
         );
     }
     let _ = writeln!(md, "\n![loss curves](figures/loss_curves.png)\n");
     let _ = writeln!(
         md,
-        "Total training loss per epoch (log scale), blue handle, red rim, green cuboid; a seconds value of 0 means the model was loaded from a finished checkpoint.\n"
+        "Total training loss per epoch (log scale), blue handle, red rim, green cuboid. *Training s* is the sum of the recorded epoch times over every run that trained the model (a model resumed from a checkpoint counts its earlier segments; dataset building is not included); *this run s* is this command's time for the part (near 0 when a finished model was loaded).\n"
     );
     let _ = writeln!(md, "## Transfer onto partial views of unseen objects\n");
     let (n_obj, res) = objects_per_category(preset);
@@ -426,6 +451,12 @@ pub(crate) fn run_and_report(
         }
     }
     let _ = writeln!(md, "\n## Self-alignment of whole objects\n");
+    if alignment_preset != preset {
+        let _ = writeln!(
+            md,
+            "**This experiment ran at preset {alignment_preset:?}, not at the report's preset {preset:?}** (`--alignment`).\n"
+        );
+    }
     let _ = writeln!(
         md,
         "{} objects per run, each moved by a random rotation up to {}° and shift up to {} (unit-sphere units); one model with learned poses (no scale), {} epochs, latent {}.",
@@ -479,10 +510,16 @@ pub(crate) fn run_and_report(
         let _ = writeln!(md, "![{caption}](figures/{name})\n\n{caption}\n");
     }
     let _ = writeln!(md, "## Not done in this run\n");
-    let _ = writeln!(
-        md,
-        "- The whole-object self-alignment experiment (Chamfer before/after alignment, 5 seeds) is not implemented yet."
-    );
+    if alignment_preset != Preset::Full {
+        let _ = writeln!(
+            md,
+            "- The whole-object self-alignment experiment ran at preset {alignment_preset:?}: {} objects, {} epochs, {} categories × {} seeds, where the paper has 64 objects, 2000 epochs, 4 categories × 5 seeds.",
+            acfg.train.instances,
+            acfg.train.epochs,
+            acats.len(),
+            aseeds.len()
+        );
+    }
     let _ = writeln!(
         md,
         "- No grasp-success simulation (the paper's physics evaluation); success here is the geometric threshold above."
@@ -506,10 +543,12 @@ pub(crate) fn run_and_report(
             "config": m.train_config,
             "epochs_done": m.epochs_done,
             "seconds": s,
+            "training_seconds": training_seconds(m),
             "history": m.history,
             "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
         })).collect::<Vec<_>>(),
         "transfer_config": preset.transfer_config(seed),
+        "alignment_preset": alignment_preset,
         "alignment_config": acfg,
         "alignment": alignment,
         "results": all.iter().map(|(p, r)| serde_json::json!({"part": p.name(), "objects": r})).collect::<Vec<_>>(),
@@ -524,27 +563,34 @@ pub(crate) fn run_and_report(
         let (succ, n): (usize, usize) = totals
             .iter()
             .fold((0, 0), |acc, t| (acc.0 + t.2, acc.1 + t.3));
-        let own: Vec<String> = totals
-            .iter()
-            .map(|t| format!("{}/{} {}:{}/{}", t.0, t.1, "ok", t.2, t.3))
-            .take(0)
-            .collect();
         *s = format!(
-            "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate){}",
-            own.join("")
+            "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
         );
     }
     Ok(report)
+}
+
+/// Sum of the recorded epoch times of a model, over every run that trained it.
+fn training_seconds(m: &PartModel) -> f64 {
+    m.history.iter().map(|s| s.seconds).sum()
 }
 
 /// [`run_and_report`] plus the one-line summary for the reproduce table.
 pub(crate) fn run_and_report_with_summary(
     models: &[(Part, PartModel, f64)],
     preset: Preset,
+    alignment_preset: Preset,
     seed: u64,
     out: &Path,
 ) -> anyhow::Result<(PathBuf, String)> {
     let mut summary = String::new();
-    let report = run_and_report(models, preset, seed, out, Some(&mut summary))?;
+    let report = run_and_report(
+        models,
+        preset,
+        alignment_preset,
+        seed,
+        out,
+        Some(&mut summary),
+    )?;
     Ok((report, summary))
 }
