@@ -40,6 +40,34 @@ pub struct AlignmentConfig {
 }
 
 impl AlignmentConfig {
+    /// The paper's whole-object run (spec §4.3): 64 objects, latent 256, 2000 epochs, batch 4
+    /// (16 steps per epoch), 8000 samples per object, latent learning rate 1e-3, Chamfer on
+    /// 30 000 points a side. About 3 h per run on 2 cores (`docs/experiments.md`).
+    pub fn full() -> Self {
+        let mut train = TrainConfig::full();
+        train.batch_size = 4;
+        train.samples_per_instance = 8000;
+        train.lr_latent = 1e-3;
+        Self::from_preset(train, PoolConfig::full(), 30_000)
+    }
+
+    /// Seconds per run: 6 objects, 100 epochs of the quick model.
+    pub fn quick() -> Self {
+        let mut train = TrainConfig::quick();
+        train.instances = 6;
+        train.batch_size = 6;
+        train.epochs = 100;
+        Self::from_preset(train, PoolConfig::quick(), 3000)
+    }
+
+    /// The pipeline only (CI): 3 objects, the smoke model. Too short to align anything.
+    pub fn smoke() -> Self {
+        let mut train = TrainConfig::smoke();
+        train.instances = 3;
+        train.batch_size = 3;
+        Self::from_preset(train, PoolConfig::smoke(), 1000)
+    }
+
     /// Whole-object settings on top of a part-training preset: ball radius 1.5 (the whole
     /// object), poses learned, scales not, latent ×2.
     pub fn from_preset(mut train: TrainConfig, pools: PoolConfig, chamfer_points: usize) -> Self {
@@ -190,6 +218,24 @@ pub fn self_alignment_with_progress(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn learned_poses_undo_part_of_the_perturbations() {
+        // The quick run on whole mugs, one seed: the learned poses must bring the perturbed
+        // objects closer to their clean poses than they started (the independent truth is the
+        // perturbations drawn by the experiment itself, not the model). With pose learning
+        // switched off the distance grows instead (0.0087 → 0.0140).
+        let cfg = AlignmentConfig::quick();
+        let r = self_alignment(Category::Mug, &cfg, 10).unwrap();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (before, after) = (mean(&r.chamfer_before), mean(&r.chamfer_after));
+        assert_eq!(r.chamfer_before.len(), cfg.train.instances - 1);
+        assert_eq!(r.epochs, cfg.train.epochs);
+        assert!(
+            after < 0.75 * before,
+            "Chamfer {before} before, {after} after"
+        );
+    }
 
     #[test]
     fn chamfer_of_a_shifted_cloud_is_twice_the_squared_shift() {

@@ -228,37 +228,25 @@ pub(crate) fn alignment_plan(
 ) {
     use grasp_transfer::alignment::AlignmentConfig;
     use sdf_data::Category;
-    let mut train = preset.train_config(Part::Handle, seed);
-    let (cats, seeds, chamfer_points) = match preset {
-        Preset::Smoke => {
-            train.instances = 3;
-            train.batch_size = 3;
-            (vec![Category::Mug], vec![10], 1000)
-        }
-        Preset::Quick => {
-            train.instances = 6;
-            train.batch_size = 6;
-            train.epochs = 100;
-            (vec![Category::Mug], vec![10, 20, 30], 3000)
-        }
-        Preset::Full => {
-            // Official whole-object run: batch 4, 8000 samples, latent lr 1e-3.
-            train.batch_size = 4;
-            train.samples_per_instance = 8000;
-            train.lr_latent = 1e-3;
-            (
-                vec![
-                    Category::Mug,
-                    Category::Kettle,
-                    Category::Bowl,
-                    Category::Bottle,
-                ],
-                vec![10, 20, 30, 40, 50],
-                30_000,
-            )
-        }
+    let (mut cfg, cats, seeds) = match preset {
+        Preset::Smoke => (AlignmentConfig::smoke(), vec![Category::Mug], vec![10]),
+        Preset::Quick => (
+            AlignmentConfig::quick(),
+            vec![Category::Mug],
+            vec![10, 20, 30],
+        ),
+        Preset::Full => (
+            AlignmentConfig::full(),
+            vec![
+                Category::Mug,
+                Category::Kettle,
+                Category::Bowl,
+                Category::Bottle,
+            ],
+            vec![10, 20, 30, 40, 50],
+        ),
     };
-    let cfg = AlignmentConfig::from_preset(train, preset.pools(), chamfer_points);
+    cfg.train.seed = seed;
     (cfg, cats, seeds.into_iter().map(|s| s + seed).collect())
 }
 
