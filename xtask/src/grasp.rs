@@ -216,6 +216,11 @@ pub(crate) fn train_part(
     if model.epochs_done >= cfg.epochs {
         return Ok(model);
     }
+    model.run_label = format!(
+        "xtask at {}, {} rayon threads",
+        util::git_commit(),
+        rayon::current_num_threads()
+    );
     let objects = grasp_transfer::parts::training_objects(part, cfg.instances, seed);
     let dataset = grasp_transfer::parts::part_dataset(part, &objects, &preset.pools(), seed)
         .with_context(|| format!("building the {} training set", part.name()))?;

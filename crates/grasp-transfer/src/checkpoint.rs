@@ -1,7 +1,9 @@
 //! Checkpoints of part models through [`nf_core::checkpoint`]: a folder with
 //! `model.safetensors` (hypernetwork, latents, twists, scales) and `model.json` beside it (the
 //! nf-core envelope — format, version, hash of the weights — around this crate's description:
-//! kind tag, name, training configuration, epochs done, loss history).
+//! kind tag, name, training configuration, epochs done, loss history, and the stretches of
+//! training that produced it, [`crate::TrainingRun`], absent in checkpoints written before they
+//! were recorded).
 //!
 //! Writes are atomic (nf-core: temporary files + rename, weights first, then the config that
 //! records their hash); loads are all-or-nothing (every tensor's name, dtype and shape is checked
@@ -30,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::error::{Error, Result, TensorContext};
-use crate::train::{EpochStats, PartModel};
+use crate::train::{EpochStats, PartModel, TrainingRun};
 
 /// The value of `kind` in the description of a part model.
 pub const KIND: &str = "grasp-transfer-part-model";
@@ -58,6 +60,9 @@ struct Meta {
     train_config: TrainConfig,
     epochs_done: usize,
     history: Vec<EpochStats>,
+    /// Absent in checkpoints written before the stretches of training were recorded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    runs: Vec<TrainingRun>,
     /// The optimiser's non-tensor state; absent in version 2 and for a model saved without
     /// an optimiser.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -135,6 +140,7 @@ pub fn save(model: &PartModel, dir: &Path) -> Result<()> {
         train_config: model.train_config.clone(),
         epochs_done: model.epochs_done,
         history: model.history.clone(),
+        runs: model.runs.clone(),
         optimiser,
     };
     nf_core::checkpoint::save_vars(&weights, &vars, &meta).map_err(|e| save_err(e.to_string()))
@@ -272,5 +278,6 @@ pub fn load(dir: &Path, device: &Device) -> Result<PartModel> {
     }
     model.epochs_done = meta.epochs_done;
     model.history = meta.history;
+    model.runs = meta.runs;
     Ok(model)
 }

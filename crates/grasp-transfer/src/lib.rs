@@ -48,7 +48,7 @@ pub use crate::checkpoint::{KIND as MODEL_KIND, load as load_model, save as save
 pub use crate::config::{ModelConfig, TrainConfig, TransferConfig};
 pub use crate::dataset::{Batch, InstancePose, PartDataset, PartInstance, to_f32_points};
 pub use crate::error::{Error, Result};
-pub use crate::train::{EpochStats, PartModel, pose_spread, train};
+pub use crate::train::{EpochStats, PartModel, TrainingRun, pose_spread, train};
 pub use crate::transfer::{
     Grasp, TransferResult, local_surface, transfer, transfer_local_surface, validate_cloud,
 };

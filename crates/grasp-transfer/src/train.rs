@@ -39,6 +39,19 @@ pub struct EpochStats {
     pub seconds: f64,
 }
 
+/// One uninterrupted stretch of training: what one call of [`train`] added to a model.
+/// A model resumed from checkpoints lists every stretch, so a report can say which software
+/// trained which epochs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingRun {
+    /// First epoch it trained (0-based).
+    pub first_epoch: usize,
+    /// Epochs it finished (in a loaded checkpoint: up to that checkpoint).
+    pub epochs: usize,
+    /// [`PartModel::run_label`] at the time, e.g. the commit and thread count of the trainer.
+    pub label: String,
+}
+
 /// The training optimiser: Adam over the spec's groups, the hypernetwork heads' last-layer
 /// weights (98 % of the parameters) stepped inside the backward by nf-core's [`HeadAdam`]
 /// (same update, same learning rate, no stored gradient), everything else by [`FusedAdam`].
@@ -67,6 +80,12 @@ pub struct PartModel {
     pub epochs_done: usize,
     /// Loss history, one entry per finished epoch.
     pub history: Vec<EpochStats>,
+    /// The stretches of training that produced it, oldest first (empty for a model loaded
+    /// from a checkpoint written before they were recorded).
+    pub runs: Vec<TrainingRun>,
+    /// Label recorded in [`TrainingRun::label`] by the next call of [`train`]; not saved.
+    /// Defaults to this crate's name and version; a caller that knows more (a commit) sets it.
+    pub run_label: String,
     /// Optimiser state: present while and after training, and after loading a checkpoint that
     /// holds one (see `checkpoint.rs`); `None` for a fresh model or one loaded from a
     /// checkpoint without it (training then starts fresh moments).
@@ -104,6 +123,8 @@ impl PartModel {
             scales,
             epochs_done: 0,
             history: Vec::new(),
+            runs: Vec::new(),
+            run_label: concat!("grasp-transfer ", env!("CARGO_PKG_VERSION")).to_string(),
             adam: None,
         })
     }
@@ -241,6 +262,13 @@ pub fn train(
     }
     let device = model.latents.device().clone();
     let n = cfg.samples_per_instance;
+    if model.epochs_done < cfg.epochs {
+        model.runs.push(TrainingRun {
+            first_epoch: model.epochs_done,
+            epochs: 0,
+            label: model.run_label.clone(),
+        });
+    }
     for epoch in model.epochs_done..cfg.epochs {
         let start = Instant::now();
         // One RNG per epoch, derived from the seed: a resumed run draws the same samples.
@@ -297,6 +325,9 @@ pub fn train(
         }
         model.epochs_done = epoch + 1;
         model.history.push(stats.clone());
+        if let Some(run) = model.runs.last_mut() {
+            run.epochs += 1;
+        }
         let go_on = progress(&stats);
         if let Some(path) = checkpoint {
             let every = cfg.checkpoint_every;

@@ -322,6 +322,12 @@ fn checkpoint_round_trip_and_resume() {
     // Round trip: every variable bit-identical, history and epoch count kept.
     let mut resumed = grasp_transfer::load_model(&path, &dev).unwrap();
     assert_eq!(resumed.epochs_done, 3);
+    let first = grasp_transfer::TrainingRun {
+        first_epoch: 0,
+        epochs: 3,
+        label: model.run_label.clone(),
+    };
+    assert_eq!(resumed.runs, vec![first.clone()]);
     // (Losses pass through JSON: equal to ~1e-15 relative, serde_json's float parsing.)
     let same_history = |a: &[grasp_transfer::EpochStats], b: &[grasp_transfer::EpochStats]| {
         a.len() == b.len()
@@ -353,6 +359,7 @@ fn checkpoint_round_trip_and_resume() {
     // 3..6 bit-identical losses and, at the end, bit-identical variables. With the moments
     // restarted on resume, epoch 3's loss would still agree (it is computed before the first
     // resumed update) but epochs 4 and 5 and the final weights would not.
+    resumed.run_label = "second stretch".into();
     let mut seen = Vec::new();
     train(&mut resumed, &ds, Some(&path), &mut |s| {
         seen.push(s.epoch);
@@ -361,6 +368,17 @@ fn checkpoint_round_trip_and_resume() {
     .unwrap();
     assert_eq!(seen, vec![3, 4, 5]);
     assert_eq!(resumed.history.len(), 6);
+    // Both stretches are recorded and survive the checkpoint.
+    let second = grasp_transfer::TrainingRun {
+        first_epoch: 3,
+        epochs: 3,
+        label: "second stretch".into(),
+    };
+    assert_eq!(resumed.runs, vec![first.clone(), second.clone()]);
+    assert_eq!(
+        grasp_transfer::load_model(&path, &dev).unwrap().runs,
+        vec![first, second]
+    );
     assert!(same_history(&resumed.history[..3], &model.history));
     let mut straight = PartModel::new("torus", &cfg, &dev).unwrap();
     train(&mut straight, &ds, None, &mut |_| true).unwrap();

@@ -365,6 +365,26 @@ pub(crate) fn run_and_report(
             secs
         );
     }
+    let _ = writeln!(md, "\nWho trained which epochs:\n");
+    for (part, m, _) in models {
+        let runs = if m.runs.is_empty() {
+            "not recorded (the checkpoint predates the record)".to_string()
+        } else {
+            m.runs
+                .iter()
+                .map(|r| {
+                    format!(
+                        "epochs {}–{} by {}",
+                        r.first_epoch,
+                        r.first_epoch + r.epochs,
+                        r.label
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
+        let _ = writeln!(md, "- {}: {runs}", part.name());
+    }
     let _ = writeln!(md, "\n![loss curves](figures/loss_curves.png)\n");
     let _ = writeln!(
         md,
@@ -533,6 +553,7 @@ pub(crate) fn run_and_report(
             "seconds": s,
             "training_seconds": training_seconds(m),
             "history": m.history,
+            "runs": m.runs,
             "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
         })).collect::<Vec<_>>(),
         "transfer_config": preset.transfer_config(seed),
