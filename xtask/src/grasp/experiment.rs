@@ -367,22 +367,23 @@ pub(crate) fn run_and_report(
     }
     let _ = writeln!(md, "\nWho trained which epochs:\n");
     for (part, m, _) in models {
-        let runs = if m.runs.is_empty() {
-            "not recorded (the checkpoint predates the record)".to_string()
-        } else {
-            m.runs
-                .iter()
-                .map(|r| {
-                    format!(
-                        "epochs {}–{} by {}",
-                        r.first_epoch,
-                        r.first_epoch + r.epochs,
-                        r.label
-                    )
-                })
-                .collect::<Vec<_>>()
-                .join("; ")
-        };
+        // Epochs trained before the record existed are named as such, not left out.
+        let mut stretches = Vec::new();
+        let first = m.runs.first().map_or(m.epochs_done, |r| r.first_epoch);
+        if first > 0 {
+            stretches.push(format!(
+                "epochs 0–{first} not recorded (trained before the record existed)"
+            ));
+        }
+        stretches.extend(m.runs.iter().map(|r| {
+            format!(
+                "epochs {}–{} by {}",
+                r.first_epoch,
+                r.first_epoch + r.epochs,
+                r.label
+            )
+        }));
+        let runs = stretches.join("; ");
         let _ = writeln!(md, "- {}: {runs}", part.name());
     }
     let _ = writeln!(md, "\n![loss curves](figures/loss_curves.png)\n");
