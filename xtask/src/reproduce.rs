@@ -47,7 +47,9 @@ pub struct ReproduceArgs {
     /// The papers' configuration (the default when neither --quick nor --smoke is given).
     #[arg(long)]
     full: bool,
-    /// Where reports go (default `target/reproduce`).
+    /// Where reports and models go (default `target/reproduce` for --quick,
+    /// `target/reproduce-smoke` for --smoke, `target/reproduce-full` for the papers'
+    /// configuration, so that one size never replaces another's models).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Seed of every random choice.
@@ -79,6 +81,17 @@ pub struct Ctx {
     pub alignment: Mode,
 }
 
+/// Default output folder of each size (relative to the workspace root). A model folder that
+/// holds another configuration is retrained from scratch, so sizes must not share one: a smoke
+/// run (CI's) in a work tree would otherwise replace the quick run's models.
+fn default_out(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Smoke => "target/reproduce-smoke",
+        Mode::Quick => "target/reproduce",
+        Mode::Full => "target/reproduce-full",
+    }
+}
+
 pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     let mode = if args.smoke {
         Mode::Smoke
@@ -91,7 +104,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         mode,
         out_root: args
             .out
-            .unwrap_or_else(|| util::workspace_root().join("target/reproduce")),
+            .unwrap_or_else(|| util::workspace_root().join(default_out(mode))),
         seed: args.seed,
         alignment: args.alignment.unwrap_or(mode),
     };
