@@ -1,0 +1,10 @@
+//! The workspace's one file layer: atomic writes (and, in their own modules, output guards and
+//! folder locks), so that every crate's outputs behave the same on failure.
+//!
+//! The principal function is [`write_atomic`].
+
+mod atomic;
+mod error;
+
+pub use atomic::{write_atomic, write_atomic_with};
+pub use error::{Error, Result};
