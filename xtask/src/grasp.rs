@@ -1,9 +1,7 @@
 //! Method A subcommands: `train grasp-transfer`, `transfer`, `eval grasp-transfer`, and the
 //! `grasp-transfer` reproduction (train the three part models, evaluate them on held-out and
-//! other-category objects, write `REPORT.md`, `results.json` and figures).
-
-mod experiment;
-mod plot;
+//! other-category objects, write `REPORT.md`, `results.json` and figures); the evaluation
+//! protocol and the report live in `experiments::grasp`.
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +11,8 @@ use grasp_transfer::parts::{Part, PoolConfig};
 use grasp_transfer::{PartModel, TrainConfig, TransferConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+
+use experiments::grasp::evaluate as experiment;
 
 use crate::reproduce::{Ctx, Mode, Outcome};
 use crate::util;
@@ -38,38 +38,27 @@ impl From<Mode> for Preset {
     }
 }
 
+impl From<Preset> for experiments::Size {
+    fn from(p: Preset) -> Self {
+        match p {
+            Preset::Smoke => experiments::Size::Smoke,
+            Preset::Quick => experiments::Size::Quick,
+            Preset::Full => experiments::Size::Full,
+        }
+    }
+}
+
 impl Preset {
     fn train_config(self, part: Part, seed: u64) -> TrainConfig {
-        let mut c = match self {
-            Preset::Smoke => TrainConfig::smoke(),
-            Preset::Quick => TrainConfig::quick(),
-            Preset::Full => TrainConfig::full(),
-        };
-        c.learn_pose = part.learns_pose();
-        if part == Part::Cuboid && self == Preset::Full {
-            // Official cuboid run: batch 4 (16 steps per epoch).
-            c.batch_size = 4;
-        }
-        c.seed = seed;
-        c
+        experiments::grasp::train_config(self.into(), part, seed)
     }
 
     fn transfer_config(self, seed: u64) -> TransferConfig {
-        let mut c = match self {
-            Preset::Smoke => TransferConfig::smoke(),
-            Preset::Quick => TransferConfig::quick(),
-            Preset::Full => TransferConfig::full(),
-        };
-        c.seed = seed;
-        c
+        experiments::grasp::transfer_config(self.into(), seed)
     }
 
     fn pools(self) -> PoolConfig {
-        match self {
-            Preset::Smoke => PoolConfig::smoke(),
-            Preset::Quick => PoolConfig::quick(),
-            Preset::Full => PoolConfig::full(),
-        }
+        experiments::grasp::pools(self.into())
     }
 }
 
@@ -281,10 +270,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A 4×4 row-major matrix of a rigid transform.
-pub(crate) fn rows(m: &Matrix4<f64>) -> [[f64; 4]; 4] {
-    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
-}
+use experiments::grasp::rows;
 
 fn iso_from_rows(r: &[[f64; 4]; 4], path: &Path, i: usize) -> anyhow::Result<Isometry3<f64>> {
     let m = Matrix4::from_fn(|a, b| r[a][b]);
@@ -425,10 +411,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             .with_context(|| format!("loading `{}`", dir.display()))?;
         models.push((part, m, 0.0));
     }
-    let alignment = args.alignment.unwrap_or(args.preset);
-    let report =
-        experiment::run_and_report(&models, args.preset, alignment, args.seed, &out, None)?;
-    println!("report: {}", report.display());
+    let settings = experiment::EvalSettings {
+        size: args.preset.into(),
+        alignment: args.alignment.unwrap_or(args.preset).into(),
+        seed: args.seed,
+        commit: util::git_commit(),
+    };
+    let o = experiment::run_and_report(&models, &settings, &out, &mut util::progress_line)?;
+    println!("report: {}", o.report.display());
     Ok(())
 }
 
@@ -443,11 +433,11 @@ pub fn align(args: AlignArgs) -> anyhow::Result<()> {
             sdf_data::Category::ALL.map(|c| c.name()).join(", ")
         )
     })?;
-    let (mut cfg, _, _) = experiment::alignment_plan(args.preset, 0);
+    let (mut cfg, _, _) = experiment::alignment_plan(args.preset.into(), 0);
     if let Some(e) = args.epochs {
         cfg.train.epochs = e;
     }
-    let r = experiment::run_alignment(category, &cfg, args.seed)?;
+    let r = experiment::run_alignment(category, &cfg, args.seed, &mut util::progress_line)?;
     println!(
         "{} seed {}: Chamfer before {:.5}, after {:.5} ({} epochs, {:.0} s)",
         r.category,
@@ -479,12 +469,15 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         let m = train_part(part, preset, &dir, None, ctx.seed)?;
         models.push((part, m, start.elapsed().as_secs_f64()));
     }
-    let (report, summary) = experiment::run_and_report_with_summary(
-        &models,
-        preset,
-        Preset::from(ctx.alignment),
-        ctx.seed,
-        &out,
-    )?;
-    Ok(Outcome::Ran { report, summary })
+    let settings = experiment::EvalSettings {
+        size: preset.into(),
+        alignment: Preset::from(ctx.alignment).into(),
+        seed: ctx.seed,
+        commit: util::git_commit(),
+    };
+    let o = experiment::run_and_report(&models, &settings, &out, &mut util::progress_line)?;
+    Ok(Outcome::Ran {
+        report: o.report,
+        summary: o.summary,
+    })
 }

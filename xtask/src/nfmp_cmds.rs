@@ -1,11 +1,6 @@
 //! Method B subcommands: `gen-data nfmp`, `train nfmp`, `nfmp-infer`, `eval nfmp`,
-//! and the `nfmp` reproduction (`reproduce-paper nfmp`).
-
-mod generate;
-mod plot;
-mod render;
-mod report;
-mod tasks;
+//! and the `nfmp` reproduction (`reproduce-paper nfmp`); the benchmark generators and the
+//! report live in `experiments::nfmp`.
 
 use std::path::PathBuf;
 
@@ -17,7 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::reproduce::{Ctx, Outcome};
 use crate::util::{ensure_not_input, write_atomic};
 
-use tasks::Task;
+use experiments::nfmp::{Task, generate};
+pub use experiments::nfmp::{quick_infer_config, quick_train_config};
 
 /// Arguments of `cargo xtask gen-data nfmp`.
 #[derive(Args)]
@@ -91,34 +87,6 @@ pub struct EvalArgs {
     /// Seed of the random pixel subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-}
-
-/// The reduced CPU training configuration (documented in the report).
-pub fn quick_train_config(epochs: usize) -> nfmp::TrainConfig {
-    let mut c = nfmp::TrainConfig::official();
-    c.hidden = 64;
-    c.epochs = epochs;
-    c.pixels_per_scene = 1024;
-    c.c2f_scale = 1500.0 / epochs as f64;
-    c.validate_every = (epochs / 4).max(1);
-    c.validate_after = epochs / 2;
-    c.validation = quick_infer_config();
-    c
-}
-
-/// The start logit of inference on the training code nearest to the scene
-/// ([`nfmp::InferConfig::start_logit`]; the official code starts at uniform weights). Chosen
-/// from {2, 3, 4, 6} as the value with the smallest error of inference on the training scenes
-/// (the model-selection criterion) for one quick reach-into-hole model (see `docs/experiments.md`).
-pub const START_LOGIT: f64 = 4.0;
-
-/// The reduced CPU inference configuration.
-pub fn quick_infer_config() -> nfmp::InferConfig {
-    let mut c = nfmp::InferConfig::official();
-    c.pixels_per_scene = 1024;
-    c.batch = 32;
-    c.start_logit = START_LOGIT;
-    c
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
@@ -266,5 +234,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 }
 
 pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
-    report::reproduce(ctx)
+    let o = experiments::nfmp::reproduce(&ctx.reproduction(), &mut crate::util::progress_line)?;
+    Ok(Outcome::Ran {
+        report: o.report,
+        summary: o.summary,
+    })
 }

@@ -81,6 +81,29 @@ pub struct Ctx {
     pub alignment: Mode,
 }
 
+impl Ctx {
+    /// The library's description of this run (with the commit of this tree).
+    pub fn reproduction(&self) -> experiments::Reproduction {
+        experiments::Reproduction {
+            size: self.mode.into(),
+            out_root: self.out_root.clone(),
+            seed: self.seed,
+            alignment: self.alignment.into(),
+            commit: util::git_commit(),
+        }
+    }
+}
+
+impl From<Mode> for experiments::Size {
+    fn from(m: Mode) -> Self {
+        match m {
+            Mode::Smoke => experiments::Size::Smoke,
+            Mode::Quick => experiments::Size::Quick,
+            Mode::Full => experiments::Size::Full,
+        }
+    }
+}
+
 /// Default output folder of each size (relative to the workspace root). A model folder that
 /// holds another configuration is retrained from scratch, so sizes must not share one: a smoke
 /// run (CI's) in a work tree would otherwise replace the quick run's models.

@@ -1,7 +1,8 @@
-//! `sdf-data` subcommands: `sdf`, `render`, `gen-data grasp-transfer`. Owned by the sdf-data issue.
+//! `sdf-data` subcommands: `sdf`, `render`, `gen-data grasp-transfer` (whose generator lives in
+//! `experiments::grasp::dataset`). Owned by the sdf-data issue.
 
 mod bench_sdf;
-mod grasp_data;
+mod render;
 mod sdf_query;
 
 use std::path::PathBuf;
@@ -59,7 +60,8 @@ pub struct GenDataArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// 16 training mugs, 16 primitives, 3 test objects per category (full: 64, 64, 10).
+    /// 16 training mugs, 16 primitives, 3 test objects per category, 96-pixel test views
+    /// (full: 64, 64, 10, 160 pixels; the views are the evaluation's `ViewProtocol`).
     #[arg(long)]
     pub quick: bool,
     /// Seed of every random choice.
@@ -79,11 +81,23 @@ pub fn sdf(args: SdfArgs) -> anyhow::Result<()> {
 }
 
 pub fn render(args: RenderArgs) -> anyhow::Result<()> {
-    grasp_data::render(args)
+    render::render(args)
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
-    grasp_data::gen_data(args)
+    let config = experiments::grasp::dataset::DatasetConfig {
+        quick: args.quick,
+        seed: args.seed,
+        sdf_samples: args.sdf_samples,
+    };
+    experiments::grasp::dataset::generate_dataset(
+        &args.out,
+        &config,
+        args.previews.as_deref(),
+        &crate::util::git_commit(),
+        &mut |line| println!("{line}"),
+    )?;
+    Ok(())
 }
 
 /// `cargo xtask bench sdf`.

@@ -74,6 +74,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The progress callback handed to the `experiments` crate: one line to stderr.
+pub fn progress_line(line: &str) {
+    eprintln!("{line}");
+}
+
 /// Refuses to write an output over one of the inputs.
 pub fn ensure_not_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
     let canon = |p: &Path| std::fs::canonicalize(p).ok();

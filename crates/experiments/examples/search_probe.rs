@@ -7,7 +7,7 @@
 //! support.
 //!
 //! ```text
-//! cargo run --release -p grasp-transfer --example search_probe -- MODEL_DIR PART [SEED] [REPEATS] [ONLY]
+//! cargo run --release -p experiments --example search_probe -- MODEL_DIR PART [SEED] [REPEATS] [ONLY]
 //! ```
 //!
 //! `PART` is `handle`, `rim` or `cuboid`; the quick transfer preset is used (`PROBE_PRESET=full`:
@@ -17,8 +17,9 @@
 
 use std::time::Instant;
 
+use experiments::grasp::{Observation, ViewProtocol, observe};
 use grasp_transfer::frames::{grasp_rotation_error, perturb, translation_error};
-use grasp_transfer::parts::{Part, observe};
+use grasp_transfer::parts::Part;
 use grasp_transfer::{TransferConfig, load_model, transfer};
 use nalgebra::{Isometry3, Vector3};
 use rand::SeedableRng;
@@ -27,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 /// Errors (mm, degrees) against the nearest frame equivalent under the object's rotational
 /// symmetry about its vertical axis (rims of bodies of revolution: every point of the rim is
 /// the same grasp), searched on a 0.5° grid by translation error.
-fn symmetric_error(g: &Isometry3<f64>, obs: &grasp_transfer::parts::Observation) -> (f64, f64) {
+fn symmetric_error(g: &Isometry3<f64>, obs: &Observation) -> (f64, f64) {
     let object_from_part = obs.world_from_object.inverse() * obs.world_from_part;
     (0..720)
         .map(|k| {
@@ -53,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cat = part.test_categories()[0];
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1_000 + 10 * part as u64));
     let obj = sdf_data::generate(cat, &mut rng);
-    let obs = observe(&obj, part.kind(), &mut rng, 96)?;
+    let obs = observe(&obj, part.kind(), &ViewProtocol::new(96), &mut rng)?;
     let perturbed = perturb(&obs.world_from_part, &mut rng, 10.0, 0.01);
     let mut cfg = match std::env::var("PROBE_PRESET").as_deref() {
         Ok("full") => TransferConfig::full(),

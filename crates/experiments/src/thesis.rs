@@ -5,29 +5,32 @@
 //! number) and two PNGs. Both images are drawn procedurally (no download): a synthetic test image
 //! for Fig. 2.2 and a hand-drawn "6" glyph in place of the thesis' MNIST sixes for Fig. 2.3.
 
-mod align;
-mod image;
-mod spectral;
+pub mod align;
+pub mod image;
+pub mod spectral;
 
 use std::fmt::Write as _;
 use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::reproduce::{Ctx, Mode, Outcome};
-use crate::util;
-use align::{AlignBaseline, AlignConfig, AlignImages, AlignVariant};
-use image::{Image, draw_text, text_width};
-use spectral::{SpectralConfig, SpectralVariant};
+use crate::{Outcome, Progress, Reproduction, Result, Size};
+pub use align::{AlignBaseline, AlignConfig, AlignImages, AlignVariant};
+pub use image::Image;
+use image::{draw_text, text_width};
+pub use spectral::{SpectralConfig, SpectralVariant};
 
-/// Both experiments' settings for one mode.
+/// Both experiments' settings for one size.
 #[derive(Clone, Debug, Serialize)]
-struct ThesisConfig {
-    spectral: SpectralConfig,
-    align: AlignConfig,
+pub struct ThesisConfig {
+    /// Fig. 2.2: spectral bias.
+    pub spectral: SpectralConfig,
+    /// Fig. 2.3: coarse-to-fine alignment.
+    pub align: AlignConfig,
 }
 
-fn config(mode: Mode) -> ThesisConfig {
+/// The configuration of each size.
+pub fn config(size: Size) -> ThesisConfig {
     let variants = |low: usize, high: usize| {
         vec![
             ("no encoding".to_string(), 0),
@@ -35,8 +38,8 @@ fn config(mode: Mode) -> ThesisConfig {
             (format!("high L={high}"), high),
         ]
     };
-    match mode {
-        Mode::Smoke => ThesisConfig {
+    match size {
+        Size::Smoke => ThesisConfig {
             spectral: SpectralConfig {
                 size: 24,
                 hidden: vec![32, 32],
@@ -63,7 +66,7 @@ fn config(mode: Mode) -> ThesisConfig {
                 c2f_window: (0.1, 0.5),
             },
         },
-        Mode::Quick => ThesisConfig {
+        Size::Quick => ThesisConfig {
             spectral: SpectralConfig {
                 size: 48,
                 hidden: vec![96, 96, 96],
@@ -90,7 +93,7 @@ fn config(mode: Mode) -> ThesisConfig {
                 c2f_window: (0.1, 0.5),
             },
         },
-        Mode::Full => ThesisConfig {
+        Size::Full => ThesisConfig {
             spectral: SpectralConfig {
                 size: 128,
                 hidden: vec![256, 256, 256, 256],
@@ -228,23 +231,23 @@ fn align_figure(images: &AlignImages, results: &[AlignVariant], max_cols: usize)
     fig
 }
 
-/// Runs both figures and writes the report.
-pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+/// Runs both figures and writes the report into `<out_root>/thesis/`.
+pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
     let total = Instant::now();
-    let cfg = config(ctx.mode);
+    let cfg = config(ctx.size);
     let dir = ctx.out_root.join("thesis");
 
     let t = Instant::now();
-    let (spectral, spectral_images) = spectral::run(&cfg.spectral, ctx.seed)?;
+    let (spectral, spectral_images) = spectral::run(&cfg.spectral, ctx.seed, progress)?;
     let spectral_s = t.elapsed().as_secs_f64();
     let fig22 = spectral_figure(&spectral_images, &spectral);
-    util::write_atomic(&dir.join("fig2_2_spectral_bias.png"), &fig22.to_png()?)?;
+    nf_io::write_atomic(&dir.join("fig2_2_spectral_bias.png"), &fig22.to_png()?)?;
 
     let t = Instant::now();
-    let (baseline, align, align_images) = align::run(&cfg.align, ctx.seed)?;
+    let (baseline, align, align_images) = align::run(&cfg.align, ctx.seed, progress)?;
     let align_s = t.elapsed().as_secs_f64();
     let fig23 = align_figure(&align_images, &align, 8);
-    util::write_atomic(&dir.join("fig2_3_coarse_to_fine.png"), &fig23.to_png()?)?;
+    nf_io::write_atomic(&dir.join("fig2_3_coarse_to_fine.png"), &fig23.to_png()?)?;
 
     let timings = Timings {
         spectral_bias: spectral_s,
@@ -252,9 +255,9 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         total: total.elapsed().as_secs_f64(),
     };
     let record = Record {
-        mode: format!("{:?}", ctx.mode).to_lowercase(),
+        mode: format!("{:?}", ctx.size).to_lowercase(),
         seed: ctx.seed,
-        git_commit: util::git_commit(),
+        git_commit: ctx.commit.clone(),
         config: &cfg,
         timings_s: timings,
         spectral_bias: &spectral,
@@ -262,11 +265,11 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         alignment: &align,
     };
     let json = serde_json::to_vec_pretty(&record)?;
-    util::write_atomic(&dir.join("thesis.json"), &json)?;
+    nf_io::write_atomic(&dir.join("thesis.json"), &json)?;
 
     let report = report_markdown(&record);
     let report_path = dir.join("REPORT.md");
-    util::write_atomic(&report_path, report.as_bytes())?;
+    nf_io::write_atomic(&report_path, report.as_bytes())?;
 
     let psnrs: Vec<String> = spectral
         .iter()
@@ -286,7 +289,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         psnrs.join(", "),
         aligns.join(", ")
     );
-    Ok(Outcome::Ran {
+    Ok(Outcome {
         report: report_path,
         summary,
     })

@@ -1,11 +1,11 @@
 //! Training sets and test observations from `sdf-data`'s procedural objects: the three part
-//! models of the official work (handle and rim on mugs, cuboid on boxes and cylinders) and
-//! partial views of held-out and other-category objects.
+//! models of the official work (handle and rim on mugs, cuboid on boxes and cylinders).
+//! The test views of held-out objects are the `experiments` crate's (`grasp::ViewProtocol`).
 
-use nalgebra::{Isometry3, Point3, Translation3, Vector3};
-use rand::{Rng, SeedableRng};
+use nalgebra::{Isometry3, Point3, Translation3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sdf_data::{Category, DepthCamera, DepthNoise, Intrinsics, PartKind, ProceduralObject, Scene};
+use sdf_data::{Category, PartKind, ProceduralObject};
 
 use crate::dataset::{PartDataset, PartInstance, to_f32_points};
 use crate::error::{Error, Result};
@@ -275,68 +275,6 @@ pub fn part_dataset(
     PartDataset::new(instances)
 }
 
-/// A test observation: an object placed on the table, its merged partial cloud and the
-/// ground-truth grasp frame.
-#[derive(Clone, Debug)]
-pub struct Observation {
-    /// The object.
-    pub object: ProceduralObject,
-    /// Where it stands (`world_from_object`: a turn about z and a shift on the table).
-    pub world_from_object: Isometry3<f64>,
-    /// Merged partial views (world frame, metres), table removed.
-    pub cloud: Vec<Point3<f64>>,
-    /// Ground-truth part frame (`world_from_part`).
-    pub world_from_part: Isometry3<f64>,
-}
-
-/// Renders `obj` on a table with 3 depth views (1 mm noise), table removed (z > 2 mm).
-pub fn observe(
-    obj: &ProceduralObject,
-    kind: PartKind,
-    rng: &mut ChaCha8Rng,
-    resolution: u32,
-) -> Result<Observation> {
-    let object_from_part = obj.part(kind).ok_or_else(|| {
-        Error::Invalid(format!(
-            "a {} has no {} part",
-            obj.category.name(),
-            kind.name()
-        ))
-    })?;
-    let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-    let world_from_object = Isometry3::new(
-        Vector3::new(
-            rng.random_range(-0.05..0.05),
-            rng.random_range(-0.05..0.05),
-            0.0,
-        ),
-        Vector3::new(0.0, 0.0, yaw),
-    );
-    let mesh = obj.mesh.transformed(&world_from_object);
-    let scene = Scene::new(&[mesh]).map_err(sd)?;
-    let intr = Intrinsics::from_fov_y(50f64.to_radians(), resolution, resolution).map_err(sd)?;
-    let noise = DepthNoise {
-        sigma: 0.001,
-        dropout: 0.0,
-    };
-    let centre = world_from_object * Point3::new(0.0, 0.0, 0.05);
-    let mut cloud = Vec::new();
-    for k in 0..3 {
-        let az = k as f64 * 2.0 * std::f64::consts::PI / 3.0 + rng.random_range(-0.3..0.3);
-        let eye = centre + Vector3::new(0.45 * az.cos(), 0.45 * az.sin(), 0.35);
-        let cam = DepthCamera::look_at(eye, centre, Vector3::z(), intr).map_err(sd)?;
-        let mut view = scene.partial_view(&cam, &noise, rng).map_err(sd)?;
-        view.remove_below(0.002);
-        cloud.extend(view.points);
-    }
-    Ok(Observation {
-        object: obj.clone(),
-        world_from_object,
-        cloud,
-        world_from_part: world_from_object * object_from_part,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -368,30 +306,5 @@ mod tests {
             .fold((0, f32::MAX), |a, b| if b.1 < a.1 { b } else { a });
         assert!(inst.sdf_values[k] < 0.0);
         assert!(PartDataset::new(vec![inst]).is_ok());
-    }
-
-    #[test]
-    fn observation_sees_the_object_and_not_the_table() {
-        let obj = sdf_data::generate(Category::Mug, &mut ChaCha8Rng::seed_from_u64(5));
-        let obs = observe(
-            &obj,
-            PartKind::Handle,
-            &mut ChaCha8Rng::seed_from_u64(6),
-            48,
-        )
-        .unwrap();
-        assert!(obs.cloud.len() > 200, "{} points", obs.cloud.len());
-        assert!(obs.cloud.iter().all(|p| p.z > 0.002));
-        // The part frame is within the object's extent.
-        let c = obs.world_from_part.translation.vector;
-        let near = obs
-            .cloud
-            .iter()
-            .map(|p| (p.coords - c).norm())
-            .fold(f64::MAX, f64::min);
-        assert!(
-            near < 0.03,
-            "nearest observed point {near} m from the handle frame"
-        );
     }
 }

@@ -21,7 +21,8 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::Device;
 use clap::Args;
-use grasp_transfer::parts::{Part, observe};
+use experiments::grasp::{ViewProtocol, observe};
+use grasp_transfer::parts::Part;
 use grasp_transfer::{PartModel, TrainConfig, TransferConfig};
 use nfmp::{InferConfig, NfmpConfig, NfmpModel, SceneImage};
 use rand::{Rng, SeedableRng};
@@ -82,7 +83,8 @@ fn time_runs(
 fn grasp_query(runs: usize) -> anyhow::Result<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let obj = sdf_data::generate(sdf_data::Category::Mug, &mut rng);
-    let obs = observe(&obj, Part::Handle.kind(), &mut rng, 96).context("rendering a mug")?;
+    let obs = observe(&obj, Part::Handle.kind(), &ViewProtocol::new(96), &mut rng)
+        .context("rendering a mug")?;
     let model = PartModel::new("handle", &TrainConfig::full(), &Device::Cpu)?;
     let cfg = TransferConfig::full();
     eprintln!(

@@ -1,193 +1,48 @@
-//! `cargo xtask render` and `cargo xtask gen-data grasp-transfer`: partial views of meshes
-//! with the virtual depth camera, and the procedural training and test sets of grasp transfer.
+//! The procedural training and test sets of grasp transfer (`cargo xtask gen-data
+//! grasp-transfer`): training objects as meshes with part frames (and optionally SDF samples),
+//! held-out test objects observed by the one [`ViewProtocol`] of the evaluation, a manifest.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
+use crate::error::{Context, bail};
+use nalgebra::{Isometry3, Point3, Vector3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sdf_data::{
     Category, DepthCamera, DepthNoise, Intrinsics, Params, PartKind, PointCloud, ProceduralObject,
-    Scene, SdfDataset, SdfSamplingConfig, WatertightMesh, cuboid_training_set, generate, read_mesh,
+    Scene, SdfDataset, SdfSamplingConfig, WatertightMesh, cuboid_training_set, generate,
     sample_sdf, table_box, write_cloud, write_dataset, write_mesh,
 };
 use serde::Serialize;
 
-use super::{GenDataArgs, RenderArgs};
-use crate::util::{ensure_not_input, git_commit, write_atomic};
+use super::{ViewProtocol, render_views};
+use crate::{Progress, Size};
 
-/// Depth noise of the test views (issue 6: 1 mm).
-const TEST_SIGMA_M: f64 = 0.001;
-/// Points at or below `table top + this` are removed as table (5 σ of the test noise).
-const TABLE_MARGIN_M: f64 = 0.005;
-
-// ---------------------------------------------------------------------------------------------
-// render
-
-/// A parsed `--camera` spec.
-struct CameraSpec {
-    eye: Point3<f64>,
-    target: Point3<f64>,
-    up: Vector3<f64>,
-    fov_deg: f64,
-    width: u32,
-    height: u32,
+/// What to generate.
+#[derive(Clone, Debug, Serialize)]
+pub struct DatasetConfig {
+    /// 16 training mugs, 16 primitives, 3 test objects per category and the quick view protocol
+    /// (96 px); otherwise 64, 64, 10 and the full protocol (160 px).
+    pub quick: bool,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Also write SDF samples (safetensors) of each training object: the official mixture
+    /// (divided by 10 when `quick`).
+    pub sdf_samples: bool,
 }
 
-fn parse_vec3(key: &str, s: &str) -> anyhow::Result<[f64; 3]> {
-    let parts: Vec<&str> = s.split(',').collect();
-    if parts.len() != 3 {
-        bail!("camera `{key}` needs three comma-separated numbers, got `{s}`");
+impl DatasetConfig {
+    /// The view protocol of the test objects.
+    pub fn view_protocol(&self) -> ViewProtocol {
+        ViewProtocol::for_size(if self.quick { Size::Quick } else { Size::Full })
     }
-    let mut out = [0.0; 3];
-    for (o, p) in out.iter_mut().zip(&parts) {
-        *o = p
-            .trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .with_context(|| format!("camera `{key}`: `{p}` is not a finite number"))?;
-    }
-    Ok(out)
 }
 
-/// Parses `eye=X,Y,Z target=X,Y,Z [up=X,Y,Z] [fov=DEG] [size=WxH]`.
-fn parse_camera(spec: &str) -> anyhow::Result<CameraSpec> {
-    let mut eye = None;
-    let mut target = None;
-    let mut cam = CameraSpec {
-        eye: Point3::origin(),
-        target: Point3::origin(),
-        up: Vector3::z(),
-        fov_deg: 45.0,
-        width: 640,
-        height: 480,
-    };
-    for tok in spec.split_whitespace() {
-        let (key, value) = tok
-            .split_once('=')
-            .with_context(|| format!("camera spec item `{tok}` is not `key=value`"))?;
-        match key {
-            "eye" => eye = Some(Point3::from(parse_vec3(key, value)?)),
-            "target" => target = Some(Point3::from(parse_vec3(key, value)?)),
-            "up" => cam.up = Vector3::from(parse_vec3(key, value)?),
-            "fov" => {
-                cam.fov_deg = value
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| *v > 0.0 && *v < 180.0)
-                    .with_context(|| {
-                        format!("camera `fov` must be in (0, 180) degrees, got `{value}`")
-                    })?
-            }
-            "size" => {
-                let (w, h) = value.split_once('x').with_context(|| {
-                    format!("camera `size` must be `WIDTHxHEIGHT`, got `{value}`")
-                })?;
-                let parse = |v: &str| {
-                    v.parse::<u32>()
-                        .ok()
-                        .filter(|n| (1..=8192).contains(n))
-                        .with_context(|| {
-                            format!("camera `size`: `{v}` is not a pixel count in 1..=8192")
-                        })
-                };
-                cam.width = parse(w)?;
-                cam.height = parse(h)?;
-            }
-            other => {
-                bail!("unknown camera spec key `{other}` (expected eye, target, up, fov, size)")
-            }
-        }
-    }
-    cam.eye = eye.context("camera spec needs `eye=X,Y,Z`")?;
-    cam.target = target.context("camera spec needs `target=X,Y,Z`")?;
-    Ok(cam)
+fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
+    Ok(nf_io::write_atomic(path, bytes)?)
 }
-
-pub fn render(args: RenderArgs) -> anyhow::Result<()> {
-    let spec = parse_camera(&args.camera)?;
-    let inputs: Vec<&Path> = args.meshes.iter().map(PathBuf::as_path).collect();
-    ensure_not_input(&args.out, &inputs)?;
-    let mut meshes = Vec::new();
-    for path in &args.meshes {
-        let mesh = read_mesh(path).with_context(|| format!("reading mesh `{}`", path.display()))?;
-        let (lo, hi) = mesh.bounding_box().context("mesh without vertices")?;
-        println!(
-            "read `{}`: {} vertices, {} faces, bounding box [{:.4}, {:.4}, {:.4}] – [{:.4}, {:.4}, {:.4}]",
-            path.display(),
-            mesh.vertices.len(),
-            mesh.faces.len(),
-            lo.x,
-            lo.y,
-            lo.z,
-            hi.x,
-            hi.y,
-            hi.z
-        );
-        meshes.push(mesh);
-    }
-    if let Some(h) = args.table_height {
-        anyhow::ensure!(h.is_finite(), "--table-height must be finite");
-        meshes.push(table_box(1.0, 1.0, 0.04, h));
-    }
-    let intrinsics = Intrinsics::from_fov_y(spec.fov_deg.to_radians(), spec.width, spec.height)?;
-    let camera = DepthCamera::look_at(spec.eye, spec.target, spec.up, intrinsics)?;
-    let noise = DepthNoise {
-        sigma: args.noise,
-        dropout: args.dropout,
-    };
-    let scene = Scene::new(&meshes)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let t0 = Instant::now();
-    let mut view = scene.partial_view(&camera, &noise, &mut rng)?;
-    let seen = view.points.len();
-    if let Some(h) = args.table_height {
-        let threshold = h + TABLE_MARGIN_M.max(5.0 * args.noise);
-        view.remove_below(threshold);
-        let removed = seen - view.points.len();
-        println!(
-            "table: top at z = {h} m (2 m × 2 m), removed {removed} points at z ≤ {threshold:.4} m"
-        );
-    }
-    println!(
-        "camera: eye ({}, {}, {}), target ({}, {}, {}), fov {}°, {}×{} px; noise σ = {} m, dropout {}, seed {}",
-        spec.eye.x,
-        spec.eye.y,
-        spec.eye.z,
-        spec.target.x,
-        spec.target.y,
-        spec.target.z,
-        spec.fov_deg,
-        spec.width,
-        spec.height,
-        args.noise,
-        args.dropout,
-        args.seed
-    );
-    for (i, path) in args.meshes.iter().enumerate() {
-        let n = view.mesh_index.iter().filter(|&&m| m == i as u32).count();
-        println!("  {} points on `{}`", n, path.display());
-    }
-    if view.points.is_empty() {
-        bail!("the camera sees none of the meshes: nothing to write (check eye, target and fov)");
-    }
-    write_cloud(&args.out, &PointCloud::from_points(view.points.clone()))
-        .with_context(|| format!("writing `{}`", args.out.display()))?;
-    println!(
-        "wrote {} points (world frame, m) to `{}` in {:.2} s",
-        view.points.len(),
-        args.out.display(),
-        t0.elapsed().as_secs_f64()
-    );
-    Ok(())
-}
-
-// ---------------------------------------------------------------------------------------------
-// gen-data grasp-transfer
 
 /// A pose in the metadata files: translation, quaternion `[x, y, z, w]` and the row-major 4×4 matrix.
 #[derive(Serialize)]
@@ -243,10 +98,11 @@ struct ViewJson {
     intrinsics: Intrinsics,
     noise: DepthNoise,
     points: usize,
-    table_points_removed: usize,
+    /// Points at or below the protocol's height that were removed.
+    points_removed: usize,
 }
 
-/// Metadata of one held-out test object on the table (world frame).
+/// Metadata of one held-out test object (world frame).
 #[derive(Serialize)]
 struct TestObjectJson<'a> {
     name: String,
@@ -260,8 +116,8 @@ struct TestObjectJson<'a> {
     parts_world: BTreeMap<String, FrameJson>,
     /// `object_from_part` per part.
     parts_object: BTreeMap<String, FrameJson>,
-    table_top_z: f64,
-    removed_at_or_below_z: f64,
+    /// How the object was placed and observed.
+    view_protocol: &'a ViewProtocol,
     views: Vec<ViewJson>,
 }
 
@@ -272,6 +128,8 @@ struct ManifestJson {
     seed: u64,
     quick: bool,
     git_commit: String,
+    /// The protocol of every test object's views.
+    view_protocol: ViewProtocol,
     units: &'static str,
     conventions: &'static str,
     /// Training objects (metadata JSON paths, relative to the folder) per part model.
@@ -295,7 +153,7 @@ fn category_index(c: Category) -> u64 {
     Category::ALL.iter().position(|&x| x == c).unwrap_or(0) as u64
 }
 
-fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
+fn write_json(path: &Path, value: &impl Serialize) -> crate::Result<()> {
     let text = serde_json::to_string_pretty(value)?;
     write_atomic(path, text.as_bytes())
 }
@@ -311,7 +169,7 @@ fn write_sdf_samples(
     seed: u64,
     mesh_name: &str,
     path: &Path,
-) -> anyhow::Result<()> {
+) -> crate::Result<()> {
     let watertight = WatertightMesh::new(obj.mesh.clone())?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut samples = sample_sdf(&watertight, config, &mut rng)?;
@@ -360,7 +218,7 @@ fn write_train_object(
     name: &str,
     obj: &ProceduralObject,
     sdf: Option<(&SdfSamplingConfig, u64)>,
-) -> anyhow::Result<String> {
+) -> crate::Result<String> {
     let mesh_file = format!("{name}.obj");
     write_mesh(&dir.join(&mesh_file), &obj.mesh)?;
     let sdf_file = match sdf {
@@ -386,56 +244,27 @@ fn write_train_object(
     Ok(json)
 }
 
-/// Intrinsics of the test views: 640 × 480, 45° vertical field of view (a RealSense-like sensor).
-fn test_intrinsics() -> anyhow::Result<Intrinsics> {
-    Ok(Intrinsics::from_fov_y(45f64.to_radians(), 640, 480)?)
-}
-
-/// Places `obj` on the table (random yaw, offset up to 5 cm) and renders three views
-/// 120° apart in azimuth, elevation 25–55°, 0.45–0.75 m from the object's centre.
+/// Observes `obj` by `protocol` (random draws from `rng`) and writes its views, mesh and
+/// `object.json` into `dir`; returns the JSON's path relative to `dir`'s parent and the number
+/// of points.
 fn write_test_object(
     dir: &Path,
     name: &str,
     obj: &ProceduralObject,
+    protocol: &ViewProtocol,
     rng: &mut ChaCha8Rng,
-) -> anyhow::Result<(String, usize)> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
-    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-    let world_from_object = Isometry3::from_parts(
-        Translation3::new(
-            rng.random_range(-0.05..0.05),
-            rng.random_range(-0.05..0.05),
-            0.0,
-        ),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
-    );
-    let (lo, hi) = obj.mesh.bounding_box().context("empty procedural mesh")?;
-    let centre_object = Point3::from((lo.coords + hi.coords) / 2.0);
-    let centre = world_from_object * centre_object;
-    let table_top = 0.0;
-    let world_mesh = obj.mesh.transformed(&world_from_object);
-    let scene = Scene::new(&[world_mesh, table_box(0.6, 0.6, 0.03, table_top)])?;
-    let intrinsics = test_intrinsics()?;
-    let noise = DepthNoise {
-        sigma: TEST_SIGMA_M,
-        dropout: 0.0,
-    };
-    let threshold = table_top + TABLE_MARGIN_M;
-    let az0 = rng.random_range(0.0..std::f64::consts::TAU);
+) -> crate::Result<(String, usize)> {
+    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io("creating", dir, e))?;
+    let placed = render_views(obj, protocol, rng).with_context(|| format!("rendering {name}"))?;
     let mut views = Vec::new();
     let mut total = 0;
-    for k in 0..3 {
-        let az = az0 + k as f64 * std::f64::consts::TAU / 3.0;
-        let el = rng.random_range(25f64.to_radians()..55f64.to_radians());
-        let dist = rng.random_range(0.45..0.75);
-        let eye = centre + Vector3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * dist;
-        let camera = DepthCamera::look_at(eye, centre, Vector3::z(), intrinsics)?;
-        let mut view = scene.partial_view(&camera, &noise, rng)?;
-        let before = view.points.len();
-        view.remove_below(threshold);
+    for (k, view) in placed.views.iter().enumerate() {
         let cloud_file = format!("view_{k}.pcd");
         if view.points.is_empty() {
-            bail!("{name}: view {k} sees nothing of the object");
+            bail!(
+                "{name}: view {k} sees nothing of the object (writing `{}`)",
+                dir.display()
+            );
         }
         write_cloud(
             &dir.join(&cloud_file),
@@ -444,14 +273,15 @@ fn write_test_object(
         total += view.points.len();
         views.push(ViewJson {
             cloud: cloud_file,
-            world_from_camera: FrameJson::new(&camera.world_from_camera),
-            intrinsics,
-            noise,
+            world_from_camera: FrameJson::new(&view.camera.world_from_camera),
+            intrinsics: view.camera.intrinsics,
+            noise: protocol.noise(),
             points: view.points.len(),
-            table_points_removed: before - view.points.len(),
+            points_removed: view.removed,
         });
     }
     write_mesh(&dir.join("mesh.obj"), &obj.mesh)?;
+    let world_from_object = placed.world_from_object;
     let meta = TestObjectJson {
         name: name.to_string(),
         category: obj.category.name(),
@@ -461,8 +291,7 @@ fn write_test_object(
         world_from_object: FrameJson::new(&world_from_object),
         parts_world: parts_json(&obj.parts, &world_from_object),
         parts_object: parts_json(&obj.parts, &Isometry3::identity()),
-        table_top_z: table_top,
-        removed_at_or_below_z: threshold,
+        view_protocol: protocol,
         views,
     };
     write_json(&dir.join("object.json"), &meta)?;
@@ -475,16 +304,24 @@ fn write_test_object(
     ))
 }
 
-pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
+/// Writes the dataset into `out` (`train/`, `test/`, `manifest.json`; with `previews`, one
+/// shaded picture per category into that folder), recording `commit` in the manifest.
+pub fn generate_dataset(
+    out: &Path,
+    config: &DatasetConfig,
+    previews: Option<&Path>,
+    commit: &str,
+    progress: Progress,
+) -> crate::Result<()> {
     let t0 = Instant::now();
-    let out = &args.out;
-    let (n_mugs, grid, n_test) = if args.quick {
+    let protocol = config.view_protocol();
+    let (n_mugs, grid, n_test) = if config.quick {
         (16, (4, 2), 3)
     } else {
         (64, (8, 4), 10)
     };
-    let sdf_config = args.sdf_samples.then(|| {
-        if args.quick {
+    let sdf_config = config.sdf_samples.then(|| {
+        if config.quick {
             SdfSamplingConfig::official().scaled_down(10)
         } else {
             SdfSamplingConfig::official()
@@ -495,47 +332,45 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
 
     // Training mugs (handle and rim models).
     let mug_dir = out.join("train/mug");
-    std::fs::create_dir_all(&mug_dir)
-        .with_context(|| format!("creating `{}`", mug_dir.display()))?;
+    std::fs::create_dir_all(&mug_dir).map_err(|e| crate::Error::io("creating", &mug_dir, e))?;
     let mut mug_files = Vec::new();
     for i in 0..n_mugs {
-        let obj = generate(Category::Mug, &mut rng_for(args.seed, 1_000 + i as u64));
+        let obj = generate(Category::Mug, &mut rng_for(config.seed, 1_000 + i as u64));
         let name = format!("mug_{i:03}");
         let sdf = sdf_config
             .as_ref()
-            .map(|c| (c, args.seed ^ (1_000 + i as u64)));
+            .map(|c| (c, config.seed ^ (1_000 + i as u64)));
         let json = write_train_object(&mug_dir, &name, &obj, sdf)?;
         mug_files.push(format!("train/mug/{json}"));
     }
-    println!(
+    progress(&format!(
         "wrote {n_mugs} training mugs (mesh .obj + part frames .json) to `{}`",
         mug_dir.display()
-    );
+    ));
     train.insert("handle", mug_files.clone());
     train.insert("rim", mug_files);
 
     // Training primitives (cuboid model): the official grid, PRIMITIVE_UNIT_M metres per unit.
     let prim_dir = out.join("train/cuboid");
-    std::fs::create_dir_all(&prim_dir)
-        .with_context(|| format!("creating `{}`", prim_dir.display()))?;
+    std::fs::create_dir_all(&prim_dir).map_err(|e| crate::Error::io("creating", &prim_dir, e))?;
     let prims = cuboid_training_set(grid.0, grid.1, sdf_data::PRIMITIVE_UNIT_M);
     let mut prim_files = Vec::new();
     for (i, obj) in prims.iter().enumerate() {
         let name = format!("{}_{i:03}", obj.category.name());
         let sdf = sdf_config
             .as_ref()
-            .map(|c| (c, args.seed ^ (2_000 + i as u64)));
+            .map(|c| (c, config.seed ^ (2_000 + i as u64)));
         let json = write_train_object(&prim_dir, &name, obj, sdf)?;
         prim_files.push(format!("train/cuboid/{json}"));
     }
-    println!(
+    progress(&format!(
         "wrote {} training primitives ({} radii × {} heights × box/cylinder, {} m per official unit) to `{}`",
         prims.len(),
         grid.0,
         grid.1,
         sdf_data::PRIMITIVE_UNIT_M,
         prim_dir.display()
-    );
+    ));
     train.insert("cuboid", prim_files);
 
     // Held-out test objects with partial views.
@@ -568,11 +403,11 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
             let mut cat_files = Vec::new();
             for k in 0..n_test {
                 let stream = 100_000 * (1 + category_index(c)) + k as u64;
-                let obj = generate(c, &mut rng_for(args.seed, stream));
+                let obj = generate(c, &mut rng_for(config.seed, stream));
                 let name = format!("{}_{k:03}", c.name());
                 let dir = out.join("test").join(&name);
-                let mut view_rng = rng_for(args.seed, stream + 50_000);
-                let (json, pts) = write_test_object(&dir, &name, &obj, &mut view_rng)?;
+                let mut view_rng = rng_for(config.seed, stream + 50_000);
+                let (json, pts) = write_test_object(&dir, &name, &obj, &protocol, &mut view_rng)?;
                 cat_files.push(format!("test/{json}"));
                 n_objects += 1;
                 n_points += pts;
@@ -582,21 +417,26 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
         }
         test.insert(model, files);
     }
-    println!(
-        "wrote {n_objects} held-out test objects × 3 views (σ = {TEST_SIGMA_M} m, table removed at z ≤ {TABLE_MARGIN_M} m), {n_points} points in all, to `{}`",
+    progress(&format!(
+        "wrote {n_objects} held-out test objects × {} views ({} px, σ = {} m, points at z ≤ {} m removed), {n_points} points in all, to `{}`",
+        protocol.views,
+        protocol.resolution,
+        protocol.noise_sigma_m,
+        protocol.remove_below_m,
         out.join("test").display()
-    );
+    ));
 
-    if let Some(dir) = &args.previews {
-        write_previews(dir, args.seed)?;
+    if let Some(dir) = previews {
+        write_previews(dir, config.seed, progress)?;
     }
 
     let manifest = ManifestJson {
         format: "grasp-transfer-procedural",
         version: 1,
-        seed: args.seed,
-        quick: args.quick,
-        git_commit: git_commit(),
+        seed: config.seed,
+        quick: config.quick,
+        git_commit: commit.to_string(),
+        view_protocol: protocol,
         units: "m",
         conventions: CONVENTIONS,
         train,
@@ -605,11 +445,11 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
         seconds: t0.elapsed().as_secs_f64(),
     };
     write_json(&out.join("manifest.json"), &manifest)?;
-    println!(
+    progress(&format!(
         "wrote `{}` ({:.1} s)",
         out.join("manifest.json").display(),
         t0.elapsed().as_secs_f64()
-    );
+    ));
     Ok(())
 }
 
@@ -618,7 +458,7 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
 
 /// One shaded picture per category (`<category>.png`, 320 × 240): the object on a table seen
 /// from the front left, its part frames drawn as axes (x red, y green, z blue).
-fn write_previews(dir: &Path, seed: u64) -> anyhow::Result<()> {
+fn write_previews(dir: &Path, seed: u64, progress: Progress) -> crate::Result<()> {
     let (w, h) = (320u32, 240u32);
     for c in Category::ALL {
         let obj = generate(c, &mut rng_for(seed, 900_000 + category_index(c)));
@@ -657,7 +497,7 @@ fn write_previews(dir: &Path, seed: u64) -> anyhow::Result<()> {
         }
         let path = dir.join(format!("{}.png", c.name()));
         write_png(&path, w, h, &rgb)?;
-        println!("wrote preview `{}`", path.display());
+        progress(&format!("wrote preview `{}`", path.display()));
     }
     Ok(())
 }
@@ -679,7 +519,7 @@ fn draw_line(rgb: &mut [u8], w: u32, h: u32, a: (f64, f64), b: (f64, f64), color
     }
 }
 
-fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> anyhow::Result<()> {
+fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> crate::Result<()> {
     let mut buf = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut buf, w, h);
@@ -694,31 +534,7 @@ fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn camera_spec_parses_and_rejects_bad_input() {
-        let c = parse_camera("eye=0.5,0,0.4 target=0,0,0.05 fov=60 size=320x200 up=0,1,0").unwrap();
-        assert_eq!((c.eye.x, c.target.z, c.up.y), (0.5, 0.05, 1.0));
-        assert_eq!((c.fov_deg, c.width, c.height), (60.0, 320, 200));
-        let d = parse_camera("target=1,2,3 eye=0,0,1").unwrap();
-        assert_eq!(
-            (d.fov_deg, d.width, d.height, d.up.z),
-            (45.0, 640, 480, 1.0)
-        );
-        for bad in [
-            "target=0,0,0",
-            "eye=0,0,1",
-            "eye=0,0 target=0,0,0",
-            "eye=0,0,x target=0,0,0",
-            "eye=0,0,1 target=0,0,0 fov=0",
-            "eye=0,0,1 target=0,0,0 size=640",
-            "eye=0,0,1 target=0,0,0 size=0x10",
-            "eye=0,0,1 target=0,0,0 zoom=2",
-            "eye=0,0,nan target=0,0,0",
-        ] {
-            assert!(parse_camera(bad).is_err(), "accepted `{bad}`");
-        }
-    }
+    use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]
     fn frame_json_matrix_matches_the_pose() {

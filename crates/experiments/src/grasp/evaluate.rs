@@ -3,53 +3,64 @@
 //! ground-truth part frames known from generation; the report.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
-use anyhow::Context;
+use crate::error::Context;
 use grasp_transfer::PartModel;
 use grasp_transfer::frames::{grasp_rotation_error, perturb, translation_error};
-use grasp_transfer::parts::{Part, observe};
+use grasp_transfer::parts::Part;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Preset, plot, rows};
-use crate::util;
+use super::{Observation, ViewProtocol, observe, plot, rows, transfer_config};
+use crate::{Outcome, Progress, Size};
 
-/// Success thresholds (issue #6).
-const SUCCESS_MM: f64 = 10.0;
-const SUCCESS_DEG: f64 = 15.0;
+/// Success threshold on the translation error (issue #6), millimetres.
+pub const SUCCESS_MM: f64 = 10.0;
+/// Success threshold on the rotation error (issue #6), degrees.
+pub const SUCCESS_DEG: f64 = 15.0;
 
-/// Errors of one object.
-#[derive(Clone, Debug, serde::Serialize)]
-struct ObjectResult {
-    category: String,
-    setting: String,
-    translation_mm: f64,
-    rotation_deg: f64,
-    success: bool,
-    collision_free: bool,
-    seconds: f64,
-    points: usize,
-    fit_loss: f64,
+/// Errors of one transferred grasp on one observed object.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct ObjectResult {
+    /// Object category (`mug`, `kettle`, ...).
+    pub category: String,
+    /// Candidate setting (`candidate ±10°, ±1 cm`, `automatic search`, ...).
+    pub setting: String,
+    /// Translation error of the best grasp, millimetres.
+    pub translation_mm: f64,
+    /// Rotation error of the best grasp (modulo the gripper's symmetry), degrees.
+    pub rotation_deg: f64,
+    /// Both errors within [`SUCCESS_MM`] and [`SUCCESS_DEG`].
+    pub success: bool,
+    /// The open hand at the best grasp contains no observed point.
+    pub collision_free: bool,
+    /// Wall-clock time of the transfer, seconds.
+    pub seconds: f64,
+    /// Points of the observed cloud.
+    pub points: usize,
+    /// Fit loss of the best grasp.
+    pub fit_loss: f64,
 }
 
-fn objects_per_category(preset: Preset) -> (usize, u32) {
-    match preset {
-        Preset::Smoke => (1, 64),
-        Preset::Quick => (2, 96),
-        Preset::Full => (10, 160),
+/// Held-out objects per test category at `size`.
+pub fn objects_per_category(size: Size) -> usize {
+    match size {
+        Size::Smoke => 1,
+        Size::Quick => 2,
+        Size::Full => 10,
     }
 }
 
 /// PNG of a cloud (grey), a local surface's vertices (blue) and grasps (red boxes).
-pub(crate) fn scene_png(
+pub fn scene_png(
     cloud: &[Point3<f64>],
     surface: &[Point3<f64>],
     grasps: &[Isometry3<f64>],
     truth: &[Isometry3<f64>],
-) -> anyhow::Result<Vec<u8>> {
+) -> crate::Result<Vec<u8>> {
     let colored: Vec<(Isometry3<f64>, [u8; 3])> =
         grasps.iter().map(|g| (*g, [214, 39, 40])).collect();
     plot::grasp_view(
@@ -62,7 +73,8 @@ pub(crate) fn scene_png(
     )
 }
 
-pub(crate) fn mean(v: &[f64]) -> f64 {
+/// Mean of `v` (NaN when empty).
+pub fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         f64::NAN
     } else {
@@ -87,7 +99,7 @@ fn median(v: &[f64]) -> f64 {
 /// Errors (mm, degrees) of `g` against the nearest frame equivalent to the true rim frame
 /// under the object's rotational symmetry about its vertical axis (the true frame turned about
 /// the object's z axis, 0.5° grid, nearest by translation).
-fn nearest_rim_error(g: &Isometry3<f64>, obs: &grasp_transfer::parts::Observation) -> (f64, f64) {
+fn nearest_rim_error(g: &Isometry3<f64>, obs: &Observation) -> (f64, f64) {
     let object_from_part = obs.world_from_object.inverse() * obs.world_from_part;
     (0..720)
         .map(|k| {
@@ -101,16 +113,21 @@ fn nearest_rim_error(g: &Isometry3<f64>, obs: &grasp_transfer::parts::Observatio
         .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a })
 }
 
-fn evaluate(
+/// Transfers `model`'s grasp onto held-out objects of each of its part's test categories,
+/// observed by `protocol`, writes the first object's figure of each category into `figures`
+/// (adding `(file, caption)` to `figure_names`) and returns the errors.
+pub fn evaluate(
     part: Part,
     model: &PartModel,
-    preset: Preset,
+    size: Size,
+    protocol: &ViewProtocol,
     seed: u64,
     figures: &Path,
     figure_names: &mut Vec<(String, String)>,
-) -> anyhow::Result<Vec<ObjectResult>> {
-    let (n_obj, res) = objects_per_category(preset);
-    let mut cfg = preset.transfer_config(seed);
+    progress: Progress,
+) -> crate::Result<Vec<ObjectResult>> {
+    let n_obj = objects_per_category(size);
+    let mut cfg = transfer_config(size, seed);
     cfg.filter_collisions = false;
     cfg.mesh_resolution = 0;
     let mut out = Vec::new();
@@ -121,7 +138,7 @@ fn evaluate(
         );
         for k in 0..n_obj {
             let obj = sdf_data::generate(cat, &mut rng);
-            let obs = observe(&obj, part.kind(), &mut rng, res)
+            let obs = observe(&obj, part.kind(), protocol, &mut rng)
                 .with_context(|| format!("rendering a {}", cat.name()))?;
             let mut settings = vec![(
                 "candidate ±10°, ±1 cm".to_string(),
@@ -135,11 +152,11 @@ fn evaluate(
                 let r = match grasp_transfer::transfer(model, &obs.cloud, &cands, &cfg) {
                     Ok(r) => r,
                     Err(e) => {
-                        eprintln!(
+                        progress(&format!(
                             "  {} {} #{k}: transfer failed: {e}",
                             part.name(),
                             cat.name()
-                        );
+                        ));
                         continue;
                     }
                 };
@@ -163,7 +180,7 @@ fn evaluate(
                     let surf: Vec<Point3<f64>> =
                         v.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
                     let png = scene_png(&obs.cloud, &surf, &[g], &[obs.world_from_part])?;
-                    util::write_atomic(&figures.join(&name), &png)?;
+                    nf_io::write_atomic(&figures.join(&name), &png)?;
                     figure_names.push((
                         name,
                         format!(
@@ -173,22 +190,22 @@ fn evaluate(
                         ),
                     ));
                 }
-                eprintln!(
+                progress(&format!(
                     "  {} {:<8} #{k} {setting:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s",
                     part.name(),
                     cat.name(),
                     obs.cloud.len()
-                );
+                ));
                 if part == Part::Rim && cands.is_empty() {
                     // The rim is one of a body of revolution's equivalent rim frames: also
                     // measure against the nearest of them.
                     let (st, sr) = nearest_rim_error(&g, &obs);
                     let name = "automatic search, nearest rim point".to_string();
-                    eprintln!(
+                    progress(&format!(
                         "  {} {:<8} #{k} {name:<22} {st:7.1} mm {sr:6.1}°",
                         part.name(),
                         cat.name()
-                    );
+                    ));
                     out.push(ObjectResult {
                         category: cat.name().to_string(),
                         setting: name,
@@ -218,8 +235,9 @@ fn evaluate(
     Ok(out)
 }
 
-pub(crate) fn alignment_plan(
-    preset: Preset,
+/// The whole-object self-alignment experiment at `size`: its configuration, categories and seeds.
+pub fn alignment_plan(
+    size: Size,
     seed: u64,
 ) -> (
     grasp_transfer::alignment::AlignmentConfig,
@@ -228,14 +246,14 @@ pub(crate) fn alignment_plan(
 ) {
     use grasp_transfer::alignment::AlignmentConfig;
     use sdf_data::Category;
-    let (mut cfg, cats, seeds) = match preset {
-        Preset::Smoke => (AlignmentConfig::smoke(), vec![Category::Mug], vec![10]),
-        Preset::Quick => (
+    let (mut cfg, cats, seeds) = match size {
+        Size::Smoke => (AlignmentConfig::smoke(), vec![Category::Mug], vec![10]),
+        Size::Quick => (
             AlignmentConfig::quick(),
             vec![Category::Mug],
             vec![10, 20, 30],
         ),
-        Preset::Full => (
+        Size::Full => (
             AlignmentConfig::full(),
             vec![
                 Category::Mug,
@@ -250,24 +268,25 @@ pub(crate) fn alignment_plan(
     (cfg, cats, seeds.into_iter().map(|s| s + seed).collect())
 }
 
-/// One self-alignment run, printing a progress line every tenth of its epochs.
-pub(crate) fn run_alignment(
+/// One self-alignment run, reporting a progress line every tenth of its epochs.
+pub fn run_alignment(
     category: sdf_data::Category,
     cfg: &grasp_transfer::alignment::AlignmentConfig,
     seed: u64,
-) -> anyhow::Result<grasp_transfer::alignment::AlignmentResult> {
+    progress: Progress,
+) -> crate::Result<grasp_transfer::alignment::AlignmentResult> {
     let epochs = cfg.train.epochs;
     let every = (epochs / 10).max(1);
     grasp_transfer::alignment::self_alignment_with_progress(category, cfg, seed, &mut |s| {
         if (s.epoch + 1) % every == 0 || s.epoch + 1 == epochs {
-            eprintln!(
+            progress(&format!(
                 "  self-alignment {} seed {seed} epoch {}/{epochs}: loss {:.3} (sdf {:.3}), {:.2} s/epoch",
                 category.name(),
                 s.epoch + 1,
                 s.loss,
                 s.sdf,
                 s.seconds
-            );
+            ));
         }
         true
     })
@@ -284,50 +303,73 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
-/// Runs the evaluation for every `(part, model, training seconds)` and writes the report into `out`.
-pub(crate) fn run_and_report(
+/// The settings of one evaluation.
+#[derive(Clone, Debug)]
+pub struct EvalSettings {
+    /// Size of the transfer evaluation (objects per category, fit configuration, views).
+    pub size: Size,
+    /// Size of the whole-object self-alignment experiment.
+    pub alignment: Size,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// The code version recorded in the report.
+    pub commit: String,
+}
+
+/// Runs the evaluation for every `(part, model, seconds this run spent training it)` and writes
+/// `REPORT.md`, `results.json` and `figures/` into `out`; returns the report's path and a
+/// one-line summary.
+pub fn run_and_report(
     models: &[(Part, PartModel, f64)],
-    preset: Preset,
-    alignment_preset: Preset,
-    seed: u64,
+    settings: &EvalSettings,
     out: &Path,
-    summary: Option<&mut String>,
-) -> anyhow::Result<PathBuf> {
+    progress: Progress,
+) -> crate::Result<Outcome> {
+    let (preset, alignment_preset, seed) = (settings.size, settings.alignment, settings.seed);
+    let protocol = ViewProtocol::for_size(preset);
     let figures = out.join("figures");
-    std::fs::create_dir_all(&figures)
-        .with_context(|| format!("creating `{}`", figures.display()))?;
+    std::fs::create_dir_all(&figures).map_err(|e| crate::Error::io("creating", &figures, e))?;
     let mut fig_list: Vec<(String, String)> = Vec::new();
     // Loss curves.
     let curves: Vec<Vec<f64>> = models
         .iter()
         .map(|(_, m, _)| m.history.iter().map(|s| s.loss).collect())
         .collect();
-    util::write_atomic(
+    nf_io::write_atomic(
         &figures.join("loss_curves.png"),
         &plot::loss_plot(&curves, 640, 360)?,
     )?;
     let mut all = Vec::new();
     for (part, model, _) in models {
-        eprintln!("== evaluating the {} model", part.name());
-        let r = evaluate(*part, model, preset, seed, &figures, &mut fig_list)?;
+        progress(&format!("== evaluating the {} model", part.name()));
+        let r = evaluate(
+            *part,
+            model,
+            preset,
+            &protocol,
+            seed,
+            &figures,
+            &mut fig_list,
+            progress,
+        )?;
         all.push((*part, r));
     }
     let (acfg, acats, aseeds) = alignment_plan(alignment_preset, seed);
     let mut alignment = Vec::new();
     for cat in &acats {
         for &s in &aseeds {
-            eprintln!("== self-alignment: {} seed {s}", cat.name());
-            let r = run_alignment(*cat, &acfg, s)?;
-            eprintln!(
+            progress(&format!("== self-alignment: {} seed {s}", cat.name()));
+            let r = run_alignment(*cat, &acfg, s, progress)?;
+            progress(&format!(
                 "  chamfer before {:.5}, after {:.5} ({:.0} s)",
                 mean(&r.chamfer_before),
                 mean(&r.chamfer_after),
                 r.seconds
-            );
+            ));
             alignment.push(r);
         }
     }
-    let commit = util::git_commit();
+    let commit = &settings.commit;
     let mut md = String::new();
     let _ = writeln!(md, "# Grasp transfer (method A): reproduction report\n");
     let _ = writeln!(md, "Preset **{preset:?}**, seed {seed}, commit `{commit}`.");
@@ -392,10 +434,14 @@ pub(crate) fn run_and_report(
         "Total training loss per epoch (log scale), blue handle, red rim, green cuboid. *Training s* is the sum of the recorded epoch times over every run that trained the model (a model resumed from a checkpoint counts its earlier segments; dataset building is not included); *this run s* is this command's time for the part (near 0 when a finished model was loaded).\n"
     );
     let _ = writeln!(md, "## Transfer onto partial views of unseen objects\n");
-    let (n_obj, res) = objects_per_category(preset);
+    let (n_obj, res) = (objects_per_category(preset), protocol.resolution);
     let _ = writeln!(
         md,
-        "{n_obj} object(s) per category, 3 depth views ({res}×{res} px, 1 mm noise), table removed."
+        "{n_obj} object(s) per category, {} depth views ({res}×{res} px, {}° vertical field of view, {} mm noise), points at z ≤ {} mm removed (the view protocol, `view_protocol` in `results.json`).",
+        protocol.views,
+        protocol.fov_y_deg,
+        protocol.noise_sigma_m * 1e3,
+        protocol.remove_below_m * 1e3
     );
     let _ = writeln!(
         md,
@@ -519,7 +565,7 @@ pub(crate) fn run_and_report(
         let _ = writeln!(md, "![{caption}](figures/{name})\n\n{caption}\n");
     }
     let _ = writeln!(md, "## Not done in this run\n");
-    if alignment_preset != Preset::Full {
+    if alignment_preset != Size::Full {
         let _ = writeln!(
             md,
             "- The whole-object self-alignment experiment ran at preset {alignment_preset:?}: {} objects, {} epochs, {} categories × {} seeds, where the paper has 64 objects, 2000 epochs, 4 categories × 5 seeds.",
@@ -533,7 +579,7 @@ pub(crate) fn run_and_report(
         md,
         "- No grasp-success simulation (the paper's physics evaluation); success here is the geometric threshold above."
     );
-    if preset != Preset::Full {
+    if preset != Size::Full {
         let _ = writeln!(
             md,
             "- Preset {preset:?} uses a narrower model, fewer instances and epochs than the paper (see the training table); accuracy is lower than the full configuration's."
@@ -557,50 +603,29 @@ pub(crate) fn run_and_report(
             "runs": m.runs,
             "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
         })).collect::<Vec<_>>(),
-        "transfer_config": preset.transfer_config(seed),
+        "transfer_config": transfer_config(preset, seed),
+        "view_protocol": protocol,
         "alignment_preset": alignment_preset,
         "alignment_config": acfg,
         "alignment": alignment,
         "results": all.iter().map(|(p, r)| serde_json::json!({"part": p.name(), "objects": r})).collect::<Vec<_>>(),
     });
-    util::write_atomic(
+    nf_io::write_atomic(
         &out.join("results.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
     let report = out.join("REPORT.md");
-    util::write_atomic(&report, md.as_bytes())?;
-    if let Some(s) = summary {
-        let (succ, n): (usize, usize) = totals
-            .iter()
-            .fold((0, 0), |acc, t| (acc.0 + t.2, acc.1 + t.3));
-        *s = format!(
-            "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
-        );
-    }
-    Ok(report)
+    nf_io::write_atomic(&report, md.as_bytes())?;
+    let (succ, n): (usize, usize) = totals
+        .iter()
+        .fold((0, 0), |acc, t| (acc.0 + t.2, acc.1 + t.3));
+    let summary = format!(
+        "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
+    );
+    Ok(Outcome { report, summary })
 }
 
 /// Sum of the recorded epoch times of a model, over every run that trained it.
 fn training_seconds(m: &PartModel) -> f64 {
     m.history.iter().map(|s| s.seconds).sum()
-}
-
-/// [`run_and_report`] plus the one-line summary for the reproduce table.
-pub(crate) fn run_and_report_with_summary(
-    models: &[(Part, PartModel, f64)],
-    preset: Preset,
-    alignment_preset: Preset,
-    seed: u64,
-    out: &Path,
-) -> anyhow::Result<(PathBuf, String)> {
-    let mut summary = String::new();
-    let report = run_and_report(
-        models,
-        preset,
-        alignment_preset,
-        seed,
-        out,
-        Some(&mut summary),
-    )?;
-    Ok((report, summary))
 }

@@ -23,8 +23,9 @@ fn paint(rgb: [u8; 3], alpha: u8) -> Paint<'static> {
 
 /// Line plot of several series on a log-y axis with light grid lines at each power of ten.
 /// Returns PNG bytes.
-pub fn loss_plot(series: &[Vec<f64>], width: u32, height: u32) -> anyhow::Result<Vec<u8>> {
-    let mut pm = Pixmap::new(width, height).ok_or_else(|| anyhow::anyhow!("bad figure size"))?;
+pub fn loss_plot(series: &[Vec<f64>], width: u32, height: u32) -> crate::Result<Vec<u8>> {
+    let mut pm = Pixmap::new(width, height)
+        .ok_or_else(|| crate::Error::Invalid("bad figure size".into()))?;
     pm.fill(Color::WHITE);
     let vals: Vec<f64> = series
         .iter()
@@ -110,8 +111,9 @@ pub fn grasp_view(
     frames: &[Isometry3<f64>],
     view_dir: Vector3<f64>,
     size: u32,
-) -> anyhow::Result<Vec<u8>> {
-    let mut pm = Pixmap::new(size, size).ok_or_else(|| anyhow::anyhow!("bad figure size"))?;
+) -> crate::Result<Vec<u8>> {
+    let mut pm =
+        Pixmap::new(size, size).ok_or_else(|| crate::Error::Invalid("bad figure size".into()))?;
     pm.fill(Color::WHITE);
     let d = view_dir.normalize();
     let right = Vector3::z()

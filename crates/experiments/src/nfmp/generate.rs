@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use anyhow::Context;
+use crate::error::Context;
 use nalgebra::{Isometry3, Translation3, Vector3};
 use nfmp::{Demonstration, SceneImage, Trajectory};
 use robot_io::{Chain, IkConfig, PANDA_TCP_LINK, ik_path, panda_arm};
@@ -45,7 +45,7 @@ pub struct Split {
 
 impl Generator {
     /// The Panda arm (fingers open 0.04 m each), tool link `panda_hand_tcp`.
-    pub fn new() -> anyhow::Result<Self> {
+    pub fn new() -> crate::Result<Self> {
         let chain = panda_arm(0.04).context("building the panda arm")?;
         let link = chain
             .link_index(PANDA_TCP_LINK)
@@ -64,7 +64,7 @@ impl Generator {
     }
 
     /// The 100-step joint trajectory of scene `p` (t uniform in [0, 1]).
-    pub fn trajectory(&self, task: Task, p: &[f64]) -> anyhow::Result<Trajectory> {
+    pub fn trajectory(&self, task: Task, p: &[f64]) -> crate::Result<Trajectory> {
         let path = cartesian_path(task, p, self.start());
         let targets: Vec<Isometry3<f64>> = path
             .iter()
@@ -88,7 +88,7 @@ impl Generator {
         p: &[f64],
         size: usize,
         name: String,
-    ) -> anyhow::Result<Demonstration> {
+    ) -> crate::Result<Demonstration> {
         let rgb = render(&task.scene(p), &camera(), &shading(), size, size);
         Ok(Demonstration {
             name,
@@ -99,7 +99,7 @@ impl Generator {
     }
 
     /// The training split (3 per axis) and both test splits (4 and 5 per axis) of `task`.
-    pub fn task(&self, task: Task, size: usize) -> anyhow::Result<Vec<Split>> {
+    pub fn task(&self, task: Task, size: usize) -> crate::Result<Vec<Split>> {
         let (train, tests) = task.grids();
         let dims = task.ranges().len();
         let label = |n: usize| vec![n.to_string(); dims].join("x");
@@ -111,7 +111,7 @@ impl Generator {
                 .iter()
                 .enumerate()
                 .map(|(i, p)| self.demo(task, p, size, format!("demo_{i:03}")))
-                .collect::<anyhow::Result<Vec<_>>>()?;
+                .collect::<crate::Result<Vec<_>>>()?;
             out.push(Split {
                 name: format!("{kind}_{}", label(n)),
                 n,
@@ -129,7 +129,7 @@ pub fn write_task(
     size: usize,
     splits: &[Split],
     seed: u64,
-) -> anyhow::Result<()> {
+) -> crate::Result<()> {
     let dir = out.join(task.name());
     for s in splits {
         nfmp::write_demos(&dir.join(&s.name), &s.demos)
@@ -149,8 +149,9 @@ pub fn write_task(
         "seed": seed,
         "note": "deterministic: the generator draws no random numbers; the seed is recorded only",
     });
-    crate::util::write_atomic(
+    nf_io::write_atomic(
         &dir.join("dataset.json"),
         serde_json::to_string_pretty(&meta)?.as_bytes(),
-    )
+    )?;
+    Ok(())
 }

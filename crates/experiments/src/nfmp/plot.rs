@@ -19,8 +19,9 @@ fn paint(rgb: [u8; 3]) -> Paint<'static> {
     p
 }
 
-fn canvas(w: u32, h: u32) -> anyhow::Result<Pixmap> {
-    let mut pm = Pixmap::new(w, h).ok_or_else(|| anyhow::anyhow!("empty figure {w}x{h}"))?;
+fn canvas(w: u32, h: u32) -> crate::Result<Pixmap> {
+    let mut pm =
+        Pixmap::new(w, h).ok_or_else(|| crate::Error::Invalid(format!("empty figure {w}x{h}")))?;
     pm.fill(Color::WHITE);
     Ok(pm)
 }
@@ -31,17 +32,17 @@ fn rect(pm: &mut Pixmap, x: f32, y: f32, w: f32, h: f32, rgb: [u8; 3]) {
     }
 }
 
-fn png(pm: &Pixmap) -> anyhow::Result<Vec<u8>> {
+fn png(pm: &Pixmap) -> crate::Result<Vec<u8>> {
     Ok(pm.encode_png()?)
 }
 
 /// Rows of scene images (e.g. ground truth over reconstruction), each pixel drawn `scale × scale`.
-pub fn scene_grid(rows: &[Vec<&SceneImage>], scale: usize) -> anyhow::Result<Vec<u8>> {
+pub fn scene_grid(rows: &[Vec<&SceneImage>], scale: usize) -> crate::Result<Vec<u8>> {
     let (w, h) = rows
         .first()
         .and_then(|r| r.first())
         .map(|s| (s.width, s.height))
-        .ok_or_else(|| anyhow::anyhow!("no scenes to draw"))?;
+        .ok_or_else(|| crate::Error::Invalid("no scenes to draw".into()))?;
     let gap = 4;
     let cols = rows.iter().map(Vec::len).max().unwrap_or(0);
     let cw = (cols * (w * scale + gap) + gap) as u32;
@@ -69,7 +70,7 @@ pub fn scene_grid(rows: &[Vec<&SceneImage>], scale: usize) -> anyhow::Result<Vec
 }
 
 /// One panel per joint: each series (steps × dof, row-major) as a line, coloured by [`COLOURS`].
-pub fn joint_panels(series: &[&[f64]], dof: usize) -> anyhow::Result<Vec<u8>> {
+pub fn joint_panels(series: &[&[f64]], dof: usize) -> crate::Result<Vec<u8>> {
     let (pw, ph, gap) = (220.0f32, 140.0f32, 10.0f32);
     let cols = 4usize.min(dof);
     let rows = dof.div_ceil(cols);
@@ -119,7 +120,7 @@ pub fn joint_panels(series: &[&[f64]], dof: usize) -> anyhow::Result<Vec<u8>> {
 }
 
 /// Grouped bars: `values[method][scene]` (degrees), methods coloured by [`COLOURS`] from index 1.
-pub fn grouped_bars(values: &[Vec<f64>]) -> anyhow::Result<Vec<u8>> {
+pub fn grouped_bars(values: &[Vec<f64>]) -> crate::Result<Vec<u8>> {
     let scenes = values.iter().map(Vec::len).max().unwrap_or(0);
     let m = values.len().max(1);
     let bw = 4.0f32;
@@ -152,7 +153,7 @@ pub fn grouped_bars(values: &[Vec<f64>]) -> anyhow::Result<Vec<u8>> {
 }
 
 /// A heat map of `rows × cols` values in [0, 1] (white → dark blue), each cell `cell` pixels.
-pub fn heatmap(values: &[Vec<f32>], cell: usize) -> anyhow::Result<Vec<u8>> {
+pub fn heatmap(values: &[Vec<f32>], cell: usize) -> crate::Result<Vec<u8>> {
     let rows = values.len();
     let cols = values.iter().map(Vec::len).max().unwrap_or(0);
     let mut pm = canvas((cols * cell + 2) as u32, (rows * cell + 2) as u32)?;

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::time::Instant;
 
-use anyhow::Context;
+use crate::error::Context;
 use candle_core::{Device, Tensor};
 use nfmp::{CnmpCondition, CnmpConfig, Demonstration, InferConfig, ProMpConfig, TrainConfig};
 use rand::SeedableRng;
@@ -15,8 +15,8 @@ use serde::Serialize;
 use super::generate::{Generator, Split};
 use super::plot;
 use super::tasks::Task;
-use crate::reproduce::{Ctx, Mode, Outcome};
-use crate::util::{git_commit, write_atomic};
+use crate::{Outcome, Progress, Reproduction, Size};
+use nf_io::write_atomic;
 
 /// Everything a mode changes.
 #[derive(Clone, Debug, Serialize)]
@@ -40,9 +40,9 @@ pub struct ModeConfig {
 }
 
 /// The configuration of each mode.
-pub fn mode_config(mode: Mode) -> ModeConfig {
-    match mode {
-        Mode::Smoke => {
+pub fn mode_config(size: Size) -> ModeConfig {
+    match size {
+        Size::Smoke => {
             let mut nfmp = super::quick_train_config(40);
             nfmp.hidden = 32;
             nfmp.latent_dim = 32;
@@ -66,7 +66,7 @@ pub fn mode_config(mode: Mode) -> ModeConfig {
                 promp: ProMpConfig::default(),
             }
         }
-        Mode::Quick => {
+        Size::Quick => {
             let mut nfmp = super::quick_train_config(600);
             nfmp.pixels_per_scene = 256;
             // Model selection by inference on the training scenes at epochs 400, 500 and 600.
@@ -89,7 +89,7 @@ pub fn mode_config(mode: Mode) -> ModeConfig {
                 promp: ProMpConfig::default(),
             }
         }
-        Mode::Full => {
+        Size::Full => {
             let mut nfmp = TrainConfig::official();
             let mut infer = InferConfig::official();
             infer.start_logit = super::START_LOGIT;
@@ -164,7 +164,7 @@ struct Linearity {
 }
 
 /// Fits q = A·[1, p] by least squares over the demonstrations of `split` and scores it there.
-fn linearity(split: &Split) -> anyhow::Result<Linearity> {
+fn linearity(split: &Split) -> crate::Result<Linearity> {
     let demos = &split.demos;
     let p: Vec<&[f64]> = demos
         .iter()
@@ -173,7 +173,7 @@ fn linearity(split: &Split) -> anyhow::Result<Linearity> {
                 .as_deref()
                 .context("a demonstration without task parameters")
         })
-        .collect::<anyhow::Result<_>>()?;
+        .collect::<crate::Result<_>>()?;
     let k = p[0].len() + 1;
     let x: Vec<Vec<f64>> = p
         .iter()
@@ -202,7 +202,7 @@ fn linearity(split: &Split) -> anyhow::Result<Linearity> {
         let piv = (c..k)
             .max_by(|&a, &b| xtx[a][c].abs().total_cmp(&xtx[b][c].abs()))
             .unwrap_or(c);
-        anyhow::ensure!(xtx[piv][c].abs() > 1e-12, "singular task-parameter design");
+        crate::error::ensure!(xtx[piv][c].abs() > 1e-12, "singular task-parameter design");
         xtx.swap(c, piv);
         xty.swap(c, piv);
         for r in 0..k {
@@ -265,7 +265,7 @@ fn split_result(split: &Split, errs: Vec<f64>) -> SplitResult {
     }
 }
 
-fn errors(preds: &[nfmp::Trajectory], truth: &[Demonstration]) -> anyhow::Result<Vec<f64>> {
+fn errors(preds: &[nfmp::Trajectory], truth: &[Demonstration]) -> crate::Result<Vec<f64>> {
     preds
         .iter()
         .zip(truth)
@@ -285,15 +285,16 @@ fn run_task(
     seed: u64,
     dev: &Device,
     figs: &mut Figures,
-) -> anyhow::Result<TaskResult> {
+    progress: Progress,
+) -> crate::Result<TaskResult> {
     let t0 = Instant::now();
     let splits = generator.task(task, cfg.image_size)?;
     let generation_seconds = t0.elapsed().as_secs_f64();
-    eprintln!(
+    progress(&format!(
         "  {}: generated {} splits in {generation_seconds:.1} s",
         task.name(),
         splits.len()
-    );
+    ));
     let train_all = &splits[0].demos;
     let mut subsets: Vec<(String, Vec<usize>)> =
         vec![("all".into(), (0..train_all.len()).collect())];
@@ -311,11 +312,11 @@ fn run_task(
         let (model, report) = nfmp::train(&train, &cfg.nfmp, &mut rng, dev, &mut |_| {})
             .with_context(|| format!("training nfmp on {} / {name}", task.name()))?;
         let train_seconds = t.elapsed().as_secs_f64();
-        eprintln!(
+        progress(&format!(
             "  {} / {name}: nfmp trained in {train_seconds:.1} s (kept epoch {})",
             task.name(),
             report.best_epoch
-        );
+        ));
         let t = Instant::now();
         let mut nfmp_splits = Vec::new();
         let mut nfmp_preds = Vec::new();
@@ -375,25 +376,25 @@ fn run_task(
             ("TP-ProMP (task parameters)", None, 0),
         ] {
             let t = Instant::now();
-            let predict: Box<dyn Fn(&Demonstration) -> anyhow::Result<nfmp::Trajectory>> =
-                match cond {
-                    Some(c) => {
-                        let mut cc = CnmpConfig::new(c);
-                        cc.iterations = iters;
-                        cc.image_size = cfg.cnn_image_size.min(cfg.image_size);
-                        let m = nfmp::train_cnmp(&train, &cc, &mut rng, dev)?;
-                        Box::new(move |d| Ok(m.predict(d)?))
-                    }
-                    None => {
-                        let m = nfmp::fit_tp_promp(&train, &cfg.promp)?;
-                        Box::new(move |d| {
-                            Ok(m.predict(
-                                d.task_params.as_deref().unwrap_or_default(),
-                                d.trajectory.t(),
-                            )?)
-                        })
-                    }
-                };
+            let predict: Box<dyn Fn(&Demonstration) -> crate::Result<nfmp::Trajectory>> = match cond
+            {
+                Some(c) => {
+                    let mut cc = CnmpConfig::new(c);
+                    cc.iterations = iters;
+                    cc.image_size = cfg.cnn_image_size.min(cfg.image_size);
+                    let m = nfmp::train_cnmp(&train, &cc, &mut rng, dev)?;
+                    Box::new(move |d| Ok(m.predict(d)?))
+                }
+                None => {
+                    let m = nfmp::fit_tp_promp(&train, &cfg.promp)?;
+                    Box::new(move |d| {
+                        Ok(m.predict(
+                            d.task_params.as_deref().unwrap_or_default(),
+                            d.trajectory.t(),
+                        )?)
+                    })
+                }
+            };
             let train_seconds = t.elapsed().as_secs_f64();
             let t = Instant::now();
             let mut res = Vec::new();
@@ -403,14 +404,14 @@ fn run_task(
                     .demos
                     .iter()
                     .map(&predict)
-                    .collect::<anyhow::Result<Vec<_>>>()?;
+                    .collect::<crate::Result<Vec<_>>>()?;
                 res.push(split_result(split, errors(&preds, &split.demos)?));
                 all_preds.push(preds);
             }
-            eprintln!(
+            progress(&format!(
                 "  {} / {name}: {label} in {train_seconds:.1} s",
                 task.name()
-            );
+            ));
             methods.push(MethodResult {
                 method: label.into(),
                 train_seconds,
@@ -462,29 +463,31 @@ fn run_task(
         linearity: splits
             .iter()
             .map(linearity)
-            .collect::<anyhow::Result<Vec<_>>>()?,
+            .collect::<crate::Result<Vec<_>>>()?,
     })
 }
 
 /// Runs the reproduction and writes `<out_root>/nfmp/REPORT.md`, `results.json` and the figures.
-pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
+pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcome> {
     let start = Instant::now();
-    let cfg = mode_config(ctx.mode);
+    let cfg = mode_config(ctx.size);
     let out = ctx.out_root.join("nfmp");
     let dev = Device::Cpu;
     let generator = Generator::new()?;
     let mut figs = Figures { scenes: Vec::new() };
     let mut tasks = Vec::new();
     for task in [Task::ReachIntoHole, Task::BetweenWalls] {
-        tasks.push(run_task(task, &cfg, &generator, ctx.seed, &dev, &mut figs)?);
+        tasks.push(run_task(
+            task, &cfg, &generator, ctx.seed, &dev, &mut figs, progress,
+        )?);
     }
     let seconds = start.elapsed().as_secs_f64();
-    let commit = git_commit();
+    let commit = ctx.commit.clone();
     for (name, bytes) in &figs.scenes {
         write_atomic(&out.join(name), bytes)?;
     }
     let json = serde_json::json!({
-        "mode": format!("{:?}", ctx.mode),
+        "mode": format!("{:?}", ctx.size),
         "seed": ctx.seed,
         "commit": commit,
         "seconds": seconds,
@@ -498,26 +501,26 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
     let (md, summary) = markdown(ctx, &cfg, &tasks, &commit, seconds);
     let report = out.join("REPORT.md");
     write_atomic(&report, md.as_bytes())?;
-    Ok(Outcome::Ran { report, summary })
+    Ok(Outcome { report, summary })
 }
 
 fn markdown(
-    ctx: &Ctx,
+    ctx: &Reproduction,
     cfg: &ModeConfig,
     tasks: &[TaskResult],
     commit: &str,
     seconds: f64,
 ) -> (String, String) {
     let mut s = String::new();
-    let _ = writeln!(s, "# NFMP reproduction ({:?} mode)\n", ctx.mode);
+    let _ = writeln!(s, "# NFMP reproduction ({:?} mode)\n", ctx.size);
     let _ = writeln!(
         s,
         "Commit `{commit}`, seed {}, {seconds:.0} s in total on this machine (CPU). Written by `cargo xtask reproduce-paper nfmp{}`; every number below comes from this run (`results.json` has all of them, per scene).\n",
         ctx.seed,
-        match ctx.mode {
-            Mode::Smoke => " --smoke",
-            Mode::Quick => " --quick",
-            Mode::Full => "",
+        match ctx.size {
+            Size::Smoke => " --smoke",
+            Size::Quick => " --quick",
+            Size::Full => "",
         }
     );
     let _ = writeln!(
@@ -560,7 +563,7 @@ fn markdown(
         cfg.cnn_image_size.min(cfg.image_size),
         cfg.promp.basis
     );
-    if ctx.mode != Mode::Full {
+    if ctx.size != Size::Full {
         let _ = writeln!(
             s,
             "- This is a reduced CPU configuration (the official one trains 1500 epochs with 256-wide fields on 8192 pixels per scene, `--full`); numbers are indicative of the pipeline, not of the method's best accuracy."

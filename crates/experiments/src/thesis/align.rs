@@ -239,7 +239,8 @@ fn transform(p: &Tensor, theta: &Tensor, trans: &Tensor) -> candle_core::Result<
 pub fn run(
     cfg: &AlignConfig,
     seed: u64,
-) -> anyhow::Result<(AlignBaseline, Vec<AlignVariant>, AlignImages)> {
+    progress: crate::Progress,
+) -> crate::Result<(AlignBaseline, Vec<AlignVariant>, AlignImages)> {
     let dev = Device::Cpu;
     let (n, s) = (cfg.n_copies, cfg.size);
     let npx = s * s;
@@ -363,7 +364,7 @@ pub fn run(
             let loss = (&mse + (l2_regulariser(codes.table())? * cfg.code_reg)?)?;
             if step % every == 0 {
                 let v = f64::from(mse.to_scalar::<f32>()?);
-                anyhow::ensure!(v.is_finite(), "`{name}`: loss is {v} at step {step}");
+                crate::error::ensure!(v.is_finite(), "`{name}`: loss is {v} at step {step}");
                 curve.push((step, v));
             }
             opt.backward_step(&loss)?;
@@ -440,13 +441,13 @@ pub fn run(
             loss_curve: curve,
             seconds: start.elapsed().as_secs_f64(),
         };
-        tracing::info!(
+        progress(&format!(
             "alignment: {name}: rotation error {:.2} deg, translation {:.2} px, reconstruction {:.2} dB ({:.1} s)",
             variant.rotation_error_deg,
             variant.translation_error_px,
             variant.reconstruction_psnr_db,
             variant.seconds
-        );
+        ));
         results.push(variant);
     }
     Ok((baseline, results, images))

@@ -4,7 +4,7 @@
 //! Images are `f32` in [0, 1], row-major, `channels` values per pixel; pixel (col, row) has
 //! normalised coordinates x = −1 + 2·col/(size − 1) (right), y = −1 + 2·row/(size − 1) (down).
 
-use anyhow::Context;
+use crate::error::Context;
 
 /// A float image in [0, 1].
 #[derive(Clone, Debug)]
@@ -86,14 +86,14 @@ impl Image {
     }
 
     /// Encodes as an 8-bit PNG (values clamped to [0, 1]).
-    pub fn to_png(&self) -> anyhow::Result<Vec<u8>> {
+    pub fn to_png(&self) -> crate::Result<Vec<u8>> {
         let mut out = Vec::new();
         {
             let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
             enc.set_color(match self.channels {
                 1 => png::ColorType::Grayscale,
                 3 => png::ColorType::Rgb,
-                c => anyhow::bail!("cannot write a PNG with {c} channels"),
+                c => crate::error::bail!("cannot write a PNG with {c} channels"),
             });
             enc.set_depth(png::BitDepth::Eight);
             let mut writer = enc.write_header().context("writing PNG header")?;

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use anyhow::Context;
+use crate::error::Context;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use nf_core::{Adam, FieldConfig, ParamGroup, field, seeded_var_builder};
@@ -46,7 +46,11 @@ pub struct SpectralVariant {
 }
 
 /// Fits every variant; returns the results and the images (target first, then one per variant).
-pub fn run(cfg: &SpectralConfig, seed: u64) -> anyhow::Result<(Vec<SpectralVariant>, Vec<Image>)> {
+pub fn run(
+    cfg: &SpectralConfig,
+    seed: u64,
+    progress: crate::Progress,
+) -> crate::Result<(Vec<SpectralVariant>, Vec<Image>)> {
     let dev = Device::Cpu;
     let target = test_image(cfg.size);
     let n = cfg.size * cfg.size;
@@ -81,7 +85,7 @@ pub fn run(cfg: &SpectralConfig, seed: u64) -> anyhow::Result<(Vec<SpectralVaria
             let loss = (f.forward(&x, alpha)? - &y)?.sqr()?.mean_all()?;
             if step % every == 0 {
                 let mse = f64::from(loss.to_scalar::<f32>()?);
-                anyhow::ensure!(mse.is_finite(), "`{name}`: loss is {mse} at step {step}");
+                crate::error::ensure!(mse.is_finite(), "`{name}`: loss is {mse} at step {step}");
                 curve.push((step, -10.0 * mse.max(1e-12).log10()));
             }
             opt.backward_step(&loss)?;
@@ -103,7 +107,7 @@ pub fn run(cfg: &SpectralConfig, seed: u64) -> anyhow::Result<(Vec<SpectralVaria
             channels: 3,
             data: pred,
         });
-        tracing::info!("spectral bias: {name} (L = {n_bands}) {db:.2} dB");
+        progress(&format!("spectral bias: {name} (L = {n_bands}) {db:.2} dB"));
     }
     Ok((results, images))
 }
