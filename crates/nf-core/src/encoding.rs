@@ -80,14 +80,10 @@ impl PositionalEncoding {
     /// Γ(x; α). `x`: `(..., in_dim)` → `(..., out_dim)`, any number of leading dims.
     ///
     /// `f32` CPU tensors run the fused kernel [`crate::fused::positional_encoding`] (one op,
-    /// forward and backward) unless the fused kernels are switched off
-    /// ([`crate::fused::set_enabled`]); everything else runs [`PositionalEncoding::forward_plain`].
+    /// forward and backward); everything else runs [`PositionalEncoding::forward_plain`].
+    /// [`crate::fused::Kernels::encoding`] chooses per call.
     pub fn forward(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
-        if crate::fused::enabled() {
-            crate::fused::positional_encoding(self, x, alpha)
-        } else {
-            self.forward_plain(x, alpha)
-        }
+        crate::fused::positional_encoding(self, x, alpha)
     }
 
     /// Γ(x; α) from candle's plain ops only (sin, cos, broadcast products and `cat`).

@@ -11,6 +11,7 @@ use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 use crate::encoding::PositionalEncoding;
+use crate::fused::Kernels;
 use crate::init::var_of;
 use crate::lipschitz::{LipschitzBounds, max_abs_column_sum};
 use crate::mlp::{MlpParams, mlp_forward, mlp_forward_with_jacobian, mlp_params};
@@ -31,28 +32,6 @@ pub struct FieldConfig {
 }
 
 impl FieldConfig {
-    /// Method A's SDF network: 3 → Γ (L = 5, width 33) → 256 ×4 → 1, no normalisation.
-    pub fn grasp_transfer_sdf() -> Self {
-        Self {
-            in_dim: 3,
-            out_dim: 1,
-            hidden: vec![256; 4],
-            n_bands: 5,
-            lipschitz: false,
-        }
-    }
-
-    /// A method B field: `in_dim` → Γ (L = `n_bands`) → 256 ×4 → `out_dim`, Lipschitz-normalised.
-    pub fn nfmp(in_dim: usize, out_dim: usize, n_bands: usize) -> Self {
-        Self {
-            in_dim,
-            out_dim,
-            hidden: vec![256; 4],
-            n_bands,
-            lipschitz: true,
-        }
-    }
-
     /// The encoding of this field.
     pub fn encoding(&self) -> PositionalEncoding {
         PositionalEncoding::new(self.in_dim, self.n_bands)
@@ -78,6 +57,7 @@ pub struct Field {
     config: FieldConfig,
     params: MlpParams,
     bounds: Option<LipschitzBounds>,
+    kernels: Kernels,
 }
 
 /// Builds a field with own weights (`layers.{k}.weight` `(in, out)`, `layers.{k}.bias`, see
@@ -104,10 +84,23 @@ pub fn field(config: &FieldConfig, vb: VarBuilder) -> Result<Field> {
         config: config.clone(),
         params,
         bounds,
+        kernels: Kernels::default(),
     })
 }
 
 impl Field {
+    /// This field running `kernels` in [`Field::forward`] and [`Field::forward_generated`]
+    /// (a field is built with [`Kernels::FUSED`]).
+    pub fn with_kernels(mut self, kernels: Kernels) -> Self {
+        self.kernels = kernels;
+        self
+    }
+
+    /// The kernels [`Field::forward`] and [`Field::forward_generated`] run.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
+    }
+
     /// The configuration it was built from.
     pub fn config(&self) -> &FieldConfig {
         &self.config
@@ -175,15 +168,15 @@ impl Field {
 
     /// f(x) with own weights. `x`: `(..., in_dim)` → `(..., out_dim)`.
     ///
-    /// `f32` CPU tensors run the fused kernels of [`crate::fused`] unless they are switched
-    /// off ([`crate::fused::set_enabled`]); other dtypes and devices run the plain ops
-    /// ([`Field::forward_plain`]).
+    /// `f32` CPU tensors run the fused kernels of [`crate::fused`] unless the field carries
+    /// [`Kernels::PLAIN`] ([`Field::with_kernels`]); other dtypes and devices run the plain
+    /// ops ([`Field::forward_plain`]).
     pub fn forward(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
-        let enc = self.encoding().forward(x, alpha)?;
-        crate::fused::mlp(&self.effective_params()?, &enc)
+        let enc = self.kernels.encoding(&self.encoding(), x, alpha)?;
+        self.kernels.mlp(&self.effective_params()?, &enc)
     }
 
-    /// [`Field::forward`] with candle's plain ops only (no fused kernel), whatever the switch.
+    /// [`Field::forward`] with candle's plain ops only (no fused kernel), whatever its kernels.
     pub fn forward_plain(&self, x: &Tensor, alpha: f64) -> Result<Tensor> {
         let enc = self.encoding().forward_plain(x, alpha)?;
         mlp_forward(&self.effective_params()?, &enc)
@@ -195,11 +188,11 @@ impl Field {
     /// Fused for `f32` CPU tensors as [`Field::forward`].
     pub fn forward_generated(&self, params: &MlpParams, x: &Tensor, alpha: f64) -> Result<Tensor> {
         self.check_generated(params, x)?;
-        let enc = self.encoding().forward(x, alpha)?;
-        crate::fused::mlp(&self.normalise(params)?, &enc)
+        let enc = self.kernels.encoding(&self.encoding(), x, alpha)?;
+        self.kernels.mlp(&self.normalise(params)?, &enc)
     }
 
-    /// [`Field::forward_generated`] with candle's plain ops only, whatever the switch.
+    /// [`Field::forward_generated`] with candle's plain ops only, whatever its kernels.
     pub fn forward_generated_plain(
         &self,
         params: &MlpParams,
@@ -263,17 +256,12 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use std::f64::consts::PI;
 
-    /// Serialises the tests that read or flip the process-wide fused switch.
-    static SWITCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
     /// `Field::forward` / `forward_generated` (fused by default for f32 CPU) against the
     /// plain-ops variants: values to 1e-5 and gradients of Σ probe·f with respect to every
     /// field variable (weights, biases, Lipschitz bounds), every hypernetwork variable, the
     /// codes and the points to 1e-4, relative to the largest magnitude.
     #[test]
     fn fused_field_matches_plain_field_values_and_gradients() -> Result<()> {
-        let _guard = SWITCH.lock().unwrap_or_else(|e| e.into_inner());
-        assert!(crate::fused::enabled(), "fused kernels on by default");
         let dev = Device::Cpu;
         for (lipschitz, seed) in [(false, 31u64), (true, 32)] {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -287,6 +275,7 @@ mod tests {
                 lipschitz,
             };
             let f = field(&cfg, vb.pp("f"))?;
+            assert_eq!(f.kernels(), Kernels::FUSED, "fused kernels by default");
             if lipschitz {
                 // Make the bound active (smaller than the column sums) on one layer.
                 crate::init::var_of(&f.bounds().expect("bounds").c[1])?
@@ -353,10 +342,11 @@ mod tests {
         Ok(())
     }
 
-    /// The switch: off, `Field::forward` is exactly the plain path (bit for bit).
+    /// `Kernels::PLAIN`: `Field::forward` is exactly the plain path (bit for bit), chosen on
+    /// this field alone (no process-wide state); another chunk size still runs the fused
+    /// kernel (equal to the plain path to f32 rounding) and the default field is unchanged.
     #[test]
-    fn switch_off_runs_the_plain_path() -> Result<()> {
-        let _guard = SWITCH.lock().unwrap_or_else(|e| e.into_inner());
+    fn plain_kernels_run_the_plain_path() -> Result<()> {
         let dev = Device::Cpu;
         let vm = VarMap::new();
         let mut rng = ChaCha8Rng::seed_from_u64(33);
@@ -371,13 +361,16 @@ mod tests {
         let f = field(&cfg, vb)?;
         let x = randn(&mut rng, (40, 2), 0.5)?.to_dtype(DType::F32)?;
         let plain = f.forward_plain(&x, 2.0)?;
-        let old = crate::fused::enabled();
-        crate::fused::set_enabled(false);
-        let off = f.forward(&x, 2.0);
-        crate::fused::set_enabled(old);
-        let off = off?;
-        let d = (off - plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
+        let off = f.clone().with_kernels(Kernels::PLAIN).forward(&x, 2.0)?;
+        let d = (off - &plain)?.abs()?.max_all()?.to_scalar::<f32>()?;
         assert_eq!(d, 0.0);
+        let chunked = Kernels {
+            fused: true,
+            chunk_rows: 7,
+        };
+        let c = f.clone().with_kernels(chunked).forward(&x, 2.0)?;
+        assert!(rel_err(&c, &plain)? < 1e-5);
+        assert_eq!(f.kernels(), Kernels::FUSED);
         Ok(())
     }
 

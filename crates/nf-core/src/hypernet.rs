@@ -14,6 +14,7 @@ use candle_core::{Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
 
+use crate::fused::Kernels;
 use crate::init::var_of;
 use crate::mlp::{Layer, MlpParams, mlp_forward, mlp_params};
 
@@ -26,24 +27,6 @@ pub struct HyperNetworkConfig {
     pub hidden: Vec<usize>,
 }
 
-impl HyperNetworkConfig {
-    /// Method A: 128 → 256 → 256 → numel.
-    pub fn grasp_transfer() -> Self {
-        Self {
-            latent_dim: 128,
-            hidden: vec![256, 256],
-        }
-    }
-
-    /// Method B: 128 → 64 → 64 → 64 → numel.
-    pub fn nfmp() -> Self {
-        Self {
-            latent_dim: 128,
-            hidden: vec![64, 64, 64],
-        }
-    }
-}
-
 /// A hypernetwork for a target MLP with given layer dims. Build with [`hypernetwork`].
 #[derive(Debug, Clone)]
 pub struct HyperNetwork {
@@ -51,6 +34,7 @@ pub struct HyperNetwork {
     target: Vec<(usize, usize)>,
     weight_heads: Vec<MlpParams>,
     bias_heads: Vec<MlpParams>,
+    kernels: Kernels,
 }
 
 fn head(
@@ -112,10 +96,23 @@ pub fn hypernetwork(
         target: target.to_vec(),
         weight_heads,
         bias_heads,
+        kernels: Kernels::default(),
     })
 }
 
 impl HyperNetwork {
+    /// This hypernetwork running `kernels` for its heads' last layers in
+    /// [`HyperNetwork::forward`] (it is built with [`Kernels::FUSED`]).
+    pub fn with_kernels(mut self, kernels: Kernels) -> Self {
+        self.kernels = kernels;
+        self
+    }
+
+    /// The kernels [`HyperNetwork::forward`] runs.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
+    }
+
     /// Its configuration.
     pub fn config(&self) -> &HyperNetworkConfig {
         &self.config
@@ -158,16 +155,18 @@ impl HyperNetwork {
     /// biases `(B, out)` per layer.
     ///
     /// Each head's last layer runs as [`crate::fused::linear`] (for `f32` CPU tensors, unless
-    /// the fused kernels are switched off): the same values and gradients as
+    /// it carries [`Kernels::PLAIN`]): the same values and gradients as
     /// [`HyperNetwork::forward_plain`], but no gradient is computed for a last-layer weight
     /// that does not track gradients (a frozen, detached hypernetwork).
     pub fn forward(&self, z: &Tensor) -> Result<MlpParams> {
         let b = self.batch_of(z)?;
-        self.generate(b, |head| head_forward(head, z, crate::fused::linear))
+        self.generate(b, |head| {
+            head_forward(head, z, |x, w| self.kernels.linear(x, w))
+        })
     }
 
     /// [`HyperNetwork::forward`] from candle's plain ops only (every head through
-    /// [`mlp_forward`]), whatever the fused switch.
+    /// [`mlp_forward`]), whatever its kernels.
     pub fn forward_plain(&self, z: &Tensor) -> Result<MlpParams> {
         let b = self.batch_of(z)?;
         self.generate(b, |head| mlp_forward(head, z))
@@ -216,7 +215,7 @@ fn head_forward(
 
 impl HyperNetwork {
     /// The last-layer weight `(hidden, numel)` of every head (weight heads, then bias heads,
-    /// layer by layer): the 98 % of the parameters that [`crate::fused::HeadAdam`] updates.
+    /// layer by layer): the 98 % of the parameters that [`crate::HeadAdam`] updates.
     pub fn last_layer_weights(&self) -> Result<Vec<Var>> {
         self.weight_heads
             .iter()
@@ -231,13 +230,9 @@ impl HyperNetwork {
     /// [`HyperNetwork::forward`] with every head's last layer as the fused op of `adam`:
     /// the same values, gradients for the codes, hidden layers and last-layer biases as
     /// usual, and **each `backward()` through the result steps the last-layer weights with
-    /// Adam** (no gradient is stored for them; see [`crate::fused::HeadAdam`]).
+    /// Adam** (no gradient is stored for them; see [`crate::HeadAdam`]).
     /// `z`: `(B, latent_dim)`; `f32` CPU only.
-    pub fn forward_fused_adam(
-        &self,
-        z: &Tensor,
-        adam: &crate::fused::HeadAdam,
-    ) -> Result<MlpParams> {
+    pub fn forward_fused_adam(&self, z: &Tensor, adam: &crate::HeadAdam) -> Result<MlpParams> {
         let b = self.batch_of(z)?;
         self.generate(b, |head| head_forward(head, z, |h, w| adam.layer(h, w)))
     }
@@ -272,21 +267,37 @@ mod tests {
 
     #[test]
     fn sizes_match_the_specs() {
+        // The methods' sizes, written out here (their presets live in the method crates).
+        let field = |in_dim, out_dim, n_bands, lipschitz| FieldConfig {
+            in_dim,
+            out_dim,
+            hidden: vec![256; 4],
+            n_bands,
+            lipschitz,
+        };
+        let hyper_a = HyperNetworkConfig {
+            latent_dim: 128,
+            hidden: vec![256, 256],
+        };
+        let hyper_b = HyperNetworkConfig {
+            latent_dim: 128,
+            hidden: vec![64, 64, 64],
+        };
         // Spec A §2.4: 206 337 generated numbers, ≈ 54.0 M hypernet parameters.
-        let a = FieldConfig::grasp_transfer_sdf().layer_dims();
+        let a = field(3, 1, 5, false).layer_dims();
         assert_eq!(a.iter().map(|(i, o)| i * o + o).sum::<usize>(), 206_337);
-        let pa = HyperNetworkConfig::grasp_transfer().param_count(&a) as f64;
+        let pa = hyper_a.param_count(&a) as f64;
         assert!((pa / 1e6 - 54.0).abs() < 0.05, "{pa}");
         // Spec B §2.2: motion MLP 17→…→6: 203 526 numbers, ≈ 13.4 M; 2-D deformation 200 706, ≈ 13.0 M.
-        let m = FieldConfig::nfmp(1, 6, 8).layer_dims();
+        let m = field(1, 6, 8, true).layer_dims();
         assert_eq!(m.iter().map(|(i, o)| i * o + o).sum::<usize>(), 203_526);
-        let pm = HyperNetworkConfig::nfmp().param_count(&m) as f64;
+        let pm = hyper_b.param_count(&m) as f64;
         assert!((pm / 1e6 - 13.4).abs() < 0.05, "{pm}");
-        let d = FieldConfig::nfmp(2, 2, 2).layer_dims();
+        let d = field(2, 2, 2, true).layer_dims();
         assert_eq!(d.iter().map(|(i, o)| i * o + o).sum::<usize>(), 200_706);
         // The spec rounds this one to "≈ 13.0 M"; by hand: 10 heads × 16 576 body parameters
         // + 65 × 200 706 last-layer parameters = 13 211 650.
-        assert_eq!(HyperNetworkConfig::nfmp().param_count(&d), 13_211_650);
+        assert_eq!(hyper_b.param_count(&d), 13_211_650);
     }
 
     fn std_of(t: &Tensor) -> Result<f64> {

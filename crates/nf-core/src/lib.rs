@@ -19,10 +19,14 @@
 //!    [`seeded_var_builder`] so that every initialisation comes from your seeded RNG.
 //!    Per-instance fields: build a [`hypernetwork`] over [`FieldConfig::layer_dims`] and call
 //!    [`Field::forward_generated`] with its output. For `f32` CPU tensors the MLP runs as
-//!    one fused kernel ([`fused::fused_mlp`]; switch: [`fused::set_enabled`]); otherwise,
-//!    and in [`Field::forward_plain`], as candle ops ([`batched_mlp`]).
+//!    one fused kernel ([`fused::fused_mlp`]; the choice is a value, [`Kernels`], carried by
+//!    the field: [`Field::with_kernels`]); otherwise, and in [`Field::forward_plain`], as
+//!    candle ops ([`batched_mlp`]).
 //! 4. **Train** with [`Adam`] over [`ParamGroup`]s (per-group learning rates; weight decay is 0
-//!    unless you ask), forming groups with [`vars_with_prefix`] or the `vars()` of each part.
+//!    unless you ask), forming groups with [`vars_with_prefix`] or the `vars()` of each part;
+//!    [`FusedAdam`] is the same update in place for `f32` CPU variables and [`HeadAdam`] the
+//!    same inside the backward for a hypernetwork's last layers ([`optim`]: one Adam family,
+//!    one saved state [`OptimizerState`]).
 //! 5. **Fit a new instance** with [`test_time_optimise`] on fresh codes ([`zero_codes`]) or
 //!    convex-hull logits ([`ConvexHull`]).
 //! 6. **Normals** of an SDF come from [`Field::forward_with_input_grad`]: forward-mode
@@ -69,7 +73,6 @@
 //! `(in, out)` (y = x·W + b); generated weights `(B, in, out)`, biases `(B, out)`, points
 //! `(B, N, in)`. Tensors are f32 unless the caller builds them otherwise (tests use f64).
 
-mod adam;
 pub mod checkpoint;
 mod deform;
 mod embedding;
@@ -81,6 +84,7 @@ mod init;
 mod lipschitz;
 mod marching_cubes;
 mod mlp;
+pub mod optim;
 mod schedule;
 pub mod testing;
 mod tto;
@@ -90,7 +94,6 @@ mod tto;
 #[doc = include_str!("../README.md")]
 struct ReadmeDoctest;
 
-pub use adam::{Adam, AdamConfig, ParamGroup};
 pub use checkpoint::CheckpointError;
 pub use deform::{template_deform, template_deform_with_input_grad};
 pub use embedding::{
@@ -98,10 +101,14 @@ pub use embedding::{
 };
 pub use encoding::{PositionalEncoding, band_weight, band_weights};
 pub use field::{DEFAULT_DTYPE, Field, FieldConfig, field, identity_jacobian};
+pub use fused::Kernels;
 pub use hypernet::{HyperNetwork, HyperNetworkConfig, hypernetwork};
 pub use init::{seeded_var_builder, var_of, vars_with_prefix};
 pub use lipschitz::{LipschitzBounds, lipschitz_normalise, max_abs_column_sum, softplus};
 pub use marching_cubes::{GridError, IsoMesh, ScalarGrid, extract_isosurface};
 pub use mlp::{Layer, MlpParams, batched_mlp, mlp_forward, mlp_forward_with_jacobian, mlp_params};
+pub use optim::{
+    Adam, AdamConfig, FusedAdam, HeadAdam, OptimizerMeta, OptimizerState, ParamGroup, VarMeta,
+};
 pub use schedule::{RateSchedule, Schedule, WindowSchedule};
 pub use tto::test_time_optimise;

@@ -152,7 +152,13 @@ mod serde_tests {
         assert!(j.contains("\"kind\":\"rate\""), "{j}");
         let back: Schedule = serde_json::from_str(&j).expect("parse");
         assert_eq!(back, s);
-        let cfg = crate::FieldConfig::nfmp(2, 3, 8);
+        let cfg = crate::FieldConfig {
+            in_dim: 2,
+            out_dim: 3,
+            hidden: vec![256; 4],
+            n_bands: 8,
+            lipschitz: true,
+        };
         let back: crate::FieldConfig =
             serde_json::from_str(&serde_json::to_string(&cfg).expect("serialise")).expect("parse");
         assert_eq!(back, cfg);

@@ -3,7 +3,7 @@
 
 use candle_core::{Result, Tensor};
 
-use crate::adam::{Adam, ParamGroup};
+use crate::optim::{Adam, ParamGroup};
 
 /// Runs `steps` Adam steps on `groups` (a fresh optimiser), minimising the scalar returned by
 /// `loss(step)`; every other variable stays frozen (it may receive gradients but is never

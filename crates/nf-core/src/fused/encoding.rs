@@ -16,7 +16,7 @@
 use candle_core::{CpuStorage, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use super::{cpu_f32, cpu_slice};
+use super::cpu::{cpu_f32, cpu_slice};
 
 /// Rows per rayon task of the encoding kernels.
 pub const ENC_BLOCK_ROWS: usize = 512;

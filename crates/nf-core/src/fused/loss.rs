@@ -25,7 +25,7 @@
 use candle_core::{CpuStorage, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use super::{cpu_f32, cpu_slice};
+use super::cpu::{cpu_f32, cpu_slice};
 
 /// Elements per rayon task of the loss kernels.
 pub const LOSS_BLOCK: usize = 1 << 14;
@@ -136,8 +136,8 @@ impl Loss {
     }
 
     /// Mean of the loss over all elements: a scalar. `pred`, `target`: the same shape.
-    /// `f32` CPU tensors run the fused op; others (or with the fused kernels switched off,
-    /// [`super::set_enabled`]) run [`Loss::mean_plain`].
+    /// `f32` CPU tensors run the fused op; others run [`Loss::mean_plain`] (call it directly
+    /// for the plain ops on any tensor).
     pub fn mean(self, pred: &Tensor, target: &Tensor) -> Result<Tensor> {
         self.check(pred, target)?;
         if !fusable(pred, target) {
@@ -192,8 +192,7 @@ impl Loss {
 }
 
 fn fusable(pred: &Tensor, target: &Tensor) -> bool {
-    super::enabled()
-        && pred.dtype() == DType::F32
+    pred.dtype() == DType::F32
         && target.dtype() == DType::F32
         && pred.device().is_cpu()
         && target.device().is_cpu()
@@ -292,7 +291,7 @@ impl candle_core::CustomOp2 for LossOp {
             let p = cpu_f32(&ps, pl, "prediction")?;
             let t = cpu_f32(&ts, tl, "target")?;
             let scale: Vec<f32> = g.iter().map(|gi| gi / k as f32).collect();
-            let gt_ptr = super::SendPtr(gt.as_mut_ptr());
+            let gt_ptr = super::cpu::SendPtr(gt.as_mut_ptr());
             gp.par_chunks_mut(LOSS_BLOCK)
                 .enumerate()
                 .for_each(|(bi, gpb)| {

@@ -20,7 +20,7 @@
 use candle_core::{CpuStorage, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use super::{SendPtr, cpu_f32, cpu_slice};
+use super::cpu::{SendPtr, cpu_f32, cpu_slice};
 
 /// Rows per rayon task of the pose kernels.
 pub const POSE_BLOCK_ROWS: usize = 2048;
@@ -217,8 +217,8 @@ pub fn pose_transform_plain(
 /// y = s ⊙ (R·x + t) per instance as one fused op (see the module docs).
 ///
 /// `points` `(B, N, 3)`, `rot` `(B, 3, 3)`, `trans` `(B, 3)`, `scale` `(B, 3)` or `(B, 1)` →
-/// `(B, N, 3)`; differentiable with respect to all four. Non-`f32` or non-CPU tensors, or
-/// the fused kernels switched off ([`super::set_enabled`]), run [`pose_transform_plain`].
+/// `(B, N, 3)`; differentiable with respect to all four. Non-`f32` or non-CPU tensors run
+/// [`pose_transform_plain`] (call it directly for the plain ops on any tensor).
 pub fn pose_transform(
     points: &Tensor,
     rot: &Tensor,
@@ -227,10 +227,9 @@ pub fn pose_transform(
 ) -> Result<Tensor> {
     let b = check_pose(points, rot, trans, scale)?;
     let all = [points, rot, trans, scale];
-    let fusable = super::enabled()
-        && all
-            .iter()
-            .all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
+    let fusable = all
+        .iter()
+        .all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
     let n = points.dims()[1];
     if !fusable || b == 0 || n == 0 {
         return pose_transform_plain(points, rot, trans, scale);

@@ -1,74 +1,10 @@
-//! Adam (Kingma & Ba 2015) with parameter groups, written over candle [`Var`]s to match
-//! `torch.optim.Adam` exactly: bias-corrected moments, L2-style (not decoupled) weight decay
-//! that defaults to **zero** (candle-nn's `AdamW` defaults to 0.01; this crate does not use it).
-//!
-//! For each parameter θ with gradient g, at its own step count t (parameters that get no
-//! gradient keep no state and are not stepped, as in torch):
-//!
-//! ```text
-//! g ← g + λθ;  m ← β₁m + (1−β₁)g;  v ← β₂v + (1−β₂)g²
-//! θ ← θ − lr · (m/(1−β₁ᵗ)) / (√(v/(1−β₂ᵗ)) + ε)
-//! ```
+//! [`Adam`]: the family's update (module docs of [`crate::optim`]) as candle ops over
+//! [`Var`]s, for any dtype and device; the reference the in-place variants are tested against.
 
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
-use serde::{Deserialize, Serialize};
 
-/// Hyper-parameters of one group; defaults are torch's (lr 1e-3, β = (0.9, 0.999), ε = 1e-8, λ = 0).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct AdamConfig {
-    /// Learning rate.
-    pub lr: f64,
-    /// First-moment decay β₁.
-    pub beta1: f64,
-    /// Second-moment decay β₂.
-    pub beta2: f64,
-    /// ε added to the root of the second moment.
-    pub eps: f64,
-    /// L2 weight decay λ (added to the gradient).
-    pub weight_decay: f64,
-}
-
-impl Default for AdamConfig {
-    fn default() -> Self {
-        Self {
-            lr: 1e-3,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-        }
-    }
-}
-
-impl AdamConfig {
-    /// Defaults with learning rate `lr`.
-    pub fn with_lr(lr: f64) -> Self {
-        Self {
-            lr,
-            ..Self::default()
-        }
-    }
-}
-
-/// A set of variables sharing one [`AdamConfig`].
-#[derive(Debug, Clone)]
-pub struct ParamGroup {
-    /// The variables.
-    pub vars: Vec<Var>,
-    /// Their hyper-parameters.
-    pub config: AdamConfig,
-}
-
-impl ParamGroup {
-    /// `vars` with default hyper-parameters and learning rate `lr`.
-    pub fn new(vars: Vec<Var>, lr: f64) -> Self {
-        Self {
-            vars,
-            config: AdamConfig::with_lr(lr),
-        }
-    }
-}
+use super::{Groups, ParamGroup, scalar_backward};
 
 #[derive(Debug)]
 struct State {
@@ -82,30 +18,21 @@ struct State {
 /// iteration.
 #[derive(Debug)]
 pub struct Adam {
-    groups: Vec<(AdamConfig, Vec<State>)>,
+    groups: Groups<State>,
 }
 
 impl Adam {
     /// An optimiser over `groups`; errors if a variable appears twice.
     pub fn new(groups: Vec<ParamGroup>) -> Result<Self> {
-        let mut seen = std::collections::HashSet::new();
-        let mut out = vec![];
-        for g in groups {
-            let mut states = vec![];
-            for var in g.vars {
-                if !seen.insert(var.as_tensor().id()) {
-                    candle_core::bail!("variable of shape {:?} is in two adam groups", var.shape());
-                }
-                states.push(State {
-                    var,
-                    m: None,
-                    v: None,
-                    t: 0,
-                });
-            }
-            out.push((g.config, states));
-        }
-        Ok(Self { groups: out })
+        let groups = Groups::new(groups, |var| {
+            Ok(State {
+                var,
+                m: None,
+                v: None,
+                t: 0,
+            })
+        })?;
+        Ok(Self { groups })
     }
 
     /// Number of groups.
@@ -115,18 +42,12 @@ impl Adam {
 
     /// Sets the learning rate of group `group`.
     pub fn set_lr(&mut self, group: usize, lr: f64) -> Result<()> {
-        match self.groups.get_mut(group) {
-            Some(g) => {
-                g.0.lr = lr;
-                Ok(())
-            }
-            None => candle_core::bail!("adam has no group {group}"),
-        }
+        self.groups.set_lr(group, lr)
     }
 
     /// One step with gradients `grads`; variables absent from `grads` are left alone.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
-        for (cfg, states) in &mut self.groups {
+        for (cfg, states) in &mut self.groups.groups {
             for s in states.iter_mut() {
                 let Some(g) = grads.get(s.var.as_tensor()) else {
                     continue;
@@ -159,10 +80,7 @@ impl Adam {
 
     /// `loss.backward()` then [`Adam::step`]. `loss`: a scalar.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<()> {
-        if loss.elem_count() != 1 {
-            candle_core::bail!("adam: loss must be a scalar, got shape {:?}", loss.shape());
-        }
-        let grads = loss.backward()?;
+        let grads = scalar_backward(loss)?;
         self.step(&grads)
     }
 }
@@ -170,6 +88,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::optim::AdamConfig;
     use candle_core::Device;
 
     #[test]

@@ -1,34 +1,36 @@
-//! The last layer of every hypernetwork head, y = h·W (bias added outside), with the weight
-//! gradient fused into the Adam update: candle never allocates ∂L/∂W.
+//! [`HeadAdam`]: the family's update (module docs of [`crate::optim`]) for the last layer of
+//! every hypernetwork head, y = h·W (bias added outside), with the weight gradient fused into
+//! the Adam update: candle never allocates ∂L/∂W.
 //!
 //! For grasp transfer's hypernetwork the last layers hold 52.8 M of the 54 M parameters; a
 //! plain step writes their gradient (≈ 211 MB), candle's backprop adds it into a fresh
 //! `zeros_like` (another 211 MB of new pages and a pass), and Adam reads it again. Here the
-//! backward of [`HeadAdam`]'s op computes ∂L/∂h = g·Wᵀ (returned to candle, so the gradient
-//! reaches the hidden layers and the codes), then, column block by column block of W
-//! ([`HEAD_COLS`] columns, rayon over blocks), ∂L/∂W_block = hᵀ·g_block into a per-thread
-//! scratch that stays in cache and updates W_block, m and v in place with torch's Adam
-//! (the same arithmetic as [`super::FusedAdam`]). W gets no entry in the gradient store.
+//! backward of the fused linear op (`fused/linear.rs`) computes ∂L/∂h = g·Wᵀ (returned to
+//! candle, so the gradient reaches the hidden layers and the codes), then, column block by
+//! column block of W ([`HEAD_COLS`] columns, rayon over blocks), ∂L/∂W_block = hᵀ·g_block
+//! into a per-thread scratch that stays in cache and updates W_block, m and v in place with
+//! torch's Adam (the same kernel as [`super::FusedAdam`], `optim/update.rs`). W gets no entry
+//! in the gradient store.
 //!
 //! **The update happens inside `loss.backward()`.** Each backward through
 //! [`crate::HyperNetwork::forward_fused_adam`] steps every last-layer weight once (its own
 //! step count, as torch); do not also give these weights to another optimiser (they would
 //! get no gradient there and be skipped anyway), and do not call `backward` on a graph that
 //! contains this op unless a step is wanted. The hidden layers and last-layer biases stay
-//! ordinary variables with ordinary gradients for [`super::FusedAdam`] / [`crate::Adam`].
+//! ordinary variables with ordinary gradients for [`super::FusedAdam`] / [`super::Adam`].
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, DType, Layout, Result, Shape, Tensor, TensorId, Var};
+use candle_core::{CpuStorage, DType, Layout, Result, Tensor, TensorId, Var};
 use rayon::prelude::*;
 
-use super::{HEAD_ADAM_KIND, OptimizerState, SendPtr, adam_block, cpu_f32, cpu_slice, matmul};
-use crate::adam::AdamConfig;
-
-/// Columns of W per block of the fused gradient + Adam pass (hidden width 256 → 512 KiB of
-/// scratch per thread).
-pub const HEAD_COLS: usize = 512;
+use super::AdamConfig;
+use super::state::{HEAD_ADAM_KIND, OptimizerState};
+use super::update::adam_block;
+use crate::fused::HEAD_COLS;
+use crate::fused::cpu::{SendPtr, cpu_slice, matmul};
+use crate::fused::linear::{HeadOp, blocks};
 
 /// Moments and step count of one last-layer weight `(K, M)`.
 #[derive(Debug)]
@@ -109,7 +111,7 @@ impl HeadAdam {
     }
 
     /// The complete state (moments, per-weight step counts, hyper-parameters) as a copy: see
-    /// [`super::OptimizerState`]; one group, variable `i` is the `i`-th weight of
+    /// [`OptimizerState`]; one group, variable `i` is the `i`-th weight of
     /// [`HeadAdam::vars`].
     pub fn state(&self) -> Result<OptimizerState> {
         let config = match self.config.lock() {
@@ -198,168 +200,37 @@ impl HeadAdam {
             b,
             k,
             m,
-            adam: Some((self.config.clone(), moments.clone())),
+            adam: Some(HeadStep {
+                config: self.config.clone(),
+                moments: moments.clone(),
+            }),
         };
         h.contiguous()?.apply_op2(weight, op)
     }
 }
 
-/// y = h·W; the backward returns ∂L/∂h when h tracks gradients and, for W, either steps it
-/// with Adam (`adam`) or returns ∂L/∂W when W tracks gradients (none for a frozen W).
-struct HeadOp {
-    b: usize,
-    k: usize,
-    m: usize,
-    adam: Option<(Arc<Mutex<AdamConfig>>, Arc<Mutex<Moments>>)>,
+/// A [`HeadAdam`]'s handle on one of its weights, carried by the fused linear op: its
+/// backward calls [`HeadStep::apply`] instead of returning ∂L/∂W.
+pub(crate) struct HeadStep {
+    config: Arc<Mutex<AdamConfig>>,
+    moments: Arc<Mutex<Moments>>,
 }
 
-fn blocks(m: usize) -> Vec<(usize, usize)> {
-    (0..m)
-        .step_by(HEAD_COLS)
-        .map(|c| (c, (c + HEAD_COLS).min(m)))
-        .collect()
-}
-
-impl candle_core::CustomOp2 for HeadOp {
-    fn name(&self) -> &'static str {
-        "nf-core-fused-head"
-    }
-
-    fn cpu_fwd(
+impl HeadStep {
+    /// One Adam step of `weight` `(k, m)` with ∂L/∂W = hᵀ·g for `h` `(b, k)` and `g`
+    /// `(b, m)`, in place (its step count first incremented).
+    pub(crate) fn apply(
         &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (CpuStorage::F32(hv), CpuStorage::F32(wv)) = (s1, s2) else {
-            candle_core::bail!("head layer: input and weight must be f32");
-        };
-        let h = cpu_slice(hv, l1, "head input")?;
-        let w = cpu_slice(wv, l2, "head weight")?;
-        let (b, k, m) = (self.b, self.k, self.m);
-        let mut out = vec![0.0f32; b * m];
-        let out_p = SendPtr(out.as_mut_ptr());
-        blocks(m).into_par_iter().for_each(|(c0, c1)| {
-            // SAFETY: h (b×k), W columns c0..c1 (row stride m) and out columns c0..c1 are in
-            // bounds; each task writes its own columns.
-            unsafe {
-                matmul(
-                    b,
-                    c1 - c0,
-                    k,
-                    out_p.ptr().add(c0),
-                    m,
-                    false,
-                    h.as_ptr(),
-                    k,
-                    1,
-                    w.as_ptr().add(c0),
-                    m,
-                    1,
-                )
-            };
-        });
-        Ok((CpuStorage::F32(out), Shape::from((b, m))))
-    }
-
-    fn bwd(
-        &self,
-        h: &Tensor,
         weight: &Tensor,
-        _res: &Tensor,
-        grad_res: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let (b, k, m) = (self.b, self.k, self.m);
-        let g = grad_res.contiguous()?;
-        let bl = blocks(m);
-        // ∂L/∂h = g·Wᵀ, before W changes: parts of the column blocks, summed.
-        let gh = if h.track_op() {
-            let parts = (2 * rayon::current_num_threads().max(1))
-                .min(bl.len())
-                .max(1);
-            let per = bl.len().div_ceil(parts);
-            let mut partial = vec![0.0f32; parts * b * k];
-            {
-                let (ws, wl) = weight.storage_and_layout();
-                let (gs, gl) = g.storage_and_layout();
-                let w = cpu_f32(&ws, wl, "head weight")?;
-                let gv = cpu_f32(&gs, gl, "head output gradient")?;
-                partial
-                    .par_chunks_mut(b * k)
-                    .enumerate()
-                    .for_each(|(q, dst)| {
-                        for &(c0, c1) in bl.iter().skip(q * per).take(per) {
-                            // SAFETY: g columns c0..c1 (row stride m), W columns c0..c1 read
-                            // as (cols × k) with strides (1, m), dst b×k; in bounds.
-                            unsafe {
-                                matmul(
-                                    b,
-                                    k,
-                                    c1 - c0,
-                                    dst.as_mut_ptr(),
-                                    k,
-                                    true,
-                                    gv.as_ptr().add(c0),
-                                    m,
-                                    1,
-                                    w.as_ptr().add(c0),
-                                    1,
-                                    m,
-                                )
-                            };
-                        }
-                    });
-            }
-            let mut gh = vec![0.0f32; b * k];
-            for p in partial.chunks_exact(b * k) {
-                super::simd::add(&mut gh, p);
-            }
-            Some(Tensor::from_vec(gh, (b, k), h.device())?)
-        } else {
-            None
-        };
-        let Some((config, moments)) = &self.adam else {
-            // Plain linear: ∂L/∂W = hᵀ·g only for a W that tracks gradients.
-            if !weight.track_op() {
-                return Ok((gh, None));
-            }
-            let mut gw = vec![0.0f32; k * m];
-            {
-                let (hs, hl) = h.storage_and_layout();
-                let (gs, gl) = g.storage_and_layout();
-                let hv = cpu_f32(&hs, hl, "head input")?;
-                let gv = cpu_f32(&gs, gl, "head output gradient")?;
-                let gw_p = SendPtr(gw.as_mut_ptr());
-                bl.par_iter().for_each(|&(c0, c1)| {
-                    // SAFETY: gw columns c0..c1 (row stride m) are this task's alone; hᵀ is
-                    // (k × b) with strides (1, k); g columns c0..c1 (row stride m).
-                    unsafe {
-                        matmul(
-                            k,
-                            c1 - c0,
-                            b,
-                            gw_p.ptr().add(c0),
-                            m,
-                            false,
-                            hv.as_ptr(),
-                            1,
-                            k,
-                            gv.as_ptr().add(c0),
-                            m,
-                            1,
-                        )
-                    };
-                });
-            }
-            return Ok((gh, Some(Tensor::from_vec(gw, (k, m), weight.device())?)));
-        };
-        // ∂L/∂W fused with Adam, in place.
-        let config = match config.lock() {
+        h: &Tensor,
+        g: &Tensor,
+        (b, k, m): (usize, usize, usize),
+    ) -> Result<()> {
+        let config = match self.config.lock() {
             Ok(c) => *c,
             Err(_) => candle_core::bail!("head adam: poisoned config lock"),
         };
-        let t = match moments.lock() {
+        let t = match self.moments.lock() {
             Ok(mut mo) => {
                 mo.t += 1;
                 mo.t
@@ -372,42 +243,10 @@ impl candle_core::CustomOp2 for HeadOp {
             m,
             config,
             t,
-            moments: moments.clone(),
+            moments: self.moments.clone(),
         };
-        weight.inplace_op3(h, &g, &op)?;
-        Ok((gh, None))
+        weight.inplace_op3(h, g, &op)
     }
-}
-
-/// y = x·W for `x` `(B, K)` and `w` `(K, M)` → `(B, M)` as one op whose backward computes
-/// only the gradients that are needed: none for an operand that does not track gradients
-/// (candle's `matmul` backward computes both, e.g. 211 MB for grasp transfer's frozen
-/// hypernetwork at every fitting step). Column blocks of [`HEAD_COLS`] over rayon's threads.
-/// Non-`f32` or non-CPU operands, or the fused kernels switched off
-/// ([`super::set_enabled`]), run `x.matmul(w)`.
-pub fn linear(x: &Tensor, w: &Tensor) -> Result<Tensor> {
-    let (b, k) = x.dims2()?;
-    let (kw, m) = w.dims2()?;
-    if kw != k {
-        candle_core::bail!("linear: input {:?} for weight {:?}", x.shape(), w.shape());
-    }
-    let fusable = super::enabled()
-        && x.dtype() == DType::F32
-        && w.dtype() == DType::F32
-        && x.device().is_cpu()
-        && w.device().is_cpu();
-    if !fusable || b == 0 || m == 0 || k == 0 {
-        return x.matmul(w);
-    }
-    x.contiguous()?.apply_op2(
-        &w.contiguous()?,
-        HeadOp {
-            b,
-            k,
-            m,
-            adam: None,
-        },
-    )
 }
 
 thread_local! {
@@ -514,12 +353,12 @@ impl candle_core::InplaceOp3 for HeadAdamOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::adam::{Adam, ParamGroup};
-    use crate::fused::FusedAdam;
     use crate::fused::tests::rel_err;
     use crate::hypernet::{HyperNetworkConfig, hypernetwork};
     use crate::init::seeded_var_builder;
     use crate::mlp::mlp_forward;
+    use crate::optim::tests::{bits, via_json};
+    use crate::optim::{Adam, FUSED_ADAM_KIND, FusedAdam, ParamGroup};
     use candle_core::Device;
     use candle_nn::VarMap;
     use rand::SeedableRng;
@@ -623,105 +462,6 @@ mod tests {
         Ok(())
     }
 
-    /// `linear` against `matmul`: values to 1e-5, gradients to 1e-4 (relative), with M over
-    /// several column blocks; a detached weight gets no gradient, a detached input none.
-    #[test]
-    fn linear_matches_matmul_and_skips_frozen_operands() -> Result<()> {
-        use crate::fused::tests::rand_t;
-        let mut rng = ChaCha8Rng::seed_from_u64(61);
-        for (b, k, m) in [
-            (16usize, 256usize, 2 * HEAD_COLS + 77),
-            (3, 5, 7),
-            (32, 64, 1),
-        ] {
-            let x = Var::from_tensor(&rand_t(&mut rng, &[b, k], 1.0)?)?;
-            let w = Var::from_tensor(&rand_t(&mut rng, &[k, m], 1.0)?)?;
-            let probe = rand_t(&mut rng, &[b, m], 1.0)?;
-            let yf = linear(x.as_tensor(), w.as_tensor())?;
-            let yp = x.as_tensor().matmul(w.as_tensor())?;
-            assert!(rel_err(&yf, &yp)? < 1e-5, "values b={b} k={k} m={m}");
-            let gf = (&yf * &probe)?.sum_all()?.backward()?;
-            let gp = (&yp * &probe)?.sum_all()?.backward()?;
-            for v in [&x, &w] {
-                let e = rel_err(
-                    gf.get(v.as_tensor()).expect("fused"),
-                    gp.get(v.as_tensor()).expect("plain"),
-                )?;
-                assert!(e < 1e-4, "grad {:?} b={b} k={k} m={m}: {e}", v.shape());
-            }
-            // Frozen weight: only the input gradient, equal to the plain one.
-            let wd = w.as_tensor().detach();
-            let g = (linear(x.as_tensor(), &wd)? * &probe)?
-                .sum_all()?
-                .backward()?;
-            assert!(g.get(&wd).is_none());
-            let e = rel_err(
-                g.get(x.as_tensor()).expect("input grad"),
-                gp.get(x.as_tensor()).expect("plain"),
-            )?;
-            assert!(e < 1e-4);
-            // Frozen input: only the weight gradient.
-            let xd = x.as_tensor().detach();
-            let g = (linear(&xd, w.as_tensor())? * &probe)?
-                .sum_all()?
-                .backward()?;
-            assert!(g.get(&xd).is_none());
-            let e = rel_err(
-                g.get(w.as_tensor()).expect("weight grad"),
-                gp.get(w.as_tensor()).expect("plain"),
-            )?;
-            assert!(e < 1e-4);
-        }
-        assert!(
-            linear(
-                &rand_t(&mut rng, &[2, 3], 1.0)?,
-                &rand_t(&mut rng, &[4, 3], 1.0)?
-            )
-            .is_err()
-        );
-        Ok(())
-    }
-
-    /// `HyperNetwork::forward` (fused last layers) against `forward_plain`, f32: generated
-    /// values to 1e-5 and gradients w.r.t. every hypernetwork variable and the codes to 1e-4.
-    #[test]
-    fn hypernetwork_forward_matches_forward_plain() -> Result<()> {
-        let dev = Device::Cpu;
-        let vm = VarMap::new();
-        let vb = seeded_var_builder(&vm, &mut ChaCha8Rng::seed_from_u64(62), DType::F32, &dev);
-        let cfg = HyperNetworkConfig {
-            latent_dim: 6,
-            hidden: vec![16, 16],
-        };
-        let h = hypernetwork(&cfg, &[(3, 400), (400, 2)], vb)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(63);
-        let z =
-            Var::from_tensor(&crate::testing::randn(&mut rng, (4, 6), 1.0)?.to_dtype(DType::F32)?)?;
-        let pf = h.forward(z.as_tensor())?;
-        let pp = h.forward_plain(z.as_tensor())?;
-        let (tf, tp) = (pf.tensors(), pp.tensors());
-        let mut lf = Tensor::zeros((), DType::F32, &dev)?;
-        let mut lp = Tensor::zeros((), DType::F32, &dev)?;
-        for (a, b) in tf.iter().zip(&tp) {
-            assert_eq!(a.dims(), b.dims());
-            assert!(rel_err(a, b)? < 1e-5);
-            let probe = crate::fused::tests::rand_t(&mut rng, a.dims(), 1.0)?;
-            lf = (lf + (a * &probe)?.sum_all()?)?;
-            lp = (lp + (b * &probe)?.sum_all()?)?;
-        }
-        let (gf, gp) = (lf.backward()?, lp.backward()?);
-        let mut vars = h.vars()?;
-        vars.push(z.clone());
-        for v in &vars {
-            let e = rel_err(
-                gf.get(v.as_tensor()).expect("fused"),
-                gp.get(v.as_tensor()).expect("plain"),
-            )?;
-            assert!(e < 1e-4, "{:?}: {e}", v.shape());
-        }
-        Ok(())
-    }
-
     /// A hypernetwork with a hidden layer and last layers larger than the /100
     /// initialisation (so the moments matter), for the state tests.
     fn state_net(target: &[(usize, usize)]) -> Result<(VarMap, crate::HyperNetwork)> {
@@ -764,7 +504,7 @@ mod tests {
             step(&ha, &head_a)?;
         }
         head_a.set_lr(2e-2)?;
-        let state = crate::fused::tests::via_json(head_a.state()?);
+        let state = via_json(head_a.state()?);
         assert_eq!(state.meta.vars.len(), 4);
         assert!(state.meta.vars.iter().all(|v| v.steps == 2));
         assert_eq!(state.meta.groups, [AdamConfig::with_lr(2e-2)]);
@@ -787,7 +527,6 @@ mod tests {
             step(&hb, &head_b)?;
             step(&hc, &head_c)?;
         }
-        use crate::fused::tests::bits;
         assert_eq!(bits(&ha.vars()?)?, bits(&hb.vars()?)?);
         let (la, lc) = (
             bits(&ha.last_layer_weights()?)?,
@@ -816,7 +555,7 @@ mod tests {
         // A FusedAdam's state is not a HeadAdam's.
         let fused = FusedAdam::new(vec![ParamGroup::new(head_b.vars(), 1e-3)])?;
         let err = head_b.load_state(&fused.state()?).unwrap_err().to_string();
-        assert!(err.contains(crate::fused::FUSED_ADAM_KIND), "{err}");
+        assert!(err.contains(FUSED_ADAM_KIND), "{err}");
         Ok(())
     }
 
