@@ -1,5 +1,7 @@
-//! Workspace-wide checks live in `tidy.rs`; this library only locates the workspace root.
+//! Workspace-wide checks live in `tidy.rs`; this library locates the workspace root and holds
+//! the rules as pure functions (text in, violations out), each tested here on a broken input.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Root of the workspace (the parent of `tests/`).
@@ -8,4 +10,305 @@ pub fn workspace_root() -> PathBuf {
         .parent()
         .map(Path::to_path_buf)
         .expect("invariant: tests/ sits inside the workspace root")
+}
+
+/// Crate → the workspace crates it depends on.
+pub type Graph = BTreeMap<String, BTreeSet<String>>;
+
+/// The `text` block of the section "The dependency graph" of `docs/ARCHITECTURE.md`, or a
+/// message saying what is missing.
+pub fn graph_block(architecture: &str) -> Result<&str, String> {
+    let start = architecture
+        .find("## The dependency graph")
+        .ok_or("docs/ARCHITECTURE.md has no section `## The dependency graph`")?;
+    let rest = &architecture[start..];
+    let open = rest
+        .find("```text\n")
+        .ok_or("the dependency-graph section has no ```text block")?;
+    let body = &rest[open + "```text\n".len()..];
+    let close = body
+        .find("```")
+        .ok_or("the dependency-graph ```text block is not closed")?;
+    Ok(&body[..close])
+}
+
+/// The documented graph restricted to `workspace` crates: one line `crate → a, b[feature], c
+/// (note)` per crate; parenthesised notes and `[features]` are dropped, names that are not
+/// workspace crates (external crates) are ignored, and `everything` stands for every
+/// workspace crate except the line's own and `xtask`. Errors name a line that has no `→`
+/// or a crate listed twice.
+pub fn parse_graph(block: &str, workspace: &BTreeSet<String>) -> Result<Graph, String> {
+    let mut graph = Graph::new();
+    for line in block.lines().filter(|l| !l.trim().is_empty()) {
+        let Some((from, to)) = line.split_once('→') else {
+            return Err(format!("graph line without `→`: `{line}`"));
+        };
+        let from = from.trim().to_string();
+        let mut deps = BTreeSet::new();
+        for item in strip_parentheses(to).split(',') {
+            let name = item.split('[').next().unwrap_or("").trim();
+            if name == "everything" {
+                deps.extend(
+                    workspace
+                        .iter()
+                        .filter(|c| **c != from && *c != "xtask")
+                        .cloned(),
+                );
+            } else if workspace.contains(name) {
+                deps.insert(name.to_string());
+            }
+        }
+        if graph.insert(from.clone(), deps).is_some() {
+            return Err(format!("crate `{from}` has two lines in the graph"));
+        }
+    }
+    Ok(graph)
+}
+
+/// `text` without its parenthesised parts (nesting allowed).
+fn strip_parentheses(text: &str) -> String {
+    let mut depth = 0usize;
+    let mut out = String::new();
+    for c in text.chars() {
+        match c {
+            '(' => depth += 1,
+            ')' => depth = depth.saturating_sub(1),
+            _ if depth == 0 => out.push(c),
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The workspace crates named in the `[dependencies]` table of a `Cargo.toml` (both
+/// `name.workspace = true` / `name = { … }` lines and `[dependencies.name]` tables;
+/// dev- and build-dependencies are not edges of the graph).
+pub fn workspace_dependencies(cargo_toml: &str, workspace: &BTreeSet<String>) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let mut in_deps = false;
+    for line in cargo_toml.lines() {
+        let line = line.trim();
+        if let Some(header) = line.strip_prefix('[') {
+            let header = header.trim_end_matches(']').trim();
+            in_deps = header == "dependencies";
+            if let Some(name) = header.strip_prefix("dependencies.")
+                && workspace.contains(name)
+            {
+                out.insert(name.to_string());
+            }
+            continue;
+        }
+        if !in_deps || line.starts_with('#') {
+            continue;
+        }
+        let name = line
+            .split(['.', '=', ' '])
+            .next()
+            .unwrap_or("")
+            .trim_matches('"');
+        if workspace.contains(name) {
+            out.insert(name.to_string());
+        }
+    }
+    out
+}
+
+/// Every difference between the documented and the actual graph, both directions: an edge
+/// in `Cargo.toml` that the graph lacks, an edge in the graph that `Cargo.toml` lacks, a
+/// crate with no line in the graph, a graph line for a crate that does not exist.
+pub fn graph_mismatches(documented: &Graph, actual: &Graph) -> Vec<String> {
+    let mut out = vec![];
+    for (krate, deps) in actual {
+        let Some(doc) = documented.get(krate) else {
+            out.push(format!(
+                "crate `{krate}` has no line in the dependency graph"
+            ));
+            continue;
+        };
+        for d in deps.difference(doc) {
+            out.push(format!(
+                "`{krate}` depends on `{d}` in its Cargo.toml, but the graph does not say so"
+            ));
+        }
+        for d in doc.difference(deps) {
+            out.push(format!(
+                "the graph says `{krate}` → `{d}`, but its Cargo.toml has no such dependency"
+            ));
+        }
+    }
+    for krate in documented.keys() {
+        if !actual.contains_key(krate) {
+            out.push(format!(
+                "the graph has a line for `{krate}`, which is not a workspace crate"
+            ));
+        }
+    }
+    out
+}
+
+/// Lines of a library source file that read the environment at run time (`std::env::var`,
+/// `var_os`, `vars`, `args`, `set_var`, …, or `use std::env`), as `path:line: text`.
+/// Comments are skipped, and so is everything from the first `#[cfg(test)]` on (tests may
+/// read the environment); `env!` / `option_env!` are compile-time and allowed.
+pub fn env_reads(path: &str, text: &str) -> Vec<String> {
+    let patterns = [
+        "std::env",
+        "env::var",
+        "env::args",
+        "env::set_var",
+        "env::remove_var",
+        "env::current_dir",
+    ];
+    let mut out = vec![];
+    for (i, line) in text.lines().enumerate() {
+        let code = line.trim_start();
+        if code.starts_with("#[cfg(test)]") {
+            break;
+        }
+        if code.starts_with("//") {
+            continue;
+        }
+        let code = code.split("//").next().unwrap_or("");
+        if patterns.iter().any(|p| code.contains(p)) {
+            out.push(format!("{path}:{}: {}", i + 1, line.trim()));
+        }
+    }
+    out
+}
+
+/// Lines that refer to files outside the repository (a sibling `../shared` folder, an
+/// absolute `/work/` path), as `path:line: text`.
+pub fn outside_references(path: &str, text: &str) -> Vec<String> {
+    let patterns = ["../shared", "/work/"];
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| patterns.iter().any(|p| l.contains(p)))
+        .map(|(i, l)| format!("{path}:{}: {}", i + 1, l.trim()))
+        .collect()
+}
+
+/// The crates of `names` (plus `xtask`) that the code map (a heading `` ### `crates/NAME` ``,
+/// `` ### `xtask` ``) or the dependency graph (a line `NAME →`) of `architecture` does not
+/// list.
+pub fn unlisted_crates(architecture: &str, names: &[String]) -> Vec<String> {
+    let graph_names: BTreeSet<String> = graph_block(architecture)
+        .map(|b| {
+            b.lines()
+                .filter_map(|l| l.split_once('→'))
+                .map(|(from, _)| from.trim().to_string())
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut out = vec![];
+    let all = names
+        .iter()
+        .map(|n| (n.as_str(), format!("### `crates/{n}`")))
+        .chain([("xtask", "### `xtask`".to_string())]);
+    for (name, heading) in all {
+        if !architecture.contains(&heading) {
+            out.push(format!("the code map has no heading `{heading}`"));
+        }
+        if !graph_names.contains(name) {
+            out.push(format!("the dependency graph has no line for `{name}`"));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ws(names: &[&str]) -> BTreeSet<String> {
+        names.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn graph(edges: &[(&str, &[&str])]) -> Graph {
+        edges.iter().map(|(k, v)| (k.to_string(), ws(v))).collect()
+    }
+
+    const ARCH: &str = "# A\n\n### `crates/lie`\n\n### `crates/nfmp`\n\n### `xtask`\n\n## The dependency graph\n\n```text\nlie   → nalgebra (+ candle-core behind `tensor`)\nnfmp  → lie[tensor], nf-core (fields, encodings)\nxtask → everything\n```\n\nEdges point one way.\n";
+
+    #[test]
+    fn the_graph_is_parsed_with_features_notes_and_everything() {
+        let w = ws(&["lie", "nf-core", "nfmp", "xtask"]);
+        let g = parse_graph(graph_block(ARCH).unwrap(), &w).unwrap();
+        assert_eq!(
+            g,
+            graph(&[
+                ("lie", &[]),
+                ("nfmp", &["lie", "nf-core"]),
+                ("xtask", &["lie", "nf-core", "nfmp"]),
+            ])
+        );
+        assert!(parse_graph("lie nalgebra\n", &w).unwrap_err().contains("→"));
+        assert!(
+            parse_graph("lie → a\nlie → b\n", &w)
+                .unwrap_err()
+                .contains("two lines")
+        );
+        assert!(graph_block("# no graph here").is_err());
+    }
+
+    #[test]
+    fn cargo_toml_dependencies_on_workspace_crates() {
+        let w = ws(&["lie", "nf-core", "sdf-data"]);
+        let toml = "[package]\nname = \"x\"\n\n[dependencies]\nnf-core.workspace = true\nlie = { workspace = true, features = [\"tensor\"] }\nnalgebra.workspace = true\n# sdf-data.workspace = true\n\n[dev-dependencies]\nsdf-data.workspace = true\n\n[dependencies.sdf-data]\nworkspace = true\n";
+        assert_eq!(
+            workspace_dependencies(toml, &w),
+            ws(&["lie", "nf-core", "sdf-data"])
+        );
+        let dev_only =
+            "[dependencies]\nnalgebra = \"0.34\"\n[dev-dependencies]\nlie.workspace = true\n";
+        assert!(workspace_dependencies(dev_only, &w).is_empty());
+    }
+
+    #[test]
+    fn an_undocumented_edge_and_a_stale_edge_both_fail() {
+        let documented = graph(&[("a", &["b"]), ("b", &[]), ("gone", &[])]);
+        assert!(graph_mismatches(&documented, &documented.clone()).is_empty());
+        let actual = graph(&[("a", &["c"]), ("b", &[]), ("c", &[])]);
+        let v = graph_mismatches(&documented, &actual);
+        assert!(
+            v.iter()
+                .any(|m| m.contains("`a` depends on `c`") && m.contains("does not say")),
+            "{v:?}"
+        );
+        assert!(v.iter().any(|m| m.contains("`a` → `b`")), "{v:?}");
+        assert!(v.iter().any(|m| m.contains("`c` has no line")), "{v:?}");
+        assert!(v.iter().any(|m| m.contains("`gone`")), "{v:?}");
+        assert_eq!(v.len(), 4, "{v:?}");
+    }
+
+    #[test]
+    fn environment_reads_are_found_outside_comments_and_tests() {
+        let src = "//! Docs: never call std::env::var here.\nuse std::env;\nfn f() {\n    let v = std::env::var(\"X\"); // read\n    let a = env::args();\n    let c = env!(\"CARGO_MANIFEST_DIR\");\n}\n#[cfg(test)]\nmod tests {\n    fn g() { std::env::var(\"Y\"); }\n}\n";
+        let v = env_reads("src/lib.rs", src);
+        assert_eq!(v.len(), 3, "{v:?}");
+        assert!(v[0].starts_with("src/lib.rs:2:"), "{v:?}");
+        assert!(v[1].starts_with("src/lib.rs:4:"), "{v:?}");
+        assert!(v[2].starts_with("src/lib.rs:5:"), "{v:?}");
+        assert!(env_reads("a.rs", "fn f() { let c = env!(\"X\"); }\n").is_empty());
+    }
+
+    #[test]
+    fn references_outside_the_repository_are_found() {
+        let text =
+            "see `../shared/docs/performance.md`\nok: docs/performance.md\nrun /work/main/x\n";
+        let v = outside_references("docs/a.md", text);
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(v[0].starts_with("docs/a.md:1:") && v[1].starts_with("docs/a.md:3:"));
+    }
+
+    #[test]
+    fn unlisted_crates_are_named() {
+        let names = vec!["lie".to_string(), "nfmp".to_string()];
+        assert!(unlisted_crates(ARCH, &names).is_empty());
+        let more = vec!["lie".to_string(), "nf-io".to_string()];
+        let v = unlisted_crates(ARCH, &more);
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(v.iter().all(|m| m.contains("nf-io")), "{v:?}");
+        let no_xtask = ARCH.replace("### `xtask`", "").replace("xtask →", "xt →");
+        assert_eq!(unlisted_crates(&no_xtask, &names).len(), 2);
+    }
 }

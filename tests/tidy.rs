@@ -1,8 +1,12 @@
 //! Tidy checks in the spirit of rust-analyzer's: rules of the house style that a test can enforce.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use workspace_tests::workspace_root;
+use workspace_tests::{
+    Graph, env_reads, graph_block, graph_mismatches, outside_references, parse_graph,
+    unlisted_crates, workspace_dependencies, workspace_root,
+};
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
@@ -147,5 +151,121 @@ fn ci_runs_the_readme_test_command() {
     assert!(
         ci.contains("cargo xtask reproduce-paper all --smoke"),
         ".ci/run must run the main job in its smallest setting"
+    );
+}
+
+fn architecture() -> String {
+    std::fs::read_to_string(workspace_root().join("docs/ARCHITECTURE.md"))
+        .expect("docs/ARCHITECTURE.md exists")
+}
+
+/// The workspace crates: every folder of `crates/` with a `Cargo.toml`, and `xtask`.
+fn workspace_crates() -> BTreeSet<String> {
+    let mut names: BTreeSet<String> = crate_names().into_iter().collect();
+    names.insert("xtask".to_string());
+    names
+}
+
+#[test]
+fn cargo_dependencies_match_the_documented_graph() {
+    let root = workspace_root();
+    let workspace = workspace_crates();
+    let arch = architecture();
+    let block = graph_block(&arch).unwrap_or_else(|e| panic!("{e}"));
+    let documented = parse_graph(block, &workspace).unwrap_or_else(|e| panic!("{e}"));
+    let mut actual = Graph::new();
+    for name in &workspace {
+        let dir = if name == "xtask" {
+            root.join("xtask")
+        } else {
+            root.join("crates").join(name)
+        };
+        let toml = std::fs::read_to_string(dir.join("Cargo.toml"))
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.join("Cargo.toml").display()));
+        actual.insert(name.clone(), workspace_dependencies(&toml, &workspace));
+    }
+    let mismatches = graph_mismatches(&documented, &actual);
+    assert!(
+        mismatches.is_empty(),
+        "docs/ARCHITECTURE.md's dependency graph and the Cargo.toml files disagree:\n{}",
+        mismatches.join("\n")
+    );
+}
+
+#[test]
+fn library_sources_do_not_read_the_environment() {
+    let root = workspace_root();
+    let mut files = Vec::new();
+    for name in crate_names() {
+        rust_files(&root.join("crates").join(name).join("src"), &mut files);
+    }
+    assert!(files.len() > 10, "found only {} library files", files.len());
+    let reads: Vec<String> = files
+        .iter()
+        .flat_map(|f| {
+            let text = std::fs::read_to_string(f).unwrap_or_default();
+            env_reads(&f.display().to_string(), &text)
+        })
+        .collect();
+    assert!(
+        reads.is_empty(),
+        "only xtask reads the environment (pass the value down instead):\n{}",
+        reads.join("\n")
+    );
+}
+
+/// Sources, manifests, docs and scripts of the repository (not `target/`, not hidden
+/// folders other than `.ci` and `.cargo`).
+fn repository_text_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if path.is_dir() {
+            let hidden = name.starts_with('.') && name != ".ci" && name != ".cargo";
+            if name != "target" && !hidden {
+                repository_text_files(&path, out);
+            }
+        } else if [".rs", ".md", ".toml", ".py", ".sh"]
+            .iter()
+            .any(|e| name.ends_with(e))
+            || path.parent().is_some_and(|p| p.ends_with(".ci"))
+        {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn nothing_refers_to_files_outside_the_repository() {
+    let root = workspace_root();
+    let mut files = Vec::new();
+    repository_text_files(&root, &mut files);
+    assert!(files.len() > 20, "found only {} files", files.len());
+    let refs: Vec<String> = files
+        .iter()
+        .flat_map(|f| {
+            let text = std::fs::read_to_string(f).unwrap_or_default();
+            let rel = f.strip_prefix(&root).unwrap_or(f).display().to_string();
+            outside_references(&rel, &text)
+        })
+        .filter(|r| !r.starts_with("tests/lib.rs:"))
+        .collect();
+    assert!(
+        refs.is_empty(),
+        "references to files outside the repository (a clone has none of them):\n{}",
+        refs.join("\n")
+    );
+}
+
+#[test]
+fn the_code_map_and_the_graph_list_every_crate() {
+    let missing = unlisted_crates(&architecture(), &crate_names());
+    assert!(
+        missing.is_empty(),
+        "docs/ARCHITECTURE.md:\n{}",
+        missing.join("\n")
     );
 }

@@ -10,8 +10,8 @@
 //! before any variable is assigned) and refuse a model of another kind with a message naming it.
 //!
 //! Resuming: a checkpoint written during training also holds the complete optimiser state
-//! (the [`nf_core::fused::OptimizerState`] of the [`nf_core::fused::FusedAdam`] and of the
-//! [`nf_core::fused::HeadAdam`]: first and second moments of every variable as tensors
+//! (the [`nf_core::OptimizerState`] of the [`nf_core::FusedAdam`] and of the
+//! [`nf_core::HeadAdam`]: first and second moments of every variable as tensors
 //! `optimiser.rest.{i}.m|v` and `optimiser.heads.{i}.m|v` in the same safetensors file, so
 //! the one hash and the atomic write cover them; step counts, shapes and hyper-parameters in
 //! the description's `optimiser` field). [`load`] restores weights, epoch count, history and
@@ -27,7 +27,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Var};
-use nf_core::fused::{OptimizerMeta, OptimizerState};
+use nf_core::{OptimizerMeta, OptimizerState};
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
@@ -44,9 +44,9 @@ const VERSION: u32 = 3;
 /// The last version without the optimiser state (still read, see the module docs).
 const VERSION_WITHOUT_OPTIMISER: u32 = 2;
 
-/// Name prefix of the [`nf_core::fused::FusedAdam`]'s moment tensors.
+/// Name prefix of the [`nf_core::FusedAdam`]'s moment tensors.
 const REST: &str = "optimiser.rest.";
-/// Name prefix of the [`nf_core::fused::HeadAdam`]'s moment tensors.
+/// Name prefix of the [`nf_core::HeadAdam`]'s moment tensors.
 const HEADS: &str = "optimiser.heads.";
 
 /// Name of the weights file inside a model folder (the config is `model.json` beside it).

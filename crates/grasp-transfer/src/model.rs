@@ -7,12 +7,12 @@
 //!
 //! Everything here is assembled from the shared crates:
 //! - the hypernetwork is [`nf_core::hypernetwork`] with [`ModelConfig::hyper_config`]
-//!   ([`nf_core::HyperNetworkConfig::grasp_transfer`] for the paper's size) and the official
+//!   ([`ModelConfig::full`] for the paper's size: 128 → 256 → 256 → numel) and the official
 //!   initialisation (spec §2.4) over the layer dims of [`ModelConfig::field_config`];
 //! - the encoding is [`nf_core::PositionalEncoding`] (fused kernel for `f32` CPU tensors), its
 //!   α from [`nf_core::WindowSchedule`] ([`ModelConfig::schedule`]);
-//! - the generated MLP runs through [`nf_core::fused::mlp`] (the fused CPU kernel unless
-//!   `NF_CORE_FUSED=0`);
+//! - the generated MLP runs through [`nf_core::fused::fused_mlp`] (the fused CPU kernel for
+//!   `f32` CPU tensors);
 //! - the pose is [`lie::tensor::se3_exp_parts`] and [`nf_core::fused::pose_transform`]
 //!   (x' = a ⊙ (R x + t)); the clamped-L1 losses are [`nf_core::fused::Loss`] (train.rs,
 //!   transfer.rs).
@@ -115,7 +115,7 @@ impl FieldNet {
     }
 
     /// [`FieldNet::sdf`] for a training step: with `heads`, the hypernetwork heads' last
-    /// layers run as nf-core's fused [`nf_core::fused::HeadAdam`] op, so **the backward of a
+    /// layers run as nf-core's fused [`nf_core::HeadAdam`] op, so **the backward of a
     /// loss built on the result steps those weights with Adam** (no gradient is stored for
     /// them); without, the same as [`FieldNet::sdf`]. Shapes as [`FieldNet::sdf`].
     pub fn sdf_training(
@@ -123,7 +123,7 @@ impl FieldNet {
         latents: &Tensor,
         points: &Tensor,
         alpha: f64,
-        heads: Option<&nf_core::fused::HeadAdam>,
+        heads: Option<&nf_core::HeadAdam>,
     ) -> Result<Tensor> {
         let Some(heads) = heads else {
             return self.sdf(latents, points, alpha);
@@ -168,7 +168,7 @@ impl FieldNet {
             .encoding()
             .forward(points, alpha)
             .ctx("encoding")?;
-        nf_core::fused::mlp(params, &x)
+        nf_core::fused::fused_mlp(params, &x)
             .ctx("generated sdf mlp")?
             .reshape((b, n))
             .ctx("sdf output")
@@ -189,7 +189,7 @@ impl FieldNet {
 impl ModelConfig {
     /// The generated SDF network as an [`nf_core::FieldConfig`]: 3 → Γ (L = `pe_bands`) →
     /// `hidden` × (`hidden_layers` + 1) → 1, no Lipschitz normalisation
-    /// ([`nf_core::FieldConfig::grasp_transfer_sdf`] for [`ModelConfig::full`]).
+    /// ([`ModelConfig::full`]: 3 → Γ (L = 5, width 33) → 256 ×4 → 1, spec §2.3).
     pub fn field_config(&self) -> FieldConfig {
         FieldConfig {
             in_dim: 3,
@@ -201,7 +201,7 @@ impl ModelConfig {
     }
 
     /// The hypernetwork heads: `latent_dim → hyper_hidden → hyper_hidden → numel`
-    /// ([`nf_core::HyperNetworkConfig::grasp_transfer`] for [`ModelConfig::full`]).
+    /// ([`ModelConfig::full`]: 128 → 256 → 256 → numel, spec §2.4).
     pub fn hyper_config(&self) -> HyperNetworkConfig {
         HyperNetworkConfig {
             latent_dim: self.latent_dim,
@@ -271,11 +271,23 @@ mod tests {
     use rand::SeedableRng;
 
     #[test]
-    fn paper_shapes_are_the_shared_presets() {
-        // Spec §2.3–2.4: the full model is nf-core's method-A field and hypernetwork.
+    fn paper_shapes_are_the_specs() {
+        // Spec §2.3–2.4, written out: 3 → Γ (L = 5) → 256 ×4 → 1 without Lipschitz
+        // normalisation; heads 128 → 256 → 256 → numel.
         let full = ModelConfig::full();
-        assert_eq!(full.field_config(), FieldConfig::grasp_transfer_sdf());
-        assert_eq!(full.hyper_config(), HyperNetworkConfig::grasp_transfer());
+        let field = FieldConfig {
+            in_dim: 3,
+            out_dim: 1,
+            hidden: vec![256; 4],
+            n_bands: 5,
+            lipschitz: false,
+        };
+        assert_eq!(full.field_config(), field);
+        let hyper = HyperNetworkConfig {
+            latent_dim: 128,
+            hidden: vec![256, 256],
+        };
+        assert_eq!(full.hyper_config(), hyper);
         // Independent count: 33→256→256→256→256→1 generates 206 337 numbers per instance.
         let dims = full.field_config().layer_dims();
         assert_eq!(

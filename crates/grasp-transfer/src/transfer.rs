@@ -22,8 +22,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
+use nf_core::FusedAdam;
 use nf_core::ParamGroup;
-use nf_core::fused::FusedAdam;
 
 use crate::config::TransferConfig;
 use crate::error::{Error, Result, TensorContext};

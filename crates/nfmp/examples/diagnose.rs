@@ -252,7 +252,7 @@ fn trace(
     let n = c.n_train;
     let logits = candle_core::Var::zeros((1, n), candle_core::DType::F32, dev)?;
     let mut opt =
-        nf_core::fused::FusedAdam::new(vec![nf_core::ParamGroup::new(vec![logits.clone()], 0.1)])?;
+        nf_core::FusedAdam::new(vec![nf_core::ParamGroup::new(vec![logits.clone()], 0.1)])?;
     let e = model.embeddings().as_tensor().detach();
     let (a_s, a_d, _) = model.full_alphas();
     for it in 0..=100 {

@@ -4,7 +4,7 @@
 //! coarse-to-fine schedule replayed at epoch = 5·step. The motion field then gives q(t) at any resolution.
 
 use candle_core::{Tensor, Var};
-use nf_core::fused::{FusedAdam, mse};
+use nf_core::{FusedAdam, fused::mse};
 use nf_core::{ParamGroup, RateSchedule};
 use rand_chacha::ChaCha8Rng;
 

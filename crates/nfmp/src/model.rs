@@ -50,9 +50,13 @@ impl std::fmt::Debug for NfmpModel {
 }
 
 fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> FieldConfig {
-    let mut c = FieldConfig::nfmp(in_dim, out_dim, bands);
-    c.hidden = vec![hidden; 4];
-    c
+    FieldConfig {
+        in_dim,
+        out_dim,
+        hidden: vec![hidden; 4],
+        n_bands: bands,
+        lipschitz: true,
+    }
 }
 
 /// The networks of a model, built from a variable builder (fresh, or detached copies).

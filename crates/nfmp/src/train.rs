@@ -7,7 +7,7 @@
 
 use candle_core::{D, Device, Tensor};
 use nf_core::ParamGroup;
-use nf_core::fused::{FusedAdam, mse};
+use nf_core::{FusedAdam, fused::mse};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;

@@ -1,7 +1,7 @@
 //! `cargo xtask bench steps`: the four reference training/inference steps of
 //! `docs/performance.md` (`mlp-step`, `hyper-sdf-step`, `grasp-fit-step`, `nfmp-step`), built
 //! from `nf-core`'s public API with exactly the shapes of the peers' scripts
-//! (`../shared/peers/torch_steps.py`, `jax_steps.py`): forward + backward + Adam.
+//! (`torch_steps.py`, `jax_steps.py` in the folder `NF_PEERS_DIR` names): forward + backward + Adam.
 //!
 //! Each case runs one warm-up step, then `--steps` timed steps (≥ 10); one JSON object per line
 //! goes to `target/bench/steps.json` with the peers' fields `case`, `median_ms`, `min_ms`,
@@ -15,7 +15,7 @@
 //! `nf_core::fused::positional_encoding`, the hypernetwork heads' last layers with
 //! `nf_core::fused::linear` (`HyperNetwork::forward`), the pose-and-scale map with
 //! `nf_core::fused::pose_transform`, the MSE and clamped-L1 losses with
-//! `nf_core::fused::{mse, clamped_l1}`, and Adam with `nf_core::fused::FusedAdam`.
+//! `nf_core::fused::{mse, clamped_l1}`, and Adam with `nf_core::FusedAdam`.
 //! In both, the peers' se(3) exp comes from `lie::tensor::se3_exp_parts` (closed form with a
 //! series near 0, the same map), and the small penalties (translation, codes, deformation)
 //! are candle expressions.
@@ -23,7 +23,7 @@
 //! `--vs-peers` runs the peer scripts (PyTorch and/or JAX, whichever imports in
 //! `$NF_PEER_PYTHON`, default `python3`) alternately with the project's cases and prints the
 //! ratio per case; without any peer it prints the ratio against the PyTorch figures recorded
-//! in `../shared/docs/performance.md`, labelled as figures measured earlier.
+//! in the design materials' performance notes, labelled as figures measured earlier.
 
 use std::path::Path;
 use std::time::Instant;
@@ -44,7 +44,8 @@ use crate::util::{git_commit, workspace_root, write_atomic};
 /// The case names, in the peers' order.
 pub const CASES: [&str; 4] = ["mlp-step", "hyper-sdf-step", "grasp-fit-step", "nfmp-step"];
 
-/// PyTorch 2.15 CPU medians (ms) recorded in `../shared/docs/performance.md` (not this run).
+/// PyTorch 2.15 CPU medians (ms) recorded in the design materials' performance notes (not
+/// this run).
 const TORCH_RECORDED_MS: [(&str, f64); 4] = [
     ("mlp-step", 82.0),
     ("hyper-sdf-step", 600.0),
@@ -79,7 +80,7 @@ pub enum StepPath {
     /// `nf_core::fused` kernels: MLPs, encodings, pose map, losses and Adam.
     Fused,
     /// `Fused`, and in `hyper-sdf-step` and `nfmp-step` the hypernetwork heads' last-layer
-    /// weights stepped by `nf_core::fused::HeadAdam` inside the backward (no candle gradient
+    /// weights stepped by `nf_core::HeadAdam` inside the backward (no candle gradient
     /// for them).
     FusedHead,
 }
@@ -147,8 +148,23 @@ fn normal(rng: &mut ChaCha8Rng, shape: &[usize], std: f32) -> candle_core::Resul
 fn run_mlp(path: StepPath, params: &MlpParams, x: &Tensor) -> candle_core::Result<Tensor> {
     match path {
         StepPath::Plain => nf_core::mlp_forward(params, x),
-        StepPath::Fused | StepPath::FusedHead => nf_core::fused::fused_mlp(params, x),
+        StepPath::Fused | StepPath::FusedHead => {
+            nf_core::fused::fused_mlp_chunked(params, x, chunk_rows())
+        }
     }
+}
+
+/// Rows per chunk of the fused MLP: `NF_CORE_CHUNK_ROWS` if set to a positive number (a
+/// tuning knob, read once), else nf-core's default.
+fn chunk_rows() -> usize {
+    static ROWS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *ROWS.get_or_init(|| {
+        std::env::var("NF_CORE_CHUNK_ROWS")
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .filter(|&n| n > 0)
+            .unwrap_or(nf_core::fused::CHUNK_ROWS)
+    })
 }
 
 /// Γ(x; α), by path.
@@ -170,7 +186,7 @@ fn generate(
     path: StepPath,
     hyper: &nf_core::HyperNetwork,
     z: &Tensor,
-    head: Option<&nf_core::fused::HeadAdam>,
+    head: Option<&nf_core::HeadAdam>,
 ) -> candle_core::Result<MlpParams> {
     match (path, head) {
         (StepPath::Plain, _) => hyper.forward_plain(z),
@@ -185,9 +201,9 @@ fn head_adam(
     path: StepPath,
     hyper: &nf_core::HyperNetwork,
     lr: f64,
-) -> candle_core::Result<Option<nf_core::fused::HeadAdam>> {
+) -> candle_core::Result<Option<nf_core::HeadAdam>> {
     if path == StepPath::FusedHead {
-        Ok(Some(nf_core::fused::HeadAdam::new(
+        Ok(Some(nf_core::HeadAdam::new(
             hyper,
             AdamConfig::with_lr(lr),
         )?))
@@ -197,7 +213,7 @@ fn head_adam(
 }
 
 /// `vars` without the weights that `head` steps.
-fn without_head(vars: Vec<Var>, head: Option<&nf_core::fused::HeadAdam>) -> Vec<Var> {
+fn without_head(vars: Vec<Var>, head: Option<&nf_core::HeadAdam>) -> Vec<Var> {
     match head {
         Some(h) => {
             let ids: Vec<_> = h.vars().iter().map(|v| v.as_tensor().id()).collect();
@@ -220,16 +236,14 @@ fn mse(path: StepPath, pred: &Tensor, target: &Tensor) -> candle_core::Result<Te
 /// Adam over groups, by path.
 enum Opt {
     Plain(Adam),
-    Fused(nf_core::fused::FusedAdam),
+    Fused(nf_core::FusedAdam),
 }
 
 impl Opt {
     fn new(path: StepPath, groups: Vec<ParamGroup>) -> candle_core::Result<Self> {
         Ok(match path {
             StepPath::Plain => Opt::Plain(Adam::new(groups)?),
-            StepPath::Fused | StepPath::FusedHead => {
-                Opt::Fused(nf_core::fused::FusedAdam::new(groups)?)
-            }
+            StepPath::Fused | StepPath::FusedHead => Opt::Fused(nf_core::FusedAdam::new(groups)?),
         })
     }
 
@@ -268,12 +282,13 @@ fn hyper_sdf_step(
 ) -> candle_core::Result<(StepFn, f64)> {
     let dev = Device::Cpu;
     let (n_inst, n_pts) = if train { (16, 2000) } else { (32, 1000) };
-    let field_cfg = FieldConfig::grasp_transfer_sdf();
+    let model_cfg = grasp_transfer::ModelConfig::full();
+    let field_cfg = model_cfg.field_config();
     let sdf_dims = field_cfg.mlp_dims();
     let target = field_cfg.layer_dims();
     let vm = VarMap::new();
     let vb = seeded_var_builder(&vm, rng, DType::F32, &dev);
-    let hyper = hypernetwork(&HyperNetworkConfig::grasp_transfer(), &target, vb)?;
+    let hyper = hypernetwork(&model_cfg.hyper_config(), &target, vb)?;
     // grasp-fit: the peers freeze the hypernetwork (`requires_grad_(False)`), so no gradient
     // is computed for it; the same here with a copy built from detached tensors.
     let hyper = if train {
@@ -287,7 +302,7 @@ fn hyper_sdf_step(
             .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
             .collect();
         let vb = candle_nn::VarBuilder::from_tensors(frozen, DType::F32, &dev);
-        hypernetwork(&HyperNetworkConfig::grasp_transfer(), &target, vb)?
+        hypernetwork(&model_cfg.hyper_config(), &target, vb)?
     };
     let x = uniform(rng, &[n_inst, n_pts, 3], -0.5, 0.5)?;
     let y = (x.sqr()?.sum_keepdim(2)?.sqrt()? - 0.3)?;
@@ -379,7 +394,11 @@ fn nfmp_step(path: StepPath, rng: &mut ChaCha8Rng) -> candle_core::Result<(StepF
     let (def_cfg, mp_cfg, tpl_cfg) = (dims(2, 2, 2), dims(1, 6, 8), dims(2, 3, 8));
     let vm = VarMap::new();
     let vb = seeded_var_builder(&vm, rng, DType::F32, &dev);
-    let hcfg = HyperNetworkConfig::nfmp();
+    // Method B's heads (spec `method-nfmp.md` §2.2): 128 → 64 → 64 → 64 → numel.
+    let hcfg = HyperNetworkConfig {
+        latent_dim: 128,
+        hidden: vec![64; 3],
+    };
     let hdef = hypernetwork(&hcfg, &def_cfg.layer_dims(), vb.pp("hdef"))?;
     let hmp = hypernetwork(&hcfg, &mp_cfg.layer_dims(), vb.pp("hmp"))?;
     let tpl = mlp_params(&tpl_cfg.mlp_dims(), vb.pp("tpl"))?;
@@ -504,9 +523,13 @@ fn available_peers() -> Vec<&'static str> {
 }
 
 fn run_peer(peer: &str, case: &str, steps: usize, threads: usize) -> anyhow::Result<PeerRecord> {
-    let script = workspace_root()
-        .join("../shared/peers")
-        .join(format!("{peer}_steps.py"));
+    // The peers' scripts are not part of this repository: their folder comes from the user.
+    let Some(dir) = std::env::var_os("NF_PEERS_DIR") else {
+        anyhow::bail!(
+            "--vs-peers needs NF_PEERS_DIR: the folder holding the peers' {peer}_steps.py"
+        );
+    };
+    let script = std::path::PathBuf::from(dir).join(format!("{peer}_steps.py"));
     let out = std::process::Command::new(peer_python())
         .arg(&script)
         .arg(case)
@@ -593,7 +616,7 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
         if peers.is_empty() {
             println!(
                 "no peer installed (neither `import torch` nor `import jax` works in `{}`; set NF_PEER_PYTHON); \
-                 ratios below are against PyTorch figures MEASURED EARLIER (../shared/docs/performance.md), not in this run",
+                 ratios below are against PyTorch figures MEASURED EARLIER (the design materials' performance notes), not in this run",
                 peer_python()
             );
         } else {

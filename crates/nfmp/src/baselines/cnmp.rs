@@ -14,7 +14,7 @@
 
 use candle_core::{D, DType, Device, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, Linear, Module, VarBuilder, VarMap};
-use nf_core::fused::{FusedAdam, fused_mlp};
+use nf_core::{FusedAdam, fused::fused_mlp};
 use nf_core::{Layer, MlpParams, ParamGroup};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
