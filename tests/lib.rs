@@ -215,6 +215,49 @@ pub fn unlisted_crates(architecture: &str, names: &[String]) -> Vec<String> {
     out
 }
 
+/// `include_str!` / `include_bytes!` paths in a crate's `src/` file at `depth` folders below
+/// the crate root (1 for `src/lib.rs`) that leave the crate (more `..` than `depth`), as
+/// `path:line: text`: a published package would not contain the file.
+pub fn escaping_includes(path: &str, depth: usize, text: &str) -> Vec<String> {
+    let mut out = vec![];
+    for (i, line) in text.lines().enumerate() {
+        for mac in ["include_str!(\"", "include_bytes!(\""] {
+            let Some(start) = line.find(mac) else {
+                continue;
+            };
+            let arg = &line[start + mac.len()..];
+            let arg = arg.split('"').next().unwrap_or("");
+            let ups = arg.split('/').take_while(|p| *p == "..").count();
+            if ups > depth {
+                out.push(format!("{path}:{}: {}", i + 1, line.trim()));
+            }
+        }
+    }
+    out
+}
+
+/// Images in a crate README that docs.rs and crates.io could not show: a Markdown image
+/// `![alt](target)` whose target is not an absolute `https://` URL, as `path:line: text`.
+pub fn relative_images(path: &str, text: &str) -> Vec<String> {
+    let mut out = vec![];
+    for (i, line) in text.lines().enumerate() {
+        let mut rest = line;
+        while let Some(start) = rest.find("![") {
+            let after = &rest[start..];
+            let Some(open) = after.find("](") else {
+                break;
+            };
+            let target = &after[open + 2..];
+            if !target.starts_with("https://") {
+                out.push(format!("{path}:{}: {}", i + 1, line.trim()));
+                break;
+            }
+            rest = &target[..];
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -310,5 +353,25 @@ mod tests {
         assert!(v.iter().all(|m| m.contains("nf-io")), "{v:?}");
         let no_xtask = ARCH.replace("### `xtask`", "").replace("xtask →", "xt →");
         assert_eq!(unlisted_crates(&no_xtask, &names).len(), 2);
+    }
+
+    #[test]
+    fn includes_that_leave_the_crate_are_found() {
+        let src = "const A: &str = include_str!(\"../README.md\");\nconst B: &[u8] = include_bytes!(\"../../../assets/p.urdf\");\nconst C: &str = include_str!(\"../assets/p.urdf\");\n";
+        let v = escaping_includes("src/lib.rs", 1, src);
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert!(v[0].starts_with("src/lib.rs:2:"), "{v:?}");
+        // One folder deeper, `../../` is still inside the crate.
+        let deeper = "const A: &str = include_str!(\"../../assets/p.urdf\");\n";
+        assert!(escaping_includes("src/a/b.rs", 2, deeper).is_empty());
+        assert_eq!(escaping_includes("src/lib.rs", 1, deeper).len(), 1);
+    }
+
+    #[test]
+    fn relative_readme_images_are_found() {
+        let text = "| ![mug](../../docs/objects/mug.png) |\n![ok](https://example.org/a.png) and ![bad](a.png)\nno image [link](../x.md)\n";
+        let v = relative_images("README.md", text);
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(v[0].starts_with("README.md:1:") && v[1].starts_with("README.md:2:"));
     }
 }

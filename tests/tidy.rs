@@ -4,8 +4,8 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use workspace_tests::{
-    Graph, env_reads, graph_block, graph_mismatches, outside_references, parse_graph,
-    unlisted_crates, workspace_dependencies, workspace_root,
+    Graph, env_reads, escaping_includes, graph_block, graph_mismatches, outside_references,
+    parse_graph, relative_images, unlisted_crates, workspace_dependencies, workspace_root,
 };
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -267,5 +267,32 @@ fn the_code_map_and_the_graph_list_every_crate() {
         missing.is_empty(),
         "docs/ARCHITECTURE.md:\n{}",
         missing.join("\n")
+    );
+}
+
+#[test]
+fn crates_are_complete_when_packaged() {
+    let root = workspace_root();
+    let mut problems = Vec::new();
+    for name in crate_names() {
+        let krate = root.join("crates").join(&name);
+        let mut files = Vec::new();
+        rust_files(&krate.join("src"), &mut files);
+        for f in files {
+            let depth = f
+                .strip_prefix(&krate)
+                .map(|p| p.components().count() - 1)
+                .unwrap_or(0);
+            let text = std::fs::read_to_string(&f).unwrap_or_default();
+            problems.extend(escaping_includes(&f.display().to_string(), depth, &text));
+        }
+        let readme = krate.join("README.md");
+        let text = std::fs::read_to_string(&readme).unwrap_or_default();
+        problems.extend(relative_images(&readme.display().to_string(), &text));
+    }
+    assert!(
+        problems.is_empty(),
+        "files a published crate would not contain (keep assets inside the crate, README images as https:// URLs):\n{}",
+        problems.join("\n")
     );
 }

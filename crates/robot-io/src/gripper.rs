@@ -52,7 +52,7 @@ pub struct ParallelJawGripper {
 }
 
 impl ParallelJawGripper {
-    /// The Franka Hand, matching the collision boxes of `assets/panda/panda.urdf`:
+    /// The Franka Hand, matching the collision boxes of this crate's `assets/panda/panda.urdf`:
     /// palm 0.058 (approach) × 0.064 × 0.204 (closing direction) m ending 0.0450 m behind the TCP
     /// along the approach, fingers 0.054 × 0.020 × 0.018 m centred 0.018 m behind it,
     /// opening 0 to 0.08 m.

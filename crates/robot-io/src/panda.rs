@@ -1,10 +1,10 @@
-//! The Franka Emika Panda with its hand, from `assets/panda/panda.urdf`.
+//! The Franka Emika Panda with its hand, from this crate's `assets/panda/panda.urdf`.
 //!
 //! The URDF is written from Franka's published modified-DH parameters (Craig's convention,
 //! `T = RotX(α) TransX(a) RotZ(θ) TransZ(d)` per joint):
 //! a = [0, 0, 0, 0.0825, −0.0825, 0, 0.088], d = [0.333, 0, 0.316, 0, 0.384, 0, 0],
 //! α = [0, −π/2, π/2, π/2, −π/2, π/2, π/2], flange d = 0.107, joint limits from the datasheet;
-//! provenance in `assets/panda/README.md`.
+//! provenance in this crate's `assets/panda/README.md`.
 //! The joint vector has 8 entries: `panda_joint1..7` (rad) and `panda_finger_joint1` (m, each
 //! finger's travel, 0 to 0.04; the opening is twice that). Use [`Chain::freeze`] for the 7-joint arm.
 
@@ -13,8 +13,9 @@ use std::path::PathBuf;
 use crate::chain::Chain;
 use crate::error::Result;
 
-/// The Panda URDF text (embedded at compile time from `assets/panda/panda.urdf`).
-pub const PANDA_URDF: &str = include_str!("../../../assets/panda/panda.urdf");
+/// The Panda URDF text (embedded at compile time from this crate's `assets/panda/panda.urdf`,
+/// which the published package contains).
+pub const PANDA_URDF: &str = include_str!("../assets/panda/panda.urdf");
 
 /// Name of the base link.
 pub const PANDA_BASE_LINK: &str = "panda_link0";
@@ -29,9 +30,9 @@ pub const PANDA_GRASP_LINK: &str = "panda_grasp";
 /// Name of the finger joint (the second finger mimics it).
 pub const PANDA_FINGER_JOINT: &str = "panda_finger_joint1";
 
-/// Path of `assets/panda/panda.urdf` in this source tree.
+/// Path of this crate's `assets/panda/panda.urdf`.
 pub fn panda_urdf_path() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/panda/panda.urdf")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/panda/panda.urdf")
 }
 
 /// The Panda with its hand: 8 joint-vector entries (7 arm joints, 1 finger).
