@@ -3,6 +3,7 @@
 //! A reproduction that is not built yet is listed as such, never as passed;
 //! the command exits non-zero if any reproduction that exists fails.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
@@ -136,10 +137,13 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         };
         rows.push(row);
     }
-    println!("reproduce-paper summary ({mode:?}):");
-    for row in &rows {
-        println!("  {row}");
-    }
+    util::print_stdout(|out| {
+        writeln!(out, "reproduce-paper summary ({mode:?}):")?;
+        for row in &rows {
+            writeln!(out, "  {row}")?;
+        }
+        Ok(())
+    })?;
     if failed.is_empty() {
         Ok(())
     } else {

@@ -1,6 +1,7 @@
 //! `robot-io` subcommands: `fk`, `ik`, and `bench fk`. Owned by the robot-io issue.
 
 use std::hint::black_box;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -12,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use robot_io::{Chain, IkConfig, PoseRows, pose_from_rows, pose_to_rows};
 use serde::{Deserialize, Serialize};
 
-use crate::util::{ensure_not_input, git_commit, workspace_root, write_atomic};
+use crate::util::{ensure_not_input, git_commit, print_stdout, workspace_root, write_atomic};
 
 /// Arguments of `cargo xtask fk`.
 #[derive(Args)]
@@ -33,6 +34,9 @@ pub struct FkArgs {
     /// Print the joint order (with limits) and the links, then exit.
     #[arg(long)]
     list_joints: bool,
+    /// Refuse joint values outside the URDF's limits (without it, they are warnings).
+    #[arg(long)]
+    strict: bool,
 }
 
 /// Arguments of `cargo xtask ik`.
@@ -83,21 +87,24 @@ fn load(urdf: &Path, root: Option<&Path>) -> anyhow::Result<Chain> {
 pub fn fk(args: FkArgs) -> anyhow::Result<()> {
     let chain = load(&args.urdf, args.root.as_deref())?;
     if args.list_joints {
-        println!(
-            "robot `{}`: {} joints, {} links, base frame `{}`",
-            chain.name(),
-            chain.dof(),
-            chain.num_links(),
-            chain.root_name()
-        );
-        for (i, j) in chain.independent_joints().enumerate() {
-            println!(
-                "  {i:>2} {:<28} {:?} [{}, {}]",
-                j.name, j.kind, j.limits.lower, j.limits.upper
-            );
-        }
-        println!("links: {}", chain.link_names().join(", "));
-        return Ok(());
+        return print_stdout(|out| {
+            writeln!(
+                out,
+                "robot `{}`: {} joints, {} links, base frame `{}`",
+                chain.name(),
+                chain.dof(),
+                chain.num_links(),
+                chain.root_name()
+            )?;
+            for (i, j) in chain.independent_joints().enumerate() {
+                writeln!(
+                    out,
+                    "  {i:>2} {:<28} {:?} [{}, {}]",
+                    j.name, j.kind, j.limits.lower, j.limits.upper
+                )?;
+            }
+            writeln!(out, "links: {}", chain.link_names().join(", "))
+        });
     }
     let (Some(joints), Some(out)) = (args.joints, args.out) else {
         bail!("--joints and --out are required unless --list-joints is given");
@@ -105,6 +112,7 @@ pub fn fk(args: FkArgs) -> anyhow::Result<()> {
     ensure_not_input(&out, &[&args.urdf, &joints])?;
     let names = chain.joint_names();
     let csv = robot_io::read_joint_csv(&joints, Some(&names))?;
+    check_limits(&chain, &csv.rows, &joints, args.strict)?;
     let mut frames = vec![Isometry3::identity(); chain.num_links()];
     let mut rows = Vec::with_capacity(csv.rows.len());
     for (i, q) in csv.rows.iter().enumerate() {
@@ -128,12 +136,58 @@ pub fn fk(args: FkArgs) -> anyhow::Result<()> {
     let mut bytes = serde_json::to_vec_pretty(&output)?;
     bytes.push(b'\n');
     write_atomic(&out, &bytes)?;
-    println!(
-        "fk: {} joint vectors × {} links -> {}",
-        output.rows.len(),
-        chain.num_links(),
-        out.display()
-    );
+    print_stdout(|stdout| {
+        writeln!(
+            stdout,
+            "fk: {} joint vectors × {} links -> {}",
+            output.rows.len(),
+            chain.num_links(),
+            out.display()
+        )
+    })
+}
+
+/// The first few failures, and how many more there are.
+fn shown_failures(failed: &[String]) -> String {
+    const SHOWN: usize = 5;
+    let mut text = failed[..failed.len().min(SHOWN)].join(", ");
+    if failed.len() > SHOWN {
+        text.push_str(&format!(" and {} more", failed.len() - SHOWN));
+    }
+    text
+}
+
+/// Warns about (or with `strict`, refuses) joint values outside the URDF's limits, naming the
+/// row, the joint, the value and the limits.
+fn check_limits(chain: &Chain, rows: &[Vec<f64>], file: &Path, strict: bool) -> anyhow::Result<()> {
+    /// Warnings printed one by one; the rest are counted.
+    const SHOWN: usize = 10;
+    let mut count = 0;
+    for (i, q) in rows.iter().enumerate() {
+        let violations = chain
+            .limit_violations(q)
+            .with_context(|| format!("row {} of `{}`", i + 1, file.display()))?;
+        for v in violations {
+            if strict {
+                bail!(
+                    "row {} of `{}`: {v}; refused (--strict)",
+                    i + 1,
+                    file.display()
+                );
+            }
+            if count < SHOWN {
+                tracing::warn!("row {} of `{}`: {v}", i + 1, file.display());
+            }
+            count += 1;
+        }
+    }
+    if count > SHOWN {
+        tracing::warn!(
+            "{count} joint values outside their limits in `{}` ({} not shown); --strict refuses them",
+            file.display(),
+            count - SHOWN
+        );
+    }
     Ok(())
 }
 
@@ -243,7 +297,31 @@ pub fn ik(args: IkArgs) -> anyhow::Result<()> {
             });
         }
     }
+    for (i, s) in solutions.iter().enumerate() {
+        // serde_json writes a NaN or an infinity as `null`; the file documents numbers.
+        let finite = s.position_error_m.is_finite()
+            && s.rotation_error_rad.is_finite()
+            && s.q.iter().all(|v| v.is_finite());
+        if !finite {
+            bail!(
+                "target {i}: the solution has a non-finite value (position error {} m, rotation error {} rad); nothing written",
+                s.position_error_m,
+                s.rotation_error_rad
+            );
+        }
+    }
     let solved = solutions.iter().filter(|s| s.success).count();
+    let failed: Vec<String> = solutions
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !s.success)
+        .map(|(i, s)| {
+            format!(
+                "target {i} (position error {:.3e} m, rotation error {:.3e} rad)",
+                s.position_error_m, s.rotation_error_rad
+            )
+        })
+        .collect();
     let output = IkOutput {
         robot: chain.name().to_string(),
         link: args.link.clone(),
@@ -257,12 +335,24 @@ pub fn ik(args: IkArgs) -> anyhow::Result<()> {
     let mut bytes = serde_json::to_vec_pretty(&output)?;
     bytes.push(b'\n');
     write_atomic(&args.out, &bytes)?;
-    println!(
-        "ik: {solved}/{} targets solved for link `{}` -> {}",
-        targets.len(),
-        args.link,
-        args.out.display()
-    );
+    print_stdout(|out| {
+        writeln!(
+            out,
+            "ik: {solved}/{} targets solved for link `{}` -> {}",
+            targets.len(),
+            args.link,
+            args.out.display()
+        )
+    })?;
+    if !failed.is_empty() {
+        bail!(
+            "ik: {} of {} targets not reached within the tolerances: {} (best attempts written to `{}` with \"success\": false)",
+            failed.len(),
+            targets.len(),
+            shown_failures(&failed),
+            args.out.display()
+        );
+    }
     Ok(())
 }
 
@@ -323,11 +413,10 @@ pub fn bench() -> anyhow::Result<()> {
             black_box(&frames);
         }
     });
-    println!(
-        "fk all {n_links} links, one evaluation: median {med:.0} ns (min {min:.0} ns); \
+    print_stdout(|o| writeln!(o, "fk all {n_links} links, one evaluation: median {med:.0} ns (min {min:.0} ns); \
          pinocchio 1.9 µs (all frames, measured earlier on this machine, docs/performance.md): ratio {:.2}×",
         med / PINOCCHIO_ALL_FRAMES_NS
-    );
+    ))?;
     lines.push(serde_json::json!({"case": "fk_all_links", "links": n_links, "median_ns": med, "min_ns": min,
         "threads": 1, "commit": commit, "ratio_vs_pinocchio_1900ns": med / PINOCCHIO_ALL_FRAMES_NS}));
 
@@ -340,10 +429,9 @@ pub fn bench() -> anyhow::Result<()> {
             );
         }
     });
-    println!(
-        "fk one link (tcp): median {med:.0} ns (min {min:.0} ns); pinocchio 0.7 µs (one frame, earlier figure): ratio {:.2}×",
+    print_stdout(|o| writeln!(o, "fk one link (tcp): median {med:.0} ns (min {min:.0} ns); pinocchio 0.7 µs (one frame, earlier figure): ratio {:.2}×",
         med / PINOCCHIO_ONE_FRAME_NS
-    );
+    ))?;
     lines.push(
         serde_json::json!({"case": "fk_one_link", "median_ns": med, "min_ns": min,
         "threads": 1, "commit": commit, "ratio_vs_pinocchio_700ns": med / PINOCCHIO_ONE_FRAME_NS}),
@@ -360,9 +448,8 @@ pub fn bench() -> anyhow::Result<()> {
             .expect("valid batch");
         black_box(&out);
     });
-    println!(
-        "fk batched ({batch} joint vectors, all links, {threads} threads): median {med:.0} ns per evaluation (min {min:.0} ns)"
-    );
+    print_stdout(|o| writeln!(o, "fk batched ({batch} joint vectors, all links, {threads} threads): median {med:.0} ns per evaluation (min {min:.0} ns)"
+    ))?;
     lines.push(
         serde_json::json!({"case": "fk_batched_all_links", "batch": batch, "median_ns": med,
         "min_ns": min, "threads": threads, "commit": commit}),
@@ -378,7 +465,7 @@ pub fn bench() -> anyhow::Result<()> {
             );
         }
     });
-    println!("jacobian (tcp, with fk of all links): median {med:.0} ns (min {min:.0} ns)");
+    print_stdout(|o| writeln!(o, "jacobian (tcp, with fk of all links): median {med:.0} ns (min {min:.0} ns)"))?;
     lines.push(
         serde_json::json!({"case": "jacobian_tcp", "median_ns": med, "min_ns": min,
         "threads": 1, "commit": commit}),
@@ -412,13 +499,12 @@ pub fn bench() -> anyhow::Result<()> {
     let min_ms = times_ms.iter().copied().fold(f64::INFINITY, f64::min);
     let med_ms = median(&mut times_ms);
     let rate = successes as f64 / targets.len() as f64;
-    println!(
-        "ik (7-joint arm, tcp pose, 1000 random reachable poses, one thread): {:.0} solves/s, success {:.1}%, \
+    print_stdout(|o| writeln!(o, "ik (7-joint arm, tcp pose, 1000 random reachable poses, one thread): {:.0} solves/s, success {:.1}%, \
          median {med_ms:.3} ms (min {min_ms:.3} ms), {:.1} iterations per solve",
         targets.len() as f64 / total_s,
         rate * 100.0,
         iterations as f64 / targets.len() as f64
-    );
+    ))?;
     lines.push(serde_json::json!({"case": "ik_random_reachable", "poses": targets.len(), "median_ms": med_ms,
         "min_ms": min_ms, "solves_per_s": targets.len() as f64 / total_s, "success_rate": rate,
         "mean_iterations": iterations as f64 / targets.len() as f64, "threads": 1, "commit": commit,
@@ -431,6 +517,119 @@ pub fn bench() -> anyhow::Result<()> {
         text.push('\n');
     }
     write_atomic(&path, text.as_bytes())?;
-    println!("wrote {}", path.display());
+    print_stdout(|o| writeln!(o, "wrote {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_link_urdf() -> PathBuf {
+        workspace_root().join("crates/robot-io/test_data/two_link.urdf")
+    }
+
+    fn fk_args(joints: &Path, out: &Path, strict: bool) -> FkArgs {
+        FkArgs {
+            urdf: two_link_urdf(),
+            root: None,
+            joints: Some(joints.to_path_buf()),
+            out: Some(out.to_path_buf()),
+            list_joints: false,
+            strict,
+        }
+    }
+
+    #[test]
+    fn fk_strict_refuses_values_outside_the_limits_naming_joint_value_and_limits() {
+        let dir = tempfile::tempdir().unwrap();
+        let joints = dir.path().join("q.csv");
+        let out = dir.path().join("fk.json");
+        // two_link.urdf: shoulder [-3.1, 3.1], elbow continuous.
+        std::fs::write(&joints, "shoulder,elbow\n0.5,0\n3.2,40\n").unwrap();
+        let err = fk(fk_args(&joints, &out, true)).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("row 2")
+                && msg.contains("`shoulder`")
+                && msg.contains("3.2")
+                && msg.contains("[-3.1, 3.1]"),
+            "{msg}"
+        );
+        assert!(!out.exists(), "nothing is written when refused");
+        // Without --strict it is a warning and the poses are written.
+        fk(fk_args(&joints, &out, false)).unwrap();
+        let written: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        assert_eq!(written["rows"].as_array().unwrap().len(), 2);
+    }
+
+    fn ik_args(urdf: &Path, link: &str, target: &Path, out: &Path) -> IkArgs {
+        IkArgs {
+            urdf: urdf.to_path_buf(),
+            root: None,
+            link: link.to_string(),
+            target: target.to_path_buf(),
+            out: out.to_path_buf(),
+            seed: 0,
+        }
+    }
+
+    #[test]
+    fn an_unreachable_ik_target_exits_with_an_error_and_no_null_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("target.json");
+        let out = dir.path().join("ik.json");
+        // The arm reaches 0.8 m; the target is 5 m away.
+        std::fs::write(
+            &target,
+            r#"{"frame": "base", "base_from_target": [[[1,0,0,5],[0,1,0,0],[0,0,1,0.1],[0,0,0,1]]],
+                "config": {"position_only": true, "restarts": 2}}"#,
+        )
+        .unwrap();
+        let err = ik(ik_args(&two_link_urdf(), "tip", &target, &out)).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(msg.contains("1 of 1 targets not reached") && msg.contains("target 0"), "{msg}");
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert!(!text.contains("null"), "{text}");
+        let written: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let e = written["solutions"][0]["position_error_m"].as_f64().unwrap();
+        assert!((e - (5.0 - 0.8)).abs() < 1e-6, "{e}");
+        // A zero damping is refused before any iteration.
+        std::fs::write(
+            &target,
+            r#"{"frame": "base", "base_from_target": [[[1,0,0,5],[0,1,0,0],[0,0,1,0.1],[0,0,0,1]]],
+                "config": {"initial_damping": 0}}"#,
+        )
+        .unwrap();
+        let msg = format!("{:#}", ik(ik_args(&two_link_urdf(), "tip", &target, &out)).unwrap_err());
+        assert!(msg.contains("initial_damping"), "{msg}");
+    }
+
+    #[test]
+    fn an_infinite_ik_residual_is_an_error_never_a_null_position_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let urdf = dir.path().join("huge.urdf");
+        let lim = r#"<axis xyz="1 0 0"/><limit lower="-1e308" upper="1e308" effort="1" velocity="1"/>"#;
+        std::fs::write(
+            &urdf,
+            format!(
+                r#"<robot name="r"><link name="a"/><link name="b"/><link name="c"/>
+                <joint name="p1" type="prismatic"><parent link="a"/><child link="b"/>{lim}</joint>
+                <joint name="p2" type="prismatic"><parent link="b"/><child link="c"/>{lim}</joint></robot>"#
+            ),
+        )
+        .unwrap();
+        let target = dir.path().join("target.json");
+        std::fs::write(
+            &target,
+            r#"{"frame": "a", "base_from_target": [[[1,0,0,0.5],[0,1,0,0],[0,0,1,0],[0,0,0,1]]],
+                "seed_q": [1e308, 1e308], "config": {"restarts": 0}}"#,
+        )
+        .unwrap();
+        let out = dir.path().join("ik.json");
+        let msg = format!("{:#}", ik(ik_args(&urdf, "c", &target, &out)).unwrap_err());
+        assert!(msg.contains("not finite"), "{msg}");
+        assert!(!out.exists());
+    }
 }

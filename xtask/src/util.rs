@@ -89,3 +89,74 @@ pub fn ensure_not_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Whether `err` is (or wraps) the "broken pipe" error of a closed stdout.
+pub fn is_broken_pipe(err: &std::io::Error) -> bool {
+    err.kind() == std::io::ErrorKind::BrokenPipe
+}
+
+/// Runs `print` on a locked stdout (write with `writeln!`, never `println!`, which panics on
+/// a closed pipe) and flushes it. A reader that went away (`cargo xtask fk --list-joints |
+/// head`) ends the output quietly: the broken pipe maps to `Ok`, the command's clean exit.
+pub fn print_stdout(
+    print: impl FnOnce(&mut std::io::StdoutLock<'static>) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    print_quietly(std::io::stdout().lock(), print)
+}
+
+/// [`print_stdout`] on any writer.
+fn print_quietly<W: Write>(
+    mut out: W,
+    print: impl FnOnce(&mut W) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    match print(&mut out).and_then(|()| out.flush()) {
+        Err(e) if is_broken_pipe(&e) => Ok(()),
+        other => other.context("writing to stdout"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Accepts `room` bytes, then fails every write with `kind`.
+    struct Closing {
+        room: usize,
+        kind: std::io::ErrorKind,
+    }
+
+    impl Write for Closing {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.room == 0 {
+                return Err(std::io::Error::from(self.kind));
+            }
+            let n = buf.len().min(self.room);
+            self.room -= n;
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_closed_pipe_ends_printing_quietly_and_other_errors_are_reported() {
+        let lines = |out: &mut Closing| {
+            for i in 0..1000 {
+                writeln!(out, "line {i}")?;
+            }
+            Ok(())
+        };
+        let pipe = Closing {
+            room: 20,
+            kind: std::io::ErrorKind::BrokenPipe,
+        };
+        print_quietly(pipe, lines).unwrap();
+        let full = Closing {
+            room: 20,
+            kind: std::io::ErrorKind::StorageFull,
+        };
+        let err = print_quietly(full, lines).unwrap_err();
+        assert!(format!("{err:#}").contains("writing to stdout"), "{err:#}");
+    }
+}

@@ -6,6 +6,8 @@
 //! The joint vector `q` holds one value per *independent* moving joint (revolute, continuous,
 //! prismatic, not mimic), in the order the joints appear in the URDF file.
 //! Mimic joints follow `multiplier * q[source] + offset`.
+//! The tree stores only each link's parent (linear memory, even for a chain of 50 000 links);
+//! the joints between a link and the root are walked on demand.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -211,8 +213,6 @@ pub struct Chain {
     pub(crate) joints: Vec<Joint>,
     /// For each joint-vector index, the index into `joints` of that independent joint.
     pub(crate) independent: Vec<usize>,
-    /// For each link, the joints from the root down to it (indices into `joints`, root side first).
-    pub(crate) ancestors: Vec<Vec<usize>>,
     pub(crate) link_by_name: HashMap<String, usize>,
 }
 
@@ -298,9 +298,9 @@ impl Chain {
     /// Joint-vector indices whose joints move `link` (directly or through a mimic joint).
     pub fn joints_moving(&self, link: usize) -> Result<Vec<usize>> {
         self.check_link(link)?;
-        let mut out: Vec<usize> = self.ancestors[link]
-            .iter()
-            .filter_map(|&j| match self.joints[j].value {
+        let mut out: Vec<usize> = self
+            .parent_joints(link)
+            .filter_map(|j| match self.joints[j].value {
                 JointValue::Fixed => None,
                 JointValue::Independent { index } | JointValue::Mimic { index, .. } => Some(index),
             })
@@ -424,6 +424,62 @@ impl Chain {
         Ok(out)
     }
 
+    /// The joints between `link` and the root (indices into [`Chain::joints`]), from `link`'s
+    /// own parent joint up to the root's child: the tree stores only parent indices, so every
+    /// walk is computed on demand and the chain's memory is linear in its number of links.
+    pub(crate) fn parent_joints(&self, link: usize) -> impl Iterator<Item = usize> + '_ {
+        // Link k's parent joint is joints[k - 1], and parents come before children.
+        let mut k = link;
+        std::iter::from_fn(move || {
+            let j = k.checked_sub(1)?;
+            k = self.joints[j].parent_link;
+            Some(j)
+        })
+    }
+
+    /// An estimate of the heap memory the chain holds (bytes): the link, joint and name
+    /// tables. It grows linearly with the number of links (a budget that callers and tests can
+    /// check; a tree that stored each link's ancestor list would grow quadratically).
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let links: usize = self
+            .links
+            .iter()
+            .map(|l| {
+                l.name.capacity()
+                    + l.collisions.capacity() * size_of::<CollisionShape>()
+                    + l.collisions
+                        .iter()
+                        .map(|c| match &c.geometry {
+                            Geometry::Mesh {
+                                reference, path, ..
+                            } => {
+                                reference.capacity()
+                                    + path.as_ref().map_or(0, |p| p.as_os_str().len())
+                            }
+                            _ => 0,
+                        })
+                        .sum::<usize>()
+            })
+            .sum();
+        let joints: usize = self.joints.iter().map(|j| j.name.capacity()).sum();
+        // A hash map holds at least one key, one value and one control byte per entry.
+        let by_name: usize = self
+            .link_by_name
+            .iter()
+            .map(|(name, _)| name.capacity())
+            .sum::<usize>()
+            + self.link_by_name.capacity() * (size_of::<String>() + size_of::<usize>() + 1);
+        self.name.capacity()
+            + self.source_name.capacity()
+            + self.links.capacity() * size_of::<Link>()
+            + links
+            + self.joints.capacity() * size_of::<Joint>()
+            + joints
+            + self.independent.capacity() * size_of::<usize>()
+            + by_name
+    }
+
     pub(crate) fn check_link(&self, link: usize) -> Result<()> {
         if link < self.links.len() {
             Ok(())
@@ -464,12 +520,17 @@ impl Chain {
     }
 }
 
-/// Reads a URDF file; with `mesh_root`, every mesh reference is resolved under it
-/// (and a reference that escapes it is an error).
+/// Largest URDF file [`load_urdf`] reads (256 MiB; a 50 000-link chain is about 15 MB).
+pub const MAX_URDF_BYTES: u64 = 256 << 20;
+
+/// Reads a URDF file (at most [`MAX_URDF_BYTES`]); with `mesh_root`, every mesh reference is
+/// resolved under it (and a reference that escapes it, or that is not a regular file, is an
+/// error).
 pub fn load_urdf(path: &Path, mesh_root: Option<&Path>) -> Result<Chain> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-        path: path.to_path_buf(),
-        source,
+    let bytes = crate::files::read_limited(path, MAX_URDF_BYTES)?;
+    let text = String::from_utf8(bytes).map_err(|e| Error::UrdfSyntax {
+        source_name: path.display().to_string(),
+        message: format!("not utf-8: {e}"),
     })?;
     let mut chain = Chain::from_urdf_str(&text, &path.display().to_string())?;
     if let Some(root) = mesh_root {
@@ -604,35 +665,51 @@ fn convert_geometry(g: &urdf_rs::Geometry) -> Geometry {
     }
 }
 
-fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
-    let src = || source_name.to_string();
-    if robot.links.is_empty() {
-        return Err(Error::NoLinks { source_name: src() });
-    }
-    // Names must be unique.
-    let mut file_link: HashMap<&str, usize> = HashMap::new();
+/// The links' and joints' file indices by name, checked to be unique.
+struct Names<'a> {
+    link: HashMap<&'a str, usize>,
+    joint: HashMap<&'a str, usize>,
+}
+
+fn unique_names<'a>(robot: &'a urdf_rs::Robot, source_name: &str) -> Result<Names<'a>> {
+    let duplicate = |kind, name: &str| Error::DuplicateName {
+        source_name: source_name.to_string(),
+        kind,
+        name: name.to_string(),
+    };
+    let mut link = HashMap::with_capacity(robot.links.len());
     for (i, l) in robot.links.iter().enumerate() {
-        if file_link.insert(l.name.as_str(), i).is_some() {
-            return Err(Error::DuplicateName {
-                source_name: src(),
-                kind: "link",
-                name: l.name.clone(),
-            });
+        if link.insert(l.name.as_str(), i).is_some() {
+            return Err(duplicate("link", &l.name));
         }
     }
-    let mut file_joint: HashMap<&str, usize> = HashMap::new();
+    let mut joint = HashMap::with_capacity(robot.joints.len());
     for (i, j) in robot.joints.iter().enumerate() {
-        if file_joint.insert(j.name.as_str(), i).is_some() {
-            return Err(Error::DuplicateName {
-                source_name: src(),
-                kind: "joint",
-                name: j.name.clone(),
-            });
+        if joint.insert(j.name.as_str(), i).is_some() {
+            return Err(duplicate("joint", &j.name));
         }
     }
-    // Parent/child links exist, each link has at most one parent joint, types are supported.
-    let mut parent_joint_of: Vec<Option<usize>> = vec![None; robot.links.len()];
-    let mut children_of: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+    Ok(Names { link, joint })
+}
+
+/// The tree's shape in file indices: each link's parent joint and the topological order.
+struct Topology {
+    /// For each file link, the file index of its parent joint (`None` for the root).
+    parent_joint_of: Vec<Option<usize>>,
+    /// File link indices in depth-first pre-order from the root, children in file order.
+    order: Vec<usize>,
+    /// For each file link, its index in `order`.
+    new_link: Vec<usize>,
+}
+
+/// Checks that parent and child links exist, that each link has at most one parent joint,
+/// that the joint types are supported, and that there is one root from which every link is
+/// reachable; orders the links depth-first.
+fn topology(robot: &urdf_rs::Robot, names: &Names<'_>, source_name: &str) -> Result<Topology> {
+    let src = || source_name.to_string();
+    let n = robot.links.len();
+    let mut parent_joint_of: Vec<Option<usize>> = vec![None; n];
+    let mut children_of: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (ji, j) in robot.joints.iter().enumerate() {
         if let ref other @ (urdf_rs::JointType::Floating
         | urdf_rs::JointType::Planar
@@ -645,7 +722,8 @@ fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
             });
         }
         let lookup = |name: &str, role: &'static str| {
-            file_link
+            names
+                .link
                 .get(name)
                 .copied()
                 .ok_or_else(|| Error::UnknownLinkInJoint {
@@ -666,12 +744,9 @@ fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
             });
         }
         parent_joint_of[child] = Some(ji);
-        children_of[parent].push(ji);
+        children_of[parent].push(child);
     }
-    // Exactly one root, and every link reachable from it.
-    let roots: Vec<usize> = (0..robot.links.len())
-        .filter(|&i| parent_joint_of[i].is_none())
-        .collect();
+    let roots: Vec<usize> = (0..n).filter(|&i| parent_joint_of[i].is_none()).collect();
     if roots.is_empty() {
         return Err(Error::Cycle {
             source_name: src(),
@@ -684,145 +759,198 @@ fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
             roots: roots.iter().map(|&i| robot.links[i].name.clone()).collect(),
         });
     }
-    // Depth-first pre-order from the root, children in file order.
-    let mut order: Vec<usize> = Vec::with_capacity(robot.links.len());
+    // Depth-first pre-order with an explicit stack (no recursion: a chain may be very deep).
+    let mut order: Vec<usize> = Vec::with_capacity(n);
     let mut stack = vec![roots[0]];
     while let Some(l) = stack.pop() {
         order.push(l);
-        for &ji in children_of[l].iter().rev() {
-            stack.push(file_link[robot.joints[ji].child.link.as_str()]);
-        }
+        stack.extend(children_of[l].iter().rev());
     }
-    if order.len() != robot.links.len() {
-        let mut seen = vec![false; robot.links.len()];
-        for &l in &order {
-            seen[l] = true;
-        }
-        let link = (0..robot.links.len()).find(|&i| !seen[i]).unwrap_or(0);
-        return Err(Error::Cycle {
-            source_name: src(),
-            link: robot.links[link].name.clone(),
-        });
-    }
-    let mut new_link = vec![0usize; robot.links.len()];
+    let mut new_link = vec![usize::MAX; n];
     for (k, &l) in order.iter().enumerate() {
         new_link[l] = k;
     }
-    // Independent joints in file order.
-    let mut independent = Vec::new();
-    let mut dof_of_file_joint: Vec<Option<usize>> = vec![None; robot.joints.len()];
-    for (ji, j) in robot.joints.iter().enumerate() {
-        let moving = !matches!(j.joint_type, urdf_rs::JointType::Fixed);
-        if moving && j.mimic.is_none() {
-            dof_of_file_joint[ji] = Some(independent.len());
-            // Filled with the new joint index below.
-            independent.push(ji);
-        }
-    }
-    // Joints in link order: joints[k - 1] is the parent joint of link k.
-    let mut joints = Vec::with_capacity(order.len().saturating_sub(1));
-    let mut new_joint_of_file = vec![usize::MAX; robot.joints.len()];
-    for &l in order.iter().skip(1) {
-        let ji = parent_joint_of[l].expect("non-root links have a parent joint");
-        let j = &robot.joints[ji];
-        let kind = match j.joint_type {
-            urdf_rs::JointType::Revolute => JointKind::Revolute,
-            urdf_rs::JointType::Continuous => JointKind::Continuous,
-            urdf_rs::JointType::Prismatic => JointKind::Prismatic,
-            _ => JointKind::Fixed,
-        };
-        let axis_raw = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
-        let axis = if kind == JointKind::Fixed && axis_raw.norm() == 0.0 {
-            Vector3::x_axis()
-        } else {
-            Unit::try_new(axis_raw, 1e-12).ok_or_else(|| Error::ZeroAxis {
-                source_name: src(),
-                joint: j.name.clone(),
-            })?
-        };
-        let limits = match kind {
-            JointKind::Revolute | JointKind::Prismatic => {
-                let (lower, upper) = (j.limit.lower, j.limit.upper);
-                // urdf-rs fills a missing <limit> with zeros; `velocity` is required inside
-                // <limit>, so all three zero means the element is absent (required by URDF).
-                if lower == 0.0 && upper == 0.0 && j.limit.velocity == 0.0 {
-                    return Err(Error::MissingLimit {
-                        source_name: src(),
-                        joint: j.name.clone(),
-                    });
-                }
-                if lower > upper {
-                    return Err(Error::BadLimits {
-                        source_name: src(),
-                        joint: j.name.clone(),
-                        lower,
-                        upper,
-                    });
-                }
-                let pos_or_inf = |v: f64| if v > 0.0 { v } else { f64::INFINITY };
-                JointLimits {
-                    lower,
-                    upper,
-                    velocity: pos_or_inf(j.limit.velocity),
-                    effort: pos_or_inf(j.limit.effort),
-                }
-            }
-            JointKind::Continuous => JointLimits {
-                velocity: if j.limit.velocity > 0.0 {
-                    j.limit.velocity
-                } else {
-                    f64::INFINITY
-                },
-                ..JointLimits::UNLIMITED
-            },
-            JointKind::Fixed => JointLimits::UNLIMITED,
-        };
-        let value = match (&j.mimic, kind) {
-            (_, JointKind::Fixed) => JointValue::Fixed,
-            (None, _) => JointValue::Independent {
-                index: dof_of_file_joint[ji].expect("moving non-mimic joints have an index"),
-            },
-            (Some(m), _) => {
-                let bad = |reason| Error::BadMimic {
-                    source_name: src(),
-                    joint: j.name.clone(),
-                    target: m.joint.clone(),
-                    reason,
-                };
-                let target = *file_joint
-                    .get(m.joint.as_str())
-                    .ok_or_else(|| bad("no such joint"))?;
-                let tj = &robot.joints[target];
-                if matches!(tj.joint_type, urdf_rs::JointType::Fixed) {
-                    return Err(bad("it is a fixed joint"));
-                }
-                if tj.mimic.is_some() {
-                    return Err(bad("it is itself a mimic joint"));
-                }
-                JointValue::Mimic {
-                    index: dof_of_file_joint[target].expect("independent"),
-                    multiplier: m.multiplier.unwrap_or(1.0),
-                    offset: m.offset.unwrap_or(0.0),
-                }
-            }
-        };
-        new_joint_of_file[ji] = joints.len();
-        joints.push(Joint {
-            name: j.name.clone(),
-            kind,
-            parent_link: new_link[file_link[j.parent.link.as_str()]],
-            child_link: new_link[l],
-            parent_from_joint: pose_to_isometry(&j.origin),
-            axis,
-            limits,
-            value,
+    if let Some(unreached) = new_link.iter().position(|&k| k == usize::MAX) {
+        return Err(Error::Cycle {
+            source_name: src(),
+            link: robot.links[unreached].name.clone(),
         });
     }
-    let independent: Vec<usize> = independent
-        .into_iter()
-        .map(|ji| new_joint_of_file[ji])
+    Ok(Topology {
+        parent_joint_of,
+        order,
+        new_link,
+    })
+}
+
+/// For each file joint, its joint-vector index if it is independent (moving, not mimic);
+/// independent joints are numbered in file order.
+fn independent_file_joints(robot: &urdf_rs::Robot) -> Vec<Option<usize>> {
+    let mut next = 0;
+    robot
+        .joints
+        .iter()
+        .map(|j| {
+            let moving = !matches!(j.joint_type, urdf_rs::JointType::Fixed);
+            (moving && j.mimic.is_none()).then(|| {
+                next += 1;
+                next - 1
+            })
+        })
+        .collect()
+}
+
+fn joint_kind(j: &urdf_rs::Joint) -> JointKind {
+    match j.joint_type {
+        urdf_rs::JointType::Revolute => JointKind::Revolute,
+        urdf_rs::JointType::Continuous => JointKind::Continuous,
+        urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+        _ => JointKind::Fixed,
+    }
+}
+
+fn joint_limits(j: &urdf_rs::Joint, kind: JointKind, source_name: &str) -> Result<JointLimits> {
+    let pos_or_inf = |v: f64| if v > 0.0 { v } else { f64::INFINITY };
+    Ok(match kind {
+        JointKind::Revolute | JointKind::Prismatic => {
+            let (lower, upper) = (j.limit.lower, j.limit.upper);
+            // urdf-rs fills a missing <limit> with zeros; `velocity` is required inside
+            // <limit>, so all three zero means the element is absent (required by URDF).
+            if lower == 0.0 && upper == 0.0 && j.limit.velocity == 0.0 {
+                return Err(Error::MissingLimit {
+                    source_name: source_name.to_string(),
+                    joint: j.name.clone(),
+                });
+            }
+            if lower > upper {
+                return Err(Error::BadLimits {
+                    source_name: source_name.to_string(),
+                    joint: j.name.clone(),
+                    lower,
+                    upper,
+                });
+            }
+            JointLimits {
+                lower,
+                upper,
+                velocity: pos_or_inf(j.limit.velocity),
+                effort: pos_or_inf(j.limit.effort),
+            }
+        }
+        JointKind::Continuous => JointLimits {
+            velocity: pos_or_inf(j.limit.velocity),
+            ..JointLimits::UNLIMITED
+        },
+        JointKind::Fixed => JointLimits::UNLIMITED,
+    })
+}
+
+fn joint_value(
+    robot: &urdf_rs::Robot,
+    ji: usize,
+    kind: JointKind,
+    names: &Names<'_>,
+    dof_of_file_joint: &[Option<usize>],
+    source_name: &str,
+) -> Result<JointValue> {
+    let j = &robot.joints[ji];
+    Ok(match (&j.mimic, kind) {
+        (_, JointKind::Fixed) => JointValue::Fixed,
+        (None, _) => JointValue::Independent {
+            index: dof_of_file_joint[ji].expect("moving non-mimic joints have an index"),
+        },
+        (Some(m), _) => {
+            let bad = |reason| Error::BadMimic {
+                source_name: source_name.to_string(),
+                joint: j.name.clone(),
+                target: m.joint.clone(),
+                reason,
+            };
+            let target = *names
+                .joint
+                .get(m.joint.as_str())
+                .ok_or_else(|| bad("no such joint"))?;
+            let tj = &robot.joints[target];
+            if matches!(tj.joint_type, urdf_rs::JointType::Fixed) {
+                return Err(bad("it is a fixed joint"));
+            }
+            if tj.mimic.is_some() {
+                return Err(bad("it is itself a mimic joint"));
+            }
+            JointValue::Mimic {
+                index: dof_of_file_joint[target].expect("independent"),
+                multiplier: m.multiplier.unwrap_or(1.0),
+                offset: m.offset.unwrap_or(0.0),
+            }
+        }
+    })
+}
+
+/// Converts file joint `ji` (the parent joint of the link at `new_link[child]`).
+fn convert_joint(
+    robot: &urdf_rs::Robot,
+    ji: usize,
+    names: &Names<'_>,
+    tree: &Topology,
+    dof_of_file_joint: &[Option<usize>],
+    source_name: &str,
+) -> Result<Joint> {
+    let j = &robot.joints[ji];
+    let kind = joint_kind(j);
+    let axis_raw = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
+    let axis = if kind == JointKind::Fixed && axis_raw.norm() == 0.0 {
+        Vector3::x_axis()
+    } else {
+        Unit::try_new(axis_raw, 1e-12).ok_or_else(|| Error::ZeroAxis {
+            source_name: source_name.to_string(),
+            joint: j.name.clone(),
+        })?
+    };
+    Ok(Joint {
+        name: j.name.clone(),
+        kind,
+        parent_link: tree.new_link[names.link[j.parent.link.as_str()]],
+        child_link: tree.new_link[names.link[j.child.link.as_str()]],
+        parent_from_joint: pose_to_isometry(&j.origin),
+        axis,
+        limits: joint_limits(j, kind, source_name)?,
+        value: joint_value(robot, ji, kind, names, dof_of_file_joint, source_name)?,
+    })
+}
+
+fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
+    if robot.links.is_empty() {
+        return Err(Error::NoLinks {
+            source_name: source_name.to_string(),
+        });
+    }
+    let names = unique_names(robot, source_name)?;
+    let tree = topology(robot, &names, source_name)?;
+    let dof_of_file_joint = independent_file_joints(robot);
+    // Joints in link order: joints[k - 1] is the parent joint of link k.
+    let mut joints = Vec::with_capacity(tree.order.len() - 1);
+    let mut new_joint_of_file = vec![usize::MAX; robot.joints.len()];
+    for &l in &tree.order[1..] {
+        let ji = tree.parent_joint_of[l].expect("non-root links have a parent joint");
+        new_joint_of_file[ji] = joints.len();
+        joints.push(convert_joint(
+            robot,
+            ji,
+            &names,
+            &tree,
+            &dof_of_file_joint,
+            source_name,
+        )?);
+    }
+    // Independent joints in file order, as indices into `joints`.
+    let independent: Vec<usize> = dof_of_file_joint
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| d.is_some())
+        .map(|(ji, _)| new_joint_of_file[ji])
         .collect();
-    let links: Vec<Link> = order
+    let links: Vec<Link> = tree
+        .order
         .iter()
         .enumerate()
         .map(|(k, &l)| {
@@ -842,13 +970,6 @@ fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
             }
         })
         .collect();
-    let mut ancestors: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
-    for k in 1..links.len() {
-        let p = links[k].parent.expect("non-root");
-        let mut a = ancestors[p].clone();
-        a.push(k - 1);
-        ancestors[k] = a;
-    }
     let link_by_name = links
         .iter()
         .enumerate()
@@ -860,7 +981,6 @@ fn build(robot: &urdf_rs::Robot, source_name: &str) -> Result<Chain> {
         links,
         joints,
         independent,
-        ancestors,
         link_by_name,
     })
 }

@@ -13,6 +13,16 @@ pub enum Error {
         /// The operating-system error.
         source: std::io::Error,
     },
+    /// A file larger than the reader's documented limit.
+    #[error("`{path}` is {bytes} bytes, over the limit of {limit} bytes for this file type; refused")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size.
+        bytes: u64,
+        /// The limit.
+        limit: u64,
+    },
     /// urdf-rs rejected the XML.
     #[error("malformed urdf `{source_name}`: {message}")]
     UrdfSyntax {
@@ -171,6 +181,18 @@ pub enum Error {
         /// The allowed root.
         root: PathBuf,
     },
+    /// A mesh reference that resolves to a folder (or anything else that is not a regular file).
+    #[error(
+        "mesh `{reference}` of link `{link}` resolves to `{resolved}`, which is not a regular file; refused"
+    )]
+    MeshNotAFile {
+        /// Link that references the mesh.
+        link: String,
+        /// The reference as written in the URDF.
+        reference: String,
+        /// Where it resolved to.
+        resolved: PathBuf,
+    },
     /// A mesh reference with an unsupported scheme (`http://`, ...).
     #[error(
         "mesh `{reference}` of link `{link}` has an unsupported scheme (use package://, file://, a relative or an absolute path)"
@@ -263,6 +285,26 @@ pub enum Error {
         /// Residual position error of the best attempt.
         position_error_m: f64,
         /// Residual rotation error of the best attempt.
+        rotation_error_rad: f64,
+    },
+    /// An inverse-kinematics option out of its range (see `IkConfig::validate`).
+    #[error("ik config `{field}` is {value}, must be {requirement}")]
+    BadIkConfig {
+        /// The option's field name.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        requirement: &'static str,
+    },
+    /// The best inverse-kinematics attempt has a residual that is not a finite number.
+    #[error(
+        "ik residual is not finite (position error {position_error_m} m, rotation error {rotation_error_rad} rad): target or joint limits out of range"
+    )]
+    IkResidual {
+        /// Position error of the best attempt.
+        position_error_m: f64,
+        /// Rotation error of the best attempt.
         rotation_error_rad: f64,
     },
     /// A CSV file that does not parse.

@@ -2,11 +2,16 @@
 //! field names, and CSV for joint trajectories. Writes are atomic (a temporary file in the same
 //! folder, then a rename); parse errors name the file (and for CSV the line).
 //!
+//! Every reader refuses a file over its documented size limit ([`MAX_JSON_BYTES`],
+//! [`MAX_GRASP_FILE_BYTES`], [`MAX_JOINT_CSV_BYTES`]) with its size, before reading it; nothing
+//! is allocated from a count written in a file (the formats have none: arrays grow with the
+//! data actually read), so memory stays within a small multiple of the limit.
+//!
 //! Poses in JSON are homogeneous 4×4 matrices, row-major (`[[r00, r01, r02, x], …, [0, 0, 0, 1]]`),
 //! named `parent_from_child` after the frames they connect and validated on reading
 //! (finite, orthonormal rotation, last row `[0, 0, 0, 1]`).
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Matrix4};
@@ -140,16 +145,48 @@ impl GraspFile {
     }
 }
 
-/// Reads and parses a JSON file into `T`.
-pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+/// Largest JSON file [`read_json`] and [`read_trajectory_json`] read (256 MiB).
+pub const MAX_JSON_BYTES: u64 = 256 << 20;
+/// Largest grasp file [`read_grasp_file`] reads (64 MiB, about 200 000 grasps).
+pub const MAX_GRASP_FILE_BYTES: u64 = 64 << 20;
+/// Largest joint-trajectory CSV [`read_joint_csv`] reads (256 MiB).
+pub const MAX_JOINT_CSV_BYTES: u64 = 256 << 20;
+
+/// Reads a whole file of at most `limit` bytes, refusing a larger one with its size before
+/// anything is allocated (and a file that grows past the limit while being read).
+pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let io = |source| Error::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| Error::Json {
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let size = file.metadata().map_err(io)?.len();
+    let too_large = |bytes| Error::TooLarge {
+        path: path.to_path_buf(),
+        bytes,
+        limit,
+    };
+    if size > limit {
+        return Err(too_large(size));
+    }
+    let mut bytes = Vec::with_capacity(size as usize);
+    file.take(limit + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
+
+fn parse_json<T: for<'de> Deserialize<'de>>(bytes: &[u8], path: &Path) -> Result<T> {
+    serde_json::from_slice(bytes).map_err(|e| Error::Json {
         path: path.to_path_buf(),
         message: e.to_string(),
     })
+}
+
+/// Reads and parses a JSON file (at most [`MAX_JSON_BYTES`]) into `T`.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    parse_json(&read_limited(path, MAX_JSON_BYTES)?, path)
 }
 
 /// Writes `value` as pretty JSON, atomically.
@@ -169,9 +206,9 @@ pub fn read_trajectory_json(path: &Path) -> Result<JointTrajectory> {
     Ok(t)
 }
 
-/// Reads a [`GraspFile`] and validates its poses.
+/// Reads a [`GraspFile`] (at most [`MAX_GRASP_FILE_BYTES`]) and validates its poses.
 pub fn read_grasp_file(path: &Path) -> Result<GraspFile> {
-    let g: GraspFile = read_json(path)?;
+    let g: GraspFile = parse_json(&read_limited(path, MAX_GRASP_FILE_BYTES)?, path)?;
     g.poses(path)?;
     Ok(g)
 }
@@ -212,61 +249,133 @@ pub struct JointCsv {
     pub rows: Vec<Vec<f64>>,
 }
 
-/// Reads a joint-trajectory CSV: comma-separated numbers, one joint vector per line; an
-/// optional header line of joint names (if its first field is `time_s`, the first column is
-/// time in s); blank lines and lines starting with `#` are skipped.
-/// With `expected_joints`, a header must list exactly those names and rows must have that many
-/// joint values. Errors name the file and line.
+/// Reads a joint-trajectory CSV (at most [`MAX_JOINT_CSV_BYTES`], parsed with the `csv`
+/// crate): comma-separated numbers, one joint vector per line; blank lines and lines starting
+/// with `#` are skipped.
+///
+/// The first row is a header only if it names joints: every field a joint name (one of
+/// `expected_joints` when given, otherwise a name that starts with a letter or `_` and is not
+/// a number), optionally after a first field `time_s`, `time` or `t` that makes the first
+/// column the time in s.
+/// A first row that is neither a header nor a row of numbers (a typo in a number, a mix of
+/// names and numbers) is an error naming the file, the line and the field, never a dropped
+/// point.
+/// With `expected_joints`, a header must list exactly those names in that order, and rows must
+/// have that many joint values.
 pub fn read_joint_csv(path: &Path, expected_joints: Option<&[&str]>) -> Result<JointCsv> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_joint_csv(&text, path, expected_joints)
+    let bytes = read_limited(path, MAX_JOINT_CSV_BYTES)?;
+    parse_joint_csv(&bytes, path, expected_joints)
 }
 
-fn parse_joint_csv(text: &str, path: &Path, expected_joints: Option<&[&str]>) -> Result<JointCsv> {
+/// Names a header may give the time column.
+const TIME_COLUMN_NAMES: [&str; 3] = ["time_s", "time", "t"];
+
+/// A plausible joint name for a header without a list of expected names.
+fn looks_like_name(field: &str) -> bool {
+    field
+        .chars()
+        .next()
+        .is_some_and(|c| c.is_alphabetic() || c == '_')
+        && field.parse::<f64>().is_err()
+}
+
+/// The header of a joint CSV, if `fields` (the first row) is one: `Some((has_time, names))`.
+fn parse_header(
+    fields: &csv::StringRecord,
+    line: usize,
+    path: &Path,
+    expected_joints: Option<&[&str]>,
+) -> Result<Option<(bool, Vec<String>)>> {
+    let err = |message: String| Error::Csv {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let is_name = |f: &str| {
+        expected_joints.is_some_and(|e| e.contains(&f)) || looks_like_name(f)
+    };
+    let has_time = TIME_COLUMN_NAMES.contains(&&fields[0]);
+    let first_joint = usize::from(has_time);
+    let joint_fields: Vec<&str> = fields.iter().skip(first_joint).collect();
+    if !has_time && !joint_fields.iter().all(|f| is_name(f)) {
+        return Ok(None);
+    }
+    if let Some(c) = joint_fields.iter().position(|f| !is_name(f)) {
+        return Err(err(format!(
+            "header field {} `{}` is not a joint name",
+            c + first_joint + 1,
+            joint_fields[c]
+        )));
+    }
+    if let Some(expected) = expected_joints {
+        if joint_fields.as_slice() != expected {
+            return Err(err(format!(
+                "header names joints {joint_fields:?}, expected {expected:?} (the URDF's joint order)"
+            )));
+        }
+    } else if let Some(c) = (1..joint_fields.len()).find(|&c| joint_fields[..c].contains(&joint_fields[c])) {
+        return Err(err(format!(
+            "header field {} names joint `{}` a second time",
+            c + first_joint + 1,
+            joint_fields[c]
+        )));
+    }
+    Ok(Some((
+        has_time,
+        joint_fields.iter().map(|s| s.to_string()).collect(),
+    )))
+}
+
+fn csv_error(e: csv::Error, path: &Path) -> Error {
+    Error::Csv {
+        path: path.to_path_buf(),
+        line: e.position().map_or(0, |p| p.line() as usize),
+        message: e.to_string(),
+    }
+}
+
+fn parse_joint_csv(
+    bytes: &[u8],
+    path: &Path,
+    expected_joints: Option<&[&str]>,
+) -> Result<JointCsv> {
     let err = |line: usize, message: String| Error::Csv {
         path: path.to_path_buf(),
         line,
         message,
     };
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(bytes);
+    let mut record = csv::StringRecord::new();
     let mut names: Option<Vec<String>> = None;
     let mut has_time = false;
     let mut width: Option<usize> = None;
+    let mut first_row = true;
     let mut rows = Vec::new();
     let mut times = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let line = raw.trim();
-        if line.is_empty() || line.starts_with('#') {
+    while reader
+        .read_record(&mut record)
+        .map_err(|e| csv_error(e, path))?
+    {
+        let line_no = record.position().map_or(0, |p| p.line() as usize);
+        // Whitespace-only lines, and comments after leading whitespace.
+        if record.iter().all(str::is_empty) || record[0].starts_with('#') {
             continue;
         }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let first_is_number = fields[0].parse::<f64>().is_ok();
-        if !first_is_number && rows.is_empty() && names.is_none() {
-            has_time = fields[0] == "time_s";
-            let joint_fields = if has_time { &fields[1..] } else { &fields[..] };
-            let header: Vec<String> = joint_fields.iter().map(|s| s.to_string()).collect();
-            if let Some(expected) = expected_joints
-                && header
-                    .iter()
-                    .map(String::as_str)
-                    .ne(expected.iter().copied())
-            {
-                return Err(err(
-                    line_no,
-                    format!(
-                        "header names joints {header:?}, expected {expected:?} (the URDF's joint order)"
-                    ),
-                ));
-            }
-            width = Some(fields.len());
+        if std::mem::take(&mut first_row)
+            && let Some((time, header)) = parse_header(&record, line_no, path, expected_joints)?
+        {
+            has_time = time;
+            width = Some(record.len());
             names = Some(header);
             continue;
         }
-        let mut values = Vec::with_capacity(fields.len());
-        for (c, f) in fields.iter().enumerate() {
+        let mut values = Vec::with_capacity(record.len());
+        for (c, f) in record.iter().enumerate() {
             match f.parse::<f64>() {
                 Ok(v) if v.is_finite() => values.push(v),
                 _ => {
@@ -305,19 +414,36 @@ fn parse_joint_csv(text: &str, path: &Path, expected_joints: Option<&[&str]>) ->
     })
 }
 
-/// Writes a joint-trajectory CSV with a header (`time_s` first when `times_s` is given), atomically.
+/// Writes a joint-trajectory CSV with a header (`time_s` first when `times_s` is given),
+/// atomically, through the `csv` crate (names with commas or quotes are quoted).
 pub fn write_joint_csv(
     path: &Path,
     joint_names: &[&str],
     times_s: Option<&[f64]>,
     rows: &[Vec<f64>],
 ) -> Result<()> {
-    let mut out = String::new();
-    if times_s.is_some() {
-        out.push_str("time_s,");
+    if let Some(t) = times_s
+        && t.len() != rows.len()
+    {
+        return Err(Error::Length {
+            what: "csv times",
+            got: t.len(),
+            expected: rows.len(),
+        });
     }
-    out.push_str(&joint_names.join(","));
-    out.push('\n');
+    let csv_err = |e: csv::Error| Error::Csv {
+        path: path.to_path_buf(),
+        line: e.position().map_or(0, |p| p.line() as usize),
+        message: e.to_string(),
+    };
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<&str> = Vec::with_capacity(joint_names.len() + 1);
+    if times_s.is_some() {
+        header.push("time_s");
+    }
+    header.extend_from_slice(joint_names);
+    writer.write_record(&header).map_err(csv_err)?;
+    let mut fields: Vec<String> = Vec::with_capacity(joint_names.len() + 1);
     for (i, row) in rows.iter().enumerate() {
         if row.len() != joint_names.len() {
             return Err(Error::Length {
@@ -326,22 +452,19 @@ pub fn write_joint_csv(
                 expected: joint_names.len(),
             });
         }
-        let mut fields: Vec<String> = Vec::with_capacity(row.len() + 1);
+        fields.clear();
         if let Some(t) = times_s {
-            let Some(t) = t.get(i) else {
-                return Err(Error::Length {
-                    what: "csv times",
-                    got: t.len(),
-                    expected: rows.len(),
-                });
-            };
-            fields.push(format!("{t}"));
+            fields.push(format!("{}", t[i]));
         }
         fields.extend(row.iter().map(|v| format!("{v}")));
-        out.push_str(&fields.join(","));
-        out.push('\n');
+        writer.write_record(&fields).map_err(csv_err)?;
     }
-    write_atomic(path, out.as_bytes())
+    let bytes = writer.into_inner().map_err(|e| Error::Csv {
+        path: path.to_path_buf(),
+        line: 0,
+        message: e.to_string(),
+    })?;
+    write_atomic(path, &bytes)
 }
 
 #[cfg(test)]
@@ -349,7 +472,7 @@ mod tests {
     use super::*;
 
     fn check_err(text: &str, expected: Option<&[&str]>, line: usize, needle: &str) {
-        match parse_joint_csv(text, Path::new("q.csv"), expected) {
+        match parse_joint_csv(text.as_bytes(), Path::new("q.csv"), expected) {
             Err(e @ Error::Csv { line: l, .. }) => {
                 let msg = e.to_string();
                 assert_eq!(l, line, "{msg}");
@@ -362,14 +485,14 @@ mod tests {
     #[test]
     fn csv_parses_and_reports_lines() {
         let ok = parse_joint_csv(
-            "# comment\ntime_s,a,b\n0,1,2\n\n0.5,3,4\n",
+            b"# comment\ntime_s,a,b\n0,1,2\n\n0.5,3,4\n",
             Path::new("q.csv"),
             Some(&["a", "b"]),
         )
         .unwrap();
         assert_eq!(ok.rows, vec![vec![1.0, 2.0], vec![3.0, 4.0]]);
         assert_eq!(ok.times_s, Some(vec![0.0, 0.5]));
-        let bare = parse_joint_csv("1,2\n3,4\n", Path::new("q.csv"), None).unwrap();
+        let bare = parse_joint_csv(b"1,2\n3,4\n", Path::new("q.csv"), None).unwrap();
         assert_eq!(bare.joint_names, None);
         assert_eq!(bare.rows.len(), 2);
         check_err("1,2\n3,x\n", None, 2, "`x`");

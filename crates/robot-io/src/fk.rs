@@ -12,6 +12,31 @@ use rayon::prelude::*;
 use crate::chain::{Chain, JointKind};
 use crate::error::{Error, Result};
 
+/// A joint-vector entry outside its joint's URDF limits (see [`Chain::limit_violations`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LimitViolation {
+    /// Index into the joint vector.
+    pub index: usize,
+    /// The joint's URDF name.
+    pub joint: String,
+    /// The value given (rad or m).
+    pub value: f64,
+    /// The joint's lower limit.
+    pub lower: f64,
+    /// The joint's upper limit.
+    pub upper: f64,
+}
+
+impl std::fmt::Display for LimitViolation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "joint `{}` (index {}) is {}, outside its limits [{}, {}]",
+            self.joint, self.index, self.value, self.lower, self.upper
+        )
+    }
+}
+
 impl Chain {
     /// Writes `base_from_link` of every link (topological order, see [`Chain::links`]) into
     /// `base_from_links` (length [`Chain::num_links`]) for the joint vector `q`
@@ -31,6 +56,27 @@ impl Chain {
         }
         self.fk_unchecked(q, base_from_links);
         Ok(())
+    }
+
+    /// The entries of `q` (length [`Chain::dof`]) outside their joints' URDF limits, in
+    /// joint-vector order; empty when every value is within its limits (bounds included).
+    /// Forward kinematics itself accepts any finite value; callers decide whether a violation
+    /// is a warning or an error.
+    pub fn limit_violations(&self, q: &[f64]) -> Result<Vec<LimitViolation>> {
+        self.check_q(q)?;
+        Ok(self
+            .independent_joints()
+            .zip(q)
+            .enumerate()
+            .filter(|(_, (j, v))| **v < j.limits.lower || **v > j.limits.upper)
+            .map(|(index, (j, &value))| LimitViolation {
+                index,
+                joint: j.name.clone(),
+                value,
+                lower: j.limits.lower,
+                upper: j.limits.upper,
+            })
+            .collect())
     }
 
     #[inline]
@@ -54,7 +100,8 @@ impl Chain {
         Ok(out)
     }
 
-    /// `base_from_link` of one link (by index), composing only its ancestors. Does not allocate.
+    /// `base_from_link` of one link (by index), composing only the joints between it and the
+    /// root. Does not allocate.
     pub fn link_pose(&self, q: &[f64], link: usize) -> Result<Isometry3<f64>> {
         self.check_q(q)?;
         self.check_link(link)?;
@@ -63,13 +110,14 @@ impl Chain {
 
     #[inline]
     pub(crate) fn link_pose_unchecked(&self, q: &[f64], link: usize) -> Isometry3<f64> {
+        // Walking up from the link: base_from_link = parent_from_child(root side) · … · parent_from_child(link).
         let mut base_from_link = Isometry3::identity();
-        for &j in &self.ancestors[link] {
+        for j in self.parent_joints(link) {
             let joint = &self.joints[j];
-            base_from_link *= joint.parent_from_joint;
             if joint.kind != JointKind::Fixed {
-                base_from_link *= joint.motion(joint.value_of(q));
+                base_from_link = joint.motion(joint.value_of(q)) * base_from_link;
             }
+            base_from_link = joint.parent_from_joint * base_from_link;
         }
         base_from_link
     }

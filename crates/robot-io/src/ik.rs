@@ -61,6 +61,79 @@ impl Default for IkConfig {
     }
 }
 
+/// Largest accepted [`IkConfig::max_iterations`].
+pub const MAX_IK_ITERATIONS: usize = 100_000;
+/// Largest accepted [`IkConfig::restarts`].
+pub const MAX_IK_RESTARTS: usize = 10_000;
+/// Largest accepted number of iterations of one [`ik`] call over all its attempts,
+/// `max_iterations × (restarts + 1)` (about ten seconds for the Panda).
+pub const MAX_IK_TOTAL_ITERATIONS: usize = 10_000_000;
+/// The damping λ above which a step is given up as stalled (m²); also the largest accepted
+/// [`IkConfig::initial_damping`].
+pub const MAX_IK_DAMPING: f64 = 1e6;
+/// The smallest damping λ a successful step shrinks it to (m²).
+const MIN_IK_DAMPING: f64 = 1e-12;
+/// Most damping increases within one iteration: from [`MIN_IK_DAMPING`] to
+/// [`MAX_IK_DAMPING`] in factors of 10 takes 18; the cap makes the loop's end explicit.
+const MAX_DAMPING_INCREASES: usize = 64;
+
+impl IkConfig {
+    /// Checks every option: damping in `(0, MAX_IK_DAMPING]`, iteration and restart counts at
+    /// most [`MAX_IK_ITERATIONS`] and [`MAX_IK_RESTARTS`] and their product at most
+    /// [`MAX_IK_TOTAL_ITERATIONS`], tolerances and the orientation
+    /// weight finite and non-negative, step and jump bounds finite and positive.
+    /// [`ik`] and [`ik_path`] call it first, so a bad configuration is an error, never a hang.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, value: f64, requirement: &'static str| {
+            Err(Error::BadIkConfig {
+                field,
+                value,
+                requirement,
+            })
+        };
+        if self.max_iterations > MAX_IK_ITERATIONS {
+            return bad(
+                "max_iterations",
+                self.max_iterations as f64,
+                "at most 100000",
+            );
+        }
+        if self.restarts > MAX_IK_RESTARTS {
+            return bad("restarts", self.restarts as f64, "at most 10000");
+        }
+        let total = self.max_iterations.saturating_mul(self.restarts + 1);
+        if total > MAX_IK_TOTAL_ITERATIONS {
+            return bad(
+                "max_iterations",
+                self.max_iterations as f64,
+                "such that max_iterations × (restarts + 1) is at most 10000000",
+            );
+        }
+        let d = self.initial_damping;
+        if !(d > 0.0 && d <= MAX_IK_DAMPING) {
+            return bad("initial_damping", d, "positive, finite and at most 1e6 m²");
+        }
+        for (field, value) in [
+            ("position_tolerance_m", self.position_tolerance_m),
+            ("rotation_tolerance_rad", self.rotation_tolerance_rad),
+            ("orientation_weight", self.orientation_weight),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return bad(field, value, "finite and non-negative");
+            }
+        }
+        for (field, value) in [
+            ("max_step", self.max_step),
+            ("max_joint_jump", self.max_joint_jump),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return bad(field, value, "finite and positive");
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The result of one [`ik`] call: the best joint vector found and how good it is.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IkSolution {
@@ -155,11 +228,12 @@ fn descend(
             jjt += col * col.transpose();
         }
         let mut accepted = false;
-        while !accepted {
+        // λ > 0 (validated) grows tenfold per rejection until it passes MAX_IK_DAMPING.
+        for _ in 0..MAX_DAMPING_INCREASES {
             let a = jjt + Matrix6::identity() * lambda;
             let Some(chol) = a.cholesky() else {
                 lambda *= 10.0;
-                if lambda > 1e6 {
+                if lambda > MAX_IK_DAMPING {
                     break;
                 }
                 continue;
@@ -185,13 +259,13 @@ fn descend(
             if cost_new < cost {
                 std::mem::swap(&mut ws.q, &mut ws.q_new);
                 (e, pos, rot, cost) = (e_new, pos_new, rot_new, cost_new);
-                lambda = (lambda * 0.3).max(1e-12);
+                lambda = (lambda * 0.3).max(MIN_IK_DAMPING);
                 accepted = true;
-            } else {
-                lambda *= 10.0;
-                if lambda > 1e6 {
-                    break;
-                }
+                break;
+            }
+            lambda *= 10.0;
+            if lambda > MAX_IK_DAMPING {
+                break;
             }
         }
         if !accepted {
@@ -232,6 +306,7 @@ pub fn ik(
     config: &IkConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<IkSolution> {
+    config.validate()?;
     chain.check_q(seed)?;
     chain.check_link(link)?;
     check_target(base_from_target)?;
@@ -258,10 +333,14 @@ pub fn ik(
                 } else {
                     (-std::f64::consts::PI, std::f64::consts::PI)
                 };
-                ws.q[i] = if hi > lo {
+                ws.q[i] = if !(hi > lo) {
+                    lo
+                } else if (hi - lo).is_finite() {
                     rng.random_range(lo..hi)
                 } else {
-                    lo
+                    // Limits near ±f64::MAX: `random_range` would panic on the infinite width.
+                    let t: f64 = rng.random();
+                    (lo * (1.0 - t) + hi * t).clamp(lo, hi)
                 };
             }
         }
@@ -278,6 +357,14 @@ pub fn ik(
         }
     }
     let (b, q) = best.expect("at least one attempt runs");
+    // A residual overflows only for targets or limits near the range of f64; it is reported,
+    // never returned as a NaN or an infinity that a JSON writer would turn into `null`.
+    if !(b.position_error_m.is_finite() && b.rotation_error_rad.is_finite()) {
+        return Err(Error::IkResidual {
+            position_error_m: b.position_error_m,
+            rotation_error_rad: b.rotation_error_rad,
+        });
+    }
     Ok(IkSolution {
         q: DVector::from_vec(q),
         success: b.success,
@@ -302,6 +389,7 @@ pub fn ik_path(
     q0: &[f64],
     config: &IkConfig,
 ) -> Result<Vec<DVector<f64>>> {
+    config.validate()?;
     let config = IkConfig {
         restarts: 0,
         ..config.clone()

@@ -53,7 +53,7 @@ impl Chain {
     ) {
         jacobian.fill(0.0);
         let origin = frames[link].translation.vector;
-        for &j in &self.ancestors[link] {
+        for j in self.parent_joints(link) {
             let joint = &self.joints[j];
             let (index, multiplier) = match joint.value {
                 JointValue::Fixed => continue,

@@ -14,7 +14,8 @@ use crate::error::{Error, Result};
 ///
 /// The candidate is canonicalised (following `..` and symlinks) and must lie inside the
 /// canonical `root`: `../../etc/passwd`, absolute paths elsewhere and symlinks that point out of
-/// the root are refused with [`Error::MeshEscapesRoot`]; a missing file is
+/// the root are refused with [`Error::MeshEscapesRoot`]; a reference to a folder (or anything
+/// but a regular file) is [`Error::MeshNotAFile`]; a missing file is
 /// [`Error::MeshNotFound`]; other schemes (`http://`) are [`Error::BadMeshReference`].
 pub fn resolve_mesh_reference(reference: &str, root: &Path, link: &str) -> Result<PathBuf> {
     let canonical_root = std::fs::canonicalize(root).map_err(|source| Error::Io {
@@ -56,6 +57,14 @@ pub fn resolve_mesh_reference(reference: &str, root: &Path, link: &str) -> Resul
                         reference: reference.to_string(),
                         resolved,
                         root: canonical_root,
+                    });
+                }
+                // The canonical path has no symlinks left: this is the target's own type.
+                if !resolved.is_file() {
+                    return Err(Error::MeshNotAFile {
+                        link: link.to_string(),
+                        reference: reference.to_string(),
+                        resolved,
                     });
                 }
                 return Ok(resolved);

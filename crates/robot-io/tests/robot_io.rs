@@ -922,3 +922,381 @@ fn gripper_mesh_collisions() {
         robot_io::collides_with_mesh(&gripper, &Isometry3::identity(), 0.08, &snug, 0.002).unwrap()
     );
 }
+
+// ---------------------------------------------------------------- bounded inputs (issue 18)
+
+/// A planar chain of `n` revolute joints about z, each `step_m` along the parent's x axis.
+fn long_chain_urdf(n: usize, step_m: f64) -> String {
+    let mut text = String::with_capacity(n * 260);
+    text.push_str("<robot name=\"long\">\n<link name=\"l0\"/>\n");
+    for k in 1..=n {
+        text.push_str(&format!(
+            "<link name=\"l{k}\"/>\n<joint name=\"j{k}\" type=\"revolute\">\n<origin xyz=\"{step_m} 0 0\" rpy=\"0 0 0\"/>\n<parent link=\"l{}\"/>\n<child link=\"l{k}\"/>\n<axis xyz=\"0 0 1\"/>\n<limit lower=\"-3\" upper=\"3\" effort=\"1\" velocity=\"1\"/>\n</joint>\n",
+            k - 1
+        ));
+    }
+    text.push_str("</robot>\n");
+    text
+}
+
+/// `l Σ_{m<k} (cos m a, sin m a)`, the origin of link `k` of [`long_chain_urdf`] with every
+/// joint at `a`, in closed form (a geometric series).
+fn long_chain_origin(k: usize, l: f64, a: f64) -> Vector3<f64> {
+    let k = k as f64;
+    let r = l * (k * a / 2.0).sin() / (a / 2.0).sin();
+    let phase = (k - 1.0) * a / 2.0;
+    Vector3::new(r * phase.cos(), r * phase.sin(), 0.0)
+}
+
+#[test]
+fn a_50k_link_chain_loads_in_linear_memory_with_closed_form_fk_and_jacobian() {
+    let (n, l, a) = (50_000, 1e-3, 1e-4);
+    let chain = Chain::from_urdf_str(&long_chain_urdf(n, l), "long.urdf").unwrap();
+    assert_eq!((chain.num_links(), chain.dof()), (n + 1, n));
+    // Ancestor lists would hold n (n + 1) / 2 ≈ 1.25e9 indices (10 GB); parent indices are a
+    // few hundred bytes per link.
+    let bytes = chain.heap_bytes();
+    assert!(bytes < 1024 * (n + 1), "{bytes} bytes for {} links", n + 1);
+    let q = vec![a; n];
+    let tip = n;
+    let truth = long_chain_origin(n, l, a);
+    let frames = chain.fk(&q).unwrap();
+    let one = chain.link_pose(&q, tip).unwrap();
+    for pose in [&frames[tip], &one] {
+        assert!(
+            (pose.translation.vector - truth).norm() < 1e-9,
+            "{} vs {truth}",
+            pose.translation.vector
+        );
+        let angle = pose.rotation.angle();
+        let want = (n as f64 * a).rem_euclid(2.0 * PI);
+        assert!((angle - want.min(2.0 * PI - want)).abs() < 1e-9, "{angle}");
+    }
+    for mid in [1, n / 3, n - 1] {
+        let want = long_chain_origin(mid, l, a);
+        assert!((frames[mid].translation.vector - want).norm() < 1e-9);
+    }
+    // Column i of the tip's Jacobian: [z; z × (o_tip − p_i)] with p_i the origin of link i.
+    let jac = chain.jacobian(&q, tip).unwrap();
+    for i in [0, n / 2, n - 1] {
+        let p = long_chain_origin(i + 1, l, a);
+        let v = Vector3::z().cross(&(truth - p));
+        let col = jac.column(i);
+        assert!((col[2] - 1.0).abs() < 1e-12 && col[0].abs() < 1e-12 && col[1].abs() < 1e-12);
+        assert!((Vector3::new(col[3], col[4], col[5]) - v).norm() < 1e-9, "column {i}");
+    }
+    assert_eq!(chain.joints_moving(tip).unwrap(), (0..n).collect::<Vec<_>>());
+    assert_eq!(chain.joints_moving(n / 2).unwrap().len(), n / 2);
+}
+
+/// Runs `f` on a thread and fails the test if it has not returned within a minute, so that a
+/// solver that loops forever is a failure, not a hung test run.
+fn within_a_minute<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(std::time::Duration::from_secs(60))
+        .expect("did not return within 60 s (an unbounded loop)")
+}
+
+#[test]
+fn ik_refuses_zero_negative_and_non_finite_damping_instead_of_looping() {
+    for damping in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e7] {
+        let result = within_a_minute(move || {
+            let chain = robot_io::panda_arm(0.04).unwrap();
+            let tcp = chain.link_index(robot_io::PANDA_TCP_LINK).unwrap();
+            let seed = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+            let far = Isometry3::translation(2.0, 0.0, 0.5);
+            let config = robot_io::IkConfig {
+                initial_damping: damping,
+                ..Default::default()
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let single = robot_io::ik(&chain, tcp, &far, &seed, &config, &mut rng);
+            let path = robot_io::ik_path(&chain, tcp, &[far], &seed, &config);
+            (single.map(|s| s.success), path.map(|p| p.len()))
+        });
+        for r in [result.0.map(|_| ()), result.1.map(|_| ())] {
+            let err = r.expect_err("a bad damping must be refused");
+            assert!(
+                matches!(
+                    err,
+                    Error::BadIkConfig {
+                        field: "initial_damping",
+                        ..
+                    }
+                ),
+                "{err}"
+            );
+            assert!(err.to_string().contains("initial_damping"), "{err}");
+        }
+    }
+}
+
+#[test]
+fn ik_config_bounds_every_loop() {
+    let base = robot_io::IkConfig::default();
+    base.validate().unwrap();
+    let cases: Vec<(robot_io::IkConfig, &str)> = vec![
+        (
+            robot_io::IkConfig {
+                max_iterations: robot_io::MAX_IK_ITERATIONS + 1,
+                ..base.clone()
+            },
+            "max_iterations",
+        ),
+        (
+            robot_io::IkConfig {
+                restarts: robot_io::MAX_IK_RESTARTS + 1,
+                ..base.clone()
+            },
+            "restarts",
+        ),
+        (
+            robot_io::IkConfig {
+                max_iterations: robot_io::MAX_IK_ITERATIONS,
+                restarts: robot_io::MAX_IK_RESTARTS,
+                ..base.clone()
+            },
+            "max_iterations",
+        ),
+        (
+            robot_io::IkConfig {
+                max_step: 0.0,
+                ..base.clone()
+            },
+            "max_step",
+        ),
+        (
+            robot_io::IkConfig {
+                max_joint_jump: f64::NAN,
+                ..base.clone()
+            },
+            "max_joint_jump",
+        ),
+        (
+            robot_io::IkConfig {
+                position_tolerance_m: -1e-5,
+                ..base.clone()
+            },
+            "position_tolerance_m",
+        ),
+        (
+            robot_io::IkConfig {
+                orientation_weight: f64::INFINITY,
+                ..base.clone()
+            },
+            "orientation_weight",
+        ),
+    ];
+    for (config, field) in cases {
+        match config.validate() {
+            Err(Error::BadIkConfig { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: expected BadIkConfig, got {other:?}"),
+        }
+    }
+    // The smallest positive damping is valid; growing it tenfold per rejection would take 306
+    // rejections to pass 1e6, more than the loop's cap: the solve still ends, unsuccessful.
+    let sol = within_a_minute(|| {
+        let chain = robot_io::panda_arm(0.04).unwrap();
+        let tcp = chain.link_index(robot_io::PANDA_TCP_LINK).unwrap();
+        let seed = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+        let config = robot_io::IkConfig {
+            initial_damping: 1e-300,
+            restarts: 2,
+            ..Default::default()
+        };
+        let far = Isometry3::translation(2.0, 0.0, 0.5);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        robot_io::ik(&chain, tcp, &far, &seed, &config, &mut rng).unwrap()
+    });
+    assert!(!sol.success);
+    assert!(sol.position_error_m.is_finite() && sol.position_error_m > 1.0);
+    assert!(sol.iterations <= 3 * 150 && sol.attempts == 3);
+}
+
+/// Two prismatic joints along x with limits of ±1e308 m.
+fn huge_prismatic_urdf() -> String {
+    let lim = r#"<axis xyz="1 0 0"/><limit lower="-1e308" upper="1e308" effort="1" velocity="1"/>"#;
+    robot(
+        &["a", "b", "c"],
+        &[
+            joint("p1", "prismatic", "a", "b", lim),
+            joint("p2", "prismatic", "b", "c", lim),
+        ],
+    )
+}
+
+#[test]
+fn ik_never_returns_a_non_finite_residual_and_restarts_survive_huge_limits() {
+    let chain = Chain::from_urdf_str(&huge_prismatic_urdf(), "huge.urdf").unwrap();
+    let c = chain.link_index("c").unwrap();
+    let target = Isometry3::translation(0.5, 0.0, 0.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    // From 1e308 + 1e308 = inf the residual is infinite: an error, not a number turned `null`.
+    let no_restarts = robot_io::IkConfig {
+        restarts: 0,
+        ..Default::default()
+    };
+    let err = robot_io::ik(&chain, c, &target, &[1e308, 1e308], &no_restarts, &mut rng)
+        .expect_err("an infinite residual must be an error");
+    assert!(matches!(err, Error::IkResidual { .. }), "{err}");
+    // Random restarts draw within limits whose width overflows; an orientation that prismatic
+    // joints cannot reach makes every attempt fail.
+    let turned = Isometry3::new(Vector3::zeros(), Vector3::new(0.0, 0.0, 1.0));
+    let config = robot_io::IkConfig {
+        restarts: 5,
+        ..Default::default()
+    };
+    let sol = robot_io::ik(&chain, c, &turned, &[0.0, 0.0], &config, &mut rng).unwrap();
+    assert!(!sol.success && sol.attempts == 6);
+    assert!(sol.position_error_m.is_finite() && sol.rotation_error_rad.is_finite());
+    assert!((sol.rotation_error_rad - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn limit_violations_name_the_joint_the_value_and_the_urdf_limits() {
+    let chain = two_link();
+    // two_link.urdf: shoulder revolute [-3.1, 3.1], elbow continuous.
+    assert!(chain.limit_violations(&[3.1, 100.0]).unwrap().is_empty());
+    assert!(chain.limit_violations(&[-3.1, -100.0]).unwrap().is_empty());
+    let v = chain.limit_violations(&[3.2, 0.0]).unwrap();
+    assert_eq!(v.len(), 1);
+    assert_eq!(
+        (v[0].index, v[0].joint.as_str(), v[0].value, v[0].lower, v[0].upper),
+        (0, "shoulder", 3.2, -3.1, 3.1)
+    );
+    let msg = v[0].to_string();
+    assert!(
+        msg.contains("shoulder") && msg.contains("3.2") && msg.contains("[-3.1, 3.1]"),
+        "{msg}"
+    );
+    let panda = robot_io::panda().unwrap();
+    let mut q = vec![0.0; panda.dof()];
+    q[3] = 0.5; // panda_joint4 is limited to [-3.0718, -0.0698].
+    q[7] = 0.2; // the finger travel is limited to [0, 0.04].
+    let names: Vec<String> = panda
+        .limit_violations(&q)
+        .unwrap()
+        .into_iter()
+        .map(|v| v.joint)
+        .collect();
+    assert_eq!(names, ["panda_joint4", "panda_finger_joint1"]);
+    assert!(matches!(
+        chain.limit_violations(&[0.0]),
+        Err(Error::Length { .. })
+    ));
+}
+
+#[test]
+fn a_mesh_reference_to_a_folder_is_refused_naming_the_link_and_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("meshes/base.stl")).unwrap();
+    for reference in ["meshes", "meshes/base.stl", "package://p/meshes", "."] {
+        let text = format!(
+            r#"<robot name="r"><link name="base_link"><collision><geometry><mesh filename="{reference}"/></geometry></collision></link></robot>"#
+        );
+        let path = dir.path().join("r.urdf");
+        std::fs::write(&path, text).unwrap();
+        let err = load_urdf(&path, Some(dir.path())).unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, Error::MeshNotAFile { .. }), "`{reference}`: {msg}");
+        assert!(
+            msg.contains("base_link") && msg.contains(reference) && msg.contains("not a regular file"),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
+fn a_typo_in_the_first_csv_row_is_an_error_not_a_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("q.csv");
+    for (text, expected, field) in [
+        ("0.1x,0.2\n0.3,0.4\n", None, "field 1 `0.1x`"),
+        ("O.1,0.2\n0.3,0.4\n", None, "field 1 `O.1`"),
+        ("0.1,0.2y\n0.3,0.4\n", None, "field 2 `0.2y`"),
+        ("0.1x,0.2\n0.3,0.4\n", Some(["shoulder", "elbow"]), "field 1 `0.1x`"),
+        ("time,0.2\n", None, "field 2 `0.2`"),
+        ("shoulder,elbw\n0.3,0.4\n", Some(["shoulder", "elbow"]), "expected [\"shoulder\", \"elbow\"]"),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let expected = expected.as_ref().map(|e| e.as_slice());
+        let err = robot_io::read_joint_csv(&path, expected).unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, Error::Csv { line: 1, .. }), "{text:?}: {msg}");
+        assert!(msg.contains(field) && msg.contains("q.csv"), "{text:?}: {msg}");
+    }
+    // Real headers: joint names, optionally after a time column.
+    for (text, time) in [
+        ("shoulder,elbow\n0.1,0.2\n", false),
+        ("t,shoulder,elbow\n0,0.1,0.2\n", true),
+        ("time, shoulder , elbow\n0,0.1,0.2\n", true),
+        ("# recorded\n\n  \ntime_s,shoulder,elbow\n0,0.1,0.2\n", true),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let csv = robot_io::read_joint_csv(&path, Some(&["shoulder", "elbow"])).unwrap();
+        assert_eq!(csv.rows, vec![vec![0.1, 0.2]], "{text:?}");
+        assert_eq!(csv.times_s.is_some(), time, "{text:?}");
+        assert_eq!(csv.joint_names.unwrap(), ["shoulder", "elbow"]);
+    }
+    // Without a list of names, names that look like names are a header; a repeated one is not.
+    std::fs::write(&path, "a,b\n1,2\n").unwrap();
+    assert_eq!(robot_io::read_joint_csv(&path, None).unwrap().rows, vec![vec![1.0, 2.0]]);
+    std::fs::write(&path, "a,a\n1,2\n").unwrap();
+    let msg = robot_io::read_joint_csv(&path, None).unwrap_err().to_string();
+    assert!(msg.contains("field 2") && msg.contains("second time"), "{msg}");
+}
+
+#[test]
+fn joint_csv_round_trips_exactly_through_the_writer() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.csv");
+    let names = ["j,1", "j\"2", "j3"];
+    let times = [0.0, 0.1, 1.0 / 3.0];
+    let rows = vec![
+        vec![0.1, -2.5e-17, PI],
+        vec![1e300, -0.0, 5e-324],
+        vec![1.0 / 3.0, 2.0 / 3.0, -1.0],
+    ];
+    robot_io::write_joint_csv(&path, &names, Some(&times), &rows).unwrap();
+    let back = robot_io::read_joint_csv(&path, Some(&names)).unwrap();
+    assert_eq!(back.rows, rows);
+    assert_eq!(back.times_s.unwrap(), times);
+    assert!(matches!(
+        robot_io::write_joint_csv(&path, &names, Some(&times[..2]), &rows),
+        Err(Error::Length { .. })
+    ));
+}
+
+#[test]
+fn readers_refuse_files_over_their_documented_size_limits_with_the_size() {
+    let dir = tempfile::tempdir().unwrap();
+    // Sparse files: the size is what matters, no data is written.
+    let sparse = |name: &str, len: u64| {
+        let path = dir.path().join(name);
+        std::fs::File::create(&path).unwrap().set_len(len).unwrap();
+        path
+    };
+    let grasp = sparse("g.json", robot_io::MAX_GRASP_FILE_BYTES + 1);
+    let csv = sparse("q.csv", robot_io::MAX_JOINT_CSV_BYTES + 1);
+    let json = sparse("t.json", robot_io::MAX_JSON_BYTES + 1);
+    let urdf = sparse("r.urdf", robot_io::MAX_URDF_BYTES + 1);
+    let results = [
+        (robot_io::read_grasp_file(&grasp).map(|_| ()), robot_io::MAX_GRASP_FILE_BYTES),
+        (robot_io::read_joint_csv(&csv, None).map(|_| ()), robot_io::MAX_JOINT_CSV_BYTES),
+        (robot_io::read_trajectory_json(&json).map(|_| ()), robot_io::MAX_JSON_BYTES),
+        (load_urdf(&urdf, None).map(|_| ()), robot_io::MAX_URDF_BYTES),
+    ];
+    for (result, limit) in results {
+        let err = result.unwrap_err();
+        match &err {
+            Error::TooLarge { bytes, limit: l, .. } => {
+                assert_eq!((*bytes, *l), (limit + 1, limit));
+            }
+            other => panic!("expected TooLarge, got {other}"),
+        }
+        assert!(err.to_string().contains(&(limit + 1).to_string()), "{err}");
+    }
+}
