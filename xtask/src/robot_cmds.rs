@@ -413,10 +413,14 @@ pub fn bench() -> anyhow::Result<()> {
             black_box(&frames);
         }
     });
-    print_stdout(|o| writeln!(o, "fk all {n_links} links, one evaluation: median {med:.0} ns (min {min:.0} ns); \
+    print_stdout(|o| {
+        writeln!(
+            o,
+            "fk all {n_links} links, one evaluation: median {med:.0} ns (min {min:.0} ns); \
          pinocchio 1.9 µs (all frames, measured earlier on this machine, docs/performance.md): ratio {:.2}×",
-        med / PINOCCHIO_ALL_FRAMES_NS
-    ))?;
+            med / PINOCCHIO_ALL_FRAMES_NS
+        )
+    })?;
     lines.push(serde_json::json!({"case": "fk_all_links", "links": n_links, "median_ns": med, "min_ns": min,
         "threads": 1, "commit": commit, "ratio_vs_pinocchio_1900ns": med / PINOCCHIO_ALL_FRAMES_NS}));
 
@@ -429,9 +433,13 @@ pub fn bench() -> anyhow::Result<()> {
             );
         }
     });
-    print_stdout(|o| writeln!(o, "fk one link (tcp): median {med:.0} ns (min {min:.0} ns); pinocchio 0.7 µs (one frame, earlier figure): ratio {:.2}×",
-        med / PINOCCHIO_ONE_FRAME_NS
-    ))?;
+    print_stdout(|o| {
+        writeln!(
+            o,
+            "fk one link (tcp): median {med:.0} ns (min {min:.0} ns); pinocchio 0.7 µs (one frame, earlier figure): ratio {:.2}×",
+            med / PINOCCHIO_ONE_FRAME_NS
+        )
+    })?;
     lines.push(
         serde_json::json!({"case": "fk_one_link", "median_ns": med, "min_ns": min,
         "threads": 1, "commit": commit, "ratio_vs_pinocchio_700ns": med / PINOCCHIO_ONE_FRAME_NS}),
@@ -448,8 +456,12 @@ pub fn bench() -> anyhow::Result<()> {
             .expect("valid batch");
         black_box(&out);
     });
-    print_stdout(|o| writeln!(o, "fk batched ({batch} joint vectors, all links, {threads} threads): median {med:.0} ns per evaluation (min {min:.0} ns)"
-    ))?;
+    print_stdout(|o| {
+        writeln!(
+            o,
+            "fk batched ({batch} joint vectors, all links, {threads} threads): median {med:.0} ns per evaluation (min {min:.0} ns)"
+        )
+    })?;
     lines.push(
         serde_json::json!({"case": "fk_batched_all_links", "batch": batch, "median_ns": med,
         "min_ns": min, "threads": threads, "commit": commit}),
@@ -465,7 +477,12 @@ pub fn bench() -> anyhow::Result<()> {
             );
         }
     });
-    print_stdout(|o| writeln!(o, "jacobian (tcp, with fk of all links): median {med:.0} ns (min {min:.0} ns)"))?;
+    print_stdout(|o| {
+        writeln!(
+            o,
+            "jacobian (tcp, with fk of all links): median {med:.0} ns (min {min:.0} ns)"
+        )
+    })?;
     lines.push(
         serde_json::json!({"case": "jacobian_tcp", "median_ns": med, "min_ns": min,
         "threads": 1, "commit": commit}),
@@ -499,12 +516,16 @@ pub fn bench() -> anyhow::Result<()> {
     let min_ms = times_ms.iter().copied().fold(f64::INFINITY, f64::min);
     let med_ms = median(&mut times_ms);
     let rate = successes as f64 / targets.len() as f64;
-    print_stdout(|o| writeln!(o, "ik (7-joint arm, tcp pose, 1000 random reachable poses, one thread): {:.0} solves/s, success {:.1}%, \
+    print_stdout(|o| {
+        writeln!(
+            o,
+            "ik (7-joint arm, tcp pose, 1000 random reachable poses, one thread): {:.0} solves/s, success {:.1}%, \
          median {med_ms:.3} ms (min {min_ms:.3} ms), {:.1} iterations per solve",
-        targets.len() as f64 / total_s,
-        rate * 100.0,
-        iterations as f64 / targets.len() as f64
-    ))?;
+            targets.len() as f64 / total_s,
+            rate * 100.0,
+            iterations as f64 / targets.len() as f64
+        )
+    })?;
     lines.push(serde_json::json!({"case": "ik_random_reachable", "poses": targets.len(), "median_ms": med_ms,
         "min_ms": min_ms, "solves_per_s": targets.len() as f64 / total_s, "success_rate": rate,
         "mean_iterations": iterations as f64 / targets.len() as f64, "threads": 1, "commit": commit,
@@ -589,11 +610,16 @@ mod tests {
         .unwrap();
         let err = ik(ik_args(&two_link_urdf(), "tip", &target, &out)).unwrap_err();
         let msg = format!("{err:#}");
-        assert!(msg.contains("1 of 1 targets not reached") && msg.contains("target 0"), "{msg}");
+        assert!(
+            msg.contains("1 of 1 targets not reached") && msg.contains("target 0"),
+            "{msg}"
+        );
         let text = std::fs::read_to_string(&out).unwrap();
         assert!(!text.contains("null"), "{text}");
         let written: serde_json::Value = serde_json::from_str(&text).unwrap();
-        let e = written["solutions"][0]["position_error_m"].as_f64().unwrap();
+        let e = written["solutions"][0]["position_error_m"]
+            .as_f64()
+            .unwrap();
         assert!((e - (5.0 - 0.8)).abs() < 1e-6, "{e}");
         // A zero damping is refused before any iteration.
         std::fs::write(
@@ -602,7 +628,10 @@ mod tests {
                 "config": {"initial_damping": 0}}"#,
         )
         .unwrap();
-        let msg = format!("{:#}", ik(ik_args(&two_link_urdf(), "tip", &target, &out)).unwrap_err());
+        let msg = format!(
+            "{:#}",
+            ik(ik_args(&two_link_urdf(), "tip", &target, &out)).unwrap_err()
+        );
         assert!(msg.contains("initial_damping"), "{msg}");
     }
 
@@ -610,7 +639,8 @@ mod tests {
     fn an_infinite_ik_residual_is_an_error_never_a_null_position_error() {
         let dir = tempfile::tempdir().unwrap();
         let urdf = dir.path().join("huge.urdf");
-        let lim = r#"<axis xyz="1 0 0"/><limit lower="-1e308" upper="1e308" effort="1" velocity="1"/>"#;
+        let lim =
+            r#"<axis xyz="1 0 0"/><limit lower="-1e308" upper="1e308" effort="1" velocity="1"/>"#;
         std::fs::write(
             &urdf,
             format!(

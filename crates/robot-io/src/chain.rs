@@ -466,8 +466,8 @@ impl Chain {
         // A hash map holds at least one key, one value and one control byte per entry.
         let by_name: usize = self
             .link_by_name
-            .iter()
-            .map(|(name, _)| name.capacity())
+            .keys()
+            .map(String::capacity)
             .sum::<usize>()
             + self.link_by_name.capacity() * (size_of::<String>() + size_of::<usize>() + 1);
         self.name.capacity()

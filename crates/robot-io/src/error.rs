@@ -14,7 +14,9 @@ pub enum Error {
         source: std::io::Error,
     },
     /// A file larger than the reader's documented limit.
-    #[error("`{path}` is {bytes} bytes, over the limit of {limit} bytes for this file type; refused")]
+    #[error(
+        "`{path}` is {bytes} bytes, over the limit of {limit} bytes for this file type; refused"
+    )]
     TooLarge {
         /// The file.
         path: PathBuf,

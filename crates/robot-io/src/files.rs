@@ -291,9 +291,7 @@ fn parse_header(
         line,
         message,
     };
-    let is_name = |f: &str| {
-        expected_joints.is_some_and(|e| e.contains(&f)) || looks_like_name(f)
-    };
+    let is_name = |f: &str| expected_joints.is_some_and(|e| e.contains(&f)) || looks_like_name(f);
     let has_time = TIME_COLUMN_NAMES.contains(&&fields[0]);
     let first_joint = usize::from(has_time);
     let joint_fields: Vec<&str> = fields.iter().skip(first_joint).collect();
@@ -313,7 +311,9 @@ fn parse_header(
                 "header names joints {joint_fields:?}, expected {expected:?} (the URDF's joint order)"
             )));
         }
-    } else if let Some(c) = (1..joint_fields.len()).find(|&c| joint_fields[..c].contains(&joint_fields[c])) {
+    } else if let Some(c) =
+        (1..joint_fields.len()).find(|&c| joint_fields[..c].contains(&joint_fields[c]))
+    {
         return Err(err(format!(
             "header field {} names joint `{}` a second time",
             c + first_joint + 1,

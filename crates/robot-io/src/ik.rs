@@ -333,7 +333,7 @@ pub fn ik(
                 } else {
                     (-std::f64::consts::PI, std::f64::consts::PI)
                 };
-                ws.q[i] = if !(hi > lo) {
+                ws.q[i] = if hi <= lo {
                     lo
                 } else if (hi - lo).is_finite() {
                     rng.random_range(lo..hi)

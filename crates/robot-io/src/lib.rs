@@ -29,19 +29,19 @@ pub use crate::chain::{
     MAX_URDF_BYTES, load_urdf,
 };
 pub use crate::error::{Error, Result};
-pub use crate::fk::LimitViolation;
 pub use crate::files::{
     GRASP_CONVENTION, GraspFile, GraspRecord, JointCsv, JointTrajectory, MAX_GRASP_FILE_BYTES,
     MAX_JOINT_CSV_BYTES, MAX_JSON_BYTES, PoseRows, pose_from_rows, pose_to_rows, read_grasp_file,
     read_joint_csv, read_json, read_trajectory_json, write_atomic, write_joint_csv, write_json,
 };
+pub use crate::fk::LimitViolation;
 pub use crate::gripper::{
     GripperBox, MeshCollider, ParallelJawGripper, closing_region_points, collides_with_mesh,
     collides_with_points, colliding_points,
 };
 pub use crate::ik::{
-    IkConfig, IkSolution, MAX_IK_DAMPING, MAX_IK_ITERATIONS, MAX_IK_RESTARTS, MAX_IK_TOTAL_ITERATIONS,
-    ik, ik_path,
+    IkConfig, IkSolution, MAX_IK_DAMPING, MAX_IK_ITERATIONS, MAX_IK_RESTARTS,
+    MAX_IK_TOTAL_ITERATIONS, ik, ik_path,
 };
 pub use crate::mesh_path::resolve_mesh_reference;
 pub use crate::panda::{

@@ -983,9 +983,15 @@ fn a_50k_link_chain_loads_in_linear_memory_with_closed_form_fk_and_jacobian() {
         let v = Vector3::z().cross(&(truth - p));
         let col = jac.column(i);
         assert!((col[2] - 1.0).abs() < 1e-12 && col[0].abs() < 1e-12 && col[1].abs() < 1e-12);
-        assert!((Vector3::new(col[3], col[4], col[5]) - v).norm() < 1e-9, "column {i}");
+        assert!(
+            (Vector3::new(col[3], col[4], col[5]) - v).norm() < 1e-9,
+            "column {i}"
+        );
     }
-    assert_eq!(chain.joints_moving(tip).unwrap(), (0..n).collect::<Vec<_>>());
+    assert_eq!(
+        chain.joints_moving(tip).unwrap(),
+        (0..n).collect::<Vec<_>>()
+    );
     assert_eq!(chain.joints_moving(n / 2).unwrap().len(), n / 2);
 }
 
@@ -1164,7 +1170,13 @@ fn limit_violations_name_the_joint_the_value_and_the_urdf_limits() {
     let v = chain.limit_violations(&[3.2, 0.0]).unwrap();
     assert_eq!(v.len(), 1);
     assert_eq!(
-        (v[0].index, v[0].joint.as_str(), v[0].value, v[0].lower, v[0].upper),
+        (
+            v[0].index,
+            v[0].joint.as_str(),
+            v[0].value,
+            v[0].lower,
+            v[0].upper
+        ),
         (0, "shoulder", 3.2, -3.1, 3.1)
     );
     let msg = v[0].to_string();
@@ -1201,9 +1213,14 @@ fn a_mesh_reference_to_a_folder_is_refused_naming_the_link_and_the_path() {
         std::fs::write(&path, text).unwrap();
         let err = load_urdf(&path, Some(dir.path())).unwrap_err();
         let msg = err.to_string();
-        assert!(matches!(err, Error::MeshNotAFile { .. }), "`{reference}`: {msg}");
         assert!(
-            msg.contains("base_link") && msg.contains(reference) && msg.contains("not a regular file"),
+            matches!(err, Error::MeshNotAFile { .. }),
+            "`{reference}`: {msg}"
+        );
+        assert!(
+            msg.contains("base_link")
+                && msg.contains(reference)
+                && msg.contains("not a regular file"),
             "{msg}"
         );
     }
@@ -1217,16 +1234,27 @@ fn a_typo_in_the_first_csv_row_is_an_error_not_a_header() {
         ("0.1x,0.2\n0.3,0.4\n", None, "field 1 `0.1x`"),
         ("O.1,0.2\n0.3,0.4\n", None, "field 1 `O.1`"),
         ("0.1,0.2y\n0.3,0.4\n", None, "field 2 `0.2y`"),
-        ("0.1x,0.2\n0.3,0.4\n", Some(["shoulder", "elbow"]), "field 1 `0.1x`"),
+        (
+            "0.1x,0.2\n0.3,0.4\n",
+            Some(["shoulder", "elbow"]),
+            "field 1 `0.1x`",
+        ),
         ("time,0.2\n", None, "field 2 `0.2`"),
-        ("shoulder,elbw\n0.3,0.4\n", Some(["shoulder", "elbow"]), "expected [\"shoulder\", \"elbow\"]"),
+        (
+            "shoulder,elbw\n0.3,0.4\n",
+            Some(["shoulder", "elbow"]),
+            "expected [\"shoulder\", \"elbow\"]",
+        ),
     ] {
         std::fs::write(&path, text).unwrap();
         let expected = expected.as_ref().map(|e| e.as_slice());
         let err = robot_io::read_joint_csv(&path, expected).unwrap_err();
         let msg = err.to_string();
         assert!(matches!(err, Error::Csv { line: 1, .. }), "{text:?}: {msg}");
-        assert!(msg.contains(field) && msg.contains("q.csv"), "{text:?}: {msg}");
+        assert!(
+            msg.contains(field) && msg.contains("q.csv"),
+            "{text:?}: {msg}"
+        );
     }
     // Real headers: joint names, optionally after a time column.
     for (text, time) in [
@@ -1243,10 +1271,18 @@ fn a_typo_in_the_first_csv_row_is_an_error_not_a_header() {
     }
     // Without a list of names, names that look like names are a header; a repeated one is not.
     std::fs::write(&path, "a,b\n1,2\n").unwrap();
-    assert_eq!(robot_io::read_joint_csv(&path, None).unwrap().rows, vec![vec![1.0, 2.0]]);
+    assert_eq!(
+        robot_io::read_joint_csv(&path, None).unwrap().rows,
+        vec![vec![1.0, 2.0]]
+    );
     std::fs::write(&path, "a,a\n1,2\n").unwrap();
-    let msg = robot_io::read_joint_csv(&path, None).unwrap_err().to_string();
-    assert!(msg.contains("field 2") && msg.contains("second time"), "{msg}");
+    let msg = robot_io::read_joint_csv(&path, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("field 2") && msg.contains("second time"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -1284,15 +1320,26 @@ fn readers_refuse_files_over_their_documented_size_limits_with_the_size() {
     let json = sparse("t.json", robot_io::MAX_JSON_BYTES + 1);
     let urdf = sparse("r.urdf", robot_io::MAX_URDF_BYTES + 1);
     let results = [
-        (robot_io::read_grasp_file(&grasp).map(|_| ()), robot_io::MAX_GRASP_FILE_BYTES),
-        (robot_io::read_joint_csv(&csv, None).map(|_| ()), robot_io::MAX_JOINT_CSV_BYTES),
-        (robot_io::read_trajectory_json(&json).map(|_| ()), robot_io::MAX_JSON_BYTES),
+        (
+            robot_io::read_grasp_file(&grasp).map(|_| ()),
+            robot_io::MAX_GRASP_FILE_BYTES,
+        ),
+        (
+            robot_io::read_joint_csv(&csv, None).map(|_| ()),
+            robot_io::MAX_JOINT_CSV_BYTES,
+        ),
+        (
+            robot_io::read_trajectory_json(&json).map(|_| ()),
+            robot_io::MAX_JSON_BYTES,
+        ),
         (load_urdf(&urdf, None).map(|_| ()), robot_io::MAX_URDF_BYTES),
     ];
     for (result, limit) in results {
         let err = result.unwrap_err();
         match &err {
-            Error::TooLarge { bytes, limit: l, .. } => {
+            Error::TooLarge {
+                bytes, limit: l, ..
+            } => {
                 assert_eq!((*bytes, *l), (limit + 1, limit));
             }
             other => panic!("expected TooLarge, got {other}"),
