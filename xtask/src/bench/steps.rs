@@ -67,7 +67,8 @@ pub struct StepsArgs {
     /// comma-separated list of these.
     #[arg(long, default_value = "both")]
     pub path: String,
-    /// Also run the peers' scripts (PyTorch / JAX) alternately and print the ratios.
+    /// Also run the peers' scripts (PyTorch / JAX, from the folder `NF_PEERS_DIR` names)
+    /// alternately and print the ratios.
     #[arg(long)]
     pub vs_peers: bool,
 }
