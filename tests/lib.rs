@@ -252,7 +252,7 @@ pub fn relative_images(path: &str, text: &str) -> Vec<String> {
                 out.push(format!("{path}:{}: {}", i + 1, line.trim()));
                 break;
             }
-            rest = &target[..];
+            rest = target;
         }
     }
     out

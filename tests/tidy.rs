@@ -231,7 +231,9 @@ fn repository_text_files(dir: &Path, out: &mut Vec<PathBuf>) {
         } else if [".rs", ".md", ".toml", ".py", ".sh"]
             .iter()
             .any(|e| name.ends_with(e))
-            || path.parent().is_some_and(|p| p.ends_with(".ci"))
+            || path
+                .parent()
+                .is_some_and(|p| p.file_name().is_some_and(|n| n == ".ci"))
         {
             out.push(path);
         }
