@@ -1,5 +1,5 @@
 //! Grasp transfer's evaluation: the one test-view protocol ([`ViewProtocol`]), used both by the
-//! dataset generator ([`dataset::generate`], `cargo xtask gen-data grasp-transfer`) and by the
+//! dataset generator ([`dataset::generate_dataset`], `cargo xtask gen-data grasp-transfer`) and by the
 //! evaluation of trained part models ([`evaluate::run_and_report`], `cargo xtask eval
 //! grasp-transfer` and the `grasp-transfer` reproduction); the presets of each run size.
 

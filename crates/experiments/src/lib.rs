@@ -10,10 +10,10 @@
 //! - [`thesis`]: the thesis' figures for the shared parts (spectral bias, coarse-to-fine
 //!   alignment of an SE(2) auto-decoder).
 //!
-//! The principal functions are the three `reproduce` functions ([`grasp::reproduce`],
-//! [`nfmp::reproduce`], [`thesis::reproduce`]): each takes a [`Reproduction`] (size, seed,
-//! output folder, commit to record) and a progress callback, writes its report under the output
-//! folder and returns an [`Outcome`].
+//! The principal functions are [`grasp::run_and_report`] (evaluate trained part models, yours
+//! or the reproduction's, and write the report), [`nfmp::reproduce`] and [`thesis::reproduce`]:
+//! each takes the run's settings (a [`Reproduction`] or [`grasp::evaluate::EvalSettings`]) and
+//! a progress callback, writes its report under the output folder and returns an [`Outcome`].
 //! This crate parses no command lines, reads no environment and prints nothing: progress goes
 //! through the callback, one line per call, and results are returned as `serde` data.
 

@@ -244,10 +244,10 @@ fn write_train_object(
     Ok(json)
 }
 
-/// Observes `obj` by `protocol` (random draws from `rng`) and writes its views, mesh and
+/// Observes `obj` by `protocol` (random draws from `rng`, as [`render_views`]) and writes its views, mesh and
 /// `object.json` into `dir`; returns the JSON's path relative to `dir`'s parent and the number
 /// of points.
-fn write_test_object(
+pub fn write_test_object(
     dir: &Path,
     name: &str,
     obj: &ProceduralObject,

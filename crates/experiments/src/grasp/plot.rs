@@ -25,7 +25,7 @@ fn paint(rgb: [u8; 3], alpha: u8) -> Paint<'static> {
 /// Returns PNG bytes.
 pub fn loss_plot(series: &[Vec<f64>], width: u32, height: u32) -> crate::Result<Vec<u8>> {
     let mut pm = Pixmap::new(width, height)
-        .ok_or_else(|| crate::Error::Invalid("bad figure size".into()))?;
+        .ok_or_else(|| crate::Error::Invalid(format!("bad figure size {width}x{height}")))?;
     pm.fill(Color::WHITE);
     let vals: Vec<f64> = series
         .iter()
@@ -112,8 +112,8 @@ pub fn grasp_view(
     view_dir: Vector3<f64>,
     size: u32,
 ) -> crate::Result<Vec<u8>> {
-    let mut pm =
-        Pixmap::new(size, size).ok_or_else(|| crate::Error::Invalid("bad figure size".into()))?;
+    let mut pm = Pixmap::new(size, size)
+        .ok_or_else(|| crate::Error::Invalid(format!("bad figure size {size}x{size}")))?;
     pm.fill(Color::WHITE);
     let d = view_dir.normalize();
     let right = Vector3::z()
