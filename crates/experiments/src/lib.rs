@@ -60,6 +60,9 @@ pub struct Outcome {
     pub report: PathBuf,
     /// One line for the summary table.
     pub summary: String,
+    /// Every number of the run as data: the record also written beside the report
+    /// (`results.json`, or `thesis.json` for the thesis), config, seed and commit included.
+    pub results: serde_json::Value,
 }
 
 /// A progress callback: called with one human-readable line at a time.

@@ -292,6 +292,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
     Ok(Outcome {
         report: report_path,
         summary,
+        results: serde_json::to_value(&record)?,
     })
 }
 

@@ -622,7 +622,11 @@ pub fn run_and_report(
     let summary = format!(
         "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
     );
-    Ok(Outcome { report, summary })
+    Ok(Outcome {
+        report,
+        summary,
+        results: json,
+    })
 }
 
 /// Sum of the recorded epoch times of a model, over every run that trained it.

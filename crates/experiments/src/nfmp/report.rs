@@ -501,7 +501,11 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
     let (md, summary) = markdown(ctx, &cfg, &tasks, &commit, seconds);
     let report = out.join("REPORT.md");
     write_atomic(&report, md.as_bytes())?;
-    Ok(Outcome { report, summary })
+    Ok(Outcome {
+        report,
+        summary,
+        results: json,
+    })
 }
 
 fn markdown(
