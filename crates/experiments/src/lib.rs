@@ -10,10 +10,10 @@
 //! - [`thesis`]: the thesis' figures for the shared parts (spectral bias, coarse-to-fine
 //!   alignment of an SE(2) auto-decoder).
 //!
-//! The principal functions are the three `reproduce` functions ([`grasp::reproduce`],
-//! [`nfmp::reproduce`], [`thesis::reproduce`]): each takes a [`Reproduction`] (size, seed,
-//! output folder, commit to record) and a progress callback, writes its report under the output
-//! folder and returns an [`Outcome`].
+//! The principal functions are [`grasp::run_and_report`] (evaluate trained part models, yours
+//! or the reproduction's, and write the report), [`nfmp::reproduce`] and [`thesis::reproduce`]:
+//! each takes the run's settings (a [`Reproduction`] or [`grasp::evaluate::EvalSettings`]) and
+//! a progress callback, writes its report under the output folder and returns an [`Outcome`].
 //! This crate parses no command lines, reads no environment and prints nothing: progress goes
 //! through the callback, one line per call, and results are returned as `serde` data.
 
@@ -60,6 +60,9 @@ pub struct Outcome {
     pub report: PathBuf,
     /// One line for the summary table.
     pub summary: String,
+    /// Every number of the run as data: the record also written beside the report
+    /// (`results.json`, or `thesis.json` for the thesis), config, seed and commit included.
+    pub results: serde_json::Value,
 }
 
 /// A progress callback: called with one human-readable line at a time.
