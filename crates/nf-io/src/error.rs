@@ -27,10 +27,10 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// `map_err` helper: an [`Error::Io`] for `path`.
-pub(crate) fn io(
+pub(crate) fn io<'a>(
     action: &'static str,
-    path: &std::path::Path,
-) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    path: &'a std::path::Path,
+) -> impl FnOnce(std::io::Error) -> Error + 'a {
     move |source| Error::Io {
         action,
         path: path.to_path_buf(),

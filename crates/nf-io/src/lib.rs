@@ -8,3 +8,8 @@ mod error;
 
 pub use atomic::{write_atomic, write_atomic_with};
 pub use error::{Error, Result};
+mod lock;
+pub use lock::{
+    FolderLock, LockError, LockHolder, lock_folder, lock_folder_breaking_stale, lock_path,
+    utc_stamp,
+};
