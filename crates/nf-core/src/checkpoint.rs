@@ -35,6 +35,17 @@ use serde::de::DeserializeOwned;
 pub const CHECKPOINT_FORMAT: &str = "nf-core-checkpoint";
 /// The envelope version this code writes and reads.
 pub const CHECKPOINT_VERSION: u32 = 1;
+/// Largest config file that is read (64 MiB); a bigger one is refused before it is read.
+pub const MAX_CONFIG_BYTES: u64 = 64 << 20;
+/// Largest weights file that is read (16 GiB); a bigger one is refused before it is read.
+pub const MAX_WEIGHTS_BYTES: u64 = 16 << 30;
+
+mod unit;
+
+pub use unit::{
+    Checkpoint, CommitStep, Contents, MANIFEST, MAX_MANIFEST_BYTES, UNIT_FORMAT, UNIT_VERSION,
+    folder_contents, move_aside, save_dir, save_dir_with,
+};
 
 /// Everything that can go wrong saving or loading a checkpoint; every message names the file.
 #[derive(Debug, thiserror::Error)]
@@ -161,6 +172,50 @@ pub enum CheckpointError {
         /// The repeated name.
         name: String,
     },
+    /// A file is larger than this code reads.
+    #[error("`{path}` has {bytes} bytes, more than the {limit} this code reads")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its length.
+        bytes: u64,
+        /// The limit.
+        limit: u64,
+    },
+    /// The path holds no checkpoint at all.
+    #[error(
+        "`{path}` holds no checkpoint: no `manifest.json` (a model folder) and no `model.safetensors` + `model.json` (the older layout)"
+    )]
+    NoCheckpoint {
+        /// The folder or file given.
+        path: PathBuf,
+    },
+    /// The manifest of a model folder is not valid.
+    #[error("`{path}` is not a valid model manifest: {reason}")]
+    BadManifest {
+        /// The manifest.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file of a model folder is not the one its manifest recorded (edited, damaged, replaced).
+    #[error("`{path}` is not the file that `{manifest}` recorded: {reason}")]
+    FileChanged {
+        /// The file.
+        path: PathBuf,
+        /// The manifest.
+        manifest: PathBuf,
+        /// What differs (length or hash, recorded and found).
+        reason: String,
+    },
+    /// A test's fault hook stopped a save at `step` (a simulated crash: nothing was cleaned up).
+    #[error("saving `{dir}` was interrupted after step {step:?}")]
+    Interrupted {
+        /// The model folder.
+        dir: PathBuf,
+        /// The last step that completed.
+        step: CommitStep,
+    },
     /// A tensor operation failed (device transfer, serialisation).
     #[error("tensor `{name}` of `{path}`: {source}")]
     Tensor {
@@ -282,16 +337,13 @@ pub fn load_vars<S: AsRef<str>, C: Serialize>(
     let config_file = checked_config_path(weights_path)?;
     let named = unique_names(weights_path, vars)?;
     let envelope = read_envelope(&config_file)?;
-    let bytes = std::fs::read(weights_path).map_err(|source| CheckpointError::Read {
-        path: weights_path.to_path_buf(),
-        source,
+    let bytes = read_bounded(weights_path, MAX_WEIGHTS_BYTES)?;
+    let file = candle_core::safetensors::SliceSafetensors::new(&bytes).map_err(|e| {
+        CheckpointError::CorruptWeights {
+            path: weights_path.to_path_buf(),
+            reason: e.to_string(),
+        }
     })?;
-    let corrupt = |reason: String| CheckpointError::CorruptWeights {
-        path: weights_path.to_path_buf(),
-        reason,
-    };
-    let file = candle_core::safetensors::SliceSafetensors::new(&bytes)
-        .map_err(|e| corrupt(e.to_string()))?;
     let found_hash = hex64(fnv1a64(&bytes));
     if found_hash != envelope.weights_fnv1a64 {
         return Err(CheckpointError::Inconsistent {
@@ -301,6 +353,26 @@ pub fn load_vars<S: AsRef<str>, C: Serialize>(
             found: found_hash,
         });
     }
+    check_and_assign(
+        weights_path,
+        &config_file,
+        &file,
+        &envelope.config,
+        &named,
+        config,
+    )
+}
+
+/// Checks every tensor of `file` against the model's variables `named` and the stored config
+/// against the model's, then assigns (all or nothing; see [`load`]).
+fn check_and_assign<C: Serialize>(
+    weights_path: &Path,
+    config_file: &Path,
+    file: &candle_core::safetensors::SliceSafetensors<'_>,
+    stored_config: &serde_json::Value,
+    named: &BTreeMap<&str, &Var>,
+    config: &C,
+) -> Result<()> {
     let views: BTreeMap<String, _> = file.tensors().into_iter().collect();
 
     let model_names: BTreeSet<&str> = named.keys().copied().collect();
@@ -326,7 +398,7 @@ pub fn load_vars<S: AsRef<str>, C: Serialize>(
             names: unexpected,
         });
     }
-    for (name, var) in &named {
+    for (name, var) in named {
         let view = &views[*name];
         let expected = var.dtype();
         match DType::try_from(view.dtype()) {
@@ -344,7 +416,7 @@ pub fn load_vars<S: AsRef<str>, C: Serialize>(
             }
         }
     }
-    for (name, var) in &named {
+    for (name, var) in named {
         let view = &views[*name];
         if view.shape() != var.dims() {
             return Err(CheckpointError::ShapeMismatch {
@@ -356,12 +428,12 @@ pub fn load_vars<S: AsRef<str>, C: Serialize>(
         }
     }
     let expected_config = serde_json::to_value(config).map_err(|e| CheckpointError::Config {
-        path: config_file.clone(),
+        path: config_file.to_path_buf(),
         reason: e.to_string(),
     })?;
-    if let Some((field, expected, found)) = first_difference(&expected_config, &envelope.config) {
+    if let Some((field, expected, found)) = first_difference(&expected_config, stored_config) {
         return Err(CheckpointError::ConfigMismatch {
-            path: config_file,
+            path: config_file.to_path_buf(),
             field,
             expected,
             found,
@@ -376,7 +448,7 @@ pub fn load_vars<S: AsRef<str>, C: Serialize>(
         source: Box::new(source),
     };
     let mut loaded = Vec::with_capacity(named.len());
-    for (name, var) in &named {
+    for (name, var) in named {
         let tensor = candle_core::safetensors::Load::load(&views[*name], var.device())
             .map_err(|e| tensor_err(name, e))?;
         loaded.push((*name, *var, tensor));
@@ -397,10 +469,7 @@ struct Envelope {
 }
 
 fn read_envelope(config_file: &Path) -> Result<Envelope> {
-    let text = std::fs::read(config_file).map_err(|source| CheckpointError::Read {
-        path: config_file.to_path_buf(),
-        source,
-    })?;
+    let text = read_bounded(config_file, MAX_CONFIG_BYTES)?;
     let corrupt = |reason: String| CheckpointError::CorruptConfig {
         path: config_file.to_path_buf(),
         reason,
@@ -455,8 +524,26 @@ fn unique_names<'a, S: AsRef<str>>(
     Ok(named)
 }
 
-/// The first place where two JSON values differ: (path, expected, found), or `None` if equal.
-fn first_difference(
+/// Reads a whole file of at most `limit` bytes; a larger one is refused before it is read.
+fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let read_err = |source| CheckpointError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let len = std::fs::metadata(path).map_err(read_err)?.len();
+    if len > limit {
+        return Err(CheckpointError::TooLarge {
+            path: path.to_path_buf(),
+            bytes: len,
+            limit,
+        });
+    }
+    std::fs::read(path).map_err(read_err)
+}
+
+/// The first place where two JSON values differ: (path, expected, found), or `None` if equal
+/// (object keys in sorted order; `path` is dotted, `` for the root).
+pub fn first_difference(
     expected: &serde_json::Value,
     found: &serde_json::Value,
 ) -> Option<(String, String, String)> {
