@@ -22,7 +22,8 @@ use crate::config::TrainConfig;
 use crate::dataset::PartDataset;
 use crate::error::{Error, Result};
 use crate::parts::{PoolConfig, perturbed_object_instance};
-use crate::train::{EpochStats, PartModel, train};
+use crate::part_model::{EpochStats, PartModel};
+use crate::train::train;
 
 /// Settings of one self-alignment run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -71,6 +71,14 @@ pub enum Error {
         /// What went wrong.
         reason: String,
     },
+    /// Training would overwrite a checkpoint it must not (see `open_for_training`).
+    #[error("`{dir}`: {problem}; nothing was written")]
+    CheckpointInTheWay {
+        /// The checkpoint folder.
+        dir: PathBuf,
+        /// What is in the way.
+        problem: String,
+    },
     /// A configuration or dataset value is out of range.
     #[error("invalid input: {0}")]
     Invalid(String),

@@ -40,15 +40,21 @@ mod error;
 pub mod frames;
 pub mod gripper;
 pub mod model;
+mod part_model;
 pub mod parts;
 mod train;
 mod transfer;
 
-pub use crate::checkpoint::{KIND as MODEL_KIND, load as load_model, save as save_model};
+pub use crate::checkpoint::{
+    KIND as MODEL_KIND, MAX_BANDS, MAX_INSTANCES, MAX_LAYERS, MAX_WIDTH, Opened, Start,
+    load as load_model, open_for_training, save as save_model,
+    save_with_faults as save_model_with_faults,
+};
 pub use crate::config::{ModelConfig, TrainConfig, TransferConfig};
 pub use crate::dataset::{Batch, InstancePose, PartDataset, PartInstance, to_f32_points};
 pub use crate::error::{Error, Result};
-pub use crate::train::{EpochStats, PartModel, TrainingRun, pose_spread, train};
+pub use crate::part_model::{EpochStats, PartModel, TrainingRun};
+pub use crate::train::{pose_spread, train, train_with_faults};
 pub use crate::transfer::{
     Grasp, TransferResult, local_surface, transfer, transfer_local_surface, validate_cloud,
 };

@@ -2,234 +2,22 @@
 //! optimised jointly with Adam; the ball of local samples is re-selected every epoch under each
 //! instance's current pose.
 
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::time::Instant;
 
-use candle_core::{Device, Tensor, Var};
-use nalgebra::{Isometry3, Matrix3, Vector3};
+use candle_core::Tensor;
+use nalgebra::Matrix3;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
-use serde::{Deserialize, Serialize};
 
-use nf_core::AdamConfig;
-use nf_core::ParamGroup;
-use nf_core::fused::{FusedAdam, HeadAdam};
+use nf_core::checkpoint::CommitStep;
 
-use crate::config::{ModelConfig, TrainConfig};
-use crate::dataset::{InstancePose, PartDataset};
+use crate::config::ModelConfig;
+use crate::dataset::PartDataset;
 use crate::error::{Error, Result, TensorContext};
-use crate::model::{FieldNet, f64_from_tensor, tensor_from_f64, to_canonical};
-
-/// Losses of one epoch (means over its steps).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpochStats {
-    /// Epoch index, 0-based.
-    pub epoch: usize,
-    /// Total loss.
-    pub loss: f64,
-    /// 3000 · clamped L1.
-    pub sdf: f64,
-    /// 1e4 · mean z².
-    pub latent: f64,
-    /// Translation hinge.
-    pub translation: f64,
-    /// Wall-clock seconds of the epoch.
-    pub seconds: f64,
-}
-
-/// One uninterrupted stretch of training: what one call of [`train`] added to a model.
-/// A model resumed from checkpoints lists every stretch, so a report can say which software
-/// trained which epochs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TrainingRun {
-    /// First epoch it trained (0-based).
-    pub first_epoch: usize,
-    /// Epochs it finished (in a loaded checkpoint: up to that checkpoint).
-    pub epochs: usize,
-    /// [`PartModel::run_label`] at the time, e.g. the commit and thread count of the trainer.
-    pub label: String,
-}
-
-/// The training optimiser: Adam over the spec's groups, the hypernetwork heads' last-layer
-/// weights (98 % of the parameters) stepped inside the backward by nf-core's [`HeadAdam`]
-/// (same update, same learning rate, no stored gradient), everything else by [`FusedAdam`].
-/// Both states go into the checkpoint (`checkpoint.rs`).
-pub(crate) struct Optimiser {
-    pub(crate) rest: FusedAdam,
-    pub(crate) heads: HeadAdam,
-}
-
-/// A trained (or training) part model: the hypernetwork, every instance's latent, twist and
-/// scale, and the canonical grasp.
-pub struct PartModel {
-    /// Which part (`handle`, `rim`, `cuboid`, or a user name).
-    pub name: String,
-    /// The configuration it was trained with.
-    pub train_config: TrainConfig,
-    /// The field.
-    pub net: FieldNet,
-    /// Latent codes `(instances, latent_dim)`.
-    pub latents: Var,
-    /// se(3) twists ⟨ω, u⟩ `(instances, 6)`.
-    pub twists: Var,
-    /// Per-axis scales `(instances, 3)`.
-    pub scales: Var,
-    /// Epochs finished.
-    pub epochs_done: usize,
-    /// Loss history, one entry per finished epoch.
-    pub history: Vec<EpochStats>,
-    /// The stretches of training that produced it, oldest first (empty for a model loaded
-    /// from a checkpoint written before they were recorded).
-    pub runs: Vec<TrainingRun>,
-    /// Label recorded in [`TrainingRun::label`] by the next call of [`train`]; not saved.
-    /// Defaults to this crate's name and version; a caller that knows more (a commit) sets it.
-    pub run_label: String,
-    /// Optimiser state: present while and after training, and after loading a checkpoint that
-    /// holds one (see `checkpoint.rs`); `None` for a fresh model or one loaded from a
-    /// checkpoint without it (training then starts fresh moments).
-    pub(crate) adam: Option<Optimiser>,
-}
-
-impl PartModel {
-    /// A freshly initialised model for `config` (latents N(0, σ²), twists 0, scales 1).
-    pub fn new(name: &str, config: &TrainConfig, device: &Device) -> Result<Self> {
-        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-        let net = FieldNet::new(&config.model, &mut rng, device)?;
-        let d = Normal::new(0.0, config.latent_init_std).map_err(|e| {
-            Error::Invalid(format!("latent_init_std {}: {e}", config.latent_init_std))
-        })?;
-        let n = config.instances;
-        let z: Vec<f64> = (0..n * config.model.latent_dim)
-            .map(|_| d.sample(&mut rng))
-            .collect();
-        let latents =
-            Var::from_tensor(&tensor_from_f64(&z, &[n, config.model.latent_dim], device)?)
-                .ctx("latents")?;
-        let twists = Var::from_tensor(
-            &Tensor::zeros((n, 6), candle_core::DType::F32, device).ctx("twists")?,
-        )
-        .ctx("twists")?;
-        let scales =
-            Var::from_tensor(&Tensor::ones((n, 3), candle_core::DType::F32, device).ctx("scales")?)
-                .ctx("scales")?;
-        Ok(Self {
-            name: name.to_string(),
-            train_config: config.clone(),
-            net,
-            latents,
-            twists,
-            scales,
-            epochs_done: 0,
-            history: Vec::new(),
-            runs: Vec::new(),
-            run_label: concat!("grasp-transfer ", env!("CARGO_PKG_VERSION")).to_string(),
-            adam: None,
-        })
-    }
-
-    /// Number of instances.
-    pub fn num_instances(&self) -> usize {
-        self.latents.dims()[0]
-    }
-
-    /// Current pose of every instance (part frame → canonical frame).
-    pub fn poses(&self) -> Result<Vec<InstancePose>> {
-        let xi = f64_from_tensor(self.twists.as_tensor())?;
-        let a = f64_from_tensor(self.scales.as_tensor())?;
-        Ok((0..self.num_instances())
-            .map(|i| {
-                let t = self.canonical_from_part_rigid_of(&xi[6 * i..6 * i + 6]);
-                InstancePose {
-                    rotation: *t.rotation.to_rotation_matrix().matrix(),
-                    translation: t.translation.vector,
-                    scale: Vector3::new(a[3 * i], a[3 * i + 1], a[3 * i + 2]),
-                }
-            })
-            .collect())
-    }
-
-    fn canonical_from_part_rigid_of(&self, xi: &[f64]) -> Isometry3<f64> {
-        lie::se3::exp(&nalgebra::Vector6::from_column_slice(&xi[..6]))
-    }
-
-    /// The demonstrated grasp in the canonical frame: `canonical_from_grasp = exp(ξ₀)`, instance
-    /// 0's learned rigid pose without scale (method spec §2.1 NOTE, §5 step 1).
-    pub fn canonical_from_grasp(&self) -> Result<Isometry3<f64>> {
-        let xi = f64_from_tensor(&self.twists.as_tensor().narrow(0, 0, 1).ctx("twist 0")?)?;
-        Ok(self.canonical_from_part_rigid_of(&xi))
-    }
-
-    /// Translation hinge `mean_i g(‖t_i‖)`, `g(d) = d` for `d < 0.5`, else `100 d`, over the
-    /// instances `idx`.
-    fn translation_hinge(&self, twists: &Tensor) -> Result<Tensor> {
-        let (_, t) = lie::tensor::se3_exp_parts(twists).ctx("se3 exp")?;
-        let d = (t.sqr().ctx("t2")?.sum(1).ctx("sum")? + 1e-12)
-            .ctx("eps")?
-            .sqrt()
-            .ctx("sqrt")?;
-        let far = d.ge(0.5).ctx("ge")?.to_dtype(d.dtype()).ctx("mask")?;
-        let weight = ((far * 99.0).ctx("w")? + 1.0).ctx("w1")?;
-        (d * weight).ctx("hinge")?.mean_all().ctx("hinge mean")
-    }
-
-    /// Loss of one step on instances `idx` with samples `coords` `(b, n, 3)` and `targets`
-    /// `(b, n)`, mask parameter `alpha`. Returns (total, sdf, latent, translation).
-    pub(crate) fn step_loss(
-        &self,
-        idx: &Tensor,
-        coords: &Tensor,
-        targets: &Tensor,
-        alpha: f64,
-    ) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
-        let cfg = &self.train_config;
-        let z = self.latents.as_tensor().index_select(idx, 0).ctx("z")?;
-        let xi = self.twists.as_tensor().index_select(idx, 0).ctx("xi")?;
-        let a = self.scales.as_tensor().index_select(idx, 0).ctx("a")?;
-        let x = to_canonical(coords, &xi, &a)?;
-        // With the optimiser's head Adam the backward of this loss steps the heads' last layers.
-        let heads = self.adam.as_ref().map(|o| &o.heads);
-        let f = self.net.sdf_training(&z, &x, alpha, heads)?;
-        // mean |clamp₀.₅(f) − clamp₀.₅(s)| (spec §3), one fused op for f32 CPU tensors.
-        let sdf = nf_core::fused::clamped_l1(&f, targets, 0.5).ctx("clamped l1")?;
-        let sdf = (sdf * cfg.w_sdf).ctx("w_sdf")?;
-        let lat = (z.sqr().ctx("z2")?.mean_all().ctx("zmean")? * cfg.w_latent).ctx("w_lat")?;
-        let tr = self.translation_hinge(&xi)?;
-        let total = ((&sdf + &lat).ctx("sum")? + &tr).ctx("sum")?;
-        Ok((total, sdf, lat, tr))
-    }
-
-    /// Adam over the spec's groups (§4.1): hypernetwork `lr_hyper`, latents `lr_latent`,
-    /// twists and scales `lr_pose` (only those that are learned).
-    pub(crate) fn make_adam(&self) -> Result<Optimiser> {
-        let cfg = &self.train_config;
-        let heads = HeadAdam::new(self.net.hypernetwork(), AdamConfig::with_lr(cfg.lr_hyper))
-            .ctx("head adam")?;
-        let in_heads: std::collections::HashSet<_> =
-            heads.vars().iter().map(|v| v.as_tensor().id()).collect();
-        let hyper: Vec<Var> = self
-            .net
-            .named_vars()
-            .into_iter()
-            .map(|(_, v)| v)
-            .filter(|v| !in_heads.contains(&v.as_tensor().id()))
-            .collect();
-        let mut groups = vec![
-            ParamGroup::new(hyper, cfg.lr_hyper),
-            ParamGroup::new(vec![self.latents.clone()], cfg.lr_latent),
-        ];
-        if cfg.learn_pose {
-            let mut pose = vec![self.twists.clone()];
-            if cfg.learn_scale {
-                pose.push(self.scales.clone());
-            }
-            groups.push(ParamGroup::new(pose, cfg.lr_pose));
-        }
-        let rest = FusedAdam::new(groups).ctx("adam")?;
-        Ok(Optimiser { rest, heads })
-    }
-}
+use crate::part_model::{EpochStats, PartModel, TrainingRun};
 
 /// Trains `model` on `dataset` until `model.train_config.epochs`, continuing from
 /// `model.epochs_done` (a loaded checkpoint resumes where it stopped, with the optimiser state
@@ -242,6 +30,21 @@ pub fn train(
     dataset: &PartDataset,
     checkpoint: Option<&Path>,
     progress: &mut dyn FnMut(&EpochStats) -> bool,
+) -> Result<()> {
+    train_with_faults(model, dataset, checkpoint, progress, &mut |_| {
+        ControlFlow::Continue(())
+    })
+}
+
+/// [`train`] with a fault hook on every checkpoint commit, for tests of crashes: `faults` is
+/// called after each [`CommitStep`] of each save, and `Break` stops the save there as a
+/// `kill -9` would (training then returns the save's error).
+pub fn train_with_faults(
+    model: &mut PartModel,
+    dataset: &PartDataset,
+    checkpoint: Option<&Path>,
+    progress: &mut dyn FnMut(&EpochStats) -> bool,
+    faults: &mut dyn FnMut(CommitStep) -> ControlFlow<()>,
 ) -> Result<()> {
     let cfg = model.train_config.clone();
     if dataset.instances.len() < cfg.instances {
@@ -278,7 +81,11 @@ pub fn train(
         let poses = model.poses()?;
         let mut order: Vec<usize> = (0..cfg.instances).collect();
         order.shuffle(&mut rng);
-        let alpha = ModelConfig::schedule(cfg.epochs).alpha(epoch as f64, cfg.model.pe_bands);
+        // A model whose training was extended past its first epoch count keeps that count's
+        // schedule (all bands open at half of it), so no band closes again.
+        let schedule_epochs = model.schedule_epochs.unwrap_or(cfg.epochs);
+        let alpha =
+            ModelConfig::schedule(schedule_epochs).alpha(epoch as f64, cfg.model.pe_bands);
         let mut sums = [0.0f64; 4];
         let mut steps = 0usize;
         for chunk in order.chunks_exact(cfg.batch_size) {
@@ -335,7 +142,7 @@ pub fn train(
                 || model.epochs_done == cfg.epochs
                 || !go_on
             {
-                crate::checkpoint::save(model, path)?;
+                crate::checkpoint::save_with_faults(model, path, faults)?;
             }
         }
         if !go_on {
@@ -362,6 +169,10 @@ pub fn pose_spread(model: &PartModel) -> Result<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::TrainConfig;
+    use candle_core::Device;
+    use nf_core::ParamGroup;
+    use nf_core::fused::FusedAdam;
 
     #[test]
     fn head_adam_steps_like_one_fused_adam_over_everything() {

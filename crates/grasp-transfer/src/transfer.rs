@@ -33,7 +33,7 @@ use crate::frames::{
 use crate::gripper::colliding_points;
 use crate::model::FieldNet;
 use crate::model::{f64_from_tensor, to_canonical};
-use crate::train::PartModel;
+use crate::part_model::PartModel;
 
 /// One transferred grasp.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]

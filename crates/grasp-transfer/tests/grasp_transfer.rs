@@ -422,25 +422,36 @@ fn checkpoint_round_trip_and_resume() {
         6
     );
 
-    // A description whose optimiser state does not match its tensors is refused, naming the
-    // tensor (the description is not covered by the weights hash, so it can be edited).
-    let json = path.join("model.json");
+    // The description is covered by the manifest's hash: one edited byte is refused, naming
+    // the file, before anything is built from it.
+    let json = config_file(&path);
     let good = std::fs::read(&json).unwrap();
-    let mut envelope: serde_json::Value = serde_json::from_slice(&good).unwrap();
-    envelope["config"]["optimiser"]["rest"]["vars"][0]["shape"] = serde_json::json!([1]);
-    std::fs::write(&json, serde_json::to_vec(&envelope).unwrap()).unwrap();
+    let envelope: serde_json::Value = serde_json::from_slice(&good).unwrap();
+    let mut edited = envelope.clone();
+    edited["optimiser"]["rest"]["vars"][0]["shape"] = serde_json::json!([1]);
+    std::fs::write(&json, serde_json::to_vec_pretty(&edited).unwrap()).unwrap();
     let err = grasp_transfer::load_model(&path, &dev)
         .err()
         .unwrap()
         .to_string();
-    assert!(err.contains("optimiser.rest.0.m"), "{err}");
+    let name = json.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(err.contains(&name) && err.contains("manifest"), "{err}");
     std::fs::write(&json, &good).unwrap();
+    // A consistent checkpoint (manifest and hashes right) whose optimiser state does not
+    // match its tensors is refused, naming the tensor, before the model is built.
+    let crafted = dir.path().join("crafted");
+    nf_core::checkpoint::save_dir(&crafted, &stored_vars(&path), &edited).unwrap();
+    let err = grasp_transfer::load_model(&crafted, &dev)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("optimiser.rest.0.m"), "{err}");
 
     // A checkpoint of the previous version (2: no optimiser state) still loads, weights,
     // epochs and history intact (a tracing warning says the moments restart).
     let v2 = dir.path().join("v2");
     std::fs::create_dir_all(&v2).unwrap();
-    let mut description = envelope["config"].clone();
+    let mut description = envelope.clone();
     description["version"] = serde_json::json!(2);
     description.as_object_mut().unwrap().remove("optimiser");
     let mut named = resumed.net.named_vars();
@@ -507,12 +518,46 @@ fn checkpoint_round_trip_and_resume() {
     std::fs::create_dir_all(&empty).unwrap();
     assert!(msg(&empty).contains("no `model.json`"), "{}", msg(&empty));
     // Damaged weights are refused and the file named.
-    std::fs::write(path.join("model.safetensors"), b"not safetensors").unwrap();
+    let weights = weights_file(&path);
+    std::fs::write(&weights, b"not safetensors").unwrap();
     let err = msg(&path);
-    assert!(
-        err.contains("cannot read the weights") && err.contains("model.safetensors"),
-        "{err}"
-    );
+    let name = weights.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(err.contains(&name) && err.contains("bytes"), "{err}");
+}
+
+/// The one file of a model folder with this extension (`json`: the config; `safetensors`: the
+/// weights), besides the manifest.
+fn unit_file(dir: &std::path::Path, ext: &str) -> std::path::PathBuf {
+    let found: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == ext)
+                && p.file_name().is_some_and(|n| n != "manifest.json")
+        })
+        .collect();
+    assert_eq!(found.len(), 1, "{found:?}");
+    found[0].clone()
+}
+
+fn config_file(dir: &std::path::Path) -> std::path::PathBuf {
+    unit_file(dir, "json")
+}
+
+fn weights_file(dir: &std::path::Path) -> std::path::PathBuf {
+    unit_file(dir, "safetensors")
+}
+
+/// Every tensor of a model folder's weights file, as variables.
+fn stored_vars(dir: &std::path::Path) -> Vec<(String, candle_core::Var)> {
+    let tensors =
+        candle_core::safetensors::load(weights_file(dir), &candle_core::Device::Cpu).unwrap();
+    let mut v: Vec<_> = tensors
+        .into_iter()
+        .map(|(k, t)| (k, candle_core::Var::from_tensor(&t).unwrap()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
 }
 
 #[test]
@@ -573,4 +618,269 @@ fn identity_transfer_recovers_the_demonstrated_grasp() {
         re.to_degrees()
     );
     assert!(te < 0.002 && re < 2f64.to_radians());
+}
+
+/// Bit patterns of every variable of a model (network, latents, twists, scales).
+fn model_bits(m: &PartModel) -> Vec<(String, Vec<u32>)> {
+    let mut v: Vec<(String, Vec<u32>)> = m
+        .net
+        .named_vars()
+        .iter()
+        .map(|(n, v)| (n.clone(), values(v.as_tensor()).iter().map(|x| x.to_bits()).collect()))
+        .collect();
+    for (n, t) in [("latents", &m.latents), ("twists", &m.twists), ("scales", &m.scales)] {
+        v.push((n.into(), values(t.as_tensor()).iter().map(|x| x.to_bits()).collect()));
+    }
+    v
+}
+
+/// Every file of a folder with its bytes: "nothing was written" is this before == after.
+fn snapshot(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// The reproductions of issue 18's first group, at the level of the decision `train` makes
+/// (`open_for_training`; before it, xtask's `train_part` retrained from epoch 0 over a
+/// checkpoint that did not load, overwrote one of another configuration, and resumed another
+/// part's checkpoint under its name).
+#[test]
+fn checkpoints_in_the_way_are_refused_and_never_overwritten() {
+    use grasp_transfer::{Error, Start, open_for_training};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("rim");
+    let dev = candle_core::Device::Cpu;
+    let cfg = small_config(4);
+    let ds = dataset(4);
+    let opened = open_for_training(&dir, "torus", &cfg, false, &dev).unwrap();
+    assert_eq!(opened.start, Start::Fresh);
+    let mut model = opened.model;
+    train(&mut model, &ds, Some(&dir), &mut |_| true).unwrap();
+    let trained = model_bits(&model);
+    let refused = |name: &str, c: &TrainConfig| -> String {
+        let before = snapshot(&dir);
+        let err = match open_for_training(&dir, name, c, false, &dev) {
+            Err(e @ Error::CheckpointInTheWay { .. }) => e.to_string(),
+            Err(e) => panic!("expected a refusal, got {e}"),
+            Ok(o) => panic!("expected a refusal, got {:?}", o.start),
+        };
+        assert!(err.contains(&dir.display().to_string()), "{err}");
+        assert_eq!(snapshot(&dir), before, "the folder changed: {err}");
+        err
+    };
+
+    // Same part and configuration, finished: nothing to do.
+    let again = open_for_training(&dir, "torus", &cfg, false, &dev).unwrap();
+    assert_eq!(again.start, Start::Finished);
+    assert_eq!(model_bits(&again.model), trained);
+
+    // One flipped byte in the weights, then in the config: refused, naming the file.
+    for file in [weights_file(&dir), config_file(&dir)] {
+        let good = std::fs::read(&file).unwrap();
+        let mut bad = good.clone();
+        let at = bad.len() / 2;
+        bad[at] ^= 0x01;
+        std::fs::write(&file, &bad).unwrap();
+        let err = refused("torus", &cfg);
+        let name = file.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(
+            err.contains("does not load") && err.contains(&name) && err.contains("hash"),
+            "{err}"
+        );
+        std::fs::write(&file, &good).unwrap();
+    }
+
+    // Another part: refused, naming the field and both values.
+    let err = refused("handle", &cfg);
+    assert!(
+        err.contains("`name`") && err.contains("\"torus\"") && err.contains("\"handle\""),
+        "{err}"
+    );
+    // Another seed, fewer epochs: another configuration.
+    let mut other = cfg.clone();
+    other.seed = 1;
+    let err = refused("torus", &other);
+    assert!(
+        err.contains("train_config.seed") && err.contains("is 0 in the checkpoint, 1 asked"),
+        "{err}"
+    );
+    let err = refused("torus", &small_config(3));
+    assert!(err.contains("train_config.epochs") && err.contains("4") && err.contains("3"), "{err}");
+    // A folder of files that are no checkpoint is not written either.
+    let foreign = tmp.path().join("data");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("points.csv"), b"0,0,0\n").unwrap();
+    let err = open_for_training(&foreign, "torus", &cfg, false, &dev)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("points.csv") && err.contains("no checkpoint"), "{err}");
+
+    // A crash between the weights' and the config's rename: the previous model stays.
+    let mut extra = grasp_transfer::load_model(&dir, &dev).unwrap();
+    extra.epochs_done = 99;
+    let err = grasp_transfer::save_model_with_faults(&extra, &dir, &mut |s| {
+        if s == nf_core::checkpoint::CommitStep::Weights {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        }
+    })
+    .unwrap_err();
+    assert!(err.to_string().contains("interrupted"), "{err}");
+    let after = open_for_training(&dir, "torus", &cfg, false, &dev).unwrap();
+    assert_eq!(after.start, Start::Finished);
+    assert_eq!(after.model.epochs_done, 4);
+    assert_eq!(model_bits(&after.model), trained);
+
+    // More epochs than the finished model had: training continues from epoch 4, keeping the
+    // 4-epoch schedule, and the continued model is saved as such.
+    let ext = open_for_training(&dir, "torus", &small_config(6), false, &dev).unwrap();
+    assert_eq!(ext.start, Start::Extend { from: 4 });
+    let mut ext = ext.model;
+    assert_eq!(ext.schedule_epochs, Some(4));
+    let mut seen = vec![];
+    train(&mut ext, &ds, Some(&dir), &mut |s| {
+        seen.push(s.epoch);
+        true
+    })
+    .unwrap();
+    assert_eq!(seen, [4, 5]);
+    let loaded = grasp_transfer::load_model(&dir, &dev).unwrap();
+    assert_eq!((loaded.epochs_done, loaded.schedule_epochs), (6, Some(4)));
+    assert_eq!(
+        open_for_training(&dir, "torus", &small_config(6), false, &dev)
+            .unwrap()
+            .start,
+        Start::Finished
+    );
+
+    // Restart: the old folder is moved aside intact, training starts afresh.
+    let before = snapshot(&dir);
+    let fresh = open_for_training(&dir, "handle", &other, true, &dev).unwrap();
+    assert_eq!(fresh.start, Start::Fresh);
+    let aside = fresh.moved_aside.unwrap();
+    assert!(
+        aside
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("rim.old-"),
+        "{aside:?}"
+    );
+    assert!(!dir.exists());
+    assert_eq!(snapshot(&aside), before);
+    assert_eq!(grasp_transfer::load_model(&aside, &dev).unwrap().epochs_done, 6);
+}
+
+/// A consistent checkpoint (manifest and hashes right) whose description asks for sizes
+/// beyond the limits, or other than its tensors hold, is refused before the model is built.
+#[test]
+fn edited_sizes_are_refused_before_allocation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("m");
+    let dev = candle_core::Device::Cpu;
+    let model = PartModel::new("torus", &small_config(2), &dev).unwrap();
+    grasp_transfer::save_model(&model, &dir).unwrap();
+    let description: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(config_file(&dir)).unwrap()).unwrap();
+    let vars = stored_vars(&dir);
+    for (field, value, expect) in [
+        ("hidden", 1usize << 40, "more than the limit"),
+        ("hyper_hidden", 1 << 20, "more than the limit"),
+        ("hidden", 64, "hypernetwork's tensors hold"),
+        ("latent_dim", 8, "tensor `latents` has shape"),
+    ] {
+        let mut d = description.clone();
+        d["train_config"]["model"][field] = serde_json::json!(value);
+        let crafted = tmp.path().join(format!("{field}-{value}"));
+        nf_core::checkpoint::save_dir(&crafted, &vars, &d).unwrap();
+        let err = grasp_transfer::load_model(&crafted, &dev)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains(expect), "{field} = {value}: {err}");
+    }
+    let mut d = description.clone();
+    d["train_config"]["instances"] = serde_json::json!(1u64 << 50);
+    let crafted = tmp.path().join("instances");
+    nf_core::checkpoint::save_dir(&crafted, &vars, &d).unwrap();
+    let err = grasp_transfer::load_model(&crafted, &dev)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("instances") && err.contains("limit"), "{err}");
+    // The untouched description loads.
+    grasp_transfer::load_model(&dir, &dev).unwrap();
+}
+
+/// Kills at random moments of training (simulated at every kind of commit step, including
+/// between the renames) never lose the previous checkpoint: the restarted run resumes from
+/// the last committed epoch and ends bit-identical to an uninterrupted run.
+#[test]
+fn crashes_at_random_commit_steps_resume_to_the_same_model() {
+    use grasp_transfer::{Start, open_for_training, train_with_faults};
+    use nf_core::checkpoint::CommitStep;
+    use std::ops::ControlFlow;
+    let dev = candle_core::Device::Cpu;
+    let mut cfg = small_config(3);
+    cfg.checkpoint_every = 1;
+    let ds = dataset(4);
+    let mut straight = PartModel::new("torus", &cfg, &dev).unwrap();
+    train(&mut straight, &ds, None, &mut |_| true).unwrap();
+    let truth = model_bits(&straight);
+    let steps = CommitStep::ALL.len();
+    let total = cfg.epochs * steps;
+    // Every step kind at least once, in a seeded random order of saves.
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    let mut points: Vec<usize> = (0..steps)
+        .map(|k| rng.random_range(0..cfg.epochs) * steps + k)
+        .collect();
+    points.push(rng.random_range(0..total));
+    for crash in points {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("m");
+        let mut model = PartModel::new("torus", &cfg, &dev).unwrap();
+        let mut count = 0;
+        let err = train_with_faults(&mut model, &ds, Some(&dir), &mut |_| true, &mut |_| {
+            count += 1;
+            if count > crash {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("interrupted"), "{err}");
+        // Saves before the crashed one committed; the crashed one did if its manifest did.
+        let (save, step) = (crash / steps, CommitStep::ALL[crash % steps]);
+        let committed = save
+            + usize::from(matches!(step, CommitStep::Manifest | CommitStep::Cleanup));
+        let opened = open_for_training(&dir, "torus", &cfg, false, &dev).unwrap();
+        let expected = match committed {
+            0 => Start::Fresh,
+            n if n == cfg.epochs => Start::Finished,
+            n => Start::Resume { epoch: n },
+        };
+        assert_eq!(opened.start, expected, "crash after save {save} step {step:?}");
+        let mut resumed = opened.model;
+        train(&mut resumed, &ds, Some(&dir), &mut |_| true).unwrap();
+        assert_eq!(model_bits(&resumed), truth, "crash after save {save} step {step:?}");
+        assert_eq!(model_bits(&grasp_transfer::load_model(&dir, &dev).unwrap()), truth);
+        // After a save that ran to its end, only the committed generation remains.
+        if expected != Start::Finished {
+            let names: Vec<String> = snapshot(&dir).into_iter().map(|(n, _)| n).collect();
+            assert_eq!(names.len(), 3, "{names:?}");
+        }
+    }
 }
