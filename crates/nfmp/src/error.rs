@@ -134,6 +134,14 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// Training would overwrite a model it must not (see `open_for_training`).
+    #[error("`{dir}`: {problem}; nothing was written")]
+    ModelInTheWay {
+        /// The output folder.
+        dir: PathBuf,
+        /// What is in the way.
+        problem: String,
+    },
     /// A tensor operation failed.
     #[error("tensor: {0}")]
     Candle(#[from] candle_core::Error),

@@ -27,5 +27,8 @@ pub use demo::{
 pub use error::{Error, Result};
 pub use infer::{Inference, alphas_at, generate, infer, infer_many, render_scene};
 pub use metric::{mean_joint_error_deg, summarise};
-pub use model::{MODEL_KIND, NfmpModel};
+pub use model::{
+    MAX_BANDS, MAX_COUNT, MAX_DIM, MAX_WIDTH, MODEL_KIND, NfmpModel, NfmpStart, TrainingRecord,
+    open_for_training,
+};
 pub use train::{EpochLog, Progress, TrainReport, train};

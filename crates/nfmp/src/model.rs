@@ -6,7 +6,8 @@
 //! Coordinates: pixel (row, col) ↦ (row/H − 0.5, col/W − 0.5); colours value/255 − 0.5;
 //! time t ↦ (t − t_start)/(t_end − t_start) − 0.5 ∈ [−0.5, 0.5].
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarMap;
@@ -16,16 +17,38 @@ use nf_core::{
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::NfmpConfig;
+use crate::config::{NfmpConfig, TrainConfig};
 use crate::error::{Error, Result};
 
 /// The `kind` tag of an NFMP checkpoint's config.
 pub const MODEL_KIND: &str = "nfmp-image";
 
+/// Largest latent size or network width a checkpoint may describe.
+pub const MAX_WIDTH: usize = 1 << 14;
+/// Most frequency bands of any field a checkpoint may describe.
+pub const MAX_BANDS: usize = 32;
+/// Most joints, image rows or columns a checkpoint may describe.
+pub const MAX_DIM: usize = 1 << 13;
+/// Most training demonstrations or trajectory steps a checkpoint may describe.
+pub const MAX_COUNT: usize = 1 << 20;
+
 #[derive(Serialize, Deserialize)]
 struct Envelope {
     kind: String,
     config: NfmpConfig,
+    /// Absent in models written before they recorded their training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    training: Option<TrainingRecord>,
+}
+
+/// How a model was trained: recorded in its checkpoint, so that a second training into the
+/// same folder can tell the same run from another.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingRecord {
+    /// The training configuration.
+    pub config: TrainConfig,
+    /// The seed of the training RNG.
+    pub seed: u64,
 }
 
 /// A trained (or freshly initialised) NFMP model. All variables live in one [`VarMap`].
@@ -39,6 +62,7 @@ pub struct NfmpModel {
     hyper_deform: HyperNetwork,
     hyper_motion: HyperNetwork,
     embeddings: Var,
+    training: Option<TrainingRecord>,
 }
 
 impl std::fmt::Debug for NfmpModel {
@@ -153,7 +177,23 @@ impl NfmpModel {
             hyper_deform: nets.hyper_deform,
             hyper_motion: nets.hyper_motion,
             embeddings,
+            training: None,
         }
+    }
+
+    /// How it was trained, if recorded.
+    pub fn training(&self) -> Option<&TrainingRecord> {
+        self.training.as_ref()
+    }
+
+    /// Records how it was trained (saved with it).
+    pub fn set_training(&mut self, record: TrainingRecord) {
+        self.training = Some(record);
+    }
+
+    fn named_vars(&self) -> Vec<(String, Var)> {
+        let data = self.varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+        data.iter().map(|(k, v)| (k.clone(), v.clone())).collect()
     }
 
     /// The same model with every network weight detached (same storage, no gradient
@@ -259,39 +299,59 @@ impl NfmpModel {
         )
     }
 
-    /// Saves the model as an nf-core checkpoint (`path` = weights, `path.json` beside it = config).
-    pub fn save(&self, path: &Path) -> Result<()> {
+    /// Saves the model as a model folder `dir` (created if missing; see
+    /// [`nf_core::checkpoint::save_dir`]: weights and config committed together by a manifest
+    /// that hashes both, so a crash leaves the previous model or this one).
+    pub fn save(&self, dir: &Path) -> Result<()> {
         let env = Envelope {
             kind: MODEL_KIND.to_string(),
             config: self.config.clone(),
+            training: self.training.clone(),
         };
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(crate::error::io("creating", dir))?;
-        }
-        nf_core::checkpoint::save(path, &self.varmap, &env).map_err(|e| Error::Model {
-            path: path.to_path_buf(),
+        nf_core::checkpoint::save_dir(dir, &self.named_vars(), &env).map_err(|e| Error::Model {
+            path: dir.to_path_buf(),
             message: e.to_string(),
         })
     }
 
-    /// Loads a model saved by [`NfmpModel::save`]; a checkpoint of another kind or shape is an error naming the file.
+    /// Loads a model saved by [`NfmpModel::save`] (a folder, or a file inside it), or an older
+    /// single-file checkpoint (`<name>.safetensors` with `<name>.json` beside it); a
+    /// checkpoint of another kind or shape, or a damaged one, is an error naming the file.
+    ///
+    /// Every file's length and hash are checked (the config's too, except in the older
+    /// layout) and the sizes the config asks for are bounded (limits [`MAX_WIDTH`],
+    /// [`MAX_BANDS`], [`MAX_DIM`], [`MAX_COUNT`]) and matched against the stored tensors
+    /// before the model is allocated.
     pub fn load(path: &Path, device: &Device) -> Result<Self> {
         let model_err = |message: String| Error::Model {
             path: path.to_path_buf(),
             message,
         };
-        let env: Envelope =
-            nf_core::checkpoint::read_config(path).map_err(|e| model_err(e.to_string()))?;
-        if env.kind != MODEL_KIND {
+        let checkpoint =
+            nf_core::checkpoint::Checkpoint::open(path).map_err(|e| model_err(e.to_string()))?;
+        let kind = checkpoint.config_value().get("kind").and_then(|k| k.as_str());
+        if kind != Some(MODEL_KIND) {
             return Err(model_err(format!(
                 "checkpoint of kind `{}`, expected `{MODEL_KIND}`",
-                env.kind
+                kind.unwrap_or("")
             )));
         }
-        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-        let model = Self::new(&env.config, &mut rng, device)?;
-        nf_core::checkpoint::load(path, &model.varmap, &env)
+        let env: Envelope = checkpoint.config().map_err(|e| model_err(e.to_string()))?;
+        let shapes = checkpoint
+            .tensor_shapes()
             .map_err(|e| model_err(e.to_string()))?;
+        check_sizes(&env.config, &shapes).map_err(|reason| {
+            model_err(format!(
+                "`{}`: {reason}",
+                checkpoint.config_path().display()
+            ))
+        })?;
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let mut model = Self::new(&env.config, &mut rng, device)?;
+        checkpoint
+            .load_vars(&model.named_vars(), &env)
+            .map_err(|e| model_err(e.to_string()))?;
+        model.training = env.training;
         Ok(model)
     }
 
@@ -314,4 +374,160 @@ impl NfmpModel {
         }
         Ok(())
     }
+}
+
+/// Weights, biases and (Lipschitz) bounds of a field of this shape.
+fn field_param_count(c: &FieldConfig) -> usize {
+    let layers = c.layer_dims();
+    let bounds = if c.lipschitz { layers.len() } else { 0 };
+    layers.iter().map(|&(i, o)| i * o + o).sum::<usize>() + bounds
+}
+
+/// Checks the sizes `config` asks for against the documented limits and the stored tensors
+/// (`shapes`), so that building the model allocates no more than the file holds.
+fn check_sizes(
+    config: &NfmpConfig,
+    shapes: &BTreeMap<String, Vec<usize>>,
+) -> std::result::Result<(), String> {
+    for (field, value, limit) in [
+        ("latent_dim", config.latent_dim, MAX_WIDTH),
+        ("hidden", config.hidden, MAX_WIDTH),
+        ("hyper_hidden", config.hyper_hidden, MAX_WIDTH),
+        ("scene_bands", config.scene_bands, MAX_BANDS),
+        ("deform_bands", config.deform_bands, MAX_BANDS),
+        ("motion_bands", config.motion_bands, MAX_BANDS),
+        ("dof", config.dof, MAX_DIM),
+        ("width", config.width, MAX_DIM),
+        ("height", config.height, MAX_DIM),
+        ("n_train", config.n_train, MAX_COUNT),
+        ("steps", config.steps, MAX_COUNT),
+    ] {
+        if value > limit {
+            return Err(format!(
+                "the config asks for {field} = {value}, more than the limit {limit}"
+            ));
+        }
+    }
+    if !(config.t_start.is_finite() && config.t_end.is_finite() && config.t_end > config.t_start)
+    {
+        return Err(format!(
+            "the time axis {} .. {} is not an increasing finite interval",
+            config.t_start, config.t_end
+        ));
+    }
+    let expected = vec![config.n_train, config.latent_dim];
+    match shapes.get("embeddings") {
+        Some(found) if *found == expected => {}
+        Some(found) => {
+            return Err(format!(
+                "tensor `embeddings` has shape {found:?} but the config asks for {expected:?}"
+            ));
+        }
+        None => return Err("tensor `embeddings` is missing".into()),
+    }
+    let h = config.hidden;
+    let template = field_cfg(2, 3, config.scene_bands, h);
+    let deform = field_cfg(2, 2, config.deform_bands, h);
+    let motion = field_cfg(1, config.dof, config.motion_bands, h);
+    let hcfg = HyperNetworkConfig {
+        latent_dim: config.latent_dim,
+        hidden: vec![config.hyper_hidden; 3],
+    };
+    let expected = field_param_count(&template)
+        + field_param_count(&deform)
+        + field_param_count(&motion)
+        + hcfg.param_count(&deform.layer_dims())
+        + hcfg.param_count(&motion.layer_dims());
+    let found: usize = shapes
+        .iter()
+        .filter(|(name, _)| name.as_str() != "embeddings")
+        .map(|(_, s)| s.iter().product::<usize>())
+        .sum();
+    if found != expected {
+        return Err(format!(
+            "the networks' tensors hold {found} values but the config asks for {expected}"
+        ));
+    }
+    Ok(())
+}
+
+/// What [`open_for_training`] found in an output folder.
+#[derive(Debug)]
+pub enum NfmpStart {
+    /// Nothing there (or only leftovers of a save that never committed): train.
+    Fresh {
+        /// The old folder's new name, after a restart that moved it aside.
+        moved_aside: Option<PathBuf>,
+    },
+    /// A model of the same training configuration and seed: nothing to train.
+    Finished(Box<NfmpModel>),
+}
+
+/// Decides whether training `config` with `seed` may write the model folder `dir`.
+///
+/// Refuses ([`Error::ModelInTheWay`], naming the folder and the problem; nothing written) an
+/// existing file (an older single-file checkpoint: models are folders now), a folder of files
+/// that are no checkpoint, a checkpoint that does not load, a model without a training record,
+/// and one trained with another configuration or seed (naming the first field that differs,
+/// both values; NFMP training keeps the best validated state, not its optimiser, so a finished
+/// model is never continued to more epochs). With `restart`, a folder in the way is moved
+/// aside to `<dir>.old-<UTC time>` instead, never deleted.
+pub fn open_for_training(
+    dir: &Path,
+    config: &TrainConfig,
+    seed: u64,
+    restart: bool,
+    device: &Device,
+) -> Result<NfmpStart> {
+    let in_the_way = |problem: String| Error::ModelInTheWay {
+        dir: dir.to_path_buf(),
+        problem,
+    };
+    if dir.is_file() {
+        return Err(in_the_way(
+            "it is a file (an NFMP checkpoint of the older single-file layout?); models are folders now: choose another output folder".into(),
+        ));
+    }
+    use nf_core::checkpoint::Contents;
+    let contents =
+        nf_core::checkpoint::folder_contents(dir).map_err(|e| in_the_way(e.to_string()))?;
+    if contents == Contents::Nothing {
+        return Ok(NfmpStart::Fresh { moved_aside: None });
+    }
+    if restart {
+        let aside = nf_core::checkpoint::move_aside(dir)
+            .map_err(|e| in_the_way(format!("moving the old folder aside failed ({e})")))?;
+        return Ok(NfmpStart::Fresh {
+            moved_aside: Some(aside),
+        });
+    }
+    if let Contents::Foreign(names) = &contents {
+        return Err(in_the_way(format!(
+            "it holds files that are no checkpoint ({}); training writes only into a missing or empty folder or a model folder",
+            names.join(", ")
+        )));
+    }
+    let model = NfmpModel::load(dir, device)
+        .map_err(|e| in_the_way(format!("it holds a checkpoint that does not load ({e})")))?;
+    let Some(record) = model.training() else {
+        return Err(in_the_way(
+            "it holds a model that does not record how it was trained".into(),
+        ));
+    };
+    if record.config != *config {
+        let asked = serde_json::to_value(config).unwrap_or_default();
+        let stored = serde_json::to_value(&record.config).unwrap_or_default();
+        let (field, asked, stored) = nf_core::checkpoint::first_difference(&asked, &stored)
+            .unwrap_or_else(|| ("?".into(), "?".into(), "?".into()));
+        return Err(in_the_way(format!(
+            "it holds a model trained with another configuration: field `config.{field}` is {stored} in the checkpoint, {asked} asked"
+        )));
+    }
+    if record.seed != seed {
+        return Err(in_the_way(format!(
+            "it holds a model trained with another seed: field `seed` is {} in the checkpoint, {seed} asked",
+            record.seed
+        )));
+    }
+    Ok(NfmpStart::Finished(Box::new(model)))
 }

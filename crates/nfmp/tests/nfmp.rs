@@ -429,7 +429,7 @@ fn tiny_model() -> nfmp::NfmpModel {
 fn model_round_trips_and_rejects_wrong_files() {
     let dir = tempfile::tempdir().unwrap();
     let model = tiny_model();
-    let p = dir.path().join("sub/m.safetensors");
+    let p = dir.path().join("sub/m");
     model.save(&p).unwrap();
     let back = nfmp::NfmpModel::load(&p, &candle_core::Device::Cpu).unwrap();
     assert_eq!(back.config(), model.config());
@@ -494,4 +494,173 @@ fn inference_rejects_a_bad_start_logit() {
             "{e}"
         );
     }
+}
+
+/// The one file of a model folder with this extension, besides the manifest.
+fn unit_file(dir: &std::path::Path, ext: &str) -> std::path::PathBuf {
+    let found: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == ext)
+                && p.file_name().is_some_and(|n| n != "manifest.json" && n != "train.json")
+        })
+        .collect();
+    assert_eq!(found.len(), 1, "{found:?}");
+    found[0].clone()
+}
+
+fn named(model: &nfmp::NfmpModel) -> Vec<(String, candle_core::Var)> {
+    let data = model.varmap().data().lock().unwrap();
+    let mut v: Vec<_> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+#[test]
+fn models_are_folders_and_the_older_single_file_still_loads() {
+    let dev = candle_core::Device::Cpu;
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_model();
+    // Non-zero codes, so that a lost or zeroed table would show.
+    model
+        .embeddings()
+        .set(&candle_core::Tensor::full(0.05f32, (3, 4), &dev).unwrap())
+        .unwrap();
+    let z = candle_core::Tensor::ones((1, 4), candle_core::DType::F32, &dev).unwrap();
+    let truth = nfmp::generate(&model, &z, 0).unwrap();
+    let folder = dir.path().join("m");
+    model.save(&folder).unwrap();
+    assert!(folder.join("manifest.json").is_file());
+    let back = nfmp::NfmpModel::load(&folder, &dev).unwrap();
+    assert_eq!(nfmp::generate(&back, &z, 0).unwrap(), truth);
+    // A checkpoint written the old way: one `.safetensors` with its `.json` beside it.
+    let old = dir.path().join("old.safetensors");
+    nf_core::checkpoint::save(
+        &old,
+        model.varmap(),
+        &serde_json::json!({"kind": nfmp::MODEL_KIND, "config": model.config()}),
+    )
+    .unwrap();
+    let back = nfmp::NfmpModel::load(&old, &dev).unwrap();
+    assert_eq!(nfmp::generate(&back, &z, 0).unwrap(), truth);
+    assert_eq!(back.embedding_rows().unwrap()[2][3], 0.05);
+}
+
+/// Issue 18: an edited `joint_offset` in the model's config shifted every joint by the edit.
+/// The config is covered by the manifest's hash now: refused, naming the file.
+#[test]
+fn an_edited_joint_offset_is_refused() {
+    let dev = candle_core::Device::Cpu;
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = nfmp::NfmpConfig::official(2, 16, 16, 3, 20);
+    cfg.hidden = 8;
+    cfg.latent_dim = 4;
+    cfg.hyper_hidden = 4;
+    cfg.joint_offset = vec![0.5, -0.25];
+    let model = nfmp::NfmpModel::new(&cfg, &mut ChaCha8Rng::seed_from_u64(3), &dev).unwrap();
+    let folder = dir.path().join("m");
+    model.save(&folder).unwrap();
+    let json = unit_file(&folder, "json");
+    let text = std::fs::read_to_string(&json).unwrap();
+    assert!(text.contains("0.5"), "{text}");
+    std::fs::write(&json, text.replacen("0.5", "100.5", 1)).unwrap();
+    let err = nfmp::NfmpModel::load(&folder, &dev).unwrap_err().to_string();
+    let name = json.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(err.contains(&name) && err.contains("manifest"), "{err}");
+}
+
+/// A consistent checkpoint (manifest right) whose config asks for sizes beyond the limits,
+/// or other than its tensors hold, is refused before the model is built.
+#[test]
+fn edited_nfmp_sizes_are_refused_before_allocation() {
+    let dev = candle_core::Device::Cpu;
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_model();
+    let good = serde_json::json!({"kind": nfmp::MODEL_KIND, "config": model.config()});
+    for (field, value, expect) in [
+        ("hidden", serde_json::json!(1u64 << 40), "more than the limit"),
+        ("width", serde_json::json!(100_000), "more than the limit"),
+        ("hidden", serde_json::json!(16), "networks' tensors hold"),
+        ("n_train", serde_json::json!(5), "tensor `embeddings` has shape"),
+        ("t_end", serde_json::json!(-1.0), "time axis"),
+    ] {
+        let mut env = good.clone();
+        env["config"][field] = value.clone();
+        let folder = dir.path().join(format!("{field}-{value}"));
+        nf_core::checkpoint::save_dir(&folder, &named(&model), &env).unwrap();
+        let err = nfmp::NfmpModel::load(&folder, &dev).unwrap_err().to_string();
+        assert!(err.contains(expect), "{field} = {value}: {err}");
+    }
+    let folder = dir.path().join("good");
+    nf_core::checkpoint::save_dir(&folder, &named(&model), &good).unwrap();
+    nfmp::NfmpModel::load(&folder, &dev).unwrap();
+}
+
+/// `train nfmp`'s decision: the same configuration and seed is kept, anything else refused
+/// without writing, or moved aside on restart.
+#[test]
+fn nfmp_training_never_overwrites_a_model() {
+    use nfmp::{NfmpStart, open_for_training};
+    let dev = candle_core::Device::Cpu;
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("m");
+    let cfg = tiny_train_config();
+    assert!(matches!(
+        open_for_training(&folder, &cfg, 0, false, &dev).unwrap(),
+        NfmpStart::Fresh { moved_aside: None }
+    ));
+    let mut model = tiny_model();
+    model.set_training(nfmp::TrainingRecord {
+        config: cfg.clone(),
+        seed: 0,
+    });
+    model.save(&folder).unwrap();
+    assert!(matches!(
+        open_for_training(&folder, &cfg, 0, false, &dev).unwrap(),
+        NfmpStart::Finished(_)
+    ));
+    let refused = |cfg: &TrainConfig, seed: u64| -> String {
+        let err = open_for_training(&folder, cfg, seed, false, &dev)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(&folder.display().to_string()), "{err}");
+        err
+    };
+    let err = refused(&cfg, 1);
+    assert!(err.contains("`seed` is 0 in the checkpoint, 1 asked"), "{err}");
+    let mut longer = cfg.clone();
+    longer.epochs = 40;
+    let err = refused(&longer, 0);
+    assert!(
+        err.contains("config.epochs") && err.contains("is 500 in the checkpoint, 40 asked"),
+        "{err}"
+    );
+    let weights = unit_file(&folder, "safetensors");
+    let good = std::fs::read(&weights).unwrap();
+    let mut bad = good.clone();
+    let last = bad.len() - 1;
+    bad[last] ^= 1;
+    std::fs::write(&weights, &bad).unwrap();
+    let err = refused(&cfg, 0);
+    assert!(err.contains("does not load") && err.contains("hash"), "{err}");
+    assert_eq!(std::fs::read(&weights).unwrap(), bad, "nothing was written");
+    std::fs::write(&weights, &good).unwrap();
+    // A file of the older single-file layout is never a folder to write into.
+    let old = dir.path().join("old.safetensors");
+    std::fs::write(&old, b"x").unwrap();
+    let err = open_for_training(&old, &cfg, 0, true, &dev)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("is a file"), "{err}");
+    // Restart moves the model aside intact.
+    let NfmpStart::Fresh {
+        moved_aside: Some(aside),
+    } = open_for_training(&folder, &cfg, 1, true, &dev).unwrap()
+    else {
+        panic!("restart must start afresh, moving the folder aside")
+    };
+    assert!(!folder.exists());
+    let kept = nfmp::NfmpModel::load(&aside, &dev).unwrap();
+    assert_eq!(kept.training().unwrap().seed, 0);
 }
