@@ -102,7 +102,9 @@ pub struct TrainArgs {
     /// Size of the run.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
-    /// Checkpoint folder (resumed if it holds an unfinished run of the same configuration).
+    /// Checkpoint folder: resumed if it holds an unfinished run of the same part and
+    /// configuration, left alone if finished, extended if asked for more epochs; any other
+    /// checkpoint (or one that does not load) is refused unless `--restart`.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Override the number of epochs.
@@ -111,6 +113,14 @@ pub struct TrainArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Start afresh: move the folder's old content aside to `<out>.old-<UTC time>` (never
+    /// deleted) and break a stale lock.
+    #[arg(long)]
+    restart: bool,
+    /// Break a stale lock (`<out>.lock` of a run that is no longer running); a live one is
+    /// never broken.
+    #[arg(long)]
+    break_lock: bool,
 }
 
 /// Arguments of `cargo xtask transfer`.
@@ -181,38 +191,61 @@ pub struct AlignArgs {
     out: Option<PathBuf>,
 }
 
-/// Trains (or resumes) one part model with a progress bar; returns it.
+/// Trains (or resumes) one part model with a progress bar; returns it. The folder is locked
+/// (`<dir>.lock`) for the whole run; what happens to a checkpoint already there is
+/// [`grasp_transfer::open_for_training`]'s decision.
 pub(crate) fn train_part(
     part: Part,
     preset: Preset,
     dir: &Path,
     epochs: Option<usize>,
     seed: u64,
+    restart: bool,
+    break_lock: bool,
 ) -> anyhow::Result<PartModel> {
     let mut cfg = preset.train_config(part, seed);
     if let Some(e) = epochs {
         cfg.epochs = e;
     }
     let device = candle_core::Device::Cpu;
-    let mut model = match grasp_transfer::load_model(dir, &device) {
-        Ok(m) if m.train_config == cfg => {
-            eprintln!(
-                "resuming `{}` at epoch {}/{}",
-                dir.display(),
-                m.epochs_done,
-                cfg.epochs
-            );
-            m
-        }
-        Ok(_) => {
-            eprintln!(
-                "`{}` holds another configuration; starting afresh",
-                dir.display()
-            );
-            PartModel::new(part.name(), &cfg, &device)?
-        }
-        Err(_) => PartModel::new(part.name(), &cfg, &device)?,
-    };
+    let _lock = util::lock_output(
+        dir,
+        &format!("train grasp-transfer --part {}", part.name()),
+        restart || break_lock,
+    )?;
+    let opened = grasp_transfer::open_for_training(dir, part.name(), &cfg, restart, &device)
+        .map_err(|e| match e {
+            grasp_transfer::Error::CheckpointInTheWay { .. } => anyhow::anyhow!(
+                "{e} (pass --restart to move the old folder aside and start afresh)"
+            ),
+            e => anyhow::Error::new(e),
+        })?;
+    if let Some(aside) = &opened.moved_aside {
+        eprintln!(
+            "moved the old `{}` aside to `{}`",
+            dir.display(),
+            aside.display()
+        );
+    }
+    let mut model = opened.model;
+    match opened.start {
+        grasp_transfer::Start::Fresh => {}
+        grasp_transfer::Start::Resume { epoch } => eprintln!(
+            "resuming `{}` at epoch {epoch}/{}",
+            dir.display(),
+            cfg.epochs
+        ),
+        grasp_transfer::Start::Finished => eprintln!(
+            "`{}` holds the finished model ({} epochs); nothing to train",
+            dir.display(),
+            model.epochs_done
+        ),
+        grasp_transfer::Start::Extend { from } => eprintln!(
+            "extending `{}` from {from} to {} epochs",
+            dir.display(),
+            cfg.epochs
+        ),
+    }
     if model.epochs_done >= cfg.epochs {
         return Ok(model);
     }
@@ -270,7 +303,15 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
             .join("target/grasp-transfer/models")
             .join(part.name())
     });
-    let model = train_part(part, args.preset, &dir, args.epochs, args.seed)?;
+    let model = train_part(
+        part,
+        args.preset,
+        &dir,
+        args.epochs,
+        args.seed,
+        args.restart,
+        args.break_lock,
+    )?;
     let last = model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
     println!(
         "trained `{}` ({} epochs, final loss {last:.3}); checkpoint `{}`",
@@ -476,7 +517,15 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
     for part in Part::ALL {
         let dir = out.join("models").join(part.name());
         let start = std::time::Instant::now();
-        let m = train_part(part, preset, &dir, None, ctx.seed)?;
+        let m = train_part(
+            part,
+            preset,
+            &dir,
+            None,
+            ctx.seed,
+            ctx.restart,
+            ctx.break_lock,
+        )?;
         models.push((part, m, start.elapsed().as_secs_f64()));
     }
     let (report, summary) = experiment::run_and_report_with_summary(

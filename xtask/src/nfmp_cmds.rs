@@ -39,7 +39,9 @@ pub struct TrainArgs {
     /// Folder of training demonstrations (one sub-folder each with scene.png and trajectory.csv).
     #[arg(long)]
     data: PathBuf,
-    /// Model file to write (`.safetensors`; its config goes beside it as `.json`).
+    /// Model folder to write (weights, config and manifest; `train.json` beside them). An
+    /// existing model of the same configuration and seed is kept; anything else there is
+    /// refused unless `--restart`.
     #[arg(long)]
     out: PathBuf,
     /// Reduced CPU configuration (width 64, 1024 pixels, 600 epochs) instead of the official one.
@@ -51,12 +53,20 @@ pub struct TrainArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Start afresh: move the folder's old content aside to `<out>.old-<UTC time>` (never
+    /// deleted) and break a stale lock.
+    #[arg(long)]
+    restart: bool,
+    /// Break a stale lock (`<out>.lock` of a run that is no longer running).
+    #[arg(long)]
+    break_lock: bool,
 }
 
 /// Arguments of `cargo xtask nfmp-infer`.
 #[derive(Args)]
 pub struct InferArgs {
-    /// Trained model (`.safetensors` written by `train nfmp`).
+    /// Trained model: the folder written by `train nfmp` (or an older single-file
+    /// `.safetensors` checkpoint).
     #[arg(long)]
     model: PathBuf,
     /// Scene image (8-bit RGB PNG of the model's size).
@@ -79,7 +89,8 @@ pub struct InferArgs {
 /// Arguments of `cargo xtask eval nfmp`.
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Trained model (`.safetensors` written by `train nfmp`).
+    /// Trained model: the folder written by `train nfmp` (or an older single-file
+    /// `.safetensors` checkpoint).
     #[arg(long)]
     model: PathBuf,
     /// Folder of test demonstrations (their trajectories are the ground truth).
@@ -155,11 +166,38 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         cfg.epochs = e;
     }
     ensure_not_input(&args.out, &[&args.data])?;
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let dev = candle_core::Device::Cpu;
+    let _lock = crate::util::lock_output(
+        &args.out,
+        "train nfmp",
+        args.restart || args.break_lock,
+    )?;
+    match nfmp::open_for_training(&args.out, &cfg, args.seed, args.restart, &dev) {
+        Ok(nfmp::NfmpStart::Finished(_)) => {
+            eprintln!(
+                "`{}` holds the model of this configuration and seed; nothing to train",
+                args.out.display()
+            );
+            return Ok(());
+        }
+        Ok(nfmp::NfmpStart::Fresh { moved_aside }) => {
+            if let Some(aside) = moved_aside {
+                eprintln!(
+                    "moved the old `{}` aside to `{}`",
+                    args.out.display(),
+                    aside.display()
+                );
+            }
+        }
+        Err(e @ nfmp::Error::ModelInTheWay { .. }) => {
+            anyhow::bail!("{e} (pass --restart to move the old folder aside and start afresh)")
+        }
+        Err(e) => return Err(e.into()),
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let total = cfg.epochs;
     let t0 = std::time::Instant::now();
-    let (model, report) = nfmp::train(&demos, &cfg, &mut rng, &dev, &mut |p| match p {
+    let (mut model, report) = nfmp::train(&demos, &cfg, &mut rng, &dev, &mut |p| match p {
         nfmp::Progress::Epoch(l) if l.epoch % 50 == 0 || l.epoch + 1 == total => eprintln!(
             "[{:>6.1} s] epoch {:>5}/{total}: loss {:.2} (scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2})",
             t0.elapsed().as_secs_f64(),
@@ -176,8 +214,12 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         ),
         _ => {}
     })?;
+    model.set_training(nfmp::TrainingRecord {
+        config: cfg.clone(),
+        seed: args.seed,
+    });
     model.save(&args.out)?;
-    let log = args.out.with_extension("train.json");
+    let log = args.out.join("train.json");
     write_atomic(
         &log,
         serde_json::to_string_pretty(&serde_json::json!({"config": cfg, "seed": args.seed, "commit": crate::util::git_commit(), "report": report}))?

@@ -60,6 +60,15 @@ pub struct ReproduceArgs {
     /// measured cost on 2 cores.
     #[arg(long, value_enum)]
     alignment: Option<Mode>,
+    /// Retrain models from scratch: a model folder in the way (another configuration, one
+    /// that does not load) is moved aside to `<folder>.old-<UTC time>`, never deleted, and a
+    /// stale lock is broken. Without it such a folder stops the run with the problem named;
+    /// finished models of the same configuration are kept either way.
+    #[arg(long)]
+    restart: bool,
+    /// Break stale locks of model folders (of runs that are no longer running).
+    #[arg(long)]
+    break_lock: bool,
 }
 
 /// What a reproduction reports when it finishes.
@@ -79,11 +88,16 @@ pub struct Ctx {
     pub seed: u64,
     /// Size of the whole-object self-alignment experiment of grasp transfer.
     pub alignment: Mode,
+    /// Move model folders in the way aside and retrain (`--restart`).
+    pub restart: bool,
+    /// Break stale locks of model folders (`--break-lock`).
+    pub break_lock: bool,
 }
 
 /// Default output folder of each size (relative to the workspace root). A model folder that
-/// holds another configuration is retrained from scratch, so sizes must not share one: a smoke
-/// run (CI's) in a work tree would otherwise replace the quick run's models.
+/// holds another configuration stops the run (or, with `--restart`, is moved aside), so sizes
+/// must not share one: a smoke run (CI's) in a work tree would otherwise stop at the quick
+/// run's models.
 fn default_out(mode: Mode) -> &'static str {
     match mode {
         Mode::Smoke => "target/reproduce-smoke",
@@ -107,6 +121,8 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             .unwrap_or_else(|| util::workspace_root().join(default_out(mode))),
         seed: args.seed,
         alignment: args.alignment.unwrap_or(mode),
+        restart: args.restart,
+        break_lock: args.break_lock,
     };
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
     let all: [(&str, Target, Repro); 3] = [

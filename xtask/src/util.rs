@@ -89,3 +89,20 @@ pub fn ensure_not_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Locks the output folder `dir` for this command (`<dir>.lock`, released when the guard is
+/// dropped); a lock held by a running command is refused naming it, a stale one is reported
+/// and broken only with `break_stale` (`--break-lock`, `--restart`).
+pub fn lock_output(dir: &Path, label: &str, break_stale: bool) -> anyhow::Result<nf_io::FolderLock> {
+    let lock = if break_stale {
+        nf_io::lock_folder_breaking_stale(dir, label)
+    } else {
+        nf_io::lock_folder(dir, label)
+    };
+    lock.map_err(|e| match e {
+        nf_io::LockError::Stale { .. } => {
+            anyhow::anyhow!("{e}; pass --break-lock (or --restart) to break it")
+        }
+        e => anyhow::Error::new(e),
+    })
+}
