@@ -167,11 +167,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     }
     ensure_not_input(&args.out, &[&args.data])?;
     let dev = candle_core::Device::Cpu;
-    let _lock = crate::util::lock_output(
-        &args.out,
-        "train nfmp",
-        args.restart || args.break_lock,
-    )?;
+    let _lock = crate::util::lock_output(&args.out, "train nfmp", args.restart || args.break_lock)?;
     match nfmp::open_for_training(&args.out, &cfg, args.seed, args.restart, &dev) {
         Ok(nfmp::NfmpStart::Finished(_)) => {
             eprintln!(

@@ -93,7 +93,11 @@ pub fn ensure_not_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
 /// Locks the output folder `dir` for this command (`<dir>.lock`, released when the guard is
 /// dropped); a lock held by a running command is refused naming it, a stale one is reported
 /// and broken only with `break_stale` (`--break-lock`, `--restart`).
-pub fn lock_output(dir: &Path, label: &str, break_stale: bool) -> anyhow::Result<nf_io::FolderLock> {
+pub fn lock_output(
+    dir: &Path,
+    label: &str,
+    break_stale: bool,
+) -> anyhow::Result<nf_io::FolderLock> {
     let lock = if break_stale {
         nf_io::lock_folder_breaking_stale(dir, label)
     } else {

@@ -12,7 +12,8 @@ fn xtask() -> Command {
 
 #[test]
 fn a_second_training_into_a_locked_folder_is_refused() {
-    let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("train-lock-{}", std::process::id()));
+    let root =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("train-lock-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
     let out = root.join("rim");
@@ -44,14 +45,20 @@ fn a_second_training_into_a_locked_folder_is_refused() {
             start.elapsed() < Duration::from_secs(120),
             "the first training did not take the lock"
         );
-        assert!(first.try_wait().unwrap().is_none(), "the first training ended early");
+        assert!(
+            first.try_wait().unwrap().is_none(),
+            "the first training ended early"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     let second = xtask().args(args("100000")).output().unwrap();
     let stderr = String::from_utf8_lossy(&second.stderr);
     first.kill().unwrap();
     first.wait().unwrap();
-    assert!(!second.status.success(), "the second training ran: {stderr}");
+    assert!(
+        !second.status.success(),
+        "the second training ran: {stderr}"
+    );
     assert!(
         stderr.contains("is locked by") && stderr.contains(&format!("pid {}", first.id())),
         "{stderr}"

@@ -21,8 +21,8 @@ use sdf_data::{Category, CloudDistance};
 use crate::config::TrainConfig;
 use crate::dataset::PartDataset;
 use crate::error::{Error, Result};
-use crate::parts::{PoolConfig, perturbed_object_instance};
 use crate::part_model::{EpochStats, PartModel};
+use crate::parts::{PoolConfig, perturbed_object_instance};
 use crate::train::train;
 
 /// Settings of one self-alignment run.

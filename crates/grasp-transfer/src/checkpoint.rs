@@ -73,7 +73,6 @@ const REST: &str = "optimiser.rest.";
 /// Name prefix of the [`nf_core::fused::HeadAdam`]'s moment tensors.
 const HEADS: &str = "optimiser.heads.";
 
-
 #[derive(Serialize, Deserialize)]
 struct Meta {
     kind: String,
@@ -273,8 +272,13 @@ pub fn load(dir: &Path, device: &Device) -> Result<PartModel> {
         ));
     }
     // Nothing is allocated until the sizes the description asks for match the stored tensors.
-    check_sizes(&meta, &checkpoint.tensor_shapes().map_err(|e| bad(&weights, e.to_string()))?)
-        .map_err(|reason| bad(&weights, reason))?;
+    check_sizes(
+        &meta,
+        &checkpoint
+            .tensor_shapes()
+            .map_err(|e| bad(&weights, e.to_string()))?,
+    )
+    .map_err(|reason| bad(&weights, reason))?;
     let mut model = PartModel::new(&meta.name, &meta.train_config, device)?;
     let mut vars = named_vars(&model);
     let n_model = vars.len();
@@ -328,7 +332,10 @@ pub fn load(dir: &Path, device: &Device) -> Result<PartModel> {
 /// Checks the sizes `meta` asks for against the documented limits and the tensors stored
 /// (`shapes`, from the weights file's header), so that building the model allocates no more
 /// than the file holds.
-fn check_sizes(meta: &Meta, shapes: &BTreeMap<String, Vec<usize>>) -> std::result::Result<(), String> {
+fn check_sizes(
+    meta: &Meta,
+    shapes: &BTreeMap<String, Vec<usize>>,
+) -> std::result::Result<(), String> {
     let cfg = &meta.train_config;
     let m = &cfg.model;
     for (field, value, limit) in [
@@ -357,9 +364,7 @@ fn check_sizes(meta: &Meta, shapes: &BTreeMap<String, Vec<usize>>) -> std::resul
     exact("latents", vec![cfg.instances, m.latent_dim])?;
     exact("twists", vec![cfg.instances, 6])?;
     exact("scales", vec![cfg.instances, 3])?;
-    let expected = m
-        .hyper_config()
-        .param_count(&m.field_config().layer_dims());
+    let expected = m.hyper_config().param_count(&m.field_config().layer_dims());
     let found: usize = shapes
         .iter()
         .filter(|(name, _)| name.starts_with("hyper."))

@@ -231,4 +231,3 @@ impl PartModel {
         Ok(Optimiser { rest, heads })
     }
 }
-

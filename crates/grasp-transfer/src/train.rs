@@ -84,8 +84,7 @@ pub fn train_with_faults(
         // A model whose training was extended past its first epoch count keeps that count's
         // schedule (all bands open at half of it), so no band closes again.
         let schedule_epochs = model.schedule_epochs.unwrap_or(cfg.epochs);
-        let alpha =
-            ModelConfig::schedule(schedule_epochs).alpha(epoch as f64, cfg.model.pe_bands);
+        let alpha = ModelConfig::schedule(schedule_epochs).alpha(epoch as f64, cfg.model.pe_bands);
         let mut sums = [0.0f64; 4];
         let mut steps = 0usize;
         for chunk in order.chunks_exact(cfg.batch_size) {

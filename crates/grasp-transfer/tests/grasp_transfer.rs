@@ -626,10 +626,22 @@ fn model_bits(m: &PartModel) -> Vec<(String, Vec<u32>)> {
         .net
         .named_vars()
         .iter()
-        .map(|(n, v)| (n.clone(), values(v.as_tensor()).iter().map(|x| x.to_bits()).collect()))
+        .map(|(n, v)| {
+            (
+                n.clone(),
+                values(v.as_tensor()).iter().map(|x| x.to_bits()).collect(),
+            )
+        })
         .collect();
-    for (n, t) in [("latents", &m.latents), ("twists", &m.twists), ("scales", &m.scales)] {
-        v.push((n.into(), values(t.as_tensor()).iter().map(|x| x.to_bits()).collect()));
+    for (n, t) in [
+        ("latents", &m.latents),
+        ("twists", &m.twists),
+        ("scales", &m.scales),
+    ] {
+        v.push((
+            n.into(),
+            values(t.as_tensor()).iter().map(|x| x.to_bits()).collect(),
+        ));
     }
     v
 }
@@ -715,7 +727,10 @@ fn checkpoints_in_the_way_are_refused_and_never_overwritten() {
         "{err}"
     );
     let err = refused("torus", &small_config(3));
-    assert!(err.contains("train_config.epochs") && err.contains("4") && err.contains("3"), "{err}");
+    assert!(
+        err.contains("train_config.epochs") && err.contains("4") && err.contains("3"),
+        "{err}"
+    );
     // A folder of files that are no checkpoint is not written either.
     let foreign = tmp.path().join("data");
     std::fs::create_dir_all(&foreign).unwrap();
@@ -724,7 +739,10 @@ fn checkpoints_in_the_way_are_refused_and_never_overwritten() {
         .err()
         .unwrap()
         .to_string();
-    assert!(err.contains("points.csv") && err.contains("no checkpoint"), "{err}");
+    assert!(
+        err.contains("points.csv") && err.contains("no checkpoint"),
+        "{err}"
+    );
 
     // A crash between the weights' and the config's rename: the previous model stays.
     let mut extra = grasp_transfer::load_model(&dir, &dev).unwrap();
@@ -780,7 +798,12 @@ fn checkpoints_in_the_way_are_refused_and_never_overwritten() {
     );
     assert!(!dir.exists());
     assert_eq!(snapshot(&aside), before);
-    assert_eq!(grasp_transfer::load_model(&aside, &dev).unwrap().epochs_done, 6);
+    assert_eq!(
+        grasp_transfer::load_model(&aside, &dev)
+            .unwrap()
+            .epochs_done,
+        6
+    );
 }
 
 /// A consistent checkpoint (manifest and hashes right) whose description asks for sizes
@@ -864,19 +887,29 @@ fn crashes_at_random_commit_steps_resume_to_the_same_model() {
         assert!(err.to_string().contains("interrupted"), "{err}");
         // Saves before the crashed one committed; the crashed one did if its manifest did.
         let (save, step) = (crash / steps, CommitStep::ALL[crash % steps]);
-        let committed = save
-            + usize::from(matches!(step, CommitStep::Manifest | CommitStep::Cleanup));
+        let committed =
+            save + usize::from(matches!(step, CommitStep::Manifest | CommitStep::Cleanup));
         let opened = open_for_training(&dir, "torus", &cfg, false, &dev).unwrap();
         let expected = match committed {
             0 => Start::Fresh,
             n if n == cfg.epochs => Start::Finished,
             n => Start::Resume { epoch: n },
         };
-        assert_eq!(opened.start, expected, "crash after save {save} step {step:?}");
+        assert_eq!(
+            opened.start, expected,
+            "crash after save {save} step {step:?}"
+        );
         let mut resumed = opened.model;
         train(&mut resumed, &ds, Some(&dir), &mut |_| true).unwrap();
-        assert_eq!(model_bits(&resumed), truth, "crash after save {save} step {step:?}");
-        assert_eq!(model_bits(&grasp_transfer::load_model(&dir, &dev).unwrap()), truth);
+        assert_eq!(
+            model_bits(&resumed),
+            truth,
+            "crash after save {save} step {step:?}"
+        );
+        assert_eq!(
+            model_bits(&grasp_transfer::load_model(&dir, &dev).unwrap()),
+            truth
+        );
         // After a save that ran to its end, only the committed generation remains.
         if expected != Start::Finished {
             let names: Vec<String> = snapshot(&dir).into_iter().map(|(n, _)| n).collect();

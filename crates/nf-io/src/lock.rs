@@ -50,9 +50,7 @@ impl std::fmt::Display for LockHolder {
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
     /// Another live process holds the lock.
-    #[error(
-        "`{folder}` is locked by {holder}: another command is writing it (lock file `{lock}`)"
-    )]
+    #[error("`{folder}` is locked by {holder}: another command is writing it (lock file `{lock}`)")]
     Held {
         /// The folder.
         folder: PathBuf,

@@ -329,7 +329,10 @@ impl NfmpModel {
         };
         let checkpoint =
             nf_core::checkpoint::Checkpoint::open(path).map_err(|e| model_err(e.to_string()))?;
-        let kind = checkpoint.config_value().get("kind").and_then(|k| k.as_str());
+        let kind = checkpoint
+            .config_value()
+            .get("kind")
+            .and_then(|k| k.as_str());
         if kind != Some(MODEL_KIND) {
             return Err(model_err(format!(
                 "checkpoint of kind `{}`, expected `{MODEL_KIND}`",
@@ -408,8 +411,7 @@ fn check_sizes(
             ));
         }
     }
-    if !(config.t_start.is_finite() && config.t_end.is_finite() && config.t_end > config.t_start)
-    {
+    if !(config.t_start.is_finite() && config.t_end.is_finite() && config.t_end > config.t_start) {
         return Err(format!(
             "the time axis {} .. {} is not an increasing finite interval",
             config.t_start, config.t_end

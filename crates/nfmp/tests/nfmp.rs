@@ -503,7 +503,8 @@ fn unit_file(dir: &std::path::Path, ext: &str) -> std::path::PathBuf {
         .map(|e| e.unwrap().path())
         .filter(|p| {
             p.extension().is_some_and(|e| e == ext)
-                && p.file_name().is_some_and(|n| n != "manifest.json" && n != "train.json")
+                && p.file_name()
+                    .is_some_and(|n| n != "manifest.json" && n != "train.json")
         })
         .collect();
     assert_eq!(found.len(), 1, "{found:?}");
@@ -565,7 +566,9 @@ fn an_edited_joint_offset_is_refused() {
     let text = std::fs::read_to_string(&json).unwrap();
     assert!(text.contains("0.5"), "{text}");
     std::fs::write(&json, text.replacen("0.5", "100.5", 1)).unwrap();
-    let err = nfmp::NfmpModel::load(&folder, &dev).unwrap_err().to_string();
+    let err = nfmp::NfmpModel::load(&folder, &dev)
+        .unwrap_err()
+        .to_string();
     let name = json.file_name().unwrap().to_string_lossy().into_owned();
     assert!(err.contains(&name) && err.contains("manifest"), "{err}");
 }
@@ -579,17 +582,27 @@ fn edited_nfmp_sizes_are_refused_before_allocation() {
     let model = tiny_model();
     let good = serde_json::json!({"kind": nfmp::MODEL_KIND, "config": model.config()});
     for (field, value, expect) in [
-        ("hidden", serde_json::json!(1u64 << 40), "more than the limit"),
+        (
+            "hidden",
+            serde_json::json!(1u64 << 40),
+            "more than the limit",
+        ),
         ("width", serde_json::json!(100_000), "more than the limit"),
         ("hidden", serde_json::json!(16), "networks' tensors hold"),
-        ("n_train", serde_json::json!(5), "tensor `embeddings` has shape"),
+        (
+            "n_train",
+            serde_json::json!(5),
+            "tensor `embeddings` has shape",
+        ),
         ("t_end", serde_json::json!(-1.0), "time axis"),
     ] {
         let mut env = good.clone();
         env["config"][field] = value.clone();
         let folder = dir.path().join(format!("{field}-{value}"));
         nf_core::checkpoint::save_dir(&folder, &named(&model), &env).unwrap();
-        let err = nfmp::NfmpModel::load(&folder, &dev).unwrap_err().to_string();
+        let err = nfmp::NfmpModel::load(&folder, &dev)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(expect), "{field} = {value}: {err}");
     }
     let folder = dir.path().join("good");
@@ -628,7 +641,10 @@ fn nfmp_training_never_overwrites_a_model() {
         err
     };
     let err = refused(&cfg, 1);
-    assert!(err.contains("`seed` is 0 in the checkpoint, 1 asked"), "{err}");
+    assert!(
+        err.contains("`seed` is 0 in the checkpoint, 1 asked"),
+        "{err}"
+    );
     let mut longer = cfg.clone();
     longer.epochs = 40;
     let err = refused(&longer, 0);
@@ -643,7 +659,10 @@ fn nfmp_training_never_overwrites_a_model() {
     bad[last] ^= 1;
     std::fs::write(&weights, &bad).unwrap();
     let err = refused(&cfg, 0);
-    assert!(err.contains("does not load") && err.contains("hash"), "{err}");
+    assert!(
+        err.contains("does not load") && err.contains("hash"),
+        "{err}"
+    );
     assert_eq!(std::fs::read(&weights).unwrap(), bad, "nothing was written");
     std::fs::write(&weights, &good).unwrap();
     // A file of the older single-file layout is never a folder to write into.

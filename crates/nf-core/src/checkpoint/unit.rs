@@ -40,9 +40,8 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    CheckpointError, MAX_CONFIG_BYTES, MAX_WEIGHTS_BYTES, Result,
-    check_and_assign, fnv1a64, hex64, read_bounded, read_envelope, rename, sync_file, temp_path,
-    unique_names,
+    CheckpointError, MAX_CONFIG_BYTES, MAX_WEIGHTS_BYTES, Result, check_and_assign, fnv1a64, hex64,
+    read_bounded, read_envelope, rename, sync_file, temp_path, unique_names,
 };
 
 /// File name of the manifest inside a model folder.
@@ -280,10 +279,11 @@ pub fn save_dir_with<S: AsRef<str>, C: Serialize>(
         + 1;
     let weights_path = dir.join(weights_name(generation));
     let config_path = dir.join(config_name(generation));
-    let mut config_text = serde_json::to_vec_pretty(config).map_err(|e| CheckpointError::Config {
-        path: config_path.clone(),
-        reason: e.to_string(),
-    })?;
+    let mut config_text =
+        serde_json::to_vec_pretty(config).map_err(|e| CheckpointError::Config {
+            path: config_path.clone(),
+            reason: e.to_string(),
+        })?;
     config_text.push(b'\n');
     let tensors: std::collections::HashMap<&str, candle_core::Tensor> = named
         .iter()
@@ -353,11 +353,10 @@ pub fn save_dir_with<S: AsRef<str>, C: Serialize>(
         generation,
         files: ManifestFiles { config, weights },
     };
-    let mut text =
-        serde_json::to_vec_pretty(&manifest).map_err(|e| CheckpointError::Config {
-            path: manifest_path.clone(),
-            reason: e.to_string(),
-        })?;
+    let mut text = serde_json::to_vec_pretty(&manifest).map_err(|e| CheckpointError::Config {
+        path: manifest_path.clone(),
+        reason: e.to_string(),
+    })?;
     text.push(b'\n');
     if let Err(e) = nf_io::write_atomic(&manifest_path, &text) {
         for p in [&weights_path, &config_path] {
@@ -501,12 +500,11 @@ impl Checkpoint {
         };
         let (config_path, config_bytes) = read_entry(&manifest.files.config, MAX_CONFIG_BYTES)?;
         let (weights_path, weights) = read_entry(&manifest.files.weights, MAX_WEIGHTS_BYTES)?;
-        let config = serde_json::from_slice(&config_bytes).map_err(|e| {
-            CheckpointError::CorruptConfig {
+        let config =
+            serde_json::from_slice(&config_bytes).map_err(|e| CheckpointError::CorruptConfig {
                 path: config_path.clone(),
                 reason: e.to_string(),
-            }
-        })?;
+            })?;
         let checkpoint = Self {
             dir: dir.to_path_buf(),
             weights_path,
@@ -669,10 +667,16 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let m = dir.path().join("m");
         save_dir(&m, &vars(4, 1.0), &cfg(4, "a")).unwrap();
-        assert_eq!(names(&m), ["manifest.json", "model.1.json", "model.1.safetensors"]);
+        assert_eq!(
+            names(&m),
+            ["manifest.json", "model.1.json", "model.1.safetensors"]
+        );
         assert_eq!(stored_value(&m), 1.0);
         save_dir(&m, &vars(4, 2.0), &cfg(4, "b")).unwrap();
-        assert_eq!(names(&m), ["manifest.json", "model.2.json", "model.2.safetensors"]);
+        assert_eq!(
+            names(&m),
+            ["manifest.json", "model.2.json", "model.2.safetensors"]
+        );
         let c = Checkpoint::open(&m).unwrap();
         assert_eq!(c.generation(), Some(2));
         assert_eq!(c.config_value()["tag"], "b");
@@ -683,7 +687,9 @@ mod tests {
         assert_eq!(stored_value(&m), 2.0);
         // A path to a file inside the folder opens the folder.
         assert_eq!(
-            Checkpoint::open(&m.join("model.2.json")).unwrap().generation(),
+            Checkpoint::open(&m.join("model.2.json"))
+                .unwrap()
+                .generation(),
             Some(2)
         );
     }
@@ -837,7 +843,10 @@ mod tests {
         ));
         // Saving a generation over the older pair supersedes it.
         save_dir(&m, &vars(4, 6.0), &cfg(4, "new")).unwrap();
-        assert_eq!(names(&m), ["manifest.json", "model.1.json", "model.1.safetensors"]);
+        assert_eq!(
+            names(&m),
+            ["manifest.json", "model.1.json", "model.1.safetensors"]
+        );
         assert_eq!(stored_value(&m), 6.0);
     }
 
