@@ -447,6 +447,27 @@ fn checkpoint_round_trip_and_resume() {
         .to_string();
     assert!(err.contains("optimiser.rest.0.m"), "{err}");
 
+    // A checkpoint of the layout before model folders (the pair `model.safetensors` +
+    // `model.json`, description version 3 with the optimiser state) still loads, optimiser
+    // included, and training accepts it as the finished model it is.
+    let v3 = dir.path().join("v3");
+    std::fs::create_dir_all(&v3).unwrap();
+    nf_core::checkpoint::save_vars(
+        &v3.join("model.safetensors"),
+        &stored_vars(&path),
+        &envelope,
+    )
+    .unwrap();
+    let from_v3 = grasp_transfer::load_model(&v3, &dev).unwrap();
+    assert_eq!(from_v3.epochs_done, 6);
+    assert_eq!(model_bits(&from_v3), model_bits(&resumed));
+    assert_eq!(
+        grasp_transfer::open_for_training(&v3, "torus", &cfg, false, &dev)
+            .unwrap()
+            .start,
+        grasp_transfer::Start::Finished
+    );
+
     // A checkpoint of the previous version (2: no optimiser state) still loads, weights,
     // epochs and history intact (a tracing warning says the moments restart).
     let v2 = dir.path().join("v2");
