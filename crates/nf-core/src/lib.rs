@@ -28,8 +28,9 @@
 //! 6. **Normals** of an SDF come from [`Field::forward_with_input_grad`]: forward-mode
 //!    ∂f/∂x, no double backprop. (candle's `backward()` gives wrong second-order gradients
 //!    unless `CANDLE_GRAD_DO_NOT_DETACH=1`; nothing here needs them.)
-//! 7. **Keep and look at it**: [`checkpoint::save`] / [`checkpoint::load`] write and read every
-//!    variable of the `VarMap` with a JSON config; [`extract_isosurface`] turns field values
+//! 7. **Keep and look at it**: [`checkpoint::save_dir`] / [`checkpoint::Checkpoint::open`]
+//!    write and read every variable with a JSON config as one model folder (the older pair of
+//!    [`checkpoint::save`] / [`checkpoint::load`] still reads); [`extract_isosurface`] turns field values
 //!    sampled on a [`ScalarGrid`] into a mesh.
 //!
 //! ```

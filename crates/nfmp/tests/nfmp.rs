@@ -565,12 +565,18 @@ fn an_edited_joint_offset_is_refused() {
     let json = unit_file(&folder, "json");
     let text = std::fs::read_to_string(&json).unwrap();
     assert!(text.contains("0.5"), "{text}");
-    std::fs::write(&json, text.replacen("0.5", "100.5", 1)).unwrap();
+    // Same length (0.5 → 9.5 rad): only the hash can tell.
+    let edited = text.replacen("0.5", "9.5", 1);
+    assert_eq!(edited.len(), text.len());
+    std::fs::write(&json, edited).unwrap();
     let err = nfmp::NfmpModel::load(&folder, &dev)
         .unwrap_err()
         .to_string();
     let name = json.file_name().unwrap().to_string_lossy().into_owned();
-    assert!(err.contains(&name) && err.contains("manifest"), "{err}");
+    assert!(
+        err.contains(&name) && err.contains("manifest") && err.contains("hash"),
+        "{err}"
+    );
 }
 
 /// A consistent checkpoint (manifest right) whose config asks for sizes beyond the limits,
