@@ -60,10 +60,11 @@ pub struct ReproduceArgs {
     /// measured cost on 2 cores.
     #[arg(long, value_enum)]
     alignment: Option<Mode>,
-    /// Retrain models from scratch: a model folder in the way (another configuration, one
-    /// that does not load) is moved aside to `<folder>.old-<UTC time>`, never deleted, and a
-    /// stale lock is broken. Without it such a folder stops the run with the problem named;
-    /// finished models of the same configuration are kept either way.
+    /// Retrain every model from scratch: each existing model folder is moved aside to
+    /// `<folder>.old-<UTC time>`, never deleted, and stale locks are broken. Without it a
+    /// finished model of the same configuration is kept, an unfinished one resumed, and any
+    /// other (another configuration, one that does not load) stops the run with the problem
+    /// named.
     #[arg(long)]
     restart: bool,
     /// Break stale locks of model folders (of runs that are no longer running).

@@ -393,6 +393,34 @@ mod tests {
     }
 
     #[test]
+    fn a_lock_of_another_live_process_is_held_and_stale_once_it_is_gone() {
+        let dir = tempfile::tempdir().unwrap();
+        let folder = dir.path().join("m");
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .unwrap();
+        let other = LockHolder {
+            pid: child.id(),
+            host: host_name(),
+            started_unix: 1_700_000_000,
+            label: "other".into(),
+        };
+        std::fs::write(lock_path(&folder), encode(&other)).unwrap();
+        let held = lock_folder_breaking_stale(&folder, "x");
+        child.kill().unwrap();
+        child.wait().unwrap();
+        match held {
+            Err(LockError::Held { holder, .. }) => assert_eq!(holder, other),
+            r => panic!("a live holder's lock must be held, got {r:?}"),
+        }
+        match lock_folder(&folder, "x") {
+            Err(LockError::Stale { holder, .. }) => assert_eq!(holder, other),
+            r => panic!("a gone holder's lock must be stale, got {r:?}"),
+        }
+    }
+
+    #[test]
     fn unreadable_and_foreign_host_locks_are_not_broken() {
         let dir = tempfile::tempdir().unwrap();
         let folder = dir.path().join("m");
