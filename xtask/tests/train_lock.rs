@@ -75,5 +75,13 @@ fn a_second_training_into_a_locked_folder_is_refused() {
         "{stderr}"
     );
     assert!(lock.exists());
+    // Broken on request: the run goes ahead and releases the lock when it ends.
+    let mut broken = args("1");
+    broken.push("--break-lock".into());
+    let fourth = xtask().args(broken).output().unwrap();
+    let stderr = String::from_utf8_lossy(&fourth.stderr);
+    assert!(fourth.status.success(), "{stderr}");
+    assert!(!lock.exists(), "the lock was not released");
+    assert!(out.join("manifest.json").is_file(), "{stderr}");
     let _ = std::fs::remove_dir_all(&root);
 }
