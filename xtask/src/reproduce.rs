@@ -61,6 +61,16 @@ pub struct ReproduceArgs {
     /// measured cost on 2 cores.
     #[arg(long, value_enum)]
     alignment: Option<Mode>,
+    /// Retrain every model from scratch: each existing model folder is moved aside to
+    /// `<folder>.old-<UTC time>`, never deleted, and stale locks are broken. Without it a
+    /// finished model of the same configuration is kept, an unfinished one resumed, and any
+    /// other (another configuration, one that does not load) stops the run with the problem
+    /// named.
+    #[arg(long)]
+    restart: bool,
+    /// Break stale locks of model folders (of runs that are no longer running).
+    #[arg(long)]
+    break_lock: bool,
 }
 
 /// What a reproduction reports when it finishes.
@@ -80,6 +90,10 @@ pub struct Ctx {
     pub seed: u64,
     /// Size of the whole-object self-alignment experiment of grasp transfer.
     pub alignment: Mode,
+    /// Move model folders in the way aside and retrain (`--restart`).
+    pub restart: bool,
+    /// Break stale locks of model folders (`--break-lock`).
+    pub break_lock: bool,
 }
 
 impl Ctx {
@@ -106,8 +120,9 @@ impl From<Mode> for experiments::Size {
 }
 
 /// Default output folder of each size (relative to the workspace root). A model folder that
-/// holds another configuration is retrained from scratch, so sizes must not share one: a smoke
-/// run (CI's) in a work tree would otherwise replace the quick run's models.
+/// holds another configuration stops the run (or, with `--restart`, is moved aside), so sizes
+/// must not share one: a smoke run (CI's) in a work tree would otherwise stop at the quick
+/// run's models.
 fn default_out(mode: Mode) -> &'static str {
     match mode {
         Mode::Smoke => "target/reproduce-smoke",
@@ -131,6 +146,8 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             .unwrap_or_else(|| util::workspace_root().join(default_out(mode))),
         seed: args.seed,
         alignment: args.alignment.unwrap_or(mode),
+        restart: args.restart,
+        break_lock: args.break_lock,
     };
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
     let all: [(&str, Target, Repro); 3] = [
