@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use nf_core::AdamConfig;
 use nf_core::ParamGroup;
-use nf_core::fused::{FusedAdam, HeadAdam};
+use nf_core::{FusedAdam, HeadAdam};
 
 use crate::config::TrainConfig;
 use crate::dataset::InstancePose;

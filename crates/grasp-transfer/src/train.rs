@@ -174,7 +174,7 @@ mod tests {
     use crate::config::TrainConfig;
     use candle_core::Device;
     use nf_core::ParamGroup;
-    use nf_core::fused::FusedAdam;
+    use nf_core::FusedAdam;
 
     #[test]
     fn head_adam_steps_like_one_fused_adam_over_everything() {
