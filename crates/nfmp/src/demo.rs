@@ -15,6 +15,10 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result, io};
 
+/// The most pixels a scene image may have (4096 × 4096; 48 MiB of RGB): a PNG header announcing
+/// more is refused before anything is decoded or allocated.
+pub const MAX_SCENE_PIXELS: u64 = 4096 * 4096;
+
 /// An 8-bit RGB image, row-major, `rgb.len() == width * height * 3`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SceneImage {
@@ -29,7 +33,7 @@ pub struct SceneImage {
 impl SceneImage {
     /// Wraps a row-major RGB buffer; fails if its length is not `width * height * 3`.
     pub fn new(width: usize, height: usize, rgb: Vec<u8>) -> Result<Self> {
-        let expected = width * height * 3;
+        let expected = width.saturating_mul(height).saturating_mul(3);
         if rgb.len() != expected || width == 0 || height == 0 {
             return Err(Error::PixelBuffer {
                 len: rgb.len(),
@@ -53,14 +57,34 @@ impl SceneImage {
     }
 
     /// Reads an 8-bit RGB PNG; any other colour type or bit depth is an error naming the file.
+    ///
+    /// The header's dimensions are checked against [`MAX_SCENE_PIXELS`] before decoding.
     pub fn read_png(path: &Path) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(io("reading", path))?;
-        let decoder = png::Decoder::new(std::io::BufReader::new(file));
+        let bytes = std::fs::read(path).map_err(io("reading", path))?;
+        Self::from_png_bytes(&bytes, path)
+    }
+
+    /// Decodes PNG `bytes` (8-bit RGB); `path` names the source in errors. See [`SceneImage::read_png`].
+    pub fn from_png_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+        // The decoder's own allocations (text chunks, palettes, the ICC profile) stay bounded too.
+        decoder.set_limits(png::Limits {
+            bytes: (MAX_SCENE_PIXELS * 4) as usize,
+        });
         let mut reader = decoder.read_info().map_err(|e| Error::PngDecode {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
         let info = reader.info();
+        let pixels = u64::from(info.width) * u64::from(info.height);
+        if pixels > MAX_SCENE_PIXELS {
+            return Err(Error::ImageTooLarge {
+                path: path.to_path_buf(),
+                width: info.width,
+                height: info.height,
+                max_pixels: MAX_SCENE_PIXELS,
+            });
+        }
         let (color, depth) = (info.color_type, info.bit_depth);
         if color != png::ColorType::Rgb || depth != png::BitDepth::Eight || info.interlaced {
             return Err(Error::ImageFormat {

@@ -24,6 +24,20 @@ pub enum Error {
         /// What the decoder said.
         message: String,
     },
+    /// A PNG header announces more pixels than a scene image may have.
+    #[error(
+        "`{path}` announces {width}x{height} pixels, more than the limit of {max_pixels} pixels for a scene image"
+    )]
+    ImageTooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Announced columns.
+        width: u32,
+        /// Announced rows.
+        height: u32,
+        /// The limit ([`crate::MAX_SCENE_PIXELS`]).
+        max_pixels: u64,
+    },
     /// A PNG could not be encoded.
     #[error("encoding png `{path}`: {message}")]
     PngEncode {

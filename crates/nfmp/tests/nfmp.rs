@@ -34,6 +34,56 @@ fn png_round_trip_is_exact() {
     });
 }
 
+/// CRC-32 (ISO-HDLC, the PNG chunk checksum), bit by bit: an independent implementation.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 == 1 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    let mut out = (data.len() as u32).to_be_bytes().to_vec();
+    let mut body = kind.to_vec();
+    body.extend_from_slice(data);
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&crc32(&body).to_be_bytes());
+    out
+}
+
+#[test]
+fn png_claiming_100000_by_100000_pixels_is_refused_before_decoding() {
+    // Issue 18: a 69-byte PNG claiming 100000 × 100000 aborted `nfmp-infer` allocating 30 GB.
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+    ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]); // 8-bit RGB, deflate, no filter, no interlace
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(b"IDAT", &[0x78, 0x9c, 0x63, 0, 0, 0, 0, 1, 0, 1, 0, 0]));
+    png.extend(chunk(b"IEND", &[]));
+    assert_eq!(png.len(), 69);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("huge.png");
+    std::fs::write(&p, &png).unwrap();
+    let msg = SceneImage::read_png(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("huge.png") && msg.contains("100000x100000"),
+        "{msg}"
+    );
+    // The same header with a small size passes the check (and then fails on its data, or not).
+    let mut small = png.clone();
+    small[16..24].copy_from_slice(&[0, 0, 0, 1, 0, 0, 0, 1]);
+    let crc = crc32(&small[12..29]);
+    small[29..33].copy_from_slice(&crc.to_be_bytes());
+    let r = SceneImage::from_png_bytes(&small, &p);
+    assert!(!matches!(r, Err(Error::ImageTooLarge { .. })), "{r:?}");
+}
+
 #[test]
 fn csv_round_trip_is_bit_exact() {
     let dir = tempfile::tempdir().unwrap();

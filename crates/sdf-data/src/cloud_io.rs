@@ -1,9 +1,15 @@
-//! Reading and writing point clouds: PCD (ASCII and binary), PLY (vertices, optional normals) and
-//! XYZ text (`x y z [nx ny nz]` per line, spaces or commas, `#` comments).
+//! Reading and writing point clouds: PCD (ASCII and binary), PLY (vertices, optional normals),
+//! XYZ text (`x y z [nx ny nz]` per line, spaces or commas, `#` comments) and NumPy `.npy`
+//! arrays of shape `(n, 3)` (`float32` or `float64`, C order).
+//!
+//! Every count a header announces is checked against the bytes that follow it and against
+//! [`MAX_CLOUD_POINTS`] before anything is allocated for it, so memory stays proportional to the
+//! file's length.
 //!
 //! Readers refuse non-finite coordinates ([`read_cloud`]); depth sensors mark missing returns with
 //! NaN, and [`read_cloud_dropping_non_finite`] drops those points and says how many it dropped.
 
+mod npy;
 mod pcd;
 
 use std::fmt::Write as _;
@@ -16,7 +22,12 @@ use crate::error::{Error, Result};
 use crate::mesh::check_finite;
 use crate::mesh_io::{extension, read_bytes, read_ply_data, write_atomic, write_ply_bytes};
 
-pub use self::pcd::PcdEncoding;
+pub use self::npy::{MAX_NPY_HEADER, read_npy_points};
+pub use self::pcd::{MAX_PCD_COUNT, PcdEncoding};
+
+/// The most points a cloud file may announce (2^28 ≈ 268 million, 6.4 GB as `f64` points); a
+/// header announcing more is refused before any allocation.
+pub const MAX_CLOUD_POINTS: usize = 1 << 28;
 
 /// Point-cloud file formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,6 +38,8 @@ pub enum CloudFormat {
     Ply,
     /// `.xyz` / `.txt`: one point per line.
     Xyz,
+    /// NumPy `.npy`, shape `(n, 3)`, `float32` or `float64`, C order (no normals).
+    Npy,
 }
 
 impl CloudFormat {
@@ -37,10 +50,11 @@ impl CloudFormat {
             "pcd" => Ok(CloudFormat::Pcd),
             "ply" => Ok(CloudFormat::Ply),
             "xyz" | "txt" => Ok(CloudFormat::Xyz),
+            "npy" => Ok(CloudFormat::Npy),
             _ => Err(Error::UnknownFormat {
                 path: path.to_path_buf(),
                 extension: ext,
-                expected: "`.pcd`, `.ply`, `.xyz` or `.txt`",
+                expected: "`.pcd`, `.ply`, `.xyz`, `.txt` or `.npy`",
             }),
         }
     }
@@ -50,16 +64,22 @@ impl CloudFormat {
 fn read_raw(path: &Path) -> Result<PointCloud> {
     let format = CloudFormat::from_path(path)?;
     let bytes = read_bytes(path)?;
+    read_raw_bytes(&bytes, format, path)
+}
+
+/// Parses a point cloud without checking finiteness; errors on an empty cloud.
+fn read_raw_bytes(bytes: &[u8], format: CloudFormat, path: &Path) -> Result<PointCloud> {
     let cloud = match format {
-        CloudFormat::Pcd => pcd::read(&bytes, path)?,
+        CloudFormat::Pcd => pcd::read(bytes, path)?,
         CloudFormat::Ply => {
-            let d = read_ply_data(&bytes, path)?;
+            let d = read_ply_data(bytes, path)?;
             PointCloud {
                 points: d.vertices,
                 normals: d.normals,
             }
         }
-        CloudFormat::Xyz => read_xyz(&bytes, path)?,
+        CloudFormat::Xyz => read_xyz(bytes, path)?,
+        CloudFormat::Npy => PointCloud::from_points(npy::read_npy_points(bytes, path)?),
     };
     if cloud.points.is_empty() {
         return Err(Error::Empty {
@@ -74,6 +94,17 @@ fn read_raw(path: &Path) -> Result<PointCloud> {
 /// non-finite coordinate.
 pub fn read_cloud(path: &Path) -> Result<PointCloud> {
     let cloud = read_raw(path)?;
+    checked_finite(cloud, path)
+}
+
+/// Parses point-cloud `bytes` of the given format; `path` is only used in error messages.
+/// The same checks as [`read_cloud`].
+pub fn read_cloud_bytes(bytes: &[u8], format: CloudFormat, path: &Path) -> Result<PointCloud> {
+    let cloud = read_raw_bytes(bytes, format, path)?;
+    checked_finite(cloud, path)
+}
+
+fn checked_finite(cloud: PointCloud, path: &Path) -> Result<PointCloud> {
     check_finite(path, "point", &cloud.points)?;
     if let Some(n) = &cloud.normals {
         let as_points: Vec<Point3<f64>> = n.iter().map(|v| Point3::from(*v)).collect();
@@ -103,7 +134,7 @@ pub fn read_cloud_dropping_non_finite(path: &Path) -> Result<(PointCloud, usize)
 }
 
 /// Writes a point cloud atomically, the format chosen by the extension (PCD binary, PLY binary
-/// little-endian, XYZ text with full precision).
+/// little-endian, XYZ text with full precision, `.npy` `float64` without the normals).
 pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
     write_cloud_with(path, cloud, PcdEncoding::Binary)
 }
@@ -115,6 +146,7 @@ pub fn write_cloud_with(path: &Path, cloud: &PointCloud, pcd_encoding: PcdEncodi
         CloudFormat::Pcd => pcd::write(cloud, pcd_encoding),
         CloudFormat::Ply => write_ply_bytes(&cloud.points, cloud.normals.as_deref(), None, true),
         CloudFormat::Xyz => write_xyz(cloud),
+        CloudFormat::Npy => npy::write_npy_points(&cloud.points),
     };
     write_atomic(path, &bytes)
 }

@@ -209,9 +209,16 @@ fn points_of(flat: &[f32]) -> Vec<Point3<f64>> {
 /// Reads a dataset file, checking the format version and every array's shape.
 pub fn read_dataset(path: &Path) -> Result<SdfDataset> {
     let bytes = read_bytes(path)?;
-    let st = SafeTensors::deserialize(&bytes)
+    read_dataset_bytes(&bytes, path)
+}
+
+/// Parses the bytes of a dataset file; `path` is only used in error messages. The same checks as
+/// [`read_dataset`]; safetensors itself checks every array's byte range against the buffer, so
+/// nothing is allocated beyond the file's length.
+pub fn read_dataset_bytes(bytes: &[u8], path: &Path) -> Result<SdfDataset> {
+    let st = SafeTensors::deserialize(bytes)
         .map_err(|e| Error::parse(path, 0, format!("not a safetensors file: {e}")))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes)
+    let (_, header) = SafeTensors::read_metadata(bytes)
         .map_err(|e| Error::parse(path, 0, format!("not a safetensors file: {e}")))?;
     let json = header
         .metadata()

@@ -42,11 +42,13 @@ pub use crate::cloud::{
     voxel_downsample,
 };
 pub use crate::cloud_io::{
-    CloudFormat, PcdEncoding, read_cloud, read_cloud_dropping_non_finite, write_cloud,
+    CloudFormat, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT, PcdEncoding, read_cloud,
+    read_cloud_bytes, read_cloud_dropping_non_finite, read_npy_points, write_cloud,
     write_cloud_with,
 };
 pub use crate::dataset::{
-    DATASET_FORMAT_VERSION, DatasetMeta, NormalizationMeta, SdfDataset, read_dataset, write_dataset,
+    DATASET_FORMAT_VERSION, DatasetMeta, NormalizationMeta, SdfDataset, read_dataset,
+    read_dataset_bytes, write_dataset,
 };
 pub use crate::error::{Error, Result};
 pub use crate::local_surface::{LocalSurface, local_surface, local_surface_with_normals};

@@ -2,6 +2,12 @@
 //!
 //! Fields `x y z` are required, `normal_x normal_y normal_z` are read when present, every other
 //! field is skipped. Types `F` (4 or 8 bytes), `I` and `U` (1, 2, 4 or 8 bytes) are understood.
+//!
+//! The header is trusted for nothing: every `COUNT` must be between 1 and [`MAX_PCD_COUNT`], the
+//! record size and the number of values per point are computed with checked arithmetic, and the
+//! announced number of points must fit in the bytes that follow the header (at least one byte per
+//! value in binary, one character and one separator per value in ASCII) and stay below
+//! [`crate::MAX_CLOUD_POINTS`] before anything is allocated for them.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -9,7 +15,12 @@ use std::path::Path;
 use nalgebra::{Point3, Vector3};
 
 use crate::cloud::PointCloud;
+use crate::cloud_io::MAX_CLOUD_POINTS;
 use crate::error::{Error, Result};
+
+/// The largest `COUNT` (values of one field per point) a PCD header may declare; real files use
+/// 1 for coordinates and at most a few hundred for descriptors (FPFH: 33, SHOT: 352).
+pub const MAX_PCD_COUNT: u64 = 4096;
 
 /// How a PCD file stores its points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -154,6 +165,16 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     let mut fields = Vec::with_capacity(names.len());
     let (mut offset, mut value_offset) = (0usize, 0usize);
     for i in 0..names.len() {
+        if counts[i] == 0 || counts[i] as u64 > MAX_PCD_COUNT {
+            return Err(Error::parse(
+                path,
+                line_no,
+                format!(
+                    "field `{}` has COUNT {}, expected 1 to {MAX_PCD_COUNT}",
+                    names[i], counts[i]
+                ),
+            ));
+        }
         if decode(&[0u8; 8], kinds[i], sizes[i]).is_none() {
             return Err(Error::parse(
                 path,
@@ -171,8 +192,15 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             offset,
             value_offset,
         });
-        offset += sizes[i] * counts[i];
-        value_offset += counts[i];
+        // Bounded above: sizes ≤ 8 (checked by `decode`), counts ≤ MAX_PCD_COUNT, and at most
+        // one field per header token.
+        offset = sizes[i]
+            .checked_mul(counts[i])
+            .and_then(|b| offset.checked_add(b))
+            .ok_or_else(|| Error::parse(path, line_no, "record size overflows"))?;
+        value_offset = value_offset
+            .checked_add(counts[i])
+            .ok_or_else(|| Error::parse(path, line_no, "values per point overflow"))?;
     }
     let find = |name: &str| fields.iter().find(|f| f.name == name);
     let xyz = [find("x"), find("y"), find("z")];
@@ -219,6 +247,13 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             needed_bytes: needed,
             available_bytes: available,
         });
+    }
+    if n > MAX_CLOUD_POINTS as u64 {
+        return Err(Error::parse(
+            path,
+            line_no,
+            format!("header announces {n} points, more than the limit of {MAX_CLOUD_POINTS}"),
+        ));
     }
     let n = n as usize;
     let mut points = Vec::with_capacity(n);

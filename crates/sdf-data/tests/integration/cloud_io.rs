@@ -159,3 +159,120 @@ fn non_finite_points_are_refused_or_dropped_with_a_count() {
     assert_eq!((c.len(), dropped), (2, 1));
     assert_eq!(c.points[1], Point3::new(1.0, 1.0, 1.0));
 }
+
+/// The header reproductions of issue 18: each must be a clear error naming the file, never a
+/// panic or an allocation sized by the header.
+fn pcd_header(count: &str, points: &str, data: &str) -> Vec<u8> {
+    format!(
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT {count}\nWIDTH 1\nHEIGHT 1\nPOINTS {points}\nDATA {data}\n"
+    )
+    .into_bytes()
+}
+
+fn pcd_error(bytes: &[u8]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "bad.pcd", bytes);
+    let e = read_cloud(&p).expect_err("a malformed header must be refused");
+    let msg = e.to_string();
+    assert!(msg.contains("bad.pcd"), "error names the file: {msg}");
+    msg
+}
+
+#[test]
+fn pcd_count_zero_is_refused_not_an_index_out_of_bounds() {
+    // Was: index out of bounds in cloud_io/pcd.rs (the ASCII values of `z` do not exist).
+    let mut b = pcd_header("1 1 0", "1", "ascii");
+    b.extend_from_slice(b"1 2\n");
+    let msg = pcd_error(&b);
+    assert!(msg.contains("COUNT 0"), "{msg}");
+    let mut b = pcd_header("1 1 0", "1", "binary");
+    b.extend_from_slice(&[0u8; 8]);
+    assert!(pcd_error(&b).contains("COUNT 0"));
+}
+
+#[test]
+fn pcd_wrapping_count_is_refused_not_a_slice_panic() {
+    // Was: `size * count` wrapped to a tiny record and a slice out of range panicked.
+    // 4 · 2^62 = 2^64 ≡ 0.
+    let mut b = pcd_header("1 1 4611686018427387904", "1", "binary");
+    b.extend_from_slice(&[0u8; 12]);
+    let msg = pcd_error(&b);
+    assert!(msg.contains("COUNT 4611686018427387904"), "{msg}");
+}
+
+#[test]
+fn pcd_huge_points_with_empty_records_is_refused_before_allocating() {
+    // Was: `COUNT 0 0 0` made records of 0 bytes, so 10^11 points "fit" in 143 bytes and the
+    // reader aborted allocating 2.4 TB.
+    let b = pcd_header("0 0 0", "100000000000", "binary");
+    assert!(pcd_error(&b).contains("COUNT 0"));
+    // With valid counts the same announcement is compared with the bytes that follow.
+    let b = pcd_header("1 1 1", "100000000000", "binary");
+    let msg = pcd_error(&b);
+    assert!(msg.contains("100000000000 points"), "{msg}");
+}
+
+/// `.npy` bytes written the way NumPy 1.x writes `np.save` (version 1.0 header, 64-byte aligned).
+fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
+    let dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let pad = (64 - (10 + dict.len() + 1) % 64) % 64;
+    let mut b = b"\x93NUMPY\x01\x00".to_vec();
+    b.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
+    b.extend_from_slice(dict.as_bytes());
+    b.extend(std::iter::repeat_n(b' ', pad));
+    b.push(b'\n');
+    b.extend_from_slice(data);
+    b
+}
+
+#[test]
+fn npy_float32_and_float64_clouds_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = [0.5f64, -1.25, 2.0, 1.0, 2.0, 3.0];
+    let f8: Vec<u8> = v.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let f4: Vec<u8> = v.iter().flat_map(|c| (*c as f32).to_le_bytes()).collect();
+    let f4be: Vec<u8> = v.iter().flat_map(|c| (*c as f32).to_be_bytes()).collect();
+    let expected = vec![Point3::new(0.5, -1.25, 2.0), Point3::new(1.0, 2.0, 3.0)];
+    for (descr, data) in [("<f8", &f8), ("<f4", &f4), (">f4", &f4be)] {
+        let p = write(dir.path(), "c.npy", &npy(descr, "(2, 3)", data));
+        assert_eq!(read_cloud(&p).unwrap().points, expected, "{descr}");
+    }
+    // Round trip through the writer.
+    let c = PointCloud::from_points(expected.clone());
+    let p = dir.path().join("w.npy");
+    write_cloud(&p, &c).unwrap();
+    assert_eq!(read_cloud(&p).unwrap(), c);
+}
+
+#[test]
+fn npy_headers_are_checked_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(Vec<u8>, &str); 6] = [
+        (npy("<f8", "(100000000000, 3)", &[0u8; 48]), "100000000000 points"),
+        (npy("<f8", "(2, 4)", &[0u8; 64]), "expected (n, 3)"),
+        (npy("<i8", "(2, 3)", &[0u8; 48]), "dtype `<i8`"),
+        (npy("<f8", "(2, 3)", &[0u8; 40]), "points"),
+        (npy("<f8", "(1, 3)", &[0u8; 48]), "needs 24 bytes"),
+        (b"\x93NUMPY\x01\x00\xff\xff{".to_vec(), "header"),
+    ];
+    for (bytes, needle) in cases {
+        let p = write(dir.path(), "bad.npy", &bytes);
+        let msg = read_cloud(&p).expect_err(needle).to_string();
+        assert!(msg.contains("bad.npy") && msg.contains(needle), "{needle}: {msg}");
+    }
+    let p = write(
+        dir.path(),
+        "f.npy",
+        &npy("<f8", "(1, 3)", &[0u8; 24]).iter().map(|&b| b).collect::<Vec<u8>>(),
+    );
+    assert_eq!(read_cloud(&p).unwrap().len(), 1);
+    let fortran = std::fs::read(&p)
+        .unwrap()
+        .windows(5)
+        .position(|w| w == b"False")
+        .unwrap();
+    let mut b = std::fs::read(&p).unwrap();
+    b.splice(fortran..fortran + 5, *b"True ");
+    let p = write(dir.path(), "bad.npy", &b);
+    assert!(read_cloud(&p).unwrap_err().to_string().contains("Fortran"));
+}
