@@ -6,6 +6,7 @@
 //! so that this file only dispatches.
 
 mod bench;
+mod fuzz;
 mod grasp;
 mod nfmp_cmds;
 mod reproduce;
@@ -57,6 +58,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Reproduce the thesis' and papers' experiments and write reports.
     ReproducePaper(reproduce::ReproduceArgs),
+    /// Fuzz the readers of outside data (the `nf-fuzz` harness).
+    Fuzz(fuzz::FuzzArgs),
 }
 
 #[derive(Subcommand)]
@@ -110,6 +113,7 @@ fn main() -> std::process::ExitCode {
         Command::Ik(args) => robot_cmds::ik(args),
         Command::Bench(args) => bench::run(args),
         Command::ReproducePaper(args) => reproduce::run(args),
+        Command::Fuzz(args) => fuzz::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -9,6 +9,7 @@
 use grasp_transfer::frames::{flip_x, grasp_rotation_error, rotation_angle, translation_error};
 use grasp_transfer::{
     PartDataset, PartInstance, PartModel, TrainConfig, TransferConfig, train, transfer,
+    validate_cloud,
 };
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -513,6 +514,26 @@ fn checkpoint_round_trip_and_resume() {
         err.contains("cannot read the weights") && err.contains("model.safetensors"),
         "{err}"
     );
+}
+
+#[test]
+fn collinear_and_planar_clouds_are_refused() {
+    // Issue 18: 60 collinear points (a 12 cm segment, a plausible object extent) got 3 grasps.
+    let cfg = TransferConfig::smoke();
+    let dir = Vector3::new(0.6, -0.3, 0.2).normalize();
+    let line: Vec<Point3<f64>> = (0..60)
+        .map(|i| Point3::new(0.4, 0.1, 0.2) + dir * (0.002 * f64::from(i)))
+        .collect();
+    let msg = validate_cloud(&line, &cfg).unwrap_err().to_string();
+    assert!(msg.contains("on one line"), "{msg}");
+    let plane: Vec<Point3<f64>> = (0..60)
+        .map(|i| Point3::new(0.01 * f64::from(i % 8), 0.01 * f64::from(i / 8), 0.3))
+        .collect();
+    let msg = validate_cloud(&plane, &cfg).unwrap_err().to_string();
+    assert!(msg.contains("on one plane"), "{msg}");
+    // The same points given depth pass this check.
+    let (cloud, _) = world_cloud(&world_from_object());
+    validate_cloud(&cloud, &cfg).unwrap();
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! Point clouds: the [`PointCloud`] type, voxel down-sampling, radius outlier removal and the
-//! unsigned distance to a cloud through a k-d tree (`kiddo`).
+//! Point clouds: the [`PointCloud`] type, voxel down-sampling, radius outlier removal, the
+//! unsigned distance to a cloud through a k-d tree (`kiddo`), and the check that a cloud spans a
+//! volume ([`check_spans_volume`]) for computations that need 3-D extent.
 
 use std::collections::HashMap;
 
@@ -62,6 +63,11 @@ impl PointCloud {
         Ok(())
     }
 
+    /// Refuses a cloud that spans no volume; see [`check_spans_volume`].
+    pub fn check_spans_volume(&self, what: &str) -> Result<()> {
+        check_spans_volume(&self.points, what)
+    }
+
     /// The cloud mapped by `b_from_a` (the cloud must be in frame `a`); normals are rotated.
     pub fn transformed(&self, b_from_a: &Isometry3<f64>) -> PointCloud {
         PointCloud {
@@ -82,6 +88,78 @@ impl PointCloud {
                 .as_ref()
                 .map(|n| indices.iter().map(|&i| n[i]).collect()),
         }
+    }
+}
+
+/// Relative spread below which a principal axis of a cloud counts as absent: a cloud whose second
+/// (third) principal standard deviation is under `DEGENERATE_RATIO` times its first lies on a line
+/// (a plane) up to rounding.
+pub const DEGENERATE_RATIO: f64 = 1e-6;
+
+/// Standard deviations of `points` along their principal axes, largest first (0 for fewer than two
+/// points); the square roots of the eigenvalues of the covariance matrix.
+pub fn principal_spread(points: &[Point3<f64>]) -> [f64; 3] {
+    if points.len() < 2 {
+        return [0.0; 3];
+    }
+    let n = points.len() as f64;
+    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let mut cov = nalgebra::Matrix3::zeros();
+    for p in points {
+        let d = p.coords - mean;
+        cov += d * d.transpose();
+    }
+    cov /= n;
+    let mut ev: Vec<f64> = nalgebra::SymmetricEigen::new(cov)
+        .eigenvalues
+        .iter()
+        .map(|v| v.max(0.0).sqrt())
+        .collect();
+    ev.sort_by(|a, b| b.total_cmp(a));
+    [ev[0], ev[1], ev[2]]
+}
+
+/// Refuses a cloud that spans no volume: fewer than 4 points, non-finite coordinates, or points
+/// that all lie on one point, one line or one plane (a principal spread under
+/// [`DEGENERATE_RATIO`] times the largest). For the method crates, where a cloud enters a
+/// computation that needs 3-D extent (fitting a pose and a shape to it); `what` names the cloud.
+pub fn check_spans_volume(points: &[Point3<f64>], what: &str) -> Result<()> {
+    if points.len() < 4 {
+        return Err(Error::InvalidArgument(format!(
+            "{what} has {} points; at least 4 are needed to span a volume",
+            points.len()
+        )));
+    }
+    if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+        let p = points[i];
+        return Err(Error::NonFinite {
+            path: std::path::PathBuf::from(what),
+            what: "point",
+            index: i,
+            x: p.x,
+            y: p.y,
+            z: p.z,
+        });
+    }
+    let s = principal_spread(points);
+    let shape = if s[0] == 0.0 {
+        Some("all on one point")
+    } else if s[1] <= DEGENERATE_RATIO * s[0] {
+        Some("on one line")
+    } else if s[2] <= DEGENERATE_RATIO * s[0] {
+        Some("on one plane")
+    } else {
+        None
+    };
+    match shape {
+        Some(shape) => Err(Error::InvalidArgument(format!(
+            "{what} spans no volume: its {} points lie {shape} (principal standard deviations {:.3e}, {:.3e}, {:.3e})",
+            points.len(),
+            s[0],
+            s[1],
+            s[2]
+        ))),
+        None => Ok(()),
     }
 }
 

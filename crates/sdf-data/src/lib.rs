@@ -38,8 +38,8 @@ pub use crate::camera::{
     DepthCamera, DepthImage, DepthNoise, Intrinsics, PartialView, Scene, table_box,
 };
 pub use crate::cloud::{
-    CloudDistance, PointCloud, RadiusOutlierConfig, radius_inliers, radius_outlier_removal,
-    voxel_downsample,
+    CloudDistance, DEGENERATE_RATIO, PointCloud, RadiusOutlierConfig, check_spans_volume,
+    principal_spread, radius_inliers, radius_outlier_removal, voxel_downsample,
 };
 pub use crate::cloud_io::{
     CloudFormat, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT, PcdEncoding, read_cloud,

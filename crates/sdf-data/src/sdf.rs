@@ -6,8 +6,9 @@
 //!   feature (face, edge or vertex), `sign((p − c)·n)` (Bærentzen & Aanæs 2005), exact on closed,
 //!   consistently oriented meshes;
 //! - [`MeshSdf::with_winding_number`] on any valid mesh: inside where the generalised winding
-//!   number exceeds ½ (Jacobson et al. 2013), which stays correct away from holes and
-//!   self-intersections of real-world meshes.
+//!   number exceeds ½ in magnitude (Jacobson et al. 2013), which stays correct away from holes
+//!   and self-intersections of real-world meshes; the magnitude makes it independent of the
+//!   faces' orientation (an inward-oriented closed mesh has winding number −1 inside).
 
 use std::collections::HashMap;
 
@@ -27,7 +28,7 @@ const BETA: f64 = 2.0;
 pub enum SignRule {
     /// Angle-weighted pseudo-normals (watertight meshes).
     PseudoNormal,
-    /// Generalised winding number > ½ (any mesh).
+    /// Generalised winding number of magnitude > ½ (any mesh, either orientation).
     WindingNumber,
 }
 
@@ -106,7 +107,7 @@ impl MeshSdf {
                 };
                 (p - c.point).dot(&normal) < 0.0
             }
-            SignRule::WindingNumber => self.bvh.winding_number(p, BETA) > 0.5,
+            SignRule::WindingNumber => self.bvh.winding_number(p, BETA).abs() > 0.5,
         };
         SdfSample {
             distance: if inside { -d } else { d },

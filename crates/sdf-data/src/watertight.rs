@@ -27,6 +27,18 @@ impl WatertightMesh {
         Ok(WatertightMesh { mesh })
     }
 
+    /// [`WatertightMesh::new`], except that a closed, consistently oriented mesh whose faces all
+    /// point inward (negative enclosed volume) is flipped ([`TriangleMesh::flipped`]) instead of
+    /// refused; returns the mesh and whether it was flipped, so the caller can say so.
+    pub fn new_outward(mesh: TriangleMesh) -> Result<(Self, bool)> {
+        mesh.validate()?;
+        check_edges(&mesh)?;
+        let flip = mesh.signed_volume() < 0.0;
+        let mesh = if flip { mesh.flipped() } else { mesh };
+        check_volume(&mesh)?;
+        Ok((WatertightMesh { mesh }, flip))
+    }
+
     /// The checked mesh.
     pub fn mesh(&self) -> &TriangleMesh {
         &self.mesh
@@ -110,6 +122,13 @@ pub fn edge_defects(mesh: &TriangleMesh) -> EdgeDefects {
 /// Checks that every edge is shared by exactly two oppositely oriented faces and that the mesh
 /// encloses a positive volume; the error names the first defect found.
 pub fn check_watertight(mesh: &TriangleMesh) -> Result<()> {
+    check_edges(mesh)?;
+    check_volume(mesh)
+}
+
+/// The edge part of [`check_watertight`]: degenerate faces, holes, non-manifold and
+/// inconsistently oriented edges.
+fn check_edges(mesh: &TriangleMesh) -> Result<()> {
     for (i, f) in mesh.faces.iter().enumerate() {
         if f[0] == f[1] || f[1] == f[2] || f[2] == f[0] {
             return Err(Error::NotWatertight {
@@ -154,11 +173,16 @@ pub fn check_watertight(mesh: &TriangleMesh) -> Result<()> {
     if let Some((_, reason)) = bad {
         return Err(Error::NotWatertight { reason });
     }
+    Ok(())
+}
+
+/// The orientation part of [`check_watertight`]: a positive enclosed volume.
+fn check_volume(mesh: &TriangleMesh) -> Result<()> {
     let volume = mesh.signed_volume();
     if volume.is_nan() || volume <= 0.0 {
         return Err(Error::NotWatertight {
             reason: format!(
-                "faces are oriented inward (enclosed signed volume {volume:e}); flip them with `TriangleMesh::flipped`"
+                "faces are oriented inward (enclosed signed volume {volume:e}); flip them with `TriangleMesh::flipped`, or build it with `WatertightMesh::new_outward`"
             ),
         });
     }

@@ -5,6 +5,7 @@ mod integration {
     pub mod common;
     mod dataset;
     mod mesh_io;
+    mod props;
     mod sdf;
     mod watertight;
 }

@@ -1,7 +1,8 @@
 //! `cargo xtask sdf`: signed distances of the user's points to the user's mesh.
 //!
 //! Points in: CSV (`x,y,z` per line; a non-numeric first line is taken as a header; `#` comments)
-//! or `.npy` (`float32`/`float64`, shape `(n, 3)`, C order).
+//! or `.npy` (`float32`/`float64`, shape `(n, 3)`, C order; read by `sdf_data::read_npy_points`).
+//! A closed mesh whose faces point inward is flipped (and the command says so).
 //! Out: CSV `x,y,z,sdf` with a header line, or `.npy` `float64` shape `(n, 4)` (columns x, y, z, sdf).
 //! Distances are in the mesh's units, negative inside.
 
@@ -31,36 +32,9 @@ fn read_points(path: &Path) -> anyhow::Result<Vec<Point3<f64>>> {
     let bytes =
         std::fs::read(path).with_context(|| format!("reading points `{}`", path.display()))?;
     let points = if is_npy(path) {
-        let npy = npyz::NpyFile::new(&bytes[..])
-            .with_context(|| format!("`{}` is not a .npy file", path.display()))?;
-        let shape = npy.shape().to_vec();
-        if shape.len() != 2 || shape[1] != 3 {
-            bail!("`{}` has shape {shape:?}, expected (n, 3)", path.display());
-        }
-        if npy.order() != npyz::Order::C {
-            bail!(
-                "`{}` is in Fortran order; save it with C order",
-                path.display()
-            );
-        }
-        let dtype = match npy.dtype() {
-            npyz::DType::Plain(t) => t.to_string(),
-            other => bail!(
-                "`{}` has dtype {other:?}, expected float32 or float64",
-                path.display()
-            ),
-        };
-        let flat: Vec<f64> = match dtype.as_str() {
-            "<f8" => npy.into_vec::<f64>()?,
-            "<f4" => npy.into_vec::<f32>()?.into_iter().map(f64::from).collect(),
-            other => bail!(
-                "`{}` has dtype `{other}`, expected `<f4` or `<f8`",
-                path.display()
-            ),
-        };
-        flat.chunks_exact(3)
-            .map(|c| Point3::new(c[0], c[1], c[2]))
-            .collect()
+        // The bounded reader of sdf-data: shape, dtype and order checked against the file's
+        // length before anything is allocated.
+        sdf_data::read_npy_points(&bytes, path)?
     } else if is_csv(path) {
         let text = std::str::from_utf8(&bytes)
             .with_context(|| format!("`{}` is not utf-8 text", path.display()))?;
@@ -151,9 +125,20 @@ pub fn run(args: SdfArgs) -> anyhow::Result<()> {
     let mesh = read_mesh(&args.mesh).with_context(|| "reading the mesh")?;
     let (nv, nf) = (mesh.vertices.len(), mesh.faces.len());
     let defects = edge_defects(&mesh);
-    let sdf = match WatertightMesh::new(mesh.clone()) {
-        Ok(w) if !args.winding_number => MeshSdf::new(&w),
-        Ok(_) => MeshSdf::with_winding_number(&mesh)?,
+    let sdf = match WatertightMesh::new_outward(mesh.clone()) {
+        Ok((w, flipped)) => {
+            if flipped {
+                eprintln!(
+                    "mesh faces are oriented inward (negative enclosed volume): flipped them, so inside is negative"
+                );
+            }
+            if args.winding_number {
+                // The winding-number sign rule uses |w| > ½: either orientation gives the same signs.
+                MeshSdf::with_winding_number(&mesh)?
+            } else {
+                MeshSdf::new(&w)
+            }
+        }
         Err(e) => {
             eprintln!(
                 "mesh is not watertight ({e}; {} boundary, {} non-manifold, {} inconsistently oriented edges, {} degenerate faces): signs from the generalised winding number",

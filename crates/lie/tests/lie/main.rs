@@ -1,6 +1,7 @@
 //! The one integration-test binary of `lie`: every map against an independent truth (matrix exponential, numerical
 //! integration, central finite differences, nalgebra's own axis-angle and quaternion code, algebraic identities).
 
+mod props;
 mod se3;
 mod so3;
 #[cfg(feature = "tensor")]
