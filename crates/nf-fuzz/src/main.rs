@@ -283,7 +283,7 @@ fn save(dir: &Path, kind: &str, idx: u64, input: &[u8], note: &str) -> Result<()
 }
 
 fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String> {
-    let target = Target::new(reader)?;
+    let target = Target::with_scratch_in(reader, &scratch_parent())?;
     let dir = o.out.join(reader.name());
     let progress = tempfile::NamedTempFile::new().map_err(|e| format!("progress file: {e}"))?;
     let mut stats = Stats::default();
@@ -384,6 +384,16 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
     Ok(stats)
 }
 
+/// Scratch files go to memory (`/dev/shm`) where the system has it, else to the temporary folder.
+fn scratch_parent() -> PathBuf {
+    let shm = Path::new("/dev/shm");
+    if shm.is_dir() {
+        shm.to_path_buf()
+    } else {
+        std::env::temp_dir()
+    }
+}
+
 fn worker(args: &[String]) -> Result<ExitCode, String> {
     let name = args.first().ok_or("worker needs a reader")?;
     let reader = Reader::from_name(name).ok_or_else(|| format!("unknown reader `{name}`"))?;
@@ -395,7 +405,7 @@ fn worker(args: &[String]) -> Result<ExitCode, String> {
         .write(true)
         .open(get("--progress").ok_or("--progress is required")?)
         .map_err(|e| format!("progress file: {e}"))?;
-    let target = Target::new(reader)?;
+    let target = Target::with_scratch_in(reader, &scratch_parent())?;
 
     // The panic hook records the location with the message; the default hook's printing is silenced.
     static LAST_PANIC: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());

@@ -230,9 +230,23 @@ fn write(path: &Path, bytes: &[u8]) -> bool {
 }
 
 impl Target {
-    /// Prepares `reader`: generates its seeds and a scratch folder.
+    /// Prepares `reader`: generates its seeds and a scratch folder in the system's temporary folder.
     pub fn new(reader: Reader) -> Result<Target, String> {
         let dir = tempfile::tempdir().map_err(|e| format!("scratch folder: {e}"))?;
+        Target::with_scratch(reader, dir)
+    }
+
+    /// [`Target::new`] with the scratch folder (for the readers that only read files) under
+    /// `parent`; a memory-backed folder (`/dev/shm`) makes those executions tens of times faster.
+    pub fn with_scratch_in(reader: Reader, parent: &Path) -> Result<Target, String> {
+        let dir = tempfile::Builder::new()
+            .prefix("nf-fuzz-")
+            .tempdir_in(parent)
+            .map_err(|e| format!("scratch folder in `{}`: {e}", parent.display()))?;
+        Target::with_scratch(reader, dir)
+    }
+
+    fn with_scratch(reader: Reader, dir: tempfile::TempDir) -> Result<Target, String> {
         std::fs::create_dir_all(dir.path().join("part"))
             .map_err(|e| format!("scratch folder: {e}"))?;
         let seeds = seeds::seeds(reader, dir.path())?;

@@ -246,6 +246,19 @@ pub fn read_dataset_bytes(bytes: &[u8], path: &Path) -> Result<SdfDataset> {
     }
     let meta: DatasetMeta = serde_json::from_value(value)
         .map_err(|e| Error::parse(path, 0, format!("bad metadata: {e}")))?;
+    // `Similarity3::from_parts` panics on a zero scale (found by nf-fuzz), and a negative or
+    // non-finite one is no normalisation.
+    let norm = &meta.normalized_from_object;
+    if !(norm.scale.is_finite() && norm.scale > 0.0) || !norm.translation.iter().all(|t| t.is_finite()) {
+        return Err(Error::parse(
+            path,
+            0,
+            format!(
+                "metadata `normalized_from_object` has scale {} and translation {:?}; the scale must be finite and > 0, the translation finite",
+                norm.scale, norm.translation
+            ),
+        ));
+    }
     let points = read_array(&st, path, "points", Some(3))?;
     let sdf = read_array(&st, path, "sdf", None)?;
     let surface_points = read_array(&st, path, "surface_points", Some(3))?;

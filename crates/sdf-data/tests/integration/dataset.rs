@@ -152,3 +152,33 @@ fn local_surface_of_a_sphere_cap() {
     let frac = l.indices.len() as f64 / 20_000.0;
     assert!((frac - 0.0625).abs() < 0.006, "{frac}");
 }
+
+/// The fuzzing findings of `cargo xtask fuzz dataset` (nf-fuzz, seed 0): each input kept in
+/// `test_data/fuzz/` as found, each now a clear error naming the file instead of a panic.
+#[test]
+fn fuzz_findings_are_clear_errors() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("test_data/fuzz");
+    // Execution 10714: `"scale":0.0` in the metadata panicked in nalgebra's `Similarity3::from_parts`.
+    let path = dir.join("dataset-scale-zero.safetensors");
+    let msg = sdf_data::read_dataset(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("dataset-scale-zero.safetensors") && msg.contains("scale 0"),
+        "{msg}"
+    );
+    // Same-length edits of that value (the safetensors header keeps its length): a negative
+    // scale is refused too, a positive one reads.
+    let bytes = std::fs::read(&path).unwrap();
+    let at = bytes
+        .windows(13)
+        .position(|w| w == br#"\"scale\":0.0"#)
+        .expect("the finding holds the zero scale")
+        + 10;
+    let with = |v: &[u8; 3]| {
+        let mut b = bytes.clone();
+        b[at..at + 3].copy_from_slice(v);
+        sdf_data::read_dataset_bytes(&b, &path)
+    };
+    let msg = with(b"-1 ").unwrap_err().to_string();
+    assert!(msg.contains("scale -1"), "{msg}");
+    assert_eq!(with(b"1e0").unwrap().meta.normalized_from_object.scale, 1.0);
+}
