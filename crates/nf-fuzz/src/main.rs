@@ -101,14 +101,14 @@ struct Options {
     execs: u64,
     seed: u64,
     timeout_ms: u64,
-    max_alloc_mib: u64,
+    max_alloc_mib: f64,
     out: PathBuf,
 }
 
 fn usage() -> String {
     let names: Vec<&str> = Reader::ALL.iter().map(|r| r.name()).collect();
     format!(
-        "usage: nf-fuzz <reader|all> --execs N [--seed S] [--out DIR] [--timeout-ms T] [--max-alloc-mib M]\nreaders: {}",
+        "usage: nf-fuzz <reader|all> --execs N [--seed S] [--out DIR] [--timeout-ms T] [--max-alloc-mib M]\n       nf-fuzz replay <reader> FILE...\nreaders: {}",
         names.join(", ")
     )
 }
@@ -124,6 +124,8 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = if args.first().map(String::as_str) == Some("--worker") {
         worker(&args[1..])
+    } else if args.first().map(String::as_str) == Some("replay") {
+        replay(&args[1..])
     } else {
         supervisor(&args)
     };
@@ -142,7 +144,7 @@ fn options(args: &[String]) -> Result<(Options, Vec<(String, String)>), String> 
         execs: 0,
         seed: 0,
         timeout_ms: 2000,
-        max_alloc_mib: 256,
+        max_alloc_mib: 256.0,
         out: PathBuf::from("target/fuzz"),
     };
     let mut rest = Vec::new();
@@ -154,7 +156,14 @@ fn options(args: &[String]) -> Result<(Options, Vec<(String, String)>), String> 
             "--execs" => o.execs = parse_u64(flag, value)?,
             "--seed" => o.seed = parse_u64(flag, value)?,
             "--timeout-ms" => o.timeout_ms = parse_u64(flag, value)?.max(1),
-            "--max-alloc-mib" => o.max_alloc_mib = parse_u64(flag, value)?.clamp(1, 1 << 20),
+            "--max-alloc-mib" => {
+                let v = value.ok_or_else(|| format!("{flag} needs a value"))?;
+                o.max_alloc_mib = v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|m| m.is_finite() && *m > 0.0)
+                    .ok_or_else(|| format!("{flag}: `{v}` is not a positive number of MiB"))?;
+            }
             "--out" => {
                 o.out = PathBuf::from(value.ok_or_else(|| format!("{flag} needs a value"))?)
             }
@@ -179,6 +188,9 @@ struct Stats {
     crashes: u64,
     hangs: u64,
     over_bound: u64,
+    /// Executions over the time bound once that ran within it when repeated alone (the machine
+    /// stalled, not the reader): reported, not counted as hangs.
+    stalls: u64,
     seconds: f64,
     /// Distinct places (panic locations, or the kind of finding) and how often each occurred.
     places: Vec<(String, u64)>,
@@ -242,6 +254,12 @@ fn supervisor(args: &[String]) -> Result<ExitCode, String> {
         for (place, n) in &s.places {
             println!("    {n} × {place}");
         }
+        if s.stalls > 0 {
+            println!(
+                "    {} executions over the time bound ran within it when repeated alone (machine stalls, not hangs)",
+                s.stalls
+            );
+        }
         all.push((r, s));
     }
     let summary = serde_json::json!({
@@ -257,6 +275,7 @@ fn supervisor(args: &[String]) -> Result<ExitCode, String> {
             "crashes": s.crashes,
             "hangs": s.hangs,
             "over_bound_allocations": s.over_bound,
+            "unconfirmed_stalls": s.stalls,
             "places": s.places,
         })).collect::<Vec<_>>(),
     });
@@ -280,6 +299,32 @@ fn save(dir: &Path, kind: &str, idx: u64, input: &[u8], note: &str) -> Result<()
     std::fs::write(&bin, input).map_err(|e| format!("writing `{}`: {e}", bin.display()))?;
     let txt = bin.with_extension("txt");
     std::fs::write(&txt, format!("{note}\n")).map_err(|e| format!("writing `{}`: {e}", txt.display()))
+}
+
+/// Runs execution `idx` alone in a fresh worker; `true` when it runs over the time bound again.
+fn over_time_again(
+    exe: &Path,
+    reader: Reader,
+    o: &Options,
+    idx: u64,
+) -> Result<bool, String> {
+    let progress = tempfile::NamedTempFile::new().map_err(|e| format!("progress file: {e}"))?;
+    let out = Command::new(exe)
+        .arg("--worker")
+        .arg(reader.name())
+        .args(["--from", &idx.to_string(), "--to", &(idx + 1).to_string()])
+        .args(["--seed", &o.seed.to_string()])
+        .args(["--timeout-ms", &o.timeout_ms.to_string()])
+        .args(["--max-alloc-mib", &o.max_alloc_mib.to_string()])
+        .arg("--progress")
+        .arg(progress.path())
+        .stderr(Stdio::null())
+        .output()
+        .map_err(|e| format!("starting the worker: {e}"))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    Ok(text
+        .lines()
+        .any(|l| l.starts_with("slow ") || l.starts_with("hang ")))
 }
 
 fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String> {
@@ -306,6 +351,8 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
         let stdout = child.stdout.take().ok_or("worker without stdout")?;
         let mut done = None;
         let mut ended_at = None;
+        // Accepted inputs of this worker so far (a worker that dies reports no `done`).
+        let mut segment_accepted = 0u64;
         for line in BufReader::new(stdout).lines() {
             let line = line.map_err(|e| format!("reading the worker: {e}"))?;
             let mut parts = line.splitn(3, ' ');
@@ -317,6 +364,7 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
             let Some(idx) = idx else { continue };
             match kind {
                 "done" => done = Some((idx, rest.parse::<u64>().unwrap_or(0))),
+                "accepted" => segment_accepted = rest.parse::<u64>().unwrap_or(segment_accepted),
                 "panic" => {
                     stats.crashes += 1;
                     let place = rest.split(": ").next().unwrap_or(rest).to_string();
@@ -325,13 +373,19 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
                     }
                 }
                 "slow" | "hang" => {
-                    stats.hangs += 1;
-                    if stats.note("execution over the time bound") {
-                        let note = format!("execution {idx} ran {rest} ms");
-                        save(&dir, "hang", idx, &target.input(o.seed, idx), &note)?;
-                    }
                     if kind == "hang" {
                         ended_at = Some(idx);
+                    }
+                    // On a loaded machine the process may simply not be scheduled: a hang counts
+                    // only when the input runs over the bound again, alone in a fresh worker.
+                    if over_time_again(exe, reader, o, idx)? {
+                        stats.hangs += 1;
+                        if stats.note("execution over the time bound") {
+                            let note = format!("execution {idx} ran {rest} ms, and over the bound again alone");
+                            save(&dir, "hang", idx, &target.input(o.seed, idx), &note)?;
+                        }
+                    } else {
+                        stats.stalls += 1;
                     }
                 }
                 "overalloc" => {
@@ -350,11 +404,11 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
             let _ = std::io::Read::read_to_string(&mut e, &mut stderr);
         }
         let status = child.wait().map_err(|e| format!("waiting for the worker: {e}"))?;
-        if let Some((execs, accepted)) = done.filter(|_| status.success()) {
+        if let Some((_, accepted)) = done.filter(|_| status.success()) {
             stats.accepted += accepted;
-            let _ = execs;
             break;
         }
+        stats.accepted += segment_accepted;
         let idx = match ended_at {
             Some(i) => i,
             None => {
@@ -382,6 +436,24 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
     stats.execs = o.execs;
     stats.seconds = t0.elapsed().as_secs_f64();
     Ok(stats)
+}
+
+/// `nf-fuzz replay <reader> <file>…`: executes saved inputs once each and prints the outcome and
+/// the time (the allocation bound stays enforced, without a watchdog).
+fn replay(args: &[String]) -> Result<ExitCode, String> {
+    let name = args.first().ok_or("replay needs a reader and files")?;
+    let reader = Reader::from_name(name).ok_or_else(|| format!("unknown reader `{name}`"))?;
+    let target = Target::with_scratch_in(reader, &scratch_parent())?;
+    LIMIT.store(256 << 20, Ordering::SeqCst);
+    for f in &args[1..] {
+        let input = std::fs::read(f).map_err(|e| format!("reading `{f}`: {e}"))?;
+        let t = Instant::now();
+        ARMED.store(true, Ordering::SeqCst);
+        let r = target.execute(&input);
+        ARMED.store(false, Ordering::SeqCst);
+        println!("{f}: {r:?} in {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Scratch files go to memory (`/dev/shm`) where the system has it, else to the temporary folder.
@@ -437,7 +509,7 @@ fn worker(args: &[String]) -> Result<ExitCode, String> {
         }
     });
 
-    LIMIT.store((o.max_alloc_mib as usize) << 20, Ordering::SeqCst);
+    LIMIT.store((o.max_alloc_mib * 1_048_576.0) as usize, Ordering::SeqCst);
     let mut accepted = 0u64;
     let mut out = std::io::stdout();
     for idx in from..to {
@@ -465,6 +537,9 @@ fn worker(args: &[String]) -> Result<ExitCode, String> {
         }
         if elapsed > timeout {
             let _ = writeln!(out, "slow {idx} {}", elapsed.as_millis());
+        }
+        if (idx + 1) % 10_000 == 0 {
+            let _ = writeln!(out, "accepted {idx} {accepted}");
         }
     }
     let _ = writeln!(out, "done {} {accepted}", to - from);
