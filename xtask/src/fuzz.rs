@@ -33,7 +33,16 @@ pub struct FuzzArgs {
 pub fn run(args: FuzzArgs) -> anyhow::Result<()> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let status = std::process::Command::new(cargo)
-        .args(["run", "--release", "--quiet", "-p", "nf-fuzz", "--bin", "nf-fuzz", "--"])
+        .args([
+            "run",
+            "--release",
+            "--quiet",
+            "-p",
+            "nf-fuzz",
+            "--bin",
+            "nf-fuzz",
+            "--",
+        ])
         .arg(&args.reader)
         .args(["--execs", &args.execs.to_string()])
         .args(["--seed", &args.seed.to_string()])

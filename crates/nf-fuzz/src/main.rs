@@ -164,9 +164,7 @@ fn options(args: &[String]) -> Result<(Options, Vec<(String, String)>), String> 
                     .filter(|m| m.is_finite() && *m > 0.0)
                     .ok_or_else(|| format!("{flag}: `{v}` is not a positive number of MiB"))?;
             }
-            "--out" => {
-                o.out = PathBuf::from(value.ok_or_else(|| format!("{flag} needs a value"))?)
-            }
+            "--out" => o.out = PathBuf::from(value.ok_or_else(|| format!("{flag} needs a value"))?),
             f if f.starts_with("--") => {
                 rest.push((
                     f.to_string(),
@@ -221,7 +219,10 @@ fn supervisor(args: &[String]) -> Result<ExitCode, String> {
     let readers: Vec<Reader> = if which == "all" {
         Reader::ALL.to_vec()
     } else {
-        vec![Reader::from_name(which).ok_or_else(|| format!("unknown reader `{which}`\n{}", usage()))?]
+        vec![
+            Reader::from_name(which)
+                .ok_or_else(|| format!("unknown reader `{which}`\n{}", usage()))?,
+        ]
     };
     let exe = std::env::current_exe().map_err(|e| format!("locating nf-fuzz: {e}"))?;
     std::fs::create_dir_all(&o.out).map_err(|e| format!("creating `{}`: {e}", o.out.display()))?;
@@ -282,9 +283,15 @@ fn supervisor(args: &[String]) -> Result<ExitCode, String> {
     let path = o.out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(&path, text + "\n").map_err(|e| format!("writing `{}`: {e}", path.display()))?;
-    let findings: u64 = all.iter().map(|(_, s)| s.crashes + s.hangs + s.over_bound).sum();
+    let findings: u64 = all
+        .iter()
+        .map(|(_, s)| s.crashes + s.hangs + s.over_bound)
+        .sum();
     if findings > 0 {
-        println!("nf-fuzz: {findings} findings; inputs under `{}`", o.out.display());
+        println!(
+            "nf-fuzz: {findings} findings; inputs under `{}`",
+            o.out.display()
+        );
         Ok(ExitCode::from(1))
     } else {
         println!("nf-fuzz: no findings");
@@ -298,16 +305,12 @@ fn save(dir: &Path, kind: &str, idx: u64, input: &[u8], note: &str) -> Result<()
     let bin = dir.join(format!("{kind}-{idx}.bin"));
     std::fs::write(&bin, input).map_err(|e| format!("writing `{}`: {e}", bin.display()))?;
     let txt = bin.with_extension("txt");
-    std::fs::write(&txt, format!("{note}\n")).map_err(|e| format!("writing `{}`: {e}", txt.display()))
+    std::fs::write(&txt, format!("{note}\n"))
+        .map_err(|e| format!("writing `{}`: {e}", txt.display()))
 }
 
 /// Runs execution `idx` alone in a fresh worker; `true` when it runs over the time bound again.
-fn over_time_again(
-    exe: &Path,
-    reader: Reader,
-    o: &Options,
-    idx: u64,
-) -> Result<bool, String> {
+fn over_time_again(exe: &Path, reader: Reader, o: &Options, idx: u64) -> Result<bool, String> {
     let progress = tempfile::NamedTempFile::new().map_err(|e| format!("progress file: {e}"))?;
     let out = Command::new(exe)
         .arg("--worker")
@@ -381,7 +384,9 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
                     if over_time_again(exe, reader, o, idx)? {
                         stats.hangs += 1;
                         if stats.note("execution over the time bound") {
-                            let note = format!("execution {idx} ran {rest} ms, and over the bound again alone");
+                            let note = format!(
+                                "execution {idx} ran {rest} ms, and over the bound again alone"
+                            );
                             save(&dir, "hang", idx, &target.input(o.seed, idx), &note)?;
                         }
                     } else {
@@ -391,7 +396,8 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
                 "overalloc" => {
                     stats.over_bound += 1;
                     if stats.note("allocation over the bound") {
-                        let note = format!("execution {idx} asked for one allocation of {rest} bytes");
+                        let note =
+                            format!("execution {idx} asked for one allocation of {rest} bytes");
                         save(&dir, "overalloc", idx, &target.input(o.seed, idx), &note)?;
                     }
                     ended_at = Some(idx);
@@ -403,7 +409,9 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
         if let Some(mut e) = child.stderr.take() {
             let _ = std::io::Read::read_to_string(&mut e, &mut stderr);
         }
-        let status = child.wait().map_err(|e| format!("waiting for the worker: {e}"))?;
+        let status = child
+            .wait()
+            .map_err(|e| format!("waiting for the worker: {e}"))?;
         if let Some((_, accepted)) = done.filter(|_| status.success()) {
             stats.accepted += accepted;
             break;
@@ -414,10 +422,9 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
             None => {
                 // A death the worker could not report: the progress file names the execution.
                 let mut b = [0u8; 8];
-                progress
-                    .as_file()
-                    .read_exact_at(&mut b, 0)
-                    .map_err(|e| format!("worker died ({status}) before any execution: {e}; {stderr}"))?;
+                progress.as_file().read_exact_at(&mut b, 0).map_err(|e| {
+                    format!("worker died ({status}) before any execution: {e}; {stderr}")
+                })?;
                 let i = u64::from_le_bytes(b);
                 stats.crashes += 1;
                 let tail: String = stderr.lines().last().unwrap_or("").to_string();
@@ -429,7 +436,9 @@ fn fuzz_reader(exe: &Path, reader: Reader, o: &Options) -> Result<Stats, String>
             }
         };
         if idx < next {
-            return Err(format!("worker made no progress at execution {next} ({status}): {stderr}"));
+            return Err(format!(
+                "worker made no progress at execution {next} ({status}): {stderr}"
+            ));
         }
         next = idx + 1;
     }
@@ -519,7 +528,10 @@ fn worker(args: &[String]) -> Result<ExitCode, String> {
             .map_err(|e| format!("progress file: {e}"))?;
         CURRENT.store(idx, Ordering::SeqCst);
         let t = Instant::now();
-        STARTED_NS.store((epoch().elapsed().as_nanos() as u64).max(1), Ordering::SeqCst);
+        STARTED_NS.store(
+            (epoch().elapsed().as_nanos() as u64).max(1),
+            Ordering::SeqCst,
+        );
         ARMED.store(true, Ordering::SeqCst);
         let result = target.execute(&input);
         ARMED.store(false, Ordering::SeqCst);

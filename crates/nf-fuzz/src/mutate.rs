@@ -55,10 +55,10 @@ const INTEGERS: &[u64] = &[
     0x1_0000_0000,
     0x7fff_ffff_ffff_ffff,
     u64::MAX,
-    0x7fc0_0000,            // f32 NaN
-    0x7f80_0000,            // f32 inf
-    0x7ff8_0000_0000_0000,  // f64 NaN
-    0x7ff0_0000_0000_0000,  // f64 inf
+    0x7fc0_0000,           // f32 NaN
+    0x7f80_0000,           // f32 inf
+    0x7ff8_0000_0000_0000, // f64 NaN
+    0x7ff0_0000_0000_0000, // f64 inf
 ];
 
 /// The largest input the mutators produce (bytes).
@@ -99,8 +99,7 @@ fn numeric_tokens(data: &[u8]) -> Vec<(usize, usize)> {
             while i < data.len()
                 && (data[i].is_ascii_alphanumeric()
                     || data[i] == b'.'
-                    || ((data[i] == b'-' || data[i] == b'+')
-                        && matches!(data[i - 1], b'e' | b'E')))
+                    || ((data[i] == b'-' || data[i] == b'+') && matches!(data[i - 1], b'e' | b'E')))
             {
                 i += 1;
             }
@@ -141,9 +140,11 @@ pub fn mutate(rng: &mut ChaCha8Rng, data: &mut Vec<u8>, seeds: &[Vec<u8>], dicti
         // An interesting byte.
         1 if len > 0 => {
             let i = pos(rng, len);
-            data[i] = *[0u8, 0xff, 0x7f, 0x80, b'\n', b' ', b'0', b'-', b'9', b'#', b'{', b'<']
-                .get(rng.random_range(0..12))
-                .unwrap_or(&0);
+            data[i] = *[
+                0u8, 0xff, 0x7f, 0x80, b'\n', b' ', b'0', b'-', b'9', b'#', b'{', b'<',
+            ]
+            .get(rng.random_range(0..12))
+            .unwrap_or(&0);
         }
         // Insert random bytes.
         2 => {
@@ -286,14 +287,23 @@ mod tests {
 
     #[test]
     fn inputs_are_a_function_of_seed_and_index() {
-        let seeds = vec![b"solid a\nfacet normal 0 0 1\nendsolid\n".to_vec(), vec![0u8; 90]];
+        let seeds = vec![
+            b"solid a\nfacet normal 0 0 1\nendsolid\n".to_vec(),
+            vec![0u8; 90],
+        ];
         assert_eq!(input(&seeds, &[], 1, 0), seeds[0]);
         for i in 2..200 {
-            assert_eq!(input(&seeds, &[b"vertex"], 7, i), input(&seeds, &[b"vertex"], 7, i));
+            assert_eq!(
+                input(&seeds, &[b"vertex"], 7, i),
+                input(&seeds, &[b"vertex"], 7, i)
+            );
         }
         let differ = (2..200)
             .filter(|&i| input(&seeds, &[], 7, i) != input(&seeds, &[], 8, i))
             .count();
-        assert!(differ > 150, "{differ} of 198 inputs differ between seeds 7 and 8");
+        assert!(
+            differ > 150,
+            "{differ} of 198 inputs differ between seeds 7 and 8"
+        );
     }
 }

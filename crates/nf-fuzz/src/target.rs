@@ -220,8 +220,14 @@ pub(crate) fn checkpoint_vars() -> Result<Vec<(String, Var)>, String> {
         .map_err(|e| e.to_string())?;
     let b = Tensor::zeros(3, DType::F32, &dev).map_err(|e| e.to_string())?;
     Ok(vec![
-        ("layer.weight".into(), Var::from_tensor(&w).map_err(|e| e.to_string())?),
-        ("layer.bias".into(), Var::from_tensor(&b).map_err(|e| e.to_string())?),
+        (
+            "layer.weight".into(),
+            Var::from_tensor(&w).map_err(|e| e.to_string())?,
+        ),
+        (
+            "layer.bias".into(),
+            Var::from_tensor(&b).map_err(|e| e.to_string())?,
+        ),
     ])
 }
 

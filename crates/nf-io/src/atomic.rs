@@ -87,7 +87,11 @@ mod tests {
         .unwrap_err();
         assert!(err.to_string().contains("out.txt"), "{err}");
         assert_eq!(std::fs::read(&p).unwrap(), b"old");
-        assert!(leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+        assert!(
+            leftovers(dir.path()).is_empty(),
+            "{:?}",
+            leftovers(dir.path())
+        );
     }
 
     #[test]

@@ -21,8 +21,9 @@ pub use baselines::{
 pub use config::{InferConfig, LossWeights, NfmpConfig, TrainConfig};
 pub use data::{centred_rgb, pixel_coords, to_byte, uniform_times};
 pub use demo::{
-    Demonstration, MAX_SCENE_PIXELS, PARAMS_FILE, SCENE_FILE, SceneImage, TRAJECTORY_FILE, Trajectory,
-    check_consistent, parse_numeric_csv, read_demo, read_demos, write_atomic, write_demos,
+    Demonstration, MAX_SCENE_PIXELS, PARAMS_FILE, SCENE_FILE, SceneImage, TRAJECTORY_FILE,
+    Trajectory, check_consistent, parse_numeric_csv, read_demo, read_demos, write_atomic,
+    write_demos,
 };
 pub use error::{Error, Result};
 pub use infer::{Inference, alphas_at, generate, infer, infer_many, render_scene};

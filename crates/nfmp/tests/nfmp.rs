@@ -40,7 +40,11 @@ fn crc32(bytes: &[u8]) -> u32 {
     for &b in bytes {
         c ^= u32::from(b);
         for _ in 0..8 {
-            c = if c & 1 == 1 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+            c = if c & 1 == 1 {
+                0xedb8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
         }
     }
     !c
@@ -64,7 +68,10 @@ fn png_claiming_100000_by_100000_pixels_is_refused_before_decoding() {
     ihdr.extend_from_slice(&[8, 2, 0, 0, 0]); // 8-bit RGB, deflate, no filter, no interlace
     let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
     png.extend(chunk(b"IHDR", &ihdr));
-    png.extend(chunk(b"IDAT", &[0x78, 0x9c, 0x63, 0, 0, 0, 0, 1, 0, 1, 0, 0]));
+    png.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x63, 0, 0, 0, 0, 1, 0, 1, 0, 0],
+    ));
     png.extend(chunk(b"IEND", &[]));
     assert_eq!(png.len(), 69);
     let dir = tempfile::tempdir().unwrap();

@@ -130,7 +130,10 @@ pub fn check_spans_volume(points: &[Point3<f64>], what: &str) -> Result<()> {
             points.len()
         )));
     }
-    if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+    if let Some(i) = points
+        .iter()
+        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
         let p = points[i];
         return Err(Error::NonFinite {
             path: std::path::PathBuf::from(what),

@@ -249,7 +249,8 @@ pub fn read_dataset_bytes(bytes: &[u8], path: &Path) -> Result<SdfDataset> {
     // `Similarity3::from_parts` panics on a zero scale (found by nf-fuzz), and a negative or
     // non-finite one is no normalisation.
     let norm = &meta.normalized_from_object;
-    if !(norm.scale.is_finite() && norm.scale > 0.0) || !norm.translation.iter().all(|t| t.is_finite()) {
+    let finite_translation = norm.translation.iter().all(|t| t.is_finite());
+    if !(norm.scale.is_finite() && norm.scale > 0.0 && finite_translation) {
         return Err(Error::parse(
             path,
             0,

@@ -71,8 +71,11 @@ fn parse_header(text: &str) -> std::result::Result<Vec<(String, Value)>, String>
         out.push((key, value));
         rest = r.trim_start();
         rest = rest.strip_prefix(',').unwrap_or(rest).trim_start();
-        if !rest.is_empty() && !(rest.starts_with('\'') || rest.starts_with('"')) {
-            return Err(format!("unexpected `{}` in header", rest.chars().next().unwrap_or(' ')));
+        if !(rest.is_empty() || rest.starts_with('\'') || rest.starts_with('"')) {
+            return Err(format!(
+                "unexpected `{}` in header",
+                rest.chars().next().unwrap_or(' ')
+            ));
         }
     }
     Ok(out)
@@ -99,10 +102,17 @@ pub fn read_npy_points(bytes: &[u8], path: &Path) -> Result<Vec<Point3<f64>>> {
     let (len_bytes, start) = match major {
         1 => (2, MAGIC.len() + 4),
         2 | 3 => (4, MAGIC.len() + 6),
-        v => return Err(bad(format!(".npy format version {v} (versions 1 to 3 are read)"))),
+        v => {
+            return Err(bad(format!(
+                ".npy format version {v} (versions 1 to 3 are read)"
+            )));
+        }
     };
     if bytes.len() < start {
-        return Err(bad(format!("{} bytes, shorter than a .npy preamble", bytes.len())));
+        return Err(bad(format!(
+            "{} bytes, shorter than a .npy preamble",
+            bytes.len()
+        )));
     }
     let len_field = &bytes[MAGIC.len() + 2..start];
     let header_len = if len_bytes == 2 {
@@ -191,7 +201,13 @@ pub fn read_npy_points(bytes: &[u8], path: &Path) -> Result<Vec<Point3<f64>>> {
     };
     Ok(data
         .chunks_exact(3 * size)
-        .map(|p| Point3::new(value(&p[..size]), value(&p[size..2 * size]), value(&p[2 * size..])))
+        .map(|p| {
+            Point3::new(
+                value(&p[..size]),
+                value(&p[size..2 * size]),
+                value(&p[2 * size..]),
+            )
+        })
         .collect())
 }
 

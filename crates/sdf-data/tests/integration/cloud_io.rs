@@ -248,7 +248,10 @@ fn npy_float32_and_float64_clouds_read() {
 fn npy_headers_are_checked_before_allocating() {
     let dir = tempfile::tempdir().unwrap();
     let cases: [(Vec<u8>, &str); 6] = [
-        (npy("<f8", "(100000000000, 3)", &[0u8; 48]), "100000000000 points"),
+        (
+            npy("<f8", "(100000000000, 3)", &[0u8; 48]),
+            "100000000000 points",
+        ),
         (npy("<f8", "(2, 4)", &[0u8; 64]), "expected (n, 3)"),
         (npy("<i8", "(2, 3)", &[0u8; 48]), "dtype `<i8`"),
         (npy("<f8", "(2, 3)", &[0u8; 40]), "points"),
@@ -258,13 +261,12 @@ fn npy_headers_are_checked_before_allocating() {
     for (bytes, needle) in cases {
         let p = write(dir.path(), "bad.npy", &bytes);
         let msg = read_cloud(&p).expect_err(needle).to_string();
-        assert!(msg.contains("bad.npy") && msg.contains(needle), "{needle}: {msg}");
+        assert!(
+            msg.contains("bad.npy") && msg.contains(needle),
+            "{needle}: {msg}"
+        );
     }
-    let p = write(
-        dir.path(),
-        "f.npy",
-        &npy("<f8", "(1, 3)", &[0u8; 24]).iter().map(|&b| b).collect::<Vec<u8>>(),
-    );
+    let p = write(dir.path(), "f.npy", &npy("<f8", "(1, 3)", &[0u8; 24]));
     assert_eq!(read_cloud(&p).unwrap().len(), 1);
     let fortran = std::fs::read(&p)
         .unwrap()

@@ -27,7 +27,10 @@ fn sphere() -> &'static (MeshSdf, f64) {
                 n.dot(&mesh.triangle(f)[0].coords).abs()
             })
             .fold(f64::INFINITY, f64::min);
-        (MeshSdf::new(&WatertightMesh::new(mesh).unwrap()), SPHERE_R - inner)
+        (
+            MeshSdf::new(&WatertightMesh::new(mesh).unwrap()),
+            SPHERE_R - inner,
+        )
     })
 }
 

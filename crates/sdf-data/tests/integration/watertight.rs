@@ -91,9 +91,18 @@ fn inward_oriented_closed_mesh_is_flipped_for_real() {
         checked += 1;
         inside += usize::from(truth < 0.0);
         let d = pseudo.signed_distance(p);
-        assert!((d - truth).abs() < 1e-9, "pseudo-normal at {p:?}: {d} vs {truth}");
+        assert!(
+            (d - truth).abs() < 1e-9,
+            "pseudo-normal at {p:?}: {d} vs {truth}"
+        );
         let w = winding.signed_distance(p);
-        assert!((w - truth).abs() < 1e-9, "winding number at {p:?}: {w} vs {truth}");
+        assert!(
+            (w - truth).abs() < 1e-9,
+            "winding number at {p:?}: {w} vs {truth}"
+        );
     }
-    assert!(inside > 20 && checked - inside > 20, "{inside} of {checked} inside");
+    assert!(
+        inside > 20 && checked - inside > 20,
+        "{inside} of {checked} inside"
+    );
 }
