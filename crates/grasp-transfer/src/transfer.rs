@@ -93,8 +93,8 @@ struct Hypothesis {
     free: Vec<[f32; 3]>,
 }
 
-/// Checks a cloud for the failure modes users hit: too few points, non-finite values, points that
-/// span no volume (on a line or a plane, [`sdf_data::check_spans_volume`]), an extent that is not
+/// Checks a cloud for the failure modes users hit: too few points, non-finite values, points on a
+/// line ([`sdf_data::check_not_degenerate`]), an extent that is not
 /// that of an object in metres.
 pub fn validate_cloud(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<()> {
     if cloud.len() < config.min_points {
@@ -115,8 +115,8 @@ pub fn validate_cloud(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<
             z: p.z,
         });
     }
-    // A cloud on a line or a plane fixes no pose (issue 18: 60 collinear points got 3 grasps).
-    sdf_data::check_spans_volume(cloud, "the point cloud")
+    // A cloud on a line fixes no pose (issue 18: 60 collinear points got 3 grasps).
+    sdf_data::check_not_degenerate(cloud, "the point cloud")
         .map_err(|e| Error::Invalid(e.to_string()))?;
     let (lo, hi) = bbox(cloud).unwrap_or((Point3::origin(), Point3::origin()));
     let extent = (hi - lo).max();

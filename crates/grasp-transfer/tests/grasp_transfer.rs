@@ -517,7 +517,7 @@ fn checkpoint_round_trip_and_resume() {
 }
 
 #[test]
-fn collinear_and_planar_clouds_are_refused() {
+fn collinear_clouds_are_refused_planar_ones_are_not() {
     // Issue 18: 60 collinear points (a 12 cm segment, a plausible object extent) got 3 grasps.
     let cfg = TransferConfig::smoke();
     let dir = Vector3::new(0.6, -0.3, 0.2).normalize();
@@ -529,9 +529,8 @@ fn collinear_and_planar_clouds_are_refused() {
     let plane: Vec<Point3<f64>> = (0..60)
         .map(|i| Point3::new(0.01 * f64::from(i % 8), 0.01 * f64::from(i / 8), 0.3))
         .collect();
-    let msg = validate_cloud(&plane, &cfg).unwrap_err().to_string();
-    assert!(msg.contains("on one plane"), "{msg}");
-    // The same points given depth pass this check.
+    // A view of one flat face is planar and stays accepted, as does an object's cloud.
+    validate_cloud(&plane, &cfg).unwrap();
     let (cloud, _) = world_cloud(&world_from_object());
     validate_cloud(&cloud, &cfg).unwrap();
 }

@@ -1,6 +1,6 @@
 //! Point clouds: the [`PointCloud`] type, voxel down-sampling, radius outlier removal, the
-//! unsigned distance to a cloud through a k-d tree (`kiddo`), and the check that a cloud spans a
-//! volume ([`check_spans_volume`]) for computations that need 3-D extent.
+//! unsigned distance to a cloud through a k-d tree (`kiddo`), and the check that a cloud is not
+//! degenerate ([`check_not_degenerate`]: not on a point or a line) for computations that need extent.
 
 use std::collections::HashMap;
 
@@ -63,9 +63,9 @@ impl PointCloud {
         Ok(())
     }
 
-    /// Refuses a cloud that spans no volume; see [`check_spans_volume`].
-    pub fn check_spans_volume(&self, what: &str) -> Result<()> {
-        check_spans_volume(&self.points, what)
+    /// Refuses a degenerate cloud (on a point or a line); see [`check_not_degenerate`].
+    pub fn check_not_degenerate(&self, what: &str) -> Result<()> {
+        check_not_degenerate(&self.points, what)
     }
 
     /// The cloud mapped by `b_from_a` (the cloud must be in frame `a`); normals are rotated.
@@ -119,14 +119,16 @@ pub fn principal_spread(points: &[Point3<f64>]) -> [f64; 3] {
     [ev[0], ev[1], ev[2]]
 }
 
-/// Refuses a cloud that spans no volume: fewer than 4 points, non-finite coordinates, or points
-/// that all lie on one point, one line or one plane (a principal spread under
-/// [`DEGENERATE_RATIO`] times the largest). For the method crates, where a cloud enters a
-/// computation that needs 3-D extent (fitting a pose and a shape to it); `what` names the cloud.
-pub fn check_spans_volume(points: &[Point3<f64>], what: &str) -> Result<()> {
-    if points.len() < 4 {
+/// Refuses a degenerate cloud: fewer than 3 points, non-finite coordinates, or points that all
+/// lie on one point or one line (the second principal spread under [`DEGENERATE_RATIO`] times
+/// the largest). For the method crates, where a cloud enters a computation that needs extent in
+/// more than one direction (fitting a pose and a shape to it); `what` names the cloud.
+///
+/// A planar cloud is accepted: a partial view of one flat face of an object is planar.
+pub fn check_not_degenerate(points: &[Point3<f64>], what: &str) -> Result<()> {
+    if points.len() < 3 {
         return Err(Error::InvalidArgument(format!(
-            "{what} has {} points; at least 4 are needed to span a volume",
+            "{what} has {} points; at least 3 are needed",
             points.len()
         )));
     }
@@ -149,14 +151,12 @@ pub fn check_spans_volume(points: &[Point3<f64>], what: &str) -> Result<()> {
         Some("all on one point")
     } else if s[1] <= DEGENERATE_RATIO * s[0] {
         Some("on one line")
-    } else if s[2] <= DEGENERATE_RATIO * s[0] {
-        Some("on one plane")
     } else {
         None
     };
     match shape {
         Some(shape) => Err(Error::InvalidArgument(format!(
-            "{what} spans no volume: its {} points lie {shape} (principal standard deviations {:.3e}, {:.3e}, {:.3e})",
+            "{what} is degenerate: its {} points lie {shape} (principal standard deviations {:.3e}, {:.3e}, {:.3e})",
             points.len(),
             s[0],
             s[1],

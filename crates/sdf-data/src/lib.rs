@@ -38,7 +38,7 @@ pub use crate::camera::{
     DepthCamera, DepthImage, DepthNoise, Intrinsics, PartialView, Scene, table_box,
 };
 pub use crate::cloud::{
-    CloudDistance, DEGENERATE_RATIO, PointCloud, RadiusOutlierConfig, check_spans_volume,
+    CloudDistance, DEGENERATE_RATIO, PointCloud, RadiusOutlierConfig, check_not_degenerate,
     principal_spread, radius_inliers, radius_outlier_removal, voxel_downsample,
 };
 pub use crate::cloud_io::{
