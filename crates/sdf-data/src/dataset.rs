@@ -209,9 +209,16 @@ fn points_of(flat: &[f32]) -> Vec<Point3<f64>> {
 /// Reads a dataset file, checking the format version and every array's shape.
 pub fn read_dataset(path: &Path) -> Result<SdfDataset> {
     let bytes = read_bytes(path)?;
-    let st = SafeTensors::deserialize(&bytes)
+    read_dataset_bytes(&bytes, path)
+}
+
+/// Parses the bytes of a dataset file; `path` is only used in error messages. The same checks as
+/// [`read_dataset`]; safetensors itself checks every array's byte range against the buffer, so
+/// nothing is allocated beyond the file's length.
+pub fn read_dataset_bytes(bytes: &[u8], path: &Path) -> Result<SdfDataset> {
+    let st = SafeTensors::deserialize(bytes)
         .map_err(|e| Error::parse(path, 0, format!("not a safetensors file: {e}")))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes)
+    let (_, header) = SafeTensors::read_metadata(bytes)
         .map_err(|e| Error::parse(path, 0, format!("not a safetensors file: {e}")))?;
     let json = header
         .metadata()
@@ -239,6 +246,20 @@ pub fn read_dataset(path: &Path) -> Result<SdfDataset> {
     }
     let meta: DatasetMeta = serde_json::from_value(value)
         .map_err(|e| Error::parse(path, 0, format!("bad metadata: {e}")))?;
+    // `Similarity3::from_parts` panics on a zero scale (found by nf-fuzz), and a negative or
+    // non-finite one is no normalisation.
+    let norm = &meta.normalized_from_object;
+    let finite_translation = norm.translation.iter().all(|t| t.is_finite());
+    if !(norm.scale.is_finite() && norm.scale > 0.0 && finite_translation) {
+        return Err(Error::parse(
+            path,
+            0,
+            format!(
+                "metadata `normalized_from_object` has scale {} and translation {:?}; the scale must be finite and > 0, the translation finite",
+                norm.scale, norm.translation
+            ),
+        ));
+    }
     let points = read_array(&st, path, "points", Some(3))?;
     let sdf = read_array(&st, path, "sdf", None)?;
     let surface_points = read_array(&st, path, "surface_points", Some(3))?;
