@@ -12,9 +12,6 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use nf_core::AdamConfig;
-use nf_core::ParamGroup;
-use nf_core::{FusedAdam, HeadAdam};
 use nf_core::checkpoint::CommitStep;
 
 use crate::config::ModelConfig;
