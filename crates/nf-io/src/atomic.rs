@@ -87,7 +87,42 @@ mod tests {
         .unwrap_err();
         assert!(err.to_string().contains("out.txt"), "{err}");
         assert_eq!(std::fs::read(&p).unwrap(), b"old");
-        assert!(leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+        assert!(
+            leftovers(dir.path()).is_empty(),
+            "{:?}",
+            leftovers(dir.path())
+        );
+    }
+
+    #[test]
+    fn a_panic_while_writing_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.txt");
+        write_atomic(&p, b"old").unwrap();
+        let unwound = std::panic::catch_unwind(|| {
+            let _ = write_atomic_with(&p, |w| {
+                w.write_all(b"half")?;
+                panic!("the producer panics half-way");
+            });
+        });
+        assert!(unwound.is_err());
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        assert!(
+            leftovers(dir.path()).is_empty(),
+            "{:?}",
+            leftovers(dir.path())
+        );
+    }
+
+    #[test]
+    fn a_destination_under_a_file_fails_cleanly() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plain");
+        std::fs::write(&file, b"keep").unwrap();
+        let err = write_atomic(&file.join("out.txt"), b"x").unwrap_err();
+        assert!(err.to_string().contains("plain"), "{err}");
+        assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+        assert!(leftovers(dir.path()).is_empty());
     }
 
     #[test]

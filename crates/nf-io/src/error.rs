@@ -21,19 +21,72 @@ pub enum Error {
         /// The path given.
         path: PathBuf,
     },
+    /// An output of a command is one of its inputs, lies inside an input folder, or is a folder
+    /// around an input.
+    #[error(
+        "output `{output}` {relation} `{input}` (`{output_resolved}` and `{input_resolved}`); refusing to write it"
+    )]
+    OutputIsInput {
+        /// The output as given.
+        output: PathBuf,
+        /// The input as given.
+        input: PathBuf,
+        /// `is the input`, `lies inside the input` or `is a folder around the input`.
+        relation: &'static str,
+        /// The output resolved through its existing ancestors.
+        output_resolved: PathBuf,
+        /// The input resolved the same way.
+        input_resolved: PathBuf,
+    },
+    /// Two outputs of one command are the same file.
+    #[error(
+        "outputs `{first}` and `{second}` are one file (`{resolved}`): each output is given twice"
+    )]
+    OutputTwice {
+        /// The first output as given.
+        first: PathBuf,
+        /// The second output as given.
+        second: PathBuf,
+        /// Both resolved.
+        resolved: PathBuf,
+    },
+    /// A file output names an existing folder, or a folder output an existing file.
+    #[error("output `{output}` (`{resolved}`) must be {expected} but is {found}")]
+    OutputKind {
+        /// The output as given.
+        output: PathBuf,
+        /// The output resolved.
+        resolved: PathBuf,
+        /// `a file` or `a folder`.
+        expected: &'static str,
+        /// What is there.
+        found: &'static str,
+    },
 }
 
 /// Result of this crate's operations.
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// For crates whose own error type carries a path and a `std::io::Error`: the OS error of an
+/// [`Error::Io`] as it is, every other error as `InvalidInput` with this crate's message.
+impl From<Error> for std::io::Error {
+    fn from(e: Error) -> Self {
+        match e {
+            Error::Io { source, .. } => source,
+            other => std::io::Error::new(std::io::ErrorKind::InvalidInput, other.to_string()),
+        }
+    }
+}
+
 /// `map_err` helper: an [`Error::Io`] for `path`.
 pub(crate) fn io(
     action: &'static str,
     path: &std::path::Path,
-) -> impl FnOnce(std::io::Error) -> Error + '_ {
+) -> impl FnOnce(std::io::Error) -> Error {
+    let path = path.to_path_buf();
     move |source| Error::Io {
         action,
-        path: path.to_path_buf(),
+        path,
         source,
     }
 }

@@ -5,6 +5,8 @@
 
 mod atomic;
 mod error;
+mod guard;
 
 pub use atomic::{write_atomic, write_atomic_with};
 pub use error::{Error, Result};
+pub use guard::{Output, check_outputs, resolve};
