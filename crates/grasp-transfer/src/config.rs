@@ -3,6 +3,50 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::{Error, Result};
+
+/// Most Adam steps of a transfer ([`TransferConfig::steps`]; paper: 100).
+pub const MAX_TRANSFER_STEPS: usize = 100_000;
+/// Most hypotheses one transfer fits together (paper: 32 per candidate; the full automatic
+/// search: 256).
+pub const MAX_HYPOTHESES: usize = 4096;
+/// Most sample points of all hypotheses in one step (hypotheses × (surface + free-space
+/// samples per step)): 2²¹, 8 × the full automatic search. Each costs a row of every hidden
+/// layer's activations.
+pub const MAX_POINTS_PER_STEP: usize = 1 << 21;
+/// Most points the hypotheses hold together (hypotheses × (cloud points after subsampling +
+/// free-space samples)): 2²⁶, 12 bytes each.
+pub const MAX_HYPOTHESIS_POINTS: usize = 1 << 26;
+/// Most cloud points kept, and most free-space samples ([`TransferConfig::max_points`],
+/// [`TransferConfig::free_space_samples`]); their product (the brute-force unsigned distances)
+/// is at most 10⁹.
+pub const MAX_CLOUD_POINTS: usize = 1_000_000;
+/// Finest marching-cubes grid of the local surface ([`TransferConfig::mesh_resolution`]).
+pub const MAX_MESH_RESOLUTION: usize = 256;
+
+/// `value` must lie in `lo..=hi`.
+fn count(what: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+    if (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(Error::Invalid(format!(
+            "transfer {what} is {value}, expected {lo} to {hi}"
+        )))
+    }
+}
+
+/// `value` must be finite and > 0 (`strict`) or >= 0.
+fn real(what: &str, value: f64, strict: bool) -> Result<()> {
+    if value.is_finite() && (value > 0.0 || (!strict && value == 0.0)) {
+        Ok(())
+    } else {
+        let need = if strict { "> 0" } else { ">= 0" };
+        Err(Error::Invalid(format!(
+            "transfer {what} is {value}, expected a finite number {need}"
+        )))
+    }
+}
+
 /// Shape of the part model (method spec §2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
@@ -228,6 +272,117 @@ pub struct TransferConfig {
 }
 
 impl TransferConfig {
+    /// Checks every value: counts positive and at most the documented limits
+    /// ([`MAX_TRANSFER_STEPS`], [`MAX_HYPOTHESES`], [`MAX_POINTS_PER_STEP`], …), the learning
+    /// rate, radius and start scales finite and > 0, weights finite and >= 0, ranges ordered.
+    /// [`crate::transfer`] calls it before anything else, and checks the hypotheses of its
+    /// candidates against the same limits.
+    pub fn validate(&self) -> Result<()> {
+        count("restarts", self.restarts, 1, MAX_HYPOTHESES)?;
+        count("steps", self.steps, 1, MAX_TRANSFER_STEPS)?;
+        count(
+            "surface samples per step",
+            self.surface_per_step,
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count(
+            "free-space samples per step",
+            self.free_per_step,
+            0,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count(
+            "free-space samples",
+            self.free_space_samples,
+            1,
+            MAX_CLOUD_POINTS,
+        )?;
+        count("cloud points kept", self.max_points, 1, MAX_CLOUD_POINTS)?;
+        count(
+            "cloud points kept × free-space samples",
+            self.max_points.saturating_mul(self.free_space_samples),
+            1,
+            1_000_000_000,
+        )?;
+        count("fewest points", self.min_points, 1, usize::MAX)?;
+        count("search centres", self.search_centres, 1, MAX_HYPOTHESES)?;
+        count(
+            "search orientations",
+            self.search_orientations,
+            1,
+            MAX_HYPOTHESES,
+        )?;
+        count("search keep", self.search_keep, 1, MAX_HYPOTHESES)?;
+        count("top k", self.top_k, 1, MAX_HYPOTHESES)?;
+        count(
+            "mesh resolution",
+            self.mesh_resolution,
+            0,
+            MAX_MESH_RESOLUTION,
+        )?;
+        real("learning rate", self.lr, true)?;
+        real("start twist deviation", self.init_twist_std, false)?;
+        real("smallest start scale", self.init_scale_range.0, true)?;
+        real("largest start scale", self.init_scale_range.1, true)?;
+        if self.init_scale_range.0 > self.init_scale_range.1 {
+            return Err(Error::Invalid(format!(
+                "transfer start scales {:?} are not ordered (smallest first)",
+                self.init_scale_range
+            )));
+        }
+        real("free-space margin", self.free_space_margin, false)?;
+        real("local ball radius", self.radius, true)?;
+        real("sdf weight", self.w_sdf, false)?;
+        real("latent weight", self.w_latent, false)?;
+        real("scale weight", self.w_scale, false)?;
+        real("smallest extent", self.extent_range_m.0, true)?;
+        real("largest extent", self.extent_range_m.1, true)?;
+        if self.extent_range_m.0 >= self.extent_range_m.1 {
+            return Err(Error::Invalid(format!(
+                "transfer extent range {:?} m is empty (smallest first)",
+                self.extent_range_m
+            )));
+        }
+        let (lo, hi) = self.search_support;
+        if !(0.0..=1.0).contains(&lo) || !(0.0..=1.0).contains(&hi) || lo > hi {
+            return Err(Error::Invalid(format!(
+                "transfer search support {:?} must be shares of the cloud, 0 <= min <= max <= 1",
+                self.search_support
+            )));
+        }
+        if !self.mesh_level.is_finite() {
+            return Err(Error::Invalid(format!(
+                "transfer mesh level is {}, expected a finite number",
+                self.mesh_level
+            )));
+        }
+        // The automatic search's hypotheses, and one candidate's.
+        let auto = 2usize
+            .saturating_mul(self.search_centres)
+            .saturating_mul(self.search_orientations);
+        self.check_hypotheses(auto, "the automatic search")?;
+        self.check_hypotheses(2usize.saturating_mul(self.restarts), "one candidate frame")
+    }
+
+    /// Checks `hypotheses` fitted together against [`MAX_HYPOTHESES`],
+    /// [`MAX_POINTS_PER_STEP`] and [`MAX_HYPOTHESIS_POINTS`]; `what` names where they come from.
+    pub fn check_hypotheses(&self, hypotheses: usize, what: &str) -> Result<()> {
+        let per_step = hypotheses.saturating_mul(self.surface_per_step + self.free_per_step);
+        let held = hypotheses.saturating_mul(self.max_points + self.free_space_samples);
+        if hypotheses > MAX_HYPOTHESES
+            || per_step > MAX_POINTS_PER_STEP
+            || held > MAX_HYPOTHESIS_POINTS
+        {
+            return Err(Error::Invalid(format!(
+                "{what} makes {hypotheses} hypotheses with {per_step} samples per step and \
+                 {held} points held; the limits are {MAX_HYPOTHESES} hypotheses, \
+                 {MAX_POINTS_PER_STEP} samples per step and {MAX_HYPOTHESIS_POINTS} points"
+            )));
+        }
+        Ok(())
+    }
+
     /// The paper's procedure: 16 restarts × 2 flips per candidate, 100 Adam steps at 1e-2.
     pub fn full() -> Self {
         Self {
@@ -292,5 +447,60 @@ impl TransferConfig {
             mesh_resolution: 16,
             ..Self::full()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_presets_are_valid() {
+        for c in [
+            TransferConfig::full(),
+            TransferConfig::quick(),
+            TransferConfig::smoke(),
+        ] {
+            c.validate().unwrap();
+        }
+    }
+
+    fn refused(edit: impl Fn(&mut TransferConfig), needle: &str) {
+        let mut c = TransferConfig::quick();
+        edit(&mut c);
+        let msg = c.validate().unwrap_err().to_string();
+        assert!(msg.contains(needle), "{needle}: {msg}");
+    }
+
+    #[test]
+    fn values_out_of_range_are_refused() {
+        refused(|c| c.steps = 0, "steps is 0");
+        refused(|c| c.steps = 100_000_000, "steps is 100000000");
+        refused(|c| c.restarts = 0, "restarts is 0");
+        refused(|c| c.restarts = 100_000, "restarts is 100000");
+        refused(
+            |c| c.restarts = 3000,
+            "one candidate frame makes 6000 hypotheses",
+        );
+        refused(|c| c.surface_per_step = 0, "surface samples per step is 0");
+        refused(|c| c.free_space_samples = 0, "free-space samples is 0");
+        refused(
+            |c| c.max_points = 10_000_000,
+            "cloud points kept is 10000000",
+        );
+        refused(|c| c.search_centres = 1000, "automatic search makes 8000");
+        refused(|c| c.mesh_resolution = 100_000, "mesh resolution is 100000");
+        refused(|c| c.lr = 0.0, "learning rate is 0");
+        refused(|c| c.lr = f64::NAN, "learning rate is NaN");
+        refused(|c| c.radius = -0.5, "radius is -0.5");
+        refused(|c| c.w_latent = f64::INFINITY, "latent weight is inf");
+        refused(|c| c.init_scale_range = (2.0, 0.5), "not ordered");
+        refused(
+            |c| c.init_scale_range = (0.0, 2.0),
+            "smallest start scale is 0",
+        );
+        refused(|c| c.extent_range_m = (1.0, 1.0), "extent range");
+        refused(|c| c.search_support = (0.5, 2.0), "search support");
+        refused(|c| c.mesh_level = f32::NAN, "mesh level");
     }
 }

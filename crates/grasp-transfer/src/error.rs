@@ -47,6 +47,18 @@ pub enum Error {
         /// A guess at the cause (", is it in millimetres?").
         hint: String,
     },
+    /// A candidate frame lies farther from the cloud than any hypothesis' local ball reaches.
+    #[error(
+        "candidate frame {index} is {distance_m:.4} m from the nearest point of the cloud; the model's local surface reaches {reach_m:.4} m at most (is the frame in the cloud's world frame and in metres?)"
+    )]
+    CandidateFarFromCloud {
+        /// Index of the candidate.
+        index: usize,
+        /// Distance from the frame's origin to the nearest cloud point, metres.
+        distance_m: f64,
+        /// The largest distance accepted, metres.
+        reach_m: f64,
+    },
     /// A file could not be read or written.
     #[error("cannot access `{path}`: {cause}")]
     Io {

@@ -135,6 +135,51 @@ pub fn validate_cloud(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<
     Ok(())
 }
 
+/// How far (metres) a candidate frame's origin may lie from the nearest point of `cloud`: the
+/// reach of the largest local ball a hypothesis starts with. The cloud is normalised to the unit
+/// sphere about its mean (radius `R` metres, its farthest point); a hypothesis' ball has radius
+/// `radius / s` there at start scale `s`, its centre shifted by the start twist's translation
+/// (3 σ covers it), so no start ball reaches a cloud point beyond
+/// `(radius + 3 σ) / s_min · R`. A candidate farther away than that fits nothing of the
+/// object: the fit falls back to the whole cloud and maps the model's grasp to wherever the
+/// far-away frame puts it (a "grasp" 10⁶ m away for a frame 1 km off).
+pub fn candidate_reach_m(cloud: &[Point3<f64>], config: &TransferConfig) -> Option<f64> {
+    let norm = UnitSphere::of_cloud(cloud)?;
+    Some((config.radius + 3.0 * config.init_twist_std) / config.init_scale_range.0 / norm.scale)
+}
+
+/// Refuses candidate frames that are not rigid and finite, or whose origin is farther from the
+/// cloud than [`candidate_reach_m`], naming the distance.
+pub fn validate_candidates(
+    cloud: &[Point3<f64>],
+    candidates: &[Isometry3<f64>],
+    config: &TransferConfig,
+) -> Result<()> {
+    let Some(reach) = candidate_reach_m(cloud, config) else {
+        return Ok(()); // validate_cloud refuses such a cloud first
+    };
+    for (i, c) in candidates.iter().enumerate() {
+        let t = c.translation.vector;
+        let q = c.rotation.coords;
+        if !t.iter().chain(q.iter()).all(|v| v.is_finite()) {
+            return Err(Error::Invalid(format!("candidate frame {i} is not finite")));
+        }
+        let origin = Point3::from(t);
+        let nearest = cloud
+            .iter()
+            .map(|p| (p - origin).norm())
+            .fold(f64::INFINITY, f64::min);
+        if nearest > reach {
+            return Err(Error::CandidateFarFromCloud {
+                index: i,
+                distance_m: nearest,
+                reach_m: reach,
+            });
+        }
+    }
+    Ok(())
+}
+
 fn farthest_point_sampling(
     points: &[Point3<f64>],
     k: usize,
@@ -414,12 +459,18 @@ pub fn transfer(
     config: &TransferConfig,
 ) -> Result<TransferResult> {
     let start_time = Instant::now();
+    config.validate()?;
     validate_cloud(cloud, config)?;
-    if config.steps == 0 || config.restarts == 0 || config.surface_per_step == 0 {
-        return Err(Error::Invalid(
-            "transfer needs at least one step, one restart and one surface sample per step".into(),
-        ));
+    if !candidates.is_empty() {
+        config.check_hypotheses(
+            candidates
+                .len()
+                .saturating_mul(2)
+                .saturating_mul(config.restarts),
+            &format!("{} candidate frames", candidates.len()),
+        )?;
     }
+    validate_candidates(cloud, candidates, config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let dev = model.latents.device().clone();
     // Subsample for speed.
@@ -490,9 +541,6 @@ pub fn transfer(
         }
     } else {
         for (i, c) in candidates.iter().enumerate() {
-            if !c.translation.vector.iter().all(|v| v.is_finite()) {
-                return Err(Error::Invalid(format!("candidate frame {i} is not finite")));
-            }
             let b = norm.frame_to_normalised(c);
             bases.push((b, false, Some(i)));
             bases.push((b * flip_x(), true, Some(i)));
@@ -761,6 +809,100 @@ pub fn transfer_local_surface(
 mod tests {
     use super::*;
     use nalgebra::Vector3;
+
+    /// 2000 points on a sphere of radius 5 cm about (0.4, 0, 0.2) m.
+    fn ball_cloud() -> Vec<Point3<f64>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        (0..2000)
+            .map(|_| {
+                Point3::new(0.4, 0.0, 0.2)
+                    + random_rotation(&mut rng) * Vector3::new(0.0, 0.0, 0.05)
+            })
+            .collect()
+    }
+
+    fn frame_at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
+        Isometry3::translation(x, y, z)
+    }
+
+    #[test]
+    fn a_candidate_a_kilometre_away_is_refused_with_its_distance() {
+        // The reproduction: a candidate frame 1 km away gave a "grasp" at 10⁶ m.
+        let cloud = ball_cloud();
+        let model =
+            PartModel::new("ball", &crate::TrainConfig::smoke(), &Device::Cpu).expect("model");
+        let cfg = TransferConfig::smoke();
+        let far = frame_at(1000.4, 0.0, 0.2);
+        let err = transfer(&model, &cloud, &[far], &cfg).unwrap_err();
+        match &err {
+            Error::CandidateFarFromCloud {
+                index, distance_m, ..
+            } => {
+                assert_eq!(*index, 0);
+                // Independent truth: 1000 m to the centre, less the 5 cm radius.
+                assert!((distance_m - 999.95).abs() < 1e-3, "{distance_m}");
+            }
+            other => panic!("{other}"),
+        }
+        assert!(err.to_string().contains("999.95"), "{err}");
+    }
+
+    #[test]
+    fn candidate_reach_is_the_largest_start_ball() {
+        let cloud = ball_cloud();
+        let cfg = TransferConfig::full();
+        // Cloud radius about its mean: 5 cm (the points lie on the sphere, the mean near the
+        // centre); (0.5 + 3·0.2) / 0.5 = 2.2 radii.
+        let reach = candidate_reach_m(&cloud, &cfg).unwrap();
+        assert!((reach - 2.2 * 0.05).abs() < 2e-3, "{reach}");
+        // On the surface, inside and just within reach: accepted.
+        for f in [
+            frame_at(0.45, 0.0, 0.2),
+            frame_at(0.4, 0.0, 0.2),
+            frame_at(0.4, 0.0, 0.2 + 0.05 + 0.9 * reach),
+        ] {
+            validate_candidates(&cloud, &[f], &cfg).unwrap();
+        }
+        // Beyond reach (by 10 %), as the second of two candidates: refused, naming it.
+        let beyond = frame_at(0.4, 0.0, 0.2 + 0.05 + 1.1 * reach);
+        let err = validate_candidates(&cloud, &[frame_at(0.45, 0.0, 0.2), beyond], &cfg)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("candidate frame 1"), "{err}");
+        // A non-finite rotation is refused too.
+        let mut bad = frame_at(0.45, 0.0, 0.2);
+        bad.rotation =
+            UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
+        assert!(validate_candidates(&cloud, &[bad], &cfg).is_err());
+    }
+
+    #[test]
+    fn too_many_candidates_are_refused_before_any_work() {
+        let cloud = ball_cloud();
+        let model =
+            PartModel::new("ball", &crate::TrainConfig::smoke(), &Device::Cpu).expect("model");
+        let cfg = TransferConfig::smoke();
+        // 4 restarts × 2 flips × 600 candidates = 4800 hypotheses > 4096.
+        let many = vec![frame_at(0.45, 0.0, 0.2); 600];
+        let err = transfer(&model, &cloud, &many, &cfg)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("600 candidate frames makes 4800 hypotheses"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn an_invalid_config_is_refused_at_the_entry() {
+        let cloud = ball_cloud();
+        let model =
+            PartModel::new("ball", &crate::TrainConfig::smoke(), &Device::Cpu).expect("model");
+        let mut cfg = TransferConfig::smoke();
+        cfg.lr = f64::NAN;
+        let err = transfer(&model, &cloud, &[], &cfg).unwrap_err().to_string();
+        assert!(err.contains("learning rate is NaN"), "{err}");
+    }
 
     #[test]
     fn outward_normal_of_a_sphere_is_radial() {
