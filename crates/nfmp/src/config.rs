@@ -5,6 +5,49 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::{Error, Result};
+
+/// Most iterations of any loop a configuration sets (training epochs, inference steps).
+pub const MAX_ITERATIONS: usize = 1_000_000;
+/// Most output time steps of a generated trajectory ([`InferConfig::out_steps`]; the
+/// benchmarks' trajectories have 100).
+pub const MAX_OUT_STEPS: usize = 10_000;
+/// Most sampled points (pixels or time steps) in one step of training or inference, summed
+/// over the scenes of the step: 2²¹, 6.4 × the official inference step (40 scenes × 8192
+/// pixels). Each one costs a row of every hidden layer's activations.
+pub const MAX_POINTS_PER_STEP: usize = 1 << 21;
+/// Widest field ([`TrainConfig::hidden`]; official 256). The hypernetwork heads generate every
+/// weight of a field, so their size grows with the square of this width.
+pub const MAX_HIDDEN: usize = 512;
+/// Widest hypernetwork head ([`TrainConfig::hyper_hidden`]; official 64).
+pub const MAX_HYPER_HIDDEN: usize = 256;
+/// Largest embedding ([`TrainConfig::latent_dim`]; official 128).
+pub const MAX_LATENT_DIM: usize = 1024;
+
+/// `value` must lie in `lo..=hi`.
+fn count(what: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+    if (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(Error::Config(format!(
+            "{what} is {value}, expected {lo} to {hi}"
+        )))
+    }
+}
+
+/// `value` must be finite and > 0 (`strict`) or >= 0.
+fn real(what: &str, value: f64, strict: bool) -> Result<()> {
+    let ok = value.is_finite() && if strict { value > 0.0 } else { value >= 0.0 };
+    if ok {
+        Ok(())
+    } else {
+        let need = if strict { "> 0" } else { ">= 0" };
+        Err(Error::Config(format!(
+            "{what} is {value}, expected a finite number {need}"
+        )))
+    }
+}
+
 /// The model's architecture and the data shape it was trained on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NfmpConfig {
@@ -132,6 +175,63 @@ fn yes() -> bool {
 }
 
 impl TrainConfig {
+    /// Checks every value: widths, epochs and sample counts positive and at most the documented
+    /// limits ([`MAX_HIDDEN`], [`MAX_ITERATIONS`], [`MAX_POINTS_PER_STEP`], …), learning rates,
+    /// loss weights and the schedule finite (rates > 0), and the validation's [`InferConfig`].
+    /// [`crate::train`] calls it before anything else.
+    pub fn validate(&self) -> Result<()> {
+        count("training hidden width", self.hidden, 1, MAX_HIDDEN)?;
+        count("training latent size", self.latent_dim, 1, MAX_LATENT_DIM)?;
+        count(
+            "training hypernetwork width",
+            self.hyper_hidden,
+            1,
+            MAX_HYPER_HIDDEN,
+        )?;
+        count("training epochs", self.epochs, 1, MAX_ITERATIONS)?;
+        count(
+            "training batch size",
+            self.batch_size,
+            0,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count(
+            "training pixels per scene",
+            self.pixels_per_scene,
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count(
+            "training steps per demonstration",
+            self.steps_per_demo,
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        let per_step = self.batch_size.max(1);
+        count(
+            "training pixels per step (batch size × pixels per scene)",
+            per_step.saturating_mul(self.pixels_per_scene),
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count(
+            "training time steps per step (batch size × steps per demonstration)",
+            per_step.saturating_mul(self.steps_per_demo),
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        real("training network learning rate", self.lr_networks, true)?;
+        real("training embedding learning rate", self.lr_embeddings, true)?;
+        real("scene loss weight", self.loss.scene, false)?;
+        real("motion loss weight", self.loss.motion, false)?;
+        real("deformation loss weight", self.loss.deformation, false)?;
+        real("code loss weight", self.loss.code, false)?;
+        real("training coarse-to-fine scale", self.c2f_scale, false)?;
+        self.validation
+            .validate()
+            .map_err(|e| Error::Config(format!("validation settings: {e}")))
+    }
+
     /// The official settings (one restart; spec §3.2), except [`TrainConfig::joint_offset`],
     /// which is on (set it to false for the official motion field).
     pub fn official() -> Self {
@@ -183,6 +283,31 @@ pub struct InferConfig {
 }
 
 impl InferConfig {
+    /// Checks every value: steps, pixels and batch positive and at most [`MAX_ITERATIONS`] and
+    /// [`MAX_POINTS_PER_STEP`] (pixels × batch), output steps at most [`MAX_OUT_STEPS`], the
+    /// learning rate finite and > 0, the schedule and the start logit finite and >= 0.
+    /// [`crate::infer`] and [`crate::infer_many`] call it before anything else.
+    pub fn validate(&self) -> Result<()> {
+        count("inference steps", self.steps, 1, MAX_ITERATIONS)?;
+        count(
+            "inference pixels per scene",
+            self.pixels_per_scene,
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count("inference batch", self.batch, 1, MAX_POINTS_PER_STEP)?;
+        count(
+            "inference pixels per step (batch × pixels per scene)",
+            self.batch.saturating_mul(self.pixels_per_scene),
+            1,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count("inference output steps", self.out_steps, 0, MAX_OUT_STEPS)?;
+        real("inference learning rate", self.lr, true)?;
+        real("inference coarse-to-fine scale", self.c2f_scale, false)?;
+        real("inference start logit", self.start_logit, false)
+    }
+
     /// The official settings.
     pub fn official() -> Self {
         Self {
@@ -194,5 +319,66 @@ impl InferConfig {
             out_steps: 0,
             start_logit: 0.0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_official_and_reduced_settings_are_valid() {
+        TrainConfig::official().validate().unwrap();
+        InferConfig::official().validate().unwrap();
+    }
+
+    fn refused_infer(edit: impl Fn(&mut InferConfig), needle: &str) {
+        let mut c = InferConfig::official();
+        edit(&mut c);
+        let msg = c.validate().unwrap_err().to_string();
+        assert!(msg.contains(needle), "{needle}: {msg}");
+    }
+
+    fn refused_train(edit: impl Fn(&mut TrainConfig), needle: &str) {
+        let mut c = TrainConfig::official();
+        edit(&mut c);
+        let msg = c.validate().unwrap_err().to_string();
+        assert!(msg.contains(needle), "{needle}: {msg}");
+    }
+
+    #[test]
+    fn inference_settings_out_of_range_are_refused() {
+        // The issue's `nfmp-infer --steps 100000000` (it aborted allocating the trajectory).
+        refused_infer(|c| c.out_steps = 100_000_000, "output steps is 100000000");
+        refused_infer(|c| c.steps = 0, "inference steps is 0");
+        refused_infer(|c| c.steps = MAX_ITERATIONS + 1, "inference steps");
+        refused_infer(|c| c.lr = 0.0, "learning rate is 0");
+        refused_infer(|c| c.lr = f64::NAN, "learning rate is NaN");
+        refused_infer(|c| c.lr = f64::INFINITY, "learning rate is inf");
+        refused_infer(|c| c.pixels_per_scene = 0, "pixels per scene is 0");
+        refused_infer(|c| c.batch = 0, "inference batch is 0");
+        refused_infer(|c| c.pixels_per_scene = 1 << 20, "batch × pixels");
+        refused_infer(|c| c.start_logit = -1.0, "start logit is -1");
+        refused_infer(|c| c.c2f_scale = f64::NAN, "coarse-to-fine");
+    }
+
+    #[test]
+    fn training_settings_out_of_range_are_refused() {
+        refused_train(|c| c.epochs = 0, "training epochs is 0");
+        refused_train(|c| c.epochs = usize::MAX, "training epochs");
+        refused_train(|c| c.hidden = 0, "hidden width is 0");
+        refused_train(|c| c.hidden = 100_000, "hidden width is 100000");
+        refused_train(|c| c.hyper_hidden = 4096, "hypernetwork width");
+        refused_train(|c| c.latent_dim = 0, "latent size is 0");
+        refused_train(|c| c.pixels_per_scene = 0, "pixels per scene is 0");
+        refused_train(|c| c.steps_per_demo = 0, "steps per demonstration is 0");
+        refused_train(|c| c.batch_size = 1 << 20, "batch size × pixels");
+        refused_train(|c| c.lr_networks = -1e-3, "network learning rate is -0.001");
+        refused_train(
+            |c| c.lr_embeddings = f64::NAN,
+            "embedding learning rate is NaN",
+        );
+        refused_train(|c| c.loss.code = f64::INFINITY, "code loss weight");
+        refused_train(|c| c.validation.steps = 0, "validation settings: ");
     }
 }

@@ -59,6 +59,7 @@ pub fn infer_many(
     reconstruct: bool,
     rng: &mut ChaCha8Rng,
 ) -> Result<Vec<Inference>> {
+    cfg.validate()?;
     let c = model.config();
     for (i, s) in scenes.iter().enumerate() {
         s.check_size(
@@ -69,18 +70,6 @@ pub fn infer_many(
                 c.width, c.height
             )),
         )?;
-    }
-    if cfg.steps == 0
-        || cfg.pixels_per_scene == 0
-        || cfg.batch == 0
-        || cfg.lr.is_nan()
-        || cfg.lr <= 0.0
-        || !cfg.start_logit.is_finite()
-        || cfg.start_logit < 0.0
-    {
-        return Err(Error::Config(format!(
-            "inference needs steps, pixels, batch > 0, lr > 0 and a finite start logit >= 0: {cfg:?}"
-        )));
     }
     let coords = pixel_coords(c.width, c.height);
     let mut out = Vec::with_capacity(scenes.len());

@@ -18,7 +18,10 @@ mod train;
 pub use baselines::{
     Cnmp, CnmpCondition, CnmpConfig, ProMpConfig, TpProMp, fit_tp_promp, train_cnmp,
 };
-pub use config::{InferConfig, LossWeights, NfmpConfig, TrainConfig};
+pub use config::{
+    InferConfig, LossWeights, MAX_HIDDEN, MAX_HYPER_HIDDEN, MAX_ITERATIONS, MAX_LATENT_DIM,
+    MAX_OUT_STEPS, MAX_POINTS_PER_STEP, NfmpConfig, TrainConfig,
+};
 pub use data::{centred_rgb, pixel_coords, to_byte, uniform_times};
 pub use demo::{
     Demonstration, PARAMS_FILE, SCENE_FILE, SceneImage, TRAJECTORY_FILE, Trajectory,

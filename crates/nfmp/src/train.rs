@@ -70,12 +70,8 @@ pub fn train(
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<(NfmpModel, TrainReport)> {
     let start = std::time::Instant::now();
+    cfg.validate()?;
     check_consistent(demos, std::path::Path::new("<training set>"))?;
-    if cfg.epochs == 0 || cfg.pixels_per_scene == 0 || cfg.steps_per_demo == 0 {
-        return Err(Error::Config(format!(
-            "epochs, pixels and steps per demo must be > 0: {cfg:?}"
-        )));
-    }
     let first = &demos[0];
     let n = demos.len();
     let batch = if cfg.batch_size == 0 {
