@@ -10,7 +10,6 @@
 //!
 //! Demonstrations are read in the byte order of their folder names.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result, io};
@@ -434,21 +433,10 @@ pub fn write_demos(dir: &Path, demos: &[Demonstration]) -> Result<()> {
     Ok(())
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+/// Writes `bytes` to `path` atomically ([`nf_io::write_atomic`]: a temporary file in the same
+/// folder, persisted by one rename, removed on every failure).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(io("creating", dir))?;
-    let name = path.file_name().unwrap_or_default().to_string_lossy();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io("writing", &tmp))?;
-        f.write_all(bytes).map_err(io("writing", &tmp))?;
-        f.sync_all().ok();
-    }
-    std::fs::rename(&tmp, path).map_err(io("writing", path))
+    nf_io::write_atomic(path, bytes).map_err(|e| io("writing", path)(e.into()))
 }
 
 #[cfg(test)]

@@ -6,8 +6,7 @@
 //! named `parent_from_child` after the frames they connect and validated on reading
 //! (finite, orthonormal rotation, last row `[0, 0, 0, 1]`).
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix4};
 use serde::{Deserialize, Serialize};
@@ -176,29 +175,13 @@ pub fn read_grasp_file(path: &Path) -> Result<GraspFile> {
     Ok(g)
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+/// Writes `bytes` to `path` atomically ([`nf_io::write_atomic`]: a temporary file in the same
+/// folder, persisted by one rename, removed on every failure).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| Error::Io { path: p, source }
-    };
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string());
-    let tmp: PathBuf = dir.join(format!(
-        ".{}.tmp-{}",
-        name.unwrap_or_default(),
-        std::process::id()
-    ));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
-        f.sync_all().ok();
-    }
-    std::fs::rename(&tmp, path).map_err(io(path))
+    nf_io::write_atomic(path, bytes).map_err(|e| Error::Io {
+        path: path.to_path_buf(),
+        source: e.into(),
+    })
 }
 
 /// A joint trajectory read from CSV.
