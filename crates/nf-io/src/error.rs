@@ -67,6 +67,18 @@ pub enum Error {
 /// Result of this crate's operations.
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// `map_err` helper: an [`Error::Io`] for `path`.
+pub(crate) fn io<'a>(
+    action: &'static str,
+    path: &'a std::path::Path,
+) -> impl FnOnce(std::io::Error) -> Error + 'a {
+    move |source| Error::Io {
+        action,
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
 /// For crates whose own error type carries a path and a `std::io::Error`: the OS error of an
 /// [`Error::Io`] as it is, every other error as `InvalidInput` with this crate's message.
 impl From<Error> for std::io::Error {
@@ -75,18 +87,5 @@ impl From<Error> for std::io::Error {
             Error::Io { source, .. } => source,
             other => std::io::Error::new(std::io::ErrorKind::InvalidInput, other.to_string()),
         }
-    }
-}
-
-/// `map_err` helper: an [`Error::Io`] for `path`.
-pub(crate) fn io(
-    action: &'static str,
-    path: &std::path::Path,
-) -> impl FnOnce(std::io::Error) -> Error {
-    let path = path.to_path_buf();
-    move |source| Error::Io {
-        action,
-        path,
-        source,
     }
 }

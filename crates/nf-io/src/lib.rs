@@ -7,6 +7,7 @@ mod atomic;
 mod error;
 mod guard;
 
+pub use guard::{Output, check_outputs, resolve};
+
 pub use atomic::{write_atomic, write_atomic_with};
 pub use error::{Error, Result};
-pub use guard::{Output, check_outputs, resolve};
