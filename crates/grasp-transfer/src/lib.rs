@@ -45,14 +45,17 @@ mod train;
 mod transfer;
 
 pub use crate::checkpoint::{KIND as MODEL_KIND, load as load_model, save as save_model};
-pub use crate::config::{
-    MAX_CLOUD_POINTS, MAX_HYPOTHESES, MAX_HYPOTHESIS_POINTS, MAX_MESH_RESOLUTION,
-    MAX_POINTS_PER_STEP, MAX_TRANSFER_STEPS, ModelConfig, TrainConfig, TransferConfig,
-};
+pub use crate::config::{ModelConfig, TrainConfig, TransferConfig};
 pub use crate::dataset::{Batch, InstancePose, PartDataset, PartInstance, to_f32_points};
 pub use crate::error::{Error, Result};
 pub use crate::train::{EpochStats, PartModel, TrainingRun, pose_spread, train};
 pub use crate::transfer::{
-    Grasp, TransferResult, candidate_reach_m, local_surface, transfer, transfer_local_surface,
-    validate_candidates, validate_cloud,
+    Grasp, TransferResult, local_surface, transfer, transfer_local_surface, validate_cloud,
 };
+
+// The limits of a transfer's configuration, and the checks of its candidate frames.
+pub use crate::config::{
+    MAX_CLOUD_POINTS, MAX_HYPOTHESES, MAX_HYPOTHESIS_POINTS, MAX_MESH_RESOLUTION,
+    MAX_POINTS_PER_STEP, MAX_TRANSFER_STEPS,
+};
+pub use crate::transfer::{candidate_reach_m, validate_candidates};
