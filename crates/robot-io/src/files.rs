@@ -6,7 +6,8 @@
 //! named `parent_from_child` after the frames they connect and validated on reading
 //! (finite, orthonormal rotation, last row `[0, 0, 0, 1]`).
 
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Matrix4};
 use serde::{Deserialize, Serialize};
@@ -178,8 +179,8 @@ pub fn read_grasp_file(path: &Path) -> Result<GraspFile> {
 /// Writes `bytes` to `path` atomically ([`nf_io::write_atomic`]: a temporary file in the same
 /// folder, persisted by one rename, removed on every failure).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    nf_io::write_atomic(path, bytes).map_err(|e| Error::Io {
-        path: path.to_path_buf(),
+    nf_io::write_atomic_with(path, |w: &mut dyn Write| w.write_all(bytes)).map_err(|e| Error::Io {
+        path: PathBuf::from(path),
         source: e.into(),
     })
 }
