@@ -37,7 +37,30 @@ pub struct BenchArgs {
     tasks: tasks::TasksArgs,
 }
 
+/// Refuses flags that the chosen benchmark would ignore (`bench fk --steps 3`).
+fn check_flags(args: &BenchArgs) -> anyhow::Result<()> {
+    let (steps, tasks) = (args.steps.given(), args.tasks.given());
+    let unused: Vec<&str> = match args.which {
+        Which::All => Vec::new(),
+        Which::Sdf | Which::Fk => steps.iter().chain(&tasks).copied().collect(),
+        Which::Steps => tasks,
+        Which::Tasks => steps,
+    };
+    anyhow::ensure!(
+        unused.is_empty(),
+        "`bench {}` does not use {}: --steps, --cases, --path and --vs-peers are options of \
+         `bench steps`, --runs and --tasks of `bench tasks`",
+        args.which
+            .to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default(),
+        unused.join(", ")
+    );
+    Ok(())
+}
+
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    check_flags(&args)?;
     match args.which {
         Which::Sdf => sdf_cmds::bench(),
         Which::Fk => robot_cmds::bench(),

@@ -15,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
 use crate::reproduce::{Ctx, Mode, Outcome};
-use crate::util;
+use crate::util::{self, Output, check_outputs};
 
 /// Size of a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize)]
@@ -105,8 +105,8 @@ pub struct TrainArgs {
     /// Checkpoint folder (resumed if it holds an unfinished run of the same configuration).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Override the number of epochs.
-    #[arg(long)]
+    /// Override the number of epochs (1 to 100000).
+    #[arg(long, value_parser = util::bounded(1, util::MAX_EPOCHS))]
     epochs: Option<usize>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
@@ -172,9 +172,9 @@ pub struct AlignArgs {
     /// Seed of the objects, their perturbations and the training.
     #[arg(long, default_value_t = 10)]
     seed: u64,
-    /// Override the number of training epochs (the Chamfer distances are then measured after
-    /// that many).
-    #[arg(long)]
+    /// Override the number of training epochs (1 to 100000; the Chamfer distances are then
+    /// measured after that many).
+    #[arg(long, value_parser = util::bounded(1, util::MAX_EPOCHS))]
     epochs: Option<usize>,
     /// Also write the result as JSON.
     #[arg(long)]
@@ -270,6 +270,8 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
             .join("target/grasp-transfer/models")
             .join(part.name())
     });
+    // The folder is read (resumed) and written: it is the one output, and no input.
+    check_outputs(&[], &[Output::Folder(&dir)])?;
     let model = train_part(part, args.preset, &dir, args.epochs, args.seed)?;
     let last = model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
     println!(
@@ -302,6 +304,11 @@ fn iso_from_rows(r: &[[f64; 4]; 4], path: &Path, i: usize) -> anyhow::Result<Iso
 }
 
 pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
+    let mut inputs = vec![args.model.as_path(), args.cloud.as_path()];
+    inputs.extend(args.candidates.as_deref());
+    let mut outputs = vec![Output::File(&args.out)];
+    outputs.extend(args.png.as_deref().map(Output::File));
+    check_outputs(&inputs, &outputs)?;
     candle_threads_default();
     let device = candle_core::Device::Cpu;
     let model = grasp_transfer::load_model(&args.model, &device)
@@ -327,7 +334,6 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
         }
         None => Vec::new(),
     };
-    util::ensure_not_input(&args.out, &[&args.cloud, &args.model])?;
     let cfg = args.preset.transfer_config(args.seed);
     let result =
         grasp_transfer::transfer(&model, &cloud.points, &candidates, &cfg).with_context(|| {
@@ -370,7 +376,6 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
     });
     util::write_atomic(&args.out, serde_json::to_string_pretty(&out)?.as_bytes())?;
     if let Some(png) = &args.png {
-        util::ensure_not_input(png, &[&args.cloud, &args.model])?;
         let surface: Vec<nalgebra::Point3<f64>> = result
             .grasps
             .first()
@@ -417,6 +422,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     let out = args
         .out
         .unwrap_or_else(|| util::workspace_root().join("target/grasp-transfer/eval"));
+    check_outputs(&[&args.models], &[Output::Folder(&out)])?;
     let device = candle_core::Device::Cpu;
     let mut models = Vec::new();
     for part in Part::ALL {
@@ -435,6 +441,15 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 /// `cargo xtask eval grasp-alignment`: one run of the whole-object self-alignment experiment
 /// (one category, one seed) with per-epoch progress.
 pub fn align(args: AlignArgs) -> anyhow::Result<()> {
+    check_outputs(
+        &[],
+        &args
+            .out
+            .as_deref()
+            .map(Output::File)
+            .into_iter()
+            .collect::<Vec<_>>(),
+    )?;
     candle_threads_default();
     let category = sdf_data::Category::from_name(&args.category).with_context(|| {
         format!(

@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::reproduce::{Ctx, Outcome};
-use crate::util::{ensure_not_input, write_atomic};
+use crate::util::{self, Output, check_outputs, write_atomic};
 
 use tasks::Task;
 
@@ -45,8 +45,8 @@ pub struct TrainArgs {
     /// Reduced CPU configuration (width 64, 1024 pixels, 600 epochs) instead of the official one.
     #[arg(long)]
     quick: bool,
-    /// Epochs (overrides the configuration).
-    #[arg(long)]
+    /// Epochs (overrides the configuration; 1 to 100000).
+    #[arg(long, value_parser = util::bounded(1, util::MAX_EPOCHS))]
     epochs: Option<usize>,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
@@ -68,8 +68,8 @@ pub struct InferArgs {
     /// Also write the reconstructed scene here.
     #[arg(long)]
     reconstruction: Option<PathBuf>,
-    /// Output time steps (default: the training resolution).
-    #[arg(long, default_value_t = 0)]
+    /// Output time steps (0, the default: the training resolution; at most 100000).
+    #[arg(long, default_value_t = 0, value_parser = util::bounded(0, nfmp::MAX_OUT_STEPS as u64))]
     steps: usize,
     /// Seed of the random pixel subsets.
     #[arg(long, default_value_t = 0)]
@@ -122,6 +122,7 @@ pub fn quick_infer_config() -> nfmp::InferConfig {
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
+    check_outputs(&[], &[Output::Folder(&args.out)])?;
     let size = if args.quick { 64 } else { 128 };
     let g = generate::Generator::new()?;
     for task in [Task::ReachIntoHole, Task::BetweenWalls] {
@@ -144,7 +145,31 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The files of an NFMP checkpoint given as its weights file: the weights and the config
+/// beside them (`.json`).
+fn checkpoint_files(weights: &std::path::Path) -> [PathBuf; 2] {
+    [weights.to_path_buf(), weights.with_extension("json")]
+}
+
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !args
+            .out
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("json")),
+        "--out `{}` ends in `.json`: the model's config goes beside it as `.json` and would overwrite it; name the weights `.safetensors`",
+        args.out.display()
+    );
+    let [weights, config] = checkpoint_files(&args.out);
+    let log = args.out.with_extension("train.json");
+    check_outputs(
+        &[&args.data],
+        &[
+            Output::File(&weights),
+            Output::File(&config),
+            Output::File(&log),
+        ],
+    )?;
     let demos = nfmp::read_demos(&args.data)?;
     let mut cfg = if args.quick {
         quick_train_config(args.epochs.unwrap_or(600))
@@ -154,7 +179,6 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(e) = args.epochs {
         cfg.epochs = e;
     }
-    ensure_not_input(&args.out, &[&args.data])?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let dev = candle_core::Device::Cpu;
     let total = cfg.epochs;
@@ -177,7 +201,6 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         _ => {}
     })?;
     model.save(&args.out)?;
-    let log = args.out.with_extension("train.json");
     write_atomic(
         &log,
         serde_json::to_string_pretty(&serde_json::json!({"config": cfg, "seed": args.seed, "commit": crate::util::git_commit(), "report": report}))?
@@ -195,10 +218,13 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
 }
 
 pub fn infer(args: InferArgs) -> anyhow::Result<()> {
+    let [weights, config] = checkpoint_files(&args.model);
+    let mut outputs = vec![Output::File(&args.out)];
+    outputs.extend(args.reconstruction.as_deref().map(Output::File));
+    check_outputs(&[&weights, &config, &args.scene], &outputs)?;
     let dev = candle_core::Device::Cpu;
     let model = nfmp::NfmpModel::load(&args.model, &dev)?;
     let scene = nfmp::SceneImage::read_png(&args.scene)?;
-    ensure_not_input(&args.out, &[&args.model, &args.scene])?;
     let mut cfg = quick_infer_config();
     cfg.out_steps = args.steps;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
@@ -207,7 +233,6 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
         .with_context(|| format!("inferring `{}`", args.scene.display()))?;
     r.trajectory.write_csv(&args.out)?;
     if let (Some(p), Some(img)) = (&args.reconstruction, &r.scene) {
-        ensure_not_input(p, &[&args.model, &args.scene])?;
         img.write_png(p)?;
     }
     let mut w: Vec<(usize, f32)> = r.weights.iter().copied().enumerate().collect();
@@ -227,6 +252,16 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let [weights, config] = checkpoint_files(&args.model);
+    check_outputs(
+        &[&weights, &config, &args.data],
+        &args
+            .out
+            .as_deref()
+            .map(Output::File)
+            .into_iter()
+            .collect::<Vec<_>>(),
+    )?;
     let dev = candle_core::Device::Cpu;
     let model = nfmp::NfmpModel::load(&args.model, &dev)?;
     let demos = nfmp::read_demos(&args.data)?;
@@ -249,7 +284,6 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         demos[at].name
     );
     if let Some(out) = &args.out {
-        ensure_not_input(out, &[&args.model, &args.data])?;
         let rows: Vec<_> = demos
             .iter()
             .zip(&errs)

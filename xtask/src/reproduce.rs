@@ -108,6 +108,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         seed: args.seed,
         alignment: args.alignment.unwrap_or(mode),
     };
+    util::check_outputs(&[], &[util::Output::Folder(&ctx.out_root)])?;
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
     let all: [(&str, Target, Repro); 3] = [
         ("thesis", Target::Thesis, thesis::reproduce),

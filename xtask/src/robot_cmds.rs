@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use robot_io::{Chain, IkConfig, PoseRows, pose_from_rows, pose_to_rows};
 use serde::{Deserialize, Serialize};
 
-use crate::util::{ensure_not_input, git_commit, workspace_root, write_atomic};
+use crate::util::{Output, check_outputs, git_commit, workspace_root, write_atomic};
 
 /// Arguments of `cargo xtask fk`.
 #[derive(Args)]
@@ -31,7 +31,7 @@ pub struct FkArgs {
     #[arg(long, required_unless_present = "list_joints")]
     out: Option<PathBuf>,
     /// Print the joint order (with limits) and the links, then exit.
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["joints", "out"])]
     list_joints: bool,
 }
 
@@ -80,7 +80,24 @@ fn load(urdf: &Path, root: Option<&Path>) -> anyhow::Result<Chain> {
     robot_io::load_urdf(urdf, root).with_context(|| format!("loading `{}`", urdf.display()))
 }
 
+/// The inputs of `fk` and `ik`: the URDF, the mesh root folder (meshes are read from it) and
+/// the command's own input file.
+fn robot_inputs<'a>(
+    urdf: &'a Path,
+    root: Option<&'a Path>,
+    other: Option<&'a Path>,
+) -> Vec<&'a Path> {
+    let mut inputs = vec![urdf];
+    inputs.extend(root);
+    inputs.extend(other);
+    inputs
+}
+
 pub fn fk(args: FkArgs) -> anyhow::Result<()> {
+    if let Some(out) = &args.out {
+        let inputs = robot_inputs(&args.urdf, args.root.as_deref(), args.joints.as_deref());
+        check_outputs(&inputs, &[Output::File(out)])?;
+    }
     let chain = load(&args.urdf, args.root.as_deref())?;
     if args.list_joints {
         println!(
@@ -102,7 +119,6 @@ pub fn fk(args: FkArgs) -> anyhow::Result<()> {
     let (Some(joints), Some(out)) = (args.joints, args.out) else {
         bail!("--joints and --out are required unless --list-joints is given");
     };
-    ensure_not_input(&out, &[&args.urdf, &joints])?;
     let names = chain.joint_names();
     let csv = robot_io::read_joint_csv(&joints, Some(&names))?;
     let mut frames = vec![Isometry3::identity(); chain.num_links()];
@@ -193,7 +209,8 @@ fn middle_of_limits(chain: &Chain) -> Vec<f64> {
 }
 
 pub fn ik(args: IkArgs) -> anyhow::Result<()> {
-    ensure_not_input(&args.out, &[&args.urdf, &args.target])?;
+    let inputs = robot_inputs(&args.urdf, args.root.as_deref(), Some(&args.target));
+    check_outputs(&inputs, &[Output::File(&args.out)])?;
     let chain = load(&args.urdf, args.root.as_deref())?;
     let link = chain.link_index(&args.link)?;
     let file: IkTargetFile = robot_io::read_json(&args.target)?;

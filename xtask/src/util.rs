@@ -1,9 +1,18 @@
-//! Helpers shared by the subcommands: tracing set-up, run metadata, atomic writes.
+//! Helpers shared by the subcommands: tracing set-up, run metadata, atomic writes, the output
+//! guard.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+pub use nf_io::Output;
+
+/// Largest `--epochs` of every training command (the papers' runs use at most 2000).
+pub const MAX_EPOCHS: u64 = 100_000;
+
+/// A clap parser of a `usize` in `lo..=hi`, checked when the command line is parsed, so that a
+/// number that sizes an allocation or a loop can never be absurd (`--steps 100000000`).
+pub fn bounded(lo: u64, hi: u64) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(lo..=hi)
+}
 
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_tracing() {
@@ -47,45 +56,15 @@ pub fn git_commit() -> String {
     }
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same folder, then a rename.
+/// Writes `bytes` to `path` atomically ([`nf_io::write_atomic`]: a temporary file in the same
+/// folder, persisted by one rename, removed on every failure).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
-    let file_name = path
-        .file_name()
-        .with_context(|| format!("`{}` has no file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating `{}`", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("writing `{}`", tmp.display()))?;
-        f.sync_all().ok();
-    }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming `{}` to `{}`", tmp.display(), path.display()))?;
-    Ok(())
+    Ok(nf_io::write_atomic(path, bytes)?)
 }
 
-/// Refuses to write an output over one of the inputs.
-pub fn ensure_not_input(out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
-    let canon = |p: &Path| std::fs::canonicalize(p).ok();
-    if let Some(o) = canon(out) {
-        for i in inputs {
-            if canon(i).as_ref() == Some(&o) {
-                anyhow::bail!(
-                    "output `{}` is also an input; refusing to overwrite it",
-                    out.display()
-                );
-            }
-        }
-    }
-    Ok(())
+/// The output guard of every command ([`nf_io::check_outputs`]): refuses, before any work, an
+/// output that is or lies inside an input (or around one), two outputs that are one file, and
+/// outputs of the wrong kind. `inputs` are every file and folder the command reads.
+pub fn check_outputs(inputs: &[&Path], outputs: &[Output<'_>]) -> anyhow::Result<()> {
+    Ok(nf_io::check_outputs(inputs, outputs)?)
 }

@@ -55,20 +55,46 @@ const TORCH_RECORDED_MS: [(&str, f64); 4] = [
 /// Options of `cargo xtask bench steps`.
 #[derive(Args, Clone, Debug)]
 pub struct StepsArgs {
-    /// Timed steps per case after one warm-up step (at least 10).
-    #[arg(long, default_value_t = 10)]
-    pub steps: usize,
+    /// Timed steps per case after one warm-up step (10 to 10000; default 10).
+    #[arg(long, value_parser = crate::util::bounded(10, 10_000))]
+    pub steps: Option<usize>,
     /// Only these cases (comma-separated); default all four.
     #[arg(long, value_delimiter = ',')]
     pub cases: Vec<String>,
     /// Which implementation: `plain` (candle ops), `fused` (nf_core::fused kernels), `both`
     /// (= `plain,fused`), `fused-head` (`fused` + `HeadAdam` for the training cases' hypernetworks) or a
     /// comma-separated list of these.
-    #[arg(long, default_value = "both")]
-    pub path: String,
+    /// Default `both`.
+    #[arg(long)]
+    pub path: Option<String>,
     /// Also run the peers' scripts (PyTorch / JAX) alternately and print the ratios.
     #[arg(long)]
     pub vs_peers: bool,
+}
+
+impl StepsArgs {
+    /// Timed steps per case (`--steps`, default 10).
+    fn steps(&self) -> usize {
+        self.steps.unwrap_or(10)
+    }
+
+    /// The flags given on the command line, for the benchmarks that do not use them.
+    pub fn given(&self) -> Vec<&'static str> {
+        let mut g = Vec::new();
+        if self.steps.is_some() {
+            g.push("--steps");
+        }
+        if !self.cases.is_empty() {
+            g.push("--cases");
+        }
+        if self.path.is_some() {
+            g.push("--path");
+        }
+        if self.vs_peers {
+            g.push("--vs-peers");
+        }
+        g
+    }
 }
 
 /// Implementation of a step.
@@ -550,12 +576,8 @@ fn print_table(records: &[Record]) {
 
 /// `cargo xtask bench steps`.
 pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
-    if args.steps < 10 {
-        anyhow::bail!(
-            "--steps {} is below the minimum of 10 timed steps",
-            args.steps
-        );
-    }
+    // `--steps` is bounded to 10..=10000 by its parser.
+    let steps = args.steps();
     let cases: Vec<String> = if args.cases.is_empty() {
         CASES.iter().map(|s| s.to_string()).collect()
     } else {
@@ -566,7 +588,7 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
             anyhow::bail!("unknown step case `{c}` (known: {})", CASES.join(", "));
         }
     }
-    let paths = match args.path.as_str() {
+    let paths = match args.path.as_deref().unwrap_or("both") {
         "plain" => vec![StepPath::Plain],
         "fused" => vec![StepPath::Fused],
         "both" => vec![StepPath::Plain, StepPath::Fused],
@@ -609,12 +631,12 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
     for case in &cases {
         // Alternate: ours (each path), then each peer, case by case.
         for &p in &paths {
-            let r = time_case(case, p, args.steps, &commit)?;
+            let r = time_case(case, p, steps, &commit)?;
             eprintln!("{} {}: median {:.1} ms", r.case, r.path, r.median_ms);
             records.push(r);
         }
         for peer in &peers {
-            match run_peer(peer, case, args.steps, threads) {
+            match run_peer(peer, case, steps, threads) {
                 Ok(r) => {
                     eprintln!("{peer} {}: median {:.1} ms", r.case, r.median_ms);
                     peer_records.push((peer.to_string(), r));

@@ -35,12 +35,26 @@ pub const CASES: [&str; 2] = ["grasp-transfer-query", "nfmp-query"];
 /// Options of `cargo xtask bench tasks`.
 #[derive(Args, Clone, Debug)]
 pub struct TasksArgs {
-    /// Timed queries per task after one warm-up query.
-    #[arg(long, default_value_t = 3)]
-    pub runs: usize,
+    /// Timed queries per task after one warm-up query (1 to 1000; default 3).
+    #[arg(long, value_parser = crate::util::bounded(1, 1000))]
+    pub runs: Option<usize>,
     /// Only these tasks (comma-separated); default both.
     #[arg(long = "tasks", value_delimiter = ',')]
     pub tasks: Vec<String>,
+}
+
+impl TasksArgs {
+    /// The flags given on the command line, for the benchmarks that do not use them.
+    pub fn given(&self) -> Vec<&'static str> {
+        let mut g = Vec::new();
+        if self.runs.is_some() {
+            g.push("--runs");
+        }
+        if !self.tasks.is_empty() {
+            g.push("--tasks");
+        }
+        g
+    }
 }
 
 /// One timed task.
@@ -131,7 +145,8 @@ fn nfmp_query(runs: usize) -> anyhow::Result<Vec<f64>> {
 
 /// Runs the whole-task benchmark and writes `target/bench/tasks.json`.
 pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.runs >= 1, "--runs must be at least 1");
+    // `--runs` is bounded to 1..=1000 by its parser.
+    let runs = args.runs.unwrap_or(3);
     let tasks: Vec<String> = if args.tasks.is_empty() {
         CASES.iter().map(|s| s.to_string()).collect()
     } else {
@@ -147,15 +162,15 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
     let mut records = Vec::new();
     for t in &tasks {
         let mut times = match t.as_str() {
-            "grasp-transfer-query" => grasp_query(args.runs)?,
-            _ => nfmp_query(args.runs)?,
+            "grasp-transfer-query" => grasp_query(runs)?,
+            _ => nfmp_query(runs)?,
         };
         let min_ms = times.iter().copied().fold(f64::INFINITY, f64::min);
         let r = Record {
             case: t.clone(),
             median_ms: median(&mut times),
             min_ms,
-            runs: args.runs,
+            runs,
             threads,
             commit: commit.clone(),
         };

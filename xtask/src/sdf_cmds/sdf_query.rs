@@ -14,7 +14,7 @@ use npyz::WriterBuilder;
 use sdf_data::{MeshSdf, SignRule, WatertightMesh, edge_defects, read_mesh};
 
 use super::SdfArgs;
-use crate::util::{ensure_not_input, write_atomic};
+use crate::util::{Output, check_outputs, write_atomic};
 
 fn is_npy(path: &Path) -> bool {
     path.extension()
@@ -147,7 +147,13 @@ fn write_output(path: &Path, points: &[Point3<f64>], sdf: &[f64]) -> anyhow::Res
 }
 
 pub fn run(args: SdfArgs) -> anyhow::Result<()> {
-    ensure_not_input(&args.out, &[&args.mesh, &args.points])?;
+    check_outputs(&[&args.mesh, &args.points], &[Output::File(&args.out)])?;
+    if !(is_npy(&args.out) || is_csv(&args.out)) {
+        bail!(
+            "output `{}`: unknown extension (expected .csv, .txt or .npy)",
+            args.out.display()
+        );
+    }
     let mesh = read_mesh(&args.mesh).with_context(|| "reading the mesh")?;
     let (nv, nf) = (mesh.vertices.len(), mesh.faces.len());
     let defects = edge_defects(&mesh);

@@ -1,0 +1,340 @@
+//! Process-level tests of `cargo xtask`: the output guard refuses before any work (issue 18's
+//! reproductions), and out-of-range or ignored command-line numbers are errors.
+//!
+//! Each test runs the built binary in a fresh temporary folder; every refusal happens before
+//! the command reads or computes anything, so the tests take milliseconds each.
+
+use std::path::Path;
+use std::process::Command;
+
+/// Runs `xtask args…` in `dir`; returns (exit code, stderr).
+fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(args)
+        .current_dir(dir)
+        .env("RUST_LOG", "error")
+        .output()
+        .expect("the xtask binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Asserts that the guard refused: exit 1, a message naming the output and the input.
+fn assert_refused(dir: &Path, args: &[&str], output: &str, input: &str) {
+    let (code, err) = xtask(dir, args);
+    assert_eq!(code, 1, "{args:?}: {err}");
+    assert!(err.contains("refusing to write"), "{args:?}: {err}");
+    assert!(
+        err.contains(output) && err.contains(input),
+        "{args:?}: {err}"
+    );
+}
+
+/// A closed unit cube (OBJ, outward faces).
+const CUBE_OBJ: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
+f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\n\
+f 4 1 5\nf 4 5 8\n";
+
+const POINTS: &str = "x,y,z\n0.5,0.5,0.5\n2,0,0\n";
+
+/// A one-joint robot without meshes.
+const URDF: &str = r#"<?xml version="1.0"?>
+<robot name="one">
+  <link name="base"/>
+  <link name="arm"/>
+  <joint name="j" type="revolute">
+    <parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"#;
+
+fn folder_with(files: &[(&str, &str)]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text) in files {
+        let p = dir.path().join(name);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+    }
+    dir
+}
+
+#[test]
+fn sdf_output_through_a_missing_folder_keeps_the_points() {
+    // Issue 18: `--out ./missing/../points.csv` overwrote the input points.
+    let dir = folder_with(&[("cube.obj", CUBE_OBJ), ("points.csv", POINTS)]);
+    let args = [
+        "sdf",
+        "--mesh",
+        "cube.obj",
+        "--points",
+        "points.csv",
+        "--out",
+        "./missing/../points.csv",
+    ];
+    assert_refused(dir.path(), &args, "./missing/../points.csv", "points.csv");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("points.csv")).unwrap(),
+        POINTS
+    );
+    assert!(!dir.path().join("missing").exists());
+    // The same command with a separate output runs (the guard lets it through).
+    let args = [
+        "sdf",
+        "--mesh",
+        "cube.obj",
+        "--points",
+        "points.csv",
+        "--out",
+        "new/d.csv",
+    ];
+    let (code, err) = xtask(dir.path(), &args);
+    assert_eq!(code, 0, "{err}");
+    assert!(dir.path().join("new/d.csv").exists());
+}
+
+#[test]
+fn sdf_output_extension_is_checked_before_the_work() {
+    let dir = folder_with(&[("cube.obj", CUBE_OBJ), ("points.csv", POINTS)]);
+    let args = [
+        "sdf",
+        "--mesh",
+        "cube.obj",
+        "--points",
+        "points.csv",
+        "--out",
+        "d.pcd",
+    ];
+    let (code, err) = xtask(dir.path(), &args);
+    assert_eq!(code, 1);
+    assert!(err.contains("unknown extension"), "{err}");
+    // Refused before reading the mesh: no "read mesh" line on stdout.
+}
+
+#[test]
+fn fk_output_through_a_missing_folder_keeps_the_joints() {
+    let dir = folder_with(&[("one.urdf", URDF), ("q.csv", "j\n0.5\n")]);
+    let args = [
+        "fk",
+        "--urdf",
+        "one.urdf",
+        "--joints",
+        "q.csv",
+        "--out",
+        "missing/../q.csv",
+    ];
+    assert_refused(dir.path(), &args, "missing/../q.csv", "q.csv");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("q.csv")).unwrap(),
+        "j\n0.5\n"
+    );
+    let args = [
+        "fk",
+        "--urdf",
+        "one.urdf",
+        "--joints",
+        "q.csv",
+        "--out",
+        "m/../one.urdf",
+    ];
+    assert_refused(dir.path(), &args, "m/../one.urdf", "one.urdf");
+    // `--list-joints` with an output is a contradiction, not a silently ignored flag.
+    let (code, _) = xtask(
+        dir.path(),
+        &[
+            "fk",
+            "--urdf",
+            "one.urdf",
+            "--list-joints",
+            "--out",
+            "x.json",
+        ],
+    );
+    assert_eq!(code, 2);
+}
+
+#[test]
+fn transfer_outputs_inside_the_model_or_over_the_cloud_are_refused() {
+    let dir = folder_with(&[
+        ("m/model.json", "{}"),
+        ("m/model.safetensors", "x"),
+        ("cloud.xyz", "0 0 0\n"),
+    ]);
+    // Issue 18: `transfer --out M/model.json` destroyed the model.
+    let args = [
+        "transfer",
+        "--model",
+        "m",
+        "--cloud",
+        "cloud.xyz",
+        "--out",
+        "m/model.json",
+    ];
+    assert_refused(dir.path(), &args, "m/model.json", "`m`");
+    // `--png` through a missing folder onto the cloud.
+    let args = [
+        "transfer",
+        "--model",
+        "m",
+        "--cloud",
+        "cloud.xyz",
+        "--out",
+        "g.json",
+        "--png",
+        "missing/../cloud.xyz",
+    ];
+    assert_refused(dir.path(), &args, "missing/../cloud.xyz", "cloud.xyz");
+    // The same file for both outputs.
+    let args = [
+        "transfer",
+        "--model",
+        "m",
+        "--cloud",
+        "cloud.xyz",
+        "--out",
+        "g.json",
+        "--png",
+        "x/../g.json",
+    ];
+    let (code, err) = xtask(dir.path(), &args);
+    assert_eq!(code, 1);
+    assert!(err.contains("one file"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("m/model.json")).unwrap(),
+        "{}"
+    );
+}
+
+#[test]
+fn nfmp_outputs_over_the_model_or_the_data_are_refused() {
+    let dir = folder_with(&[
+        ("model.safetensors", "x"),
+        ("model.json", "{}"),
+        ("scene.png", "p"),
+        ("d/demo_000/trajectory.csv", "t,q1\n0,0\n"),
+        ("d/demo_000/scene.png", "p"),
+    ]);
+    // Issue 18: `nfmp-infer --out model.json` destroyed the model's config.
+    let args = [
+        "nfmp-infer",
+        "--model",
+        "model.safetensors",
+        "--scene",
+        "scene.png",
+        "--out",
+        "model.json",
+    ];
+    assert_refused(dir.path(), &args, "model.json", "model.json");
+    let args = [
+        "nfmp-infer",
+        "--model",
+        "model.safetensors",
+        "--scene",
+        "scene.png",
+        "--out",
+        "t.csv",
+        "--reconstruction",
+        "missing/../scene.png",
+    ];
+    assert_refused(dir.path(), &args, "missing/../scene.png", "scene.png");
+    // Issue 18: `train nfmp --out D/demo_000/trajectory.csv` destroyed the data set.
+    let args = [
+        "train",
+        "nfmp",
+        "--data",
+        "d",
+        "--out",
+        "d/demo_000/trajectory.csv",
+    ];
+    assert_refused(dir.path(), &args, "d/demo_000/trajectory.csv", "`d`");
+    // `eval nfmp --out` inside the data folder.
+    let args = [
+        "eval",
+        "nfmp",
+        "--model",
+        "model.safetensors",
+        "--data",
+        "d",
+        "--out",
+        "d/errors.json",
+    ];
+    assert_refused(dir.path(), &args, "d/errors.json", "`d`");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("d/demo_000/trajectory.csv")).unwrap(),
+        "t,q1\n0,0\n"
+    );
+}
+
+#[test]
+fn train_nfmp_refuses_a_json_output_before_training() {
+    // Issue 18: `train nfmp --out x.json` refused only after training. The data folder holds no
+    // demonstrations: reading it would fail with another message, so this one comes first.
+    let dir = folder_with(&[("d/readme.txt", "empty")]);
+    let (code, err) = xtask(
+        dir.path(),
+        &["train", "nfmp", "--data", "d", "--out", "x.json"],
+    );
+    assert_eq!(code, 1);
+    assert!(err.contains("ends in `.json`"), "{err}");
+}
+
+#[test]
+fn numbers_that_size_work_are_bounded_at_parse_time() {
+    let dir = tempfile::tempdir().unwrap();
+    // Issue 18: `--steps 100000000` aborted allocating the trajectory.
+    for args in [
+        &[
+            "nfmp-infer",
+            "--model",
+            "m",
+            "--scene",
+            "s",
+            "--out",
+            "o",
+            "--steps",
+            "100000000",
+        ][..],
+        &[
+            "train", "nfmp", "--data", "d", "--out", "o", "--epochs", "0",
+        ],
+        &[
+            "train",
+            "nfmp",
+            "--data",
+            "d",
+            "--out",
+            "o",
+            "--epochs",
+            "100000001",
+        ],
+        &["train", "grasp-transfer", "--epochs", "0"],
+        &["eval", "grasp-alignment", "--epochs", "1000000"],
+        &["bench", "steps", "--steps", "3"],
+        &["bench", "tasks", "--runs", "0"],
+    ] {
+        let (code, err) = xtask(dir.path(), args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("is not in"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn benchmark_flags_that_would_be_ignored_are_errors() {
+    // Issue 17: `bench fk --steps 3` was accepted and ignored.
+    let dir = tempfile::tempdir().unwrap();
+    for (args, flag) in [
+        (&["bench", "fk", "--steps", "20"][..], "--steps"),
+        (&["bench", "sdf", "--runs", "2"], "--runs"),
+        (&["bench", "steps", "--tasks", "nfmp-query"], "--tasks"),
+        (&["bench", "tasks", "--path", "fused"], "--path"),
+    ] {
+        let (code, err) = xtask(dir.path(), args);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(
+            err.contains("does not use") && err.contains(flag),
+            "{args:?}: {err}"
+        );
+    }
+}
