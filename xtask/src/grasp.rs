@@ -190,6 +190,8 @@ pub(crate) fn train_part(
     seed: u64,
 ) -> anyhow::Result<PartModel> {
     let mut cfg = preset.train_config(part, seed);
+    // The folder is read (resumed) and written: the one output, and no input.
+    check_outputs(&[], &[Output::Folder(dir)])?;
     if let Some(e) = epochs {
         cfg.epochs = e;
     }
@@ -270,8 +272,6 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
             .join("target/grasp-transfer/models")
             .join(part.name())
     });
-    // The folder is read (resumed) and written: it is the one output, and no input.
-    check_outputs(&[], &[Output::Folder(&dir)])?;
     let model = train_part(part, args.preset, &dir, args.epochs, args.seed)?;
     let last = model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
     println!(
