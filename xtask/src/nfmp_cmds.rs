@@ -161,13 +161,12 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         args.out.display()
     );
     let [weights, config] = checkpoint_files(&args.out);
-    let log = args.out.with_extension("train.json");
     check_outputs(
         &[&args.data],
         &[
             Output::File(&weights),
             Output::File(&config),
-            Output::File(&log),
+            Output::File(&args.out.with_extension("train.json")),
         ],
     )?;
     let demos = nfmp::read_demos(&args.data)?;
@@ -201,6 +200,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         _ => {}
     })?;
     model.save(&args.out)?;
+    let log = args.out.with_extension("train.json");
     write_atomic(
         &log,
         serde_json::to_string_pretty(&serde_json::json!({"config": cfg, "seed": args.seed, "commit": crate::util::git_commit(), "report": report}))?
