@@ -4,9 +4,11 @@ mod bench_sdf;
 mod grasp_data;
 mod sdf_query;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
+
+use crate::util::{Output, check_outputs};
 
 /// Arguments of `cargo xtask sdf`: signed distances of points to a mesh.
 #[derive(Args)]
@@ -79,10 +81,26 @@ pub fn sdf(args: SdfArgs) -> anyhow::Result<()> {
 }
 
 pub fn render(args: RenderArgs) -> anyhow::Result<()> {
+    let inputs: Vec<&Path> = args.meshes.iter().map(PathBuf::as_path).collect();
+    check_outputs(&inputs, &[Output::File(&args.out)])?;
+    sdf_data::CloudFormat::from_path(&args.out)?;
+    anyhow::ensure!(
+        args.noise.is_finite() && args.noise >= 0.0,
+        "--noise {} must be a finite standard deviation >= 0 (metres)",
+        args.noise
+    );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.dropout),
+        "--dropout {} must be a probability in [0, 1]",
+        args.dropout
+    );
     grasp_data::render(args)
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
+    let mut outputs = vec![Output::Folder(&args.out)];
+    outputs.extend(args.previews.as_deref().map(Output::Folder));
+    check_outputs(&[], &outputs)?;
     grasp_data::gen_data(args)
 }
 

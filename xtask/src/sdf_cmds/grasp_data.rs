@@ -2,7 +2,7 @@
 //! with the virtual depth camera, and the procedural training and test sets of grasp transfer.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -17,7 +17,7 @@ use sdf_data::{
 use serde::Serialize;
 
 use super::{GenDataArgs, RenderArgs};
-use crate::util::{Output, check_outputs, git_commit, write_atomic};
+use crate::util::{git_commit, write_atomic};
 
 /// Depth noise of the test views (issue 6: 1 mm).
 const TEST_SIGMA_M: f64 = 0.001;
@@ -109,20 +109,7 @@ fn parse_camera(spec: &str) -> anyhow::Result<CameraSpec> {
 }
 
 pub fn render(args: RenderArgs) -> anyhow::Result<()> {
-    let inputs: Vec<&Path> = args.meshes.iter().map(PathBuf::as_path).collect();
-    check_outputs(&inputs, &[Output::File(&args.out)])?;
-    sdf_data::CloudFormat::from_path(&args.out)?;
     let spec = parse_camera(&args.camera)?;
-    anyhow::ensure!(
-        args.noise.is_finite() && args.noise >= 0.0,
-        "--noise {} must be a finite standard deviation >= 0 (metres)",
-        args.noise
-    );
-    anyhow::ensure!(
-        (0.0..=1.0).contains(&args.dropout),
-        "--dropout {} must be a probability in [0, 1]",
-        args.dropout
-    );
     let mut meshes = Vec::new();
     for path in &args.meshes {
         let mesh = read_mesh(path).with_context(|| format!("reading mesh `{}`", path.display()))?;
@@ -487,9 +474,6 @@ fn write_test_object(
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
-    let mut outputs = vec![Output::Folder(&args.out)];
-    outputs.extend(args.previews.as_deref().map(Output::Folder));
-    check_outputs(&[], &outputs)?;
     let t0 = Instant::now();
     let out = &args.out;
     let (n_mugs, grid, n_test) = if args.quick {
