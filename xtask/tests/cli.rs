@@ -7,9 +7,11 @@
 use std::path::Path;
 use std::process::Command;
 
-/// Runs `xtask args…` in `dir`; returns (exit code, stderr).
+/// Runs `xtask args…` in `dir`; returns (exit code, stderr). `XTASK_BIN` runs another build
+/// of the binary instead (to check that these tests fail on an older commit).
 fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
+    let bin = std::env::var("XTASK_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_xtask").into());
+    let out = Command::new(bin)
         .args(args)
         .current_dir(dir)
         .env("RUST_LOG", "error")

@@ -72,7 +72,7 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"one");
         write_atomic(&p, b"two").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
-        assert!(leftovers(&p.parent().unwrap().to_path_buf()).is_empty());
+        assert!(leftovers(p.parent().unwrap()).is_empty());
     }
 
     #[test]
