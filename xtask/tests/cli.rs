@@ -7,9 +7,9 @@
 use std::path::Path;
 use std::process::Command;
 
-/// Runs `xtask args…` in `dir`; returns (exit code, stderr). `XTASK_BIN` runs another build
-/// of the binary instead (to check that these tests fail on an older commit).
-fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
+/// Runs `xtask args…` in `dir`; returns (exit code, stdout, stderr). `XTASK_BIN` runs another
+/// build of the binary instead (to check that these tests fail on an older commit).
+fn xtask_out(dir: &Path, args: &[&str]) -> (i32, String, String) {
     let bin = std::env::var("XTASK_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_xtask").into());
     let out = Command::new(bin)
         .args(args)
@@ -19,8 +19,15 @@ fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
         .expect("the xtask binary runs");
     (
         out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// Runs `xtask args…` in `dir`; returns (exit code, stderr).
+fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
+    let (code, _, err) = xtask_out(dir, args);
+    (code, err)
 }
 
 /// Asserts that the guard refused: exit 1, a message naming the output and the input.
@@ -109,10 +116,11 @@ fn sdf_output_extension_is_checked_before_the_work() {
         "--out",
         "d.pcd",
     ];
-    let (code, err) = xtask(dir.path(), &args);
+    let (code, out, err) = xtask_out(dir.path(), &args);
     assert_eq!(code, 1);
     assert!(err.contains("unknown extension"), "{err}");
-    // Refused before reading the mesh: no "read mesh" line on stdout.
+    // Refused before reading the mesh and computing the distances.
+    assert!(!out.contains("read mesh"), "{out}");
 }
 
 #[test]
