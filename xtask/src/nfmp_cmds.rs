@@ -10,7 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::reproduce::{Ctx, Outcome};
-use crate::util::{ensure_not_input, write_atomic};
+use crate::util::{self, Output, check_outputs, write_atomic};
 
 use experiments::nfmp::{Task, generate};
 pub use experiments::nfmp::{quick_infer_config, quick_train_config};
@@ -43,8 +43,8 @@ pub struct TrainArgs {
     /// Reduced CPU configuration (width 64, 1024 pixels, 600 epochs) instead of the official one.
     #[arg(long)]
     quick: bool,
-    /// Epochs (overrides the configuration).
-    #[arg(long)]
+    /// Epochs (overrides the configuration; 1 to 100000).
+    #[arg(long, value_parser = util::bounded(1, util::MAX_EPOCHS))]
     epochs: Option<usize>,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
@@ -74,8 +74,8 @@ pub struct InferArgs {
     /// Also write the reconstructed scene here.
     #[arg(long)]
     reconstruction: Option<PathBuf>,
-    /// Output time steps (default: the training resolution).
-    #[arg(long, default_value_t = 0)]
+    /// Output time steps (0, the default: the training resolution; at most 100000).
+    #[arg(long, default_value_t = 0, value_parser = util::bounded(0, nfmp::MAX_OUT_STEPS as u64))]
     steps: usize,
     /// Seed of the random pixel subsets.
     #[arg(long, default_value_t = 0)]
@@ -101,6 +101,7 @@ pub struct EvalArgs {
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
+    check_outputs(&[], &[Output::Folder(&args.out)])?;
     let size = if args.quick { 64 } else { 128 };
     let g = generate::Generator::new()?;
     for task in [Task::ReachIntoHole, Task::BetweenWalls] {
@@ -123,7 +124,18 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What an NFMP model given as `--model` consists of, for the output guard: the model folder,
+/// or, for an older single-file checkpoint, the weights file and the config beside it (`.json`).
+fn checkpoint_files(model: &std::path::Path) -> [PathBuf; 2] {
+    if model.is_dir() {
+        [model.to_path_buf(), model.to_path_buf()]
+    } else {
+        [model.to_path_buf(), model.with_extension("json")]
+    }
+}
+
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    check_outputs(&[&args.data], &[Output::Folder(&args.out)])?;
     let demos = nfmp::read_demos(&args.data)?;
     let mut cfg = if args.quick {
         quick_train_config(args.epochs.unwrap_or(600))
@@ -133,7 +145,6 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(e) = args.epochs {
         cfg.epochs = e;
     }
-    ensure_not_input(&args.out, &[&args.data])?;
     let dev = candle_core::Device::Cpu;
     let _lock = crate::util::lock_output(&args.out, "train nfmp", args.restart || args.break_lock)?;
     match nfmp::open_for_training(&args.out, &cfg, args.seed, args.restart, &dev) {
@@ -201,10 +212,13 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
 }
 
 pub fn infer(args: InferArgs) -> anyhow::Result<()> {
+    let [weights, config] = checkpoint_files(&args.model);
+    let mut outputs = vec![Output::File(&args.out)];
+    outputs.extend(args.reconstruction.as_deref().map(Output::File));
+    check_outputs(&[&weights, &config, &args.scene], &outputs)?;
     let dev = candle_core::Device::Cpu;
     let model = nfmp::NfmpModel::load(&args.model, &dev)?;
     let scene = nfmp::SceneImage::read_png(&args.scene)?;
-    ensure_not_input(&args.out, &[&args.model, &args.scene])?;
     let mut cfg = quick_infer_config();
     cfg.out_steps = args.steps;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
@@ -213,7 +227,6 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
         .with_context(|| format!("inferring `{}`", args.scene.display()))?;
     r.trajectory.write_csv(&args.out)?;
     if let (Some(p), Some(img)) = (&args.reconstruction, &r.scene) {
-        ensure_not_input(p, &[&args.model, &args.scene])?;
         img.write_png(p)?;
     }
     let mut w: Vec<(usize, f32)> = r.weights.iter().copied().enumerate().collect();
@@ -233,6 +246,16 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let [weights, config] = checkpoint_files(&args.model);
+    check_outputs(
+        &[&weights, &config, &args.data],
+        &args
+            .out
+            .as_deref()
+            .map(Output::File)
+            .into_iter()
+            .collect::<Vec<_>>(),
+    )?;
     let dev = candle_core::Device::Cpu;
     let model = nfmp::NfmpModel::load(&args.model, &dev)?;
     let demos = nfmp::read_demos(&args.data)?;
@@ -255,7 +278,6 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         demos[at].name
     );
     if let Some(out) = &args.out {
-        ensure_not_input(out, &[&args.model, &args.data])?;
         let rows: Vec<_> = demos
             .iter()
             .zip(&errs)

@@ -149,6 +149,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         restart: args.restart,
         break_lock: args.break_lock,
     };
+    util::check_outputs(&[], &[util::Output::Folder(&ctx.out_root)])?;
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
     let all: [(&str, Target, Repro); 3] = [
         ("thesis", Target::Thesis, thesis::reproduce),

@@ -58,3 +58,10 @@ pub use crate::train::{pose_spread, train, train_with_faults};
 pub use crate::transfer::{
     Grasp, TransferResult, local_surface, transfer, transfer_local_surface, validate_cloud,
 };
+
+// The limits of a transfer's configuration, and the checks of its candidate frames.
+pub use crate::config::{
+    MAX_CLOUD_POINTS, MAX_HYPOTHESES, MAX_HYPOTHESIS_POINTS, MAX_MESH_RESOLUTION,
+    MAX_POINTS_PER_STEP, MAX_TRANSFER_STEPS,
+};
+pub use crate::transfer::{candidate_reach_m, validate_candidates};

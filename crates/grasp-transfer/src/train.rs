@@ -170,8 +170,8 @@ mod tests {
     use super::*;
     use crate::config::TrainConfig;
     use candle_core::Device;
-    use nf_core::ParamGroup;
     use nf_core::FusedAdam;
+    use nf_core::ParamGroup;
 
     #[test]
     fn head_adam_steps_like_one_fused_adam_over_everything() {

@@ -1,7 +1,6 @@
 //! `cargo xtask render`: a partial view of meshes with the virtual depth camera, from a
 //! `--camera` spec.
 
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -13,7 +12,6 @@ use sdf_data::{
 };
 
 use super::RenderArgs;
-use crate::util::ensure_not_input;
 
 /// Points at or below `table top + this` are removed as table (at least; 5 σ of the noise if larger).
 const TABLE_MARGIN_M: f64 = 0.005;
@@ -101,8 +99,7 @@ fn parse_camera(spec: &str) -> anyhow::Result<CameraSpec> {
 
 pub fn render(args: RenderArgs) -> anyhow::Result<()> {
     let spec = parse_camera(&args.camera)?;
-    let inputs: Vec<&Path> = args.meshes.iter().map(PathBuf::as_path).collect();
-    ensure_not_input(&args.out, &inputs)?;
+    // The output guard ran in `sdf_cmds::render`, before this.
     let mut meshes = Vec::new();
     for path in &args.meshes {
         let mesh = read_mesh(path).with_context(|| format!("reading mesh `{}`", path.display()))?;
