@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use grasp_transfer::parts::{Part, PoolConfig};
-use grasp_transfer::{PartModel, TrainConfig, TransferConfig};
+use grasp_transfer::PartModel;
+use grasp_transfer::parts::Part;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
@@ -49,16 +49,25 @@ impl From<Preset> for experiments::Size {
 }
 
 impl Preset {
-    fn train_config(self, part: Part, seed: u64) -> TrainConfig {
-        experiments::grasp::train_config(self.into(), part, seed)
-    }
-
-    fn transfer_config(self, seed: u64) -> TransferConfig {
-        experiments::grasp::transfer_config(self.into(), seed)
-    }
-
-    fn pools(self) -> PoolConfig {
-        experiments::grasp::pools(self.into())
+    /// Every configuration of this preset (`crates/grasp-transfer/presets/<preset>.toml`) with the
+    /// part's pose learning and `seed`, then the keys of `config` over it (the file wins).
+    fn resolve(
+        self,
+        part: Part,
+        seed: u64,
+        config: Option<&Path>,
+    ) -> anyhow::Result<grasp_transfer::presets::Preset> {
+        let size = self.into();
+        let base = grasp_transfer::presets::Preset {
+            train: experiments::grasp::train_config(size, part, seed),
+            transfer: experiments::grasp::transfer_config(size, seed),
+            pools: experiments::grasp::pools(size),
+            alignment: experiment::alignment_plan(size, seed).0,
+        };
+        match config {
+            None => Ok(base),
+            Some(path) => Ok(experiments::config::over(&base, path)?),
+        }
     }
 }
 
@@ -91,6 +100,10 @@ pub struct TrainArgs {
     /// Size of the run.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
+    /// A TOML file over the preset: its keys (any of `[train]`, `[train.model]`, `[pools]`, as in
+    /// `crates/grasp-transfer/presets/*.toml`) replace the preset's and `--seed`'s; `--epochs` wins over it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Checkpoint folder (resumed if it holds an unfinished run of the same configuration).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -124,6 +137,10 @@ pub struct TransferArgs {
     /// Size of the fit.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
+    /// A TOML file over the preset: its keys (any of `[transfer]`, as in
+    /// `crates/grasp-transfer/presets/*.toml`) replace the preset's and `--seed`'s.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -177,8 +194,10 @@ pub(crate) fn train_part(
     dir: &Path,
     epochs: Option<usize>,
     seed: u64,
+    config: Option<&Path>,
 ) -> anyhow::Result<PartModel> {
-    let mut cfg = preset.train_config(part, seed);
+    let resolved = preset.resolve(part, seed, config)?;
+    let mut cfg = resolved.train;
     if let Some(e) = epochs {
         cfg.epochs = e;
     }
@@ -211,7 +230,7 @@ pub(crate) fn train_part(
         rayon::current_num_threads()
     );
     let objects = grasp_transfer::parts::training_objects(part, cfg.instances, seed);
-    let dataset = grasp_transfer::parts::part_dataset(part, &objects, &preset.pools(), seed)
+    let dataset = grasp_transfer::parts::part_dataset(part, &objects, &resolved.pools, seed)
         .with_context(|| format!("building the {} training set", part.name()))?;
     let bar = ProgressBar::new(cfg.epochs as u64);
     bar.set_style(
@@ -259,7 +278,14 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
             .join("target/grasp-transfer/models")
             .join(part.name())
     });
-    let model = train_part(part, args.preset, &dir, args.epochs, args.seed)?;
+    let model = train_part(
+        part,
+        args.preset,
+        &dir,
+        args.epochs,
+        args.seed,
+        args.config.as_deref(),
+    )?;
     let last = model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
     println!(
         "trained `{}` ({} epochs, final loss {last:.3}); checkpoint `{}`",
@@ -314,7 +340,10 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
         None => Vec::new(),
     };
     util::ensure_not_input(&args.out, &[&args.cloud, &args.model])?;
-    let cfg = args.preset.transfer_config(args.seed);
+    let cfg = args
+        .preset
+        .resolve(Part::Handle, args.seed, args.config.as_deref())?
+        .transfer;
     let result =
         grasp_transfer::transfer(&model, &cloud.points, &candidates, &cfg).with_context(|| {
             format!(
@@ -466,7 +495,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
     for part in Part::ALL {
         let dir = out.join("models").join(part.name());
         let start = std::time::Instant::now();
-        let m = train_part(part, preset, &dir, None, ctx.seed)?;
+        let m = train_part(part, preset, &dir, None, ctx.seed, None)?;
         models.push((part, m, start.elapsed().as_secs_f64()));
     }
     let settings = experiment::EvalSettings {

@@ -41,6 +41,11 @@ pub struct TrainArgs {
     /// Reduced CPU configuration (width 64, 1024 pixels, 600 epochs) instead of the official one.
     #[arg(long)]
     quick: bool,
+    /// A TOML file over the configuration: its keys (any of `[train]`, `[train.loss]`,
+    /// `[train.validation]`, as in `crates/nfmp/presets/official.toml`) replace the preset's;
+    /// `--epochs` wins over it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Epochs (overrides the configuration).
     #[arg(long)]
     epochs: Option<usize>,
@@ -67,6 +72,10 @@ pub struct InferArgs {
     /// Output time steps (default: the training resolution).
     #[arg(long, default_value_t = 0)]
     steps: usize,
+    /// A TOML file over the inference settings: its `[infer]` keys (as in
+    /// `crates/experiments/presets/nfmp-train-quick.toml`) replace the preset's and `--steps`'.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Seed of the random pixel subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -119,6 +128,13 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     } else {
         nfmp::TrainConfig::official()
     };
+    if let Some(path) = &args.config {
+        let base = nfmp::presets::Preset {
+            train: cfg,
+            infer: quick_infer_config(),
+        };
+        cfg = experiments::config::over(&base, path)?.train;
+    }
     if let Some(e) = args.epochs {
         cfg.epochs = e;
     }
@@ -169,6 +185,13 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
     ensure_not_input(&args.out, &[&args.model, &args.scene])?;
     let mut cfg = quick_infer_config();
     cfg.out_steps = args.steps;
+    if let Some(path) = &args.config {
+        let base = nfmp::presets::Preset {
+            train: quick_train_config(600),
+            infer: cfg,
+        };
+        cfg = experiments::config::over(&base, path)?.infer;
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let t0 = std::time::Instant::now();
     let r = nfmp::infer(&model, &scene, &cfg, &mut rng)

@@ -17,6 +17,7 @@
 //! This crate parses no command lines, reads no environment and prints nothing: progress goes
 //! through the callback, one line per call, and results are returned as `serde` data.
 
+pub mod config;
 mod error;
 pub mod grasp;
 pub mod nfmp;

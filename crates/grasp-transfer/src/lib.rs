@@ -41,6 +41,7 @@ pub mod frames;
 pub mod gripper;
 pub mod model;
 pub mod parts;
+pub mod presets;
 mod train;
 mod transfer;
 

@@ -67,6 +67,7 @@ impl NfmpConfig {
 
 /// The loss weights (spec §3.1, Sim column).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LossWeights {
     /// × MSE of the RGB values (centred, value/255 − 0.5): 3e4.
     pub scene: f64,
@@ -79,18 +80,15 @@ pub struct LossWeights {
 }
 
 impl Default for LossWeights {
+    /// The official weights (`presets/official.toml`).
     fn default() -> Self {
-        Self {
-            scene: 3e4,
-            motion: 1e5,
-            deformation: 0.1,
-            code: 1e6,
-        }
+        crate::presets::Preset::official().train.loss
     }
 }
 
 /// Training settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     /// Field width (256 official; smaller on CPU).
     pub hidden: usize,
@@ -135,28 +133,13 @@ impl TrainConfig {
     /// The official settings (one restart; spec §3.2), except [`TrainConfig::joint_offset`],
     /// which is on (set it to false for the official motion field).
     pub fn official() -> Self {
-        Self {
-            hidden: 256,
-            latent_dim: 128,
-            hyper_hidden: 64,
-            epochs: 1500,
-            batch_size: 0,
-            pixels_per_scene: 8192,
-            steps_per_demo: 100,
-            lr_networks: 1e-3,
-            lr_embeddings: 1e-4,
-            loss: LossWeights::default(),
-            c2f_scale: 1.0,
-            validate_every: 20,
-            validate_after: 1000,
-            validation: InferConfig::official(),
-            joint_offset: true,
-        }
+        crate::presets::Preset::official().train
     }
 }
 
 /// Inference settings (spec §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct InferConfig {
     /// Adam steps on the logits (200).
     pub steps: usize,
@@ -185,14 +168,6 @@ pub struct InferConfig {
 impl InferConfig {
     /// The official settings.
     pub fn official() -> Self {
-        Self {
-            steps: 200,
-            lr: 0.1,
-            pixels_per_scene: 8192,
-            c2f_scale: 5.0,
-            batch: 40,
-            out_steps: 0,
-            start_logit: 0.0,
-        }
+        crate::presets::Preset::official().infer
     }
 }

@@ -13,6 +13,7 @@ mod error;
 mod infer;
 mod metric;
 mod model;
+pub mod presets;
 mod train;
 
 pub use baselines::{

@@ -372,7 +372,12 @@ pub fn run_and_report(
     let commit = &settings.commit;
     let mut md = String::new();
     let _ = writeln!(md, "# Grasp transfer (method A): reproduction report\n");
-    let _ = writeln!(md, "Preset **{preset:?}**, seed {seed}, commit `{commit}`.");
+    let _ = writeln!(
+        md,
+        "Preset **{preset:?}** (`{}`, FNV-1a `{:016x}`; its text is in `results.json`), seed {seed}, commit `{commit}`.",
+        preset_file(preset),
+        crate::config::fnv1a64(preset_name(preset).text())
+    );
     let _ = writeln!(
         md,
         "Every number below was produced by this run (`results.json` holds the raw values).\n"
@@ -593,6 +598,8 @@ pub fn run_and_report(
         "preset": preset,
         "seed": seed,
         "commit": commit,
+        "preset_file": crate::config::record(&preset_file(preset), preset_name(preset).text()),
+        "alignment_preset_file": crate::config::record(&preset_file(alignment_preset), preset_name(alignment_preset).text()),
         "training": models.iter().map(|(p, m, s)| serde_json::json!({
             "part": p.name(),
             "config": m.train_config,
@@ -628,4 +635,19 @@ pub fn run_and_report(
 /// Sum of the recorded epoch times of a model, over every run that trained it.
 fn training_seconds(m: &PartModel) -> f64 {
     m.history.iter().map(|s| s.seconds).sum()
+}
+
+/// The `grasp-transfer` preset of a size.
+pub fn preset_name(size: Size) -> grasp_transfer::presets::PresetName {
+    use grasp_transfer::presets::PresetName;
+    match size {
+        Size::Smoke => PresetName::Smoke,
+        Size::Quick => PresetName::Quick,
+        Size::Full => PresetName::Full,
+    }
+}
+
+/// The repository path of the preset file of a size.
+pub fn preset_file(size: Size) -> String {
+    format!("crates/grasp-transfer/presets/{}.toml", preset_name(size).name())
 }

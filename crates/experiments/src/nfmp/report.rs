@@ -18,8 +18,9 @@ use super::tasks::Task;
 use crate::{Outcome, Progress, Reproduction, Size};
 use nf_io::write_atomic;
 
-/// Everything a mode changes.
-#[derive(Clone, Debug, Serialize)]
+/// Everything a mode changes (one file `presets/nfmp-<size>.toml`).
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModeConfig {
     /// Scene image size (square).
     pub image_size: usize,
@@ -39,73 +40,30 @@ pub struct ModeConfig {
     pub promp: ProMpConfig,
 }
 
-/// The configuration of each mode.
-pub fn mode_config(size: Size) -> ModeConfig {
+/// The TOML text of the preset of each mode, `presets/nfmp-{smoke,quick,full}.toml`.
+pub fn mode_text(size: Size) -> &'static str {
     match size {
-        Size::Smoke => {
-            let mut nfmp = super::quick_train_config(40);
-            nfmp.hidden = 32;
-            nfmp.latent_dim = 32;
-            nfmp.hyper_hidden = 32;
-            nfmp.pixels_per_scene = 128;
-            nfmp.validate_every = 0;
-            nfmp.validate_after = 40;
-            let mut infer = super::quick_infer_config();
-            infer.steps = 20;
-            infer.c2f_scale = 1000.0 / 20.0;
-            infer.pixels_per_scene = 128;
-            nfmp.validation = infer.clone();
-            ModeConfig {
-                image_size: 16,
-                nfmp,
-                infer,
-                cnmp_iterations: 60,
-                cnn_cnmp_iterations: 40,
-                cnn_image_size: 16,
-                corner_subsets: false,
-                promp: ProMpConfig::default(),
-            }
-        }
-        Size::Quick => {
-            let mut nfmp = super::quick_train_config(600);
-            nfmp.pixels_per_scene = 256;
-            // Model selection by inference on the training scenes at epochs 400, 500 and 600.
-            nfmp.validate_every = 100;
-            nfmp.validate_after = 300;
-            let mut infer = super::quick_infer_config();
-            infer.steps = 100;
-            infer.c2f_scale = 1000.0 / 100.0;
-            infer.pixels_per_scene = 256;
-            infer.batch = 64;
-            nfmp.validation = infer.clone();
-            ModeConfig {
-                image_size: 64,
-                nfmp,
-                infer,
-                cnmp_iterations: 1500,
-                cnn_cnmp_iterations: 400,
-                cnn_image_size: 16,
-                corner_subsets: true,
-                promp: ProMpConfig::default(),
-            }
-        }
-        Size::Full => {
-            let mut nfmp = TrainConfig::official();
-            let mut infer = InferConfig::official();
-            infer.start_logit = super::START_LOGIT;
-            nfmp.validation.start_logit = super::START_LOGIT;
-            ModeConfig {
-                image_size: 128,
-                nfmp,
-                infer,
-                cnmp_iterations: 20000,
-                cnn_cnmp_iterations: 20000,
-                cnn_image_size: 128,
-                corner_subsets: true,
-                promp: ProMpConfig::default(),
-            }
-        }
+        Size::Smoke => include_str!("../../presets/nfmp-smoke.toml"),
+        Size::Quick => include_str!("../../presets/nfmp-quick.toml"),
+        Size::Full => include_str!("../../presets/nfmp-full.toml"),
     }
+}
+
+/// The repository path of the preset file of each mode.
+pub fn mode_file(size: Size) -> String {
+    let name = match size {
+        Size::Smoke => "smoke",
+        Size::Quick => "quick",
+        Size::Full => "full",
+    };
+    format!("crates/experiments/presets/nfmp-{name}.toml")
+}
+
+/// The configuration of each mode, parsed from its embedded preset file.
+pub fn mode_config(size: Size) -> ModeConfig {
+    // The shipped files are checked by the tests below; a failure is a build error.
+    toml::from_str(mode_text(size))
+        .unwrap_or_else(|e| panic!("the shipped preset for {size:?} does not parse: {e}"))
 }
 
 /// Errors of one method on one test split.
@@ -491,6 +449,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
         "seed": ctx.seed,
         "commit": commit,
         "seconds": seconds,
+        "preset_file": crate::config::record(&mode_file(ctx.size), mode_text(ctx.size)),
         "config": cfg,
         "tasks": tasks,
     });
@@ -513,6 +472,12 @@ fn markdown(
 ) -> (String, String) {
     let mut s = String::new();
     let _ = writeln!(s, "# NFMP reproduction ({:?} mode)\n", ctx.size);
+    let _ = writeln!(
+        s,
+        "Configuration `{}` (FNV-1a `{:016x}`; its text is in `results.json`).\n",
+        mode_file(ctx.size),
+        crate::config::fnv1a64(mode_text(ctx.size))
+    );
     let _ = writeln!(
         s,
         "Commit `{commit}`, seed {}, {seconds:.0} s in total on this machine (CPU). Written by `cargo xtask reproduce-paper nfmp{}`; every number below comes from this run (`results.json` has all of them, per scene).\n",
@@ -695,6 +660,176 @@ fn markdown(
 
 #[cfg(test)]
 mod tests {
+
+    /// The previous code of `mode_config`, written out once as an independent record of the
+    /// values the preset files must hold.
+    fn previous_mode_config(size: Size) -> ModeConfig {
+        let official_infer = InferConfig {
+            steps: 200,
+            lr: 0.1,
+            pixels_per_scene: 8192,
+            c2f_scale: 5.0,
+            batch: 40,
+            out_steps: 0,
+            start_logit: 0.0,
+        };
+        let official = TrainConfig {
+            hidden: 256,
+            latent_dim: 128,
+            hyper_hidden: 64,
+            epochs: 1500,
+            batch_size: 0,
+            pixels_per_scene: 8192,
+            steps_per_demo: 100,
+            lr_networks: 1e-3,
+            lr_embeddings: 1e-4,
+            loss: nfmp::LossWeights {
+                scene: 3e4,
+                motion: 1e5,
+                deformation: 0.1,
+                code: 1e6,
+            },
+            c2f_scale: 1.0,
+            validate_every: 20,
+            validate_after: 1000,
+            validation: official_infer.clone(),
+            joint_offset: true,
+        };
+        let quick_infer = InferConfig {
+            pixels_per_scene: 1024,
+            batch: 32,
+            start_logit: 4.0,
+            ..official_infer.clone()
+        };
+        let quick_train = |epochs: usize| TrainConfig {
+            hidden: 64,
+            epochs,
+            pixels_per_scene: 1024,
+            c2f_scale: 1500.0 / epochs as f64,
+            validate_every: (epochs / 4).max(1),
+            validate_after: epochs / 2,
+            validation: quick_infer.clone(),
+            ..official.clone()
+        };
+        let promp = ProMpConfig {
+            basis: 20,
+            weight_ridge: 1e-6,
+            regression_ridge: 1e-6,
+        };
+        match size {
+            Size::Smoke => {
+                let infer = InferConfig {
+                    steps: 20,
+                    c2f_scale: 1000.0 / 20.0,
+                    pixels_per_scene: 128,
+                    ..quick_infer.clone()
+                };
+                let nfmp = TrainConfig {
+                    hidden: 32,
+                    latent_dim: 32,
+                    hyper_hidden: 32,
+                    pixels_per_scene: 128,
+                    validate_every: 0,
+                    validate_after: 40,
+                    validation: infer.clone(),
+                    ..quick_train(40)
+                };
+                ModeConfig {
+                    image_size: 16,
+                    nfmp,
+                    infer,
+                    cnmp_iterations: 60,
+                    cnn_cnmp_iterations: 40,
+                    cnn_image_size: 16,
+                    corner_subsets: false,
+                    promp,
+                }
+            }
+            Size::Quick => {
+                let infer = InferConfig {
+                    steps: 100,
+                    c2f_scale: 1000.0 / 100.0,
+                    pixels_per_scene: 256,
+                    batch: 64,
+                    ..quick_infer.clone()
+                };
+                let nfmp = TrainConfig {
+                    pixels_per_scene: 256,
+                    validate_every: 100,
+                    validate_after: 300,
+                    validation: infer.clone(),
+                    ..quick_train(600)
+                };
+                ModeConfig {
+                    image_size: 64,
+                    nfmp,
+                    infer,
+                    cnmp_iterations: 1500,
+                    cnn_cnmp_iterations: 400,
+                    cnn_image_size: 16,
+                    corner_subsets: true,
+                    promp,
+                }
+            }
+            Size::Full => {
+                let infer = InferConfig {
+                    start_logit: 4.0,
+                    ..official_infer.clone()
+                };
+                ModeConfig {
+                    image_size: 128,
+                    nfmp: TrainConfig {
+                        validation: infer.clone(),
+                        ..official.clone()
+                    },
+                    infer,
+                    cnmp_iterations: 20000,
+                    cnn_cnmp_iterations: 20000,
+                    cnn_image_size: 128,
+                    corner_subsets: true,
+                    promp,
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn mode_presets_are_the_previous_values() {
+        for size in [Size::Smoke, Size::Quick, Size::Full] {
+            let parsed: ModeConfig = toml::from_str(mode_text(size))
+                .unwrap_or_else(|e| panic!("nfmp preset {size:?}: {e}"));
+            assert_eq!(parsed, previous_mode_config(size), "{size:?}");
+        }
+        assert_eq!(ProMpConfig::default(), previous_mode_config(Size::Smoke).promp);
+    }
+
+    #[test]
+    fn train_quick_preset_is_the_previous_values() {
+        let q = previous_mode_config(Size::Smoke).infer;
+        let infer = InferConfig {
+            steps: 200,
+            c2f_scale: 5.0,
+            pixels_per_scene: 1024,
+            ..q
+        };
+        assert_eq!(crate::nfmp::quick_infer_config(), infer);
+        for epochs in [40, 600, 1000] {
+            let t = crate::nfmp::quick_train_config(epochs);
+            assert_eq!(t.epochs, epochs);
+            assert_eq!(t.c2f_scale, 1500.0 / epochs as f64);
+            assert_eq!(t.validate_every, epochs / 4);
+            assert_eq!(t.validate_after, epochs / 2);
+            assert_eq!((t.hidden, t.latent_dim, t.pixels_per_scene), (64, 128, 1024));
+            assert_eq!(t.validation, infer);
+        }
+    }
+
+    #[test]
+    fn mode_presets_refuse_unknown_keys() {
+        let text = mode_text(Size::Smoke).replacen("[infer]\n", "[infer]\nstep = 2\n", 1);
+        let e = toml::from_str::<ModeConfig>(&text).unwrap_err().to_string();
+        assert!(e.contains("step"), "{e}");
+    }
     use super::*;
 
     /// A split of 2-parameter demonstrations with q_j(t) = f(p, t, j) on a 3 × 3 grid.
