@@ -55,7 +55,7 @@ pub fn parse_over<T: DeserializeOwned>(preset: &str, text: &str, origin: &str) -
 /// Adds the keys of `base` missing from `user`, recursing into tables both have.
 fn merge<'a>(user: &mut DeTable<'a>, base: DeTable<'a>) {
     for (key, value) in base {
-        match user.get_mut(key.get_ref()) {
+        match user.get_mut(key.get_ref().as_ref()) {
             None => {
                 user.insert(key, value);
             }

@@ -26,6 +26,7 @@ use crate::train::{EpochStats, PartModel, train};
 
 /// Settings of one self-alignment run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AlignmentConfig {
     /// Training (paper: 64 objects, latent 256, 2000 epochs, batch 4, 8000 samples, no scale).
     pub train: TrainConfig,
@@ -44,28 +45,17 @@ impl AlignmentConfig {
     /// (16 steps per epoch), 8000 samples per object, latent learning rate 1e-3, Chamfer on
     /// 30 000 points a side. About 3 h per run on 2 cores (`docs/experiments.md`).
     pub fn full() -> Self {
-        let mut train = TrainConfig::full();
-        train.batch_size = 4;
-        train.samples_per_instance = 8000;
-        train.lr_latent = 1e-3;
-        Self::from_preset(train, PoolConfig::full(), 30_000)
+        crate::presets::PresetName::Full.preset().alignment
     }
 
     /// Seconds per run: 6 objects, 100 epochs of the quick model.
     pub fn quick() -> Self {
-        let mut train = TrainConfig::quick();
-        train.instances = 6;
-        train.batch_size = 6;
-        train.epochs = 100;
-        Self::from_preset(train, PoolConfig::quick(), 3000)
+        crate::presets::PresetName::Quick.preset().alignment
     }
 
     /// The pipeline only (CI): 3 objects, the smoke model. Too short to align anything.
     pub fn smoke() -> Self {
-        let mut train = TrainConfig::smoke();
-        train.instances = 3;
-        train.batch_size = 3;
-        Self::from_preset(train, PoolConfig::smoke(), 1000)
+        crate::presets::PresetName::Smoke.preset().alignment
     }
 
     /// Whole-object settings on top of a part-training preset: ball radius 1.5 (the whole

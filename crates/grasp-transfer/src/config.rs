@@ -1,10 +1,14 @@
 //! Configurations: model size, training and transfer, each with the paper's `full()` values and
-//! reduced `quick()` / `smoke()` presets for a 2-core CPU (method spec §9 cheat-sheet).
+//! reduced `quick()` / `smoke()` presets for a 2-core CPU (method spec §9 cheat-sheet); the
+//! numbers live in `presets/{smoke,quick,full}.toml` ([`crate::presets`]).
 
 use serde::{Deserialize, Serialize};
 
+use crate::presets::PresetName;
+
 /// Shape of the part model (method spec §2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     /// Width of the per-instance latent code (paper: 128).
     pub latent_dim: usize,
@@ -21,35 +25,17 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// The paper's model: latent 128, SDF MLP 33→256→256→256→256→1, heads 128→256→256→numel, L = 5.
     pub fn full() -> Self {
-        Self {
-            latent_dim: 128,
-            hidden: 256,
-            hidden_layers: 3,
-            hyper_hidden: 256,
-            pe_bands: 5,
-        }
+        PresetName::Full.preset().train.model
     }
 
     /// A narrower model for CPU runs (same depth and encoding; width 64, latent 32).
     pub fn quick() -> Self {
-        Self {
-            latent_dim: 32,
-            hidden: 64,
-            hidden_layers: 3,
-            hyper_hidden: 64,
-            pe_bands: 5,
-        }
+        PresetName::Quick.preset().train.model
     }
 
     /// The smallest model that still has every part (CI).
     pub fn smoke() -> Self {
-        Self {
-            latent_dim: 16,
-            hidden: 32,
-            hidden_layers: 2,
-            hyper_hidden: 32,
-            pe_bands: 5,
-        }
+        PresetName::Smoke.preset().train.model
     }
 
     /// Input width of the SDF MLP: xyz plus 2·L·3 encoding features (33 for L = 5).
@@ -60,6 +46,7 @@ impl ModelConfig {
 
 /// Training of one part model (method spec §4.1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     /// The model shape.
     pub model: ModelConfig,
@@ -100,58 +87,19 @@ pub struct TrainConfig {
 impl TrainConfig {
     /// The paper's configuration: 64 instances, 2000 epochs, batch 16, 2000 samples.
     pub fn full() -> Self {
-        Self {
-            model: ModelConfig::full(),
-            instances: 64,
-            epochs: 2000,
-            batch_size: 16,
-            samples_per_instance: 2000,
-            radius: 0.5,
-            lr_hyper: 1e-4,
-            lr_latent: 1e-4,
-            lr_pose: 1e-3,
-            learn_pose: true,
-            learn_scale: true,
-            w_sdf: 3000.0,
-            w_latent: 1e4,
-            latent_init_std: 0.01,
-            checkpoint_every: 100,
-            seed: 0,
-        }
+        PresetName::Full.preset().train
     }
 
     /// A few minutes on 2 cores: 16 instances, 250 epochs of batch 8, 1000 samples, narrow model.
     /// Learning rates are raised ×5 (hypernetwork, latents) and ×3 (pose) because there are
     /// ~16× fewer steps than in the paper.
     pub fn quick() -> Self {
-        Self {
-            model: ModelConfig::quick(),
-            instances: 16,
-            epochs: 250,
-            batch_size: 8,
-            samples_per_instance: 1000,
-            lr_hyper: 5e-4,
-            lr_latent: 5e-4,
-            lr_pose: 3e-3,
-            checkpoint_every: 50,
-            ..Self::full()
-        }
+        PresetName::Quick.preset().train
     }
 
     /// Seconds: 4 instances, 30 epochs, smallest model (proves the pipeline runs, not accuracy).
     pub fn smoke() -> Self {
-        Self {
-            model: ModelConfig::smoke(),
-            instances: 4,
-            epochs: 30,
-            batch_size: 4,
-            samples_per_instance: 400,
-            lr_hyper: 1e-3,
-            lr_latent: 1e-3,
-            lr_pose: 3e-3,
-            checkpoint_every: 0,
-            ..Self::full()
-        }
+        PresetName::Smoke.preset().train
     }
 }
 
@@ -165,6 +113,7 @@ fn support_range() -> (f64, f64) {
 
 /// Transfer onto a point cloud (method spec §5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TransferConfig {
     /// Random similarity starts per base frame (paper: 16).
     pub restarts: usize,
@@ -230,67 +179,17 @@ pub struct TransferConfig {
 impl TransferConfig {
     /// The paper's procedure: 16 restarts × 2 flips per candidate, 100 Adam steps at 1e-2.
     pub fn full() -> Self {
-        Self {
-            restarts: 16,
-            steps: 100,
-            lr: 1e-2,
-            init_twist_std: 0.2,
-            init_scale_range: (0.5, 2.0),
-            free_space_samples: 2000,
-            free_space_margin: 0.3,
-            surface_per_step: 500,
-            free_per_step: 500,
-            radius: 0.5,
-            w_sdf: 3000.0,
-            w_latent: 1e5,
-            w_scale: 250.0,
-            max_points: 4000,
-            min_points: 50,
-            extent_range_m: (0.01, 2.0),
-            search_centres: 16,
-            search_orientations: 8,
-            search_keep: 16,
-            search_normal_aligned: true,
-            search_support: (0.02, 0.5),
-            top_k: 5,
-            filter_collisions: true,
-            mesh_resolution: 32,
-            mesh_level: 0.035,
-            seed: 0,
-        }
+        PresetName::Full.preset().transfer
     }
 
     /// A cheaper fit for a 2-core CPU: 8 restarts per base frame (16 hypotheses per candidate),
     /// 80 steps, 200 + 200 points per hypothesis and step, a smaller automatic search.
     pub fn quick() -> Self {
-        Self {
-            restarts: 8,
-            steps: 80,
-            surface_per_step: 200,
-            free_per_step: 200,
-            free_space_samples: 1000,
-            max_points: 2000,
-            search_centres: 8,
-            search_orientations: 4,
-            search_keep: 8,
-            ..Self::full()
-        }
+        PresetName::Quick.preset().transfer
     }
 
     /// Seconds (CI): 4 restarts, 20 steps.
     pub fn smoke() -> Self {
-        Self {
-            restarts: 4,
-            steps: 20,
-            surface_per_step: 128,
-            free_per_step: 128,
-            free_space_samples: 500,
-            max_points: 1000,
-            search_centres: 4,
-            search_orientations: 4,
-            search_keep: 4,
-            mesh_resolution: 16,
-            ..Self::full()
-        }
+        PresetName::Smoke.preset().transfer
     }
 }

@@ -75,6 +75,7 @@ impl Part {
 
 /// Sizes of the per-object sample pools.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PoolConfig {
     /// Surface points per object (paper: 250 000).
     pub surface: usize,
@@ -89,32 +90,17 @@ pub struct PoolConfig {
 impl PoolConfig {
     /// The official mixture (spec §1.2, the mesh_to_sdf fork's ×225 noise).
     pub fn full() -> Self {
-        Self {
-            surface: 250_000,
-            near_per_sigma: 11_750,
-            sigmas: vec![0.5625, 0.05625],
-            uniform: 1_500,
-        }
+        crate::presets::PresetName::Full.preset().pools
     }
 
     /// One tenth of the points, same mixture.
     pub fn quick() -> Self {
-        Self {
-            surface: 25_000,
-            near_per_sigma: 1_175,
-            uniform: 150,
-            ..Self::full()
-        }
+        crate::presets::PresetName::Quick.preset().pools
     }
 
     /// Smallest.
     pub fn smoke() -> Self {
-        Self {
-            surface: 5_000,
-            near_per_sigma: 500,
-            uniform: 100,
-            ..Self::full()
-        }
+        crate::presets::PresetName::Smoke.preset().pools
     }
 }
 
