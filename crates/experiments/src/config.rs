@@ -130,11 +130,17 @@ mod tests {
         let e = parse_over::<Outer>(PRESET, "\n[inner]\nc = 3\n", "u.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("u.toml") && e.contains("line 3") && e.contains('c'), "{e}");
+        assert!(
+            e.contains("u.toml") && e.contains("line 3") && e.contains('c'),
+            "{e}"
+        );
         let e = parse_over::<Outer>(PRESET, "[inner]\n\na = \"x\"\n", "u.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("u.toml") && e.contains("line 3") && e.contains("a = \"x\""), "{e}");
+        assert!(
+            e.contains("u.toml") && e.contains("line 3") && e.contains("a = \"x\""),
+            "{e}"
+        );
         let e = parse_over::<Outer>(PRESET, "[inner\n", "u.toml")
             .unwrap_err()
             .to_string();

@@ -209,7 +209,11 @@ mod tests {
 
     /// Whole-object settings on a part preset: radius 1.5, poses without scales, latent ×2,
     /// perturbations up to 30° and 0.1.
-    fn alignment(mut train: TrainConfig, pools: PoolConfig, chamfer_points: usize) -> AlignmentConfig {
+    fn alignment(
+        mut train: TrainConfig,
+        pools: PoolConfig,
+        chamfer_points: usize,
+    ) -> AlignmentConfig {
         train.radius = 1.5;
         train.learn_pose = true;
         train.learn_scale = false;
@@ -314,9 +318,10 @@ mod tests {
             .replacen("[transfer]\n", "[transfer]\nstepz = 3\n", 1);
         let e = toml::from_str::<Preset>(&text).unwrap_err().to_string();
         assert!(e.contains("stepz"), "{e}");
-        let text = PresetName::Smoke
-            .text()
-            .replacen("[train.model]\n", "[train.model]\nwidth = 3\n", 1);
+        let text =
+            PresetName::Smoke
+                .text()
+                .replacen("[train.model]\n", "[train.model]\nwidth = 3\n", 1);
         let e = toml::from_str::<Preset>(&text).unwrap_err().to_string();
         assert!(e.contains("width"), "{e}");
     }

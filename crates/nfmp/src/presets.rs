@@ -22,8 +22,9 @@ impl Preset {
     /// The official settings, parsed from the embedded `presets/official.toml`.
     pub fn official() -> Self {
         // The shipped file is checked by the tests below; a failure is a build error.
-        toml::from_str(OFFICIAL)
-            .unwrap_or_else(|e| panic!("the shipped preset presets/official.toml does not parse: {e}"))
+        toml::from_str(OFFICIAL).unwrap_or_else(|e| {
+            panic!("the shipped preset presets/official.toml does not parse: {e}")
+        })
     }
 }
 

@@ -649,5 +649,8 @@ pub fn preset_name(size: Size) -> grasp_transfer::presets::PresetName {
 
 /// The repository path of the preset file of a size.
 pub fn preset_file(size: Size) -> String {
-    format!("crates/grasp-transfer/presets/{}.toml", preset_name(size).name())
+    format!(
+        "crates/grasp-transfer/presets/{}.toml",
+        preset_name(size).name()
+    )
 }

@@ -800,7 +800,10 @@ mod tests {
                 .unwrap_or_else(|e| panic!("nfmp preset {size:?}: {e}"));
             assert_eq!(parsed, previous_mode_config(size), "{size:?}");
         }
-        assert_eq!(ProMpConfig::default(), previous_mode_config(Size::Smoke).promp);
+        assert_eq!(
+            ProMpConfig::default(),
+            previous_mode_config(Size::Smoke).promp
+        );
     }
 
     #[test]
@@ -819,7 +822,10 @@ mod tests {
             assert_eq!(t.c2f_scale, 1500.0 / epochs as f64);
             assert_eq!(t.validate_every, epochs / 4);
             assert_eq!(t.validate_after, epochs / 2);
-            assert_eq!((t.hidden, t.latent_dim, t.pixels_per_scene), (64, 128, 1024));
+            assert_eq!(
+                (t.hidden, t.latent_dim, t.pixels_per_scene),
+                (64, 128, 1024)
+            );
             assert_eq!(t.validation, infer);
         }
     }
