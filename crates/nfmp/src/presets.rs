@@ -1,5 +1,5 @@
 //! The official settings as data: `presets/official.toml` in this crate holds every number of
-//! [`TrainConfig::official`] and [`InferConfig::official`] (and [`LossWeights::default`]).
+//! [`TrainConfig::official`] and [`InferConfig::official`] (and [`crate::LossWeights::default`]).
 
 use serde::{Deserialize, Serialize};
 
