@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use grasp_transfer::parts::{Part, PoolConfig};
-use grasp_transfer::{PartModel, TrainConfig, TransferConfig};
+use grasp_transfer::PartModel;
+use grasp_transfer::parts::Part;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
@@ -49,16 +49,25 @@ impl From<Preset> for experiments::Size {
 }
 
 impl Preset {
-    fn train_config(self, part: Part, seed: u64) -> TrainConfig {
-        experiments::grasp::train_config(self.into(), part, seed)
-    }
-
-    fn transfer_config(self, seed: u64) -> TransferConfig {
-        experiments::grasp::transfer_config(self.into(), seed)
-    }
-
-    fn pools(self) -> PoolConfig {
-        experiments::grasp::pools(self.into())
+    /// Every configuration of this preset (`crates/grasp-transfer/presets/<preset>.toml`) with the
+    /// part's pose learning and `seed`, then the keys of `config` over it (the file wins).
+    fn resolve(
+        self,
+        part: Part,
+        seed: u64,
+        config: Option<&Path>,
+    ) -> anyhow::Result<grasp_transfer::presets::Preset> {
+        let size = self.into();
+        let base = grasp_transfer::presets::Preset {
+            train: experiments::grasp::train_config(size, part, seed),
+            transfer: experiments::grasp::transfer_config(size, seed),
+            pools: experiments::grasp::pools(size),
+            alignment: experiment::alignment_plan(size, seed).0,
+        };
+        match config {
+            None => Ok(base),
+            Some(path) => Ok(experiments::config::over(&base, path)?),
+        }
     }
 }
 
@@ -91,6 +100,10 @@ pub struct TrainArgs {
     /// Size of the run.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
+    /// A TOML file over the preset: its keys (any of `[train]`, `[train.model]`, `[pools]`, as in
+    /// `crates/grasp-transfer/presets/*.toml`) replace the preset's and `--seed`'s; `--epochs` wins over it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Checkpoint folder: resumed if it holds an unfinished run of the same part and
     /// configuration, left alone if finished, extended if asked for more epochs; any other
     /// checkpoint (or one that does not load) is refused unless `--restart`.
@@ -134,6 +147,10 @@ pub struct TransferArgs {
     /// Size of the fit.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
+    /// A TOML file over the preset: its keys (any of `[transfer]`, as in
+    /// `crates/grasp-transfer/presets/*.toml`) replace the preset's and `--seed`'s.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -189,12 +206,14 @@ pub(crate) fn train_part(
     dir: &Path,
     epochs: Option<usize>,
     seed: u64,
+    config: Option<&Path>,
     restart: bool,
     break_lock: bool,
 ) -> anyhow::Result<PartModel> {
-    let mut cfg = preset.train_config(part, seed);
     // The folder is read (resumed) and written: the one output, and no input.
     check_outputs(&[], &[Output::Folder(dir)])?;
+    let resolved = preset.resolve(part, seed, config)?;
+    let mut cfg = resolved.train;
     if let Some(e) = epochs {
         cfg.epochs = e;
     }
@@ -246,7 +265,7 @@ pub(crate) fn train_part(
         rayon::current_num_threads()
     );
     let objects = grasp_transfer::parts::training_objects(part, cfg.instances, seed);
-    let dataset = grasp_transfer::parts::part_dataset(part, &objects, &preset.pools(), seed)
+    let dataset = grasp_transfer::parts::part_dataset(part, &objects, &resolved.pools, seed)
         .with_context(|| format!("building the {} training set", part.name()))?;
     let bar = ProgressBar::new(cfg.epochs as u64);
     bar.set_style(
@@ -300,6 +319,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         &dir,
         args.epochs,
         args.seed,
+        args.config.as_deref(),
         args.restart,
         args.break_lock,
     )?;
@@ -361,7 +381,10 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
         }
         None => Vec::new(),
     };
-    let cfg = args.preset.transfer_config(args.seed);
+    let cfg = args
+        .preset
+        .resolve(Part::Handle, args.seed, args.config.as_deref())?
+        .transfer;
     let result =
         grasp_transfer::transfer(&model, &cloud.points, &candidates, &cfg).with_context(|| {
             format!(
@@ -528,6 +551,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
             &dir,
             None,
             ctx.seed,
+            None,
             ctx.restart,
             ctx.break_lock,
         )?;

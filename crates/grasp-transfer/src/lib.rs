@@ -42,6 +42,7 @@ pub mod gripper;
 pub mod model;
 mod part_model;
 pub mod parts;
+pub mod presets;
 mod train;
 mod transfer;
 
