@@ -309,6 +309,48 @@ pub enum Error {
         /// Rotation error of the best attempt.
         rotation_error_rad: f64,
     },
+    /// A pose that inverse kinematics could not reach within its tolerances.
+    #[error(
+        "{what} is not reachable: best attempt {position_error_m:.3e} m and {rotation_error_rad:.3e} rad away (tolerances {position_tolerance_m:.1e} m, {rotation_tolerance_rad:.1e} rad)"
+    )]
+    Unreachable {
+        /// The pose, in words (`pre-grasp`, `grasp 3`, ...).
+        what: String,
+        /// Position error of the best attempt (m).
+        position_error_m: f64,
+        /// Rotation error of the best attempt (rad).
+        rotation_error_rad: f64,
+        /// The position tolerance (m).
+        position_tolerance_m: f64,
+        /// The rotation tolerance (rad).
+        rotation_tolerance_rad: f64,
+    },
+    /// An approach-trajectory option out of its range (see `Approach::validate`).
+    #[error("approach `{field}` is {value}, must be {requirement}")]
+    BadApproach {
+        /// The option's field name.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        requirement: &'static str,
+    },
+    /// A grasp index past the end of a grasp file.
+    #[error("no grasp {index}: the file has {count}")]
+    NoGrasp {
+        /// The index asked for.
+        index: usize,
+        /// Grasps in the file.
+        count: usize,
+    },
+    /// A failure about one grasp of a grasp file.
+    #[error("grasp {index}: {source}")]
+    Grasp {
+        /// The grasp's index in the file.
+        index: usize,
+        /// What went wrong.
+        source: Box<Error>,
+    },
     /// A CSV file that does not parse.
     #[error("`{path}` line {line}: {message}")]
     Csv {

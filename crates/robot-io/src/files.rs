@@ -95,31 +95,154 @@ impl JointTrajectory {
     }
 }
 
-/// One grasp of a parallel-jaw gripper.
+/// Largest departure of a grasp's `orientation_xyzw` from unit norm, `|‖q‖ − 1|`, that
+/// [`read_grasp_file`] accepts (and normalises); beyond it the file is refused.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+/// Largest distance (m) between a grasp's `matrix` translation and its `position`, and largest
+/// angle (rad) between the `matrix` rotation and `orientation_xyzw`, that [`read_grasp_file`]
+/// accepts.
+pub const GRASP_MATRIX_TOLERANCE: f64 = 1e-4;
+
+/// One grasp of a parallel-jaw gripper in the workspace's grasp file (see the crate README):
+/// the grasp frame (origin at the tool centre point between the fingertips, approach +x,
+/// fingers closing along z) in the file's `frame`, and the finger opening.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct GraspRecord {
-    /// The grasp frame (approach +x, closing z) in the file's `frame`.
-    pub frame_from_grasp: PoseRows,
-    /// Finger opening (m).
-    pub opening_m: f64,
-    /// Optional quality score (higher is better; meaning set by the producer).
+pub struct Grasp {
+    /// The mesh the grasp is on (demonstrations only; a file name in the mesh folder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<String>,
+    /// Origin of the grasp frame in the file's frame (m).
+    pub position: [f64; 3],
+    /// Rotation of the grasp frame in the file's frame, as a unit quaternion `[x, y, z, w]`.
+    pub orientation_xyzw: [f64; 4],
+    /// Finger opening, between the inner finger faces (m).
+    pub width: f64,
+    /// Quality score (higher is better; meaning set by the producer).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub score: Option<f64>,
+    /// Loss of the fit that produced the grasp (lower is better; grasp transfer's energy).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_loss: Option<f64>,
+    /// Points of the cloud in the closing region between the fingers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub support: Option<u64>,
+    /// Points of the cloud inside the open gripper's collision boxes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collisions: Option<u64>,
+    /// The same pose as a homogeneous 4×4 matrix, row-major (`frame_from_grasp`); when given it
+    /// must agree with `position` and `orientation_xyzw` ([`GRASP_MATRIX_TOLERANCE`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matrix: Option<PoseRows>,
+    /// Producer-specific details (free-form JSON; readers ignore it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub details: Option<serde_json::Value>,
 }
 
-/// A set of grasps expressed in one named frame.
+impl Grasp {
+    /// A grasp at `frame_from_grasp` with opening `width_m`, its `matrix` filled in and no
+    /// optional fields.
+    pub fn from_pose(frame_from_grasp: &Isometry3<f64>, width_m: f64) -> Grasp {
+        let t = frame_from_grasp.translation.vector;
+        let q = frame_from_grasp.rotation.coords;
+        Grasp {
+            mesh: None,
+            position: [t.x, t.y, t.z],
+            orientation_xyzw: [q.x, q.y, q.z, q.w],
+            width: width_m,
+            score: None,
+            fit_loss: None,
+            support: None,
+            collisions: None,
+            matrix: Some(pose_to_rows(frame_from_grasp)),
+            details: None,
+        }
+    }
+
+    /// The pose `frame_from_grasp` (quaternion normalised).
+    pub fn pose(&self) -> Isometry3<f64> {
+        let [x, y, z, w] = self.orientation_xyzw;
+        let [px, py, pz] = self.position;
+        Isometry3::from_parts(
+            nalgebra::Translation3::new(px, py, pz),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+        )
+    }
+
+    /// Checks the grasp (finite values, a unit quaternion within
+    /// [`QUATERNION_NORM_TOLERANCE`], which is then normalised, a non-negative width, a
+    /// `matrix` that is a rigid pose agreeing with the position and orientation); errors name
+    /// `path` and the grasp `index`.
+    pub fn validate(&mut self, path: &Path, index: usize) -> Result<()> {
+        let bad = |message: String| Error::Json {
+            path: path.to_path_buf(),
+            message: format!("grasp {index}: {message}"),
+        };
+        if let Some(c) = self.position.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!(
+                "`position` has a non-finite value at index {c}"
+            )));
+        }
+        if let Some(c) = self.orientation_xyzw.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!(
+                "`orientation_xyzw` has a non-finite value at index {c}"
+            )));
+        }
+        let norm = self.orientation_xyzw.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+            return Err(bad(format!(
+                "`orientation_xyzw` {:?} has norm {norm}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})",
+                self.orientation_xyzw
+            )));
+        }
+        for v in &mut self.orientation_xyzw {
+            *v /= norm;
+        }
+        if !(self.width.is_finite() && self.width >= 0.0) {
+            return Err(bad(format!(
+                "`width` {} m is not a finite non-negative opening",
+                self.width
+            )));
+        }
+        for (name, v) in [("score", self.score), ("fit_loss", self.fit_loss)] {
+            if v.is_some_and(|v| !v.is_finite()) {
+                return Err(bad(format!("`{name}` is not finite")));
+            }
+        }
+        if let Some(rows) = &self.matrix {
+            let m = pose_from_rows(rows, path, &format!("grasp {index} `matrix`"))?;
+            let p = self.pose();
+            let dp = (m.translation.vector - p.translation.vector).norm();
+            let da = (m.rotation.inverse() * p.rotation).angle();
+            if dp > GRASP_MATRIX_TOLERANCE || da > GRASP_MATRIX_TOLERANCE {
+                return Err(bad(format!(
+                    "`matrix` disagrees with `position`/`orientation_xyzw` by {dp:.3e} m and {da:.3e} rad (tolerance {GRASP_MATRIX_TOLERANCE})"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A set of grasps expressed in one named frame: the workspace's one grasp-file format (JSON,
+/// SI units), read by [`read_grasp_file`] and written by [`write_grasp_file`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspFile {
-    /// Name of the frame the poses are in (`world`, `object`, a URDF link name, ...).
+    /// Name of the frame the poses are in (`world`, `object`, a URDF link name such as
+    /// `panda_link0`, ...).
     pub frame: String,
     /// Gripper name (e.g. `franka_hand`).
-    pub gripper: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper: Option<String>,
     /// The grasp-frame convention, stated in the file for readers: [`GRASP_CONVENTION`].
-    pub convention: String,
-    /// The grasps.
-    pub grasps: Vec<GraspRecord>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub convention: Option<String>,
+    /// The grasps (a producer that ranks them writes the best first).
+    pub grasps: Vec<Grasp>,
+    /// Producer-specific details about the whole file (free-form JSON; readers ignore it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub details: Option<serde_json::Value>,
 }
 
 /// The grasp-frame convention string written into [`GraspFile::convention`].
@@ -127,22 +250,74 @@ pub const GRASP_CONVENTION: &str =
     "origin at the tcp between the fingertips, approach +x, fingers closing along z, metres";
 
 impl GraspFile {
-    /// The validated poses of the grasps.
-    pub fn poses(&self, path: &Path) -> Result<Vec<Isometry3<f64>>> {
-        self.grasps
-            .iter()
-            .enumerate()
-            .map(|(i, g)| {
-                if !g.opening_m.is_finite() || g.opening_m < 0.0 {
-                    return Err(Error::Json {
-                        path: path.to_path_buf(),
-                        message: format!("grasp {i} has a bad opening {} m", g.opening_m),
-                    });
-                }
-                pose_from_rows(&g.frame_from_grasp, path, &format!("grasp {i}"))
-            })
-            .collect()
+    /// A file in `frame` for the Franka Hand, with the convention stated, holding `grasps`.
+    pub fn new(frame: &str, grasps: Vec<Grasp>) -> GraspFile {
+        GraspFile {
+            frame: frame.to_string(),
+            gripper: Some("franka_hand".to_string()),
+            convention: Some(GRASP_CONVENTION.to_string()),
+            grasps,
+            details: None,
+        }
     }
+
+    /// The poses `frame_from_grasp` of the grasps.
+    pub fn poses(&self) -> Vec<Isometry3<f64>> {
+        self.grasps.iter().map(Grasp::pose).collect()
+    }
+
+    /// Validates every grasp ([`Grasp::validate`]); `path` names the file in errors.
+    pub fn validate(&mut self, path: &Path) -> Result<()> {
+        if self.frame.trim().is_empty() {
+            return Err(Error::Json {
+                path: path.to_path_buf(),
+                message: "`frame` is empty".to_string(),
+            });
+        }
+        for (i, g) in self.grasps.iter_mut().enumerate() {
+            g.validate(path, i)?;
+        }
+        Ok(())
+    }
+}
+
+/// The top level of a grasp file, before each grasp is parsed on its own (so that an error
+/// names the grasp).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGraspFile {
+    frame: String,
+    #[serde(default)]
+    gripper: Option<String>,
+    #[serde(default)]
+    convention: Option<String>,
+    grasps: Vec<serde_json::Value>,
+    #[serde(default)]
+    details: Option<serde_json::Value>,
+}
+
+fn parse_grasp_file(bytes: &[u8], path: &Path) -> Result<GraspFile> {
+    let json = |message: String| Error::Json {
+        path: path.to_path_buf(),
+        message,
+    };
+    let raw: RawGraspFile = serde_json::from_slice(bytes)
+        .map_err(|e| json(format!("not a grasp file ({{\"frame\", \"grasps\"}}): {e}")))?;
+    let grasps = raw
+        .grasps
+        .into_iter()
+        .enumerate()
+        .map(|(i, v)| serde_json::from_value::<Grasp>(v).map_err(|e| json(format!("grasp {i}: {e}"))))
+        .collect::<Result<Vec<_>>>()?;
+    let mut file = GraspFile {
+        frame: raw.frame,
+        gripper: raw.gripper,
+        convention: raw.convention,
+        grasps,
+        details: raw.details,
+    };
+    file.validate(path)?;
+    Ok(file)
 }
 
 /// Largest JSON file [`read_json`] and [`read_trajectory_json`] read (256 MiB).
@@ -206,11 +381,18 @@ pub fn read_trajectory_json(path: &Path) -> Result<JointTrajectory> {
     Ok(t)
 }
 
-/// Reads a [`GraspFile`] (at most [`MAX_GRASP_FILE_BYTES`]) and validates its poses.
+/// Reads a [`GraspFile`] (at most [`MAX_GRASP_FILE_BYTES`]) and validates it
+/// ([`GraspFile::validate`]: quaternions within [`QUATERNION_NORM_TOLERANCE`] of unit norm are
+/// normalised); errors name the file, and the grasp and the field where there is one.
 pub fn read_grasp_file(path: &Path) -> Result<GraspFile> {
-    let g: GraspFile = parse_json(&read_limited(path, MAX_GRASP_FILE_BYTES)?, path)?;
-    g.poses(path)?;
-    Ok(g)
+    parse_grasp_file(&read_limited(path, MAX_GRASP_FILE_BYTES)?, path)
+}
+
+/// Validates `file` and writes it as pretty JSON, atomically.
+pub fn write_grasp_file(path: &Path, file: &GraspFile) -> Result<()> {
+    let mut checked = file.clone();
+    checked.validate(path)?;
+    write_json(path, &checked)
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
@@ -528,27 +710,89 @@ mod tests {
             msg.contains("strictly increasing") && msg.contains("t.json"),
             "{msg}"
         );
-        let mut grasps = GraspFile {
-            frame: "object".into(),
-            gripper: "franka_hand".into(),
-            convention: GRASP_CONVENTION.into(),
-            grasps: vec![GraspRecord {
-                frame_from_grasp: pose_to_rows(&Isometry3::new(
-                    nalgebra::Vector3::new(0.1, 0.0, 0.2),
-                    nalgebra::Vector3::new(0.0, 1.0, 0.0),
-                )),
-                opening_m: 0.05,
-                score: None,
-            }],
-        };
+    }
+
+    /// The error message of reading `text` as the grasp file `g.json`.
+    fn grasp_err(text: &str) -> String {
+        let e = parse_grasp_file(text.as_bytes(), Path::new("g.json")).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("g.json"), "{msg}");
+        msg
+    }
+
+    const ONE: &str = r#""position": [0.1, 0, 0.2], "width": 0.05"#;
+
+    #[test]
+    fn grasp_file_round_trip_and_validation() {
+        let dir = tempfile::tempdir().unwrap();
+        let pose = Isometry3::new(
+            nalgebra::Vector3::new(0.1, 0.0, 0.2),
+            nalgebra::Vector3::new(0.0, 1.0, 0.0),
+        );
+        let mut g = Grasp::from_pose(&pose, 0.05);
+        g.score = Some(0.5);
+        g.support = Some(12);
+        let file = GraspFile::new("object", vec![g]);
         let gpath = dir.path().join("g.json");
-        write_json(&gpath, &grasps).unwrap();
-        assert_eq!(read_grasp_file(&gpath).unwrap(), grasps);
-        grasps.grasps[0].frame_from_grasp[0][0] = 2.0;
-        write_json(&gpath, &grasps).unwrap();
-        let msg = read_grasp_file(&gpath).unwrap_err().to_string();
-        assert!(msg.contains("grasp 0 is not a rigid pose"), "{msg}");
-        std::fs::write(&gpath, "{").unwrap();
-        assert!(matches!(read_grasp_file(&gpath), Err(Error::Json { .. })));
+        write_grasp_file(&gpath, &file).unwrap();
+        let back = read_grasp_file(&gpath).unwrap();
+        assert_eq!(back, file);
+        let p = back.poses()[0];
+        assert!((p.translation.vector - pose.translation.vector).norm() < 1e-15);
+        assert!((p.rotation.inverse() * pose.rotation).angle() < 1e-12);
+
+        // The minimal form of the crate README: frame, position, orientation, width.
+        let min = parse_grasp_file(
+            format!(r#"{{"frame": "panda_link0", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1]}}]}}"#).as_bytes(),
+            Path::new("g.json"),
+        )
+        .unwrap();
+        assert_eq!(min.grasps[0].position, [0.1, 0.0, 0.2]);
+        assert_eq!(min.gripper, None);
+
+        // Within the tolerance: normalised (0.9995² ≈ 0.999).
+        let near = parse_grasp_file(
+            format!(r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 0.9995]}}]}}"#).as_bytes(),
+            Path::new("g.json"),
+        )
+        .unwrap();
+        assert_eq!(near.grasps[0].orientation_xyzw, [0.0, 0.0, 0.0, 1.0]);
+        // Beyond it: refused, naming the grasp.
+        let msg = grasp_err(&format!(
+            r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1]}}, {{{ONE}, "orientation_xyzw": [0, 0, 0, 2]}}]}}"#
+        ));
+        assert!(msg.contains("grasp 1") && msg.contains("norm 2"), "{msg}");
+        // A missing field, an unknown field, a wrong top level.
+        let msg = grasp_err(&format!(r#"{{"frame": "o", "grasps": [{{{ONE}}}]}}"#));
+        assert!(msg.contains("grasp 0") && msg.contains("`orientation_xyzw`"), "{msg}");
+        let msg = grasp_err(&format!(
+            r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1], "opening_m": 1}}]}}"#
+        ));
+        assert!(msg.contains("grasp 0") && msg.contains("`opening_m`"), "{msg}");
+        let msg = grasp_err(r#"[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]"#);
+        assert!(msg.contains("not a grasp file"), "{msg}");
+        let msg = grasp_err(r#"{"grasps": []}"#);
+        assert!(msg.contains("`frame`"), "{msg}");
+        let msg = grasp_err(&format!(
+            r#"{{"frame": "o", "grasps": [{{"position": [0, 0], "width": 0.05, "orientation_xyzw": [0, 0, 0, 1]}}]}}"#
+        ));
+        assert!(msg.contains("grasp 0") && msg.contains("length 3"), "{msg}");
+        let msg = grasp_err(&format!(
+            r#"{{"frame": "o", "grasps": [{{"position": [0, 0, 0], "width": -0.05, "orientation_xyzw": [0, 0, 0, 1]}}]}}"#
+        ));
+        assert!(msg.contains("grasp 0") && msg.contains("`width`"), "{msg}");
+        // A matrix that disagrees with the position (x 0.3 instead of 0.1), and one that is
+        // not a rigid pose.
+        let msg = grasp_err(&format!(
+            r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1],
+                "matrix": [[1, 0, 0, 0.3], [0, 1, 0, 0], [0, 0, 1, 0.2], [0, 0, 0, 1]]}}]}}"#
+        ));
+        assert!(msg.contains("grasp 0") && msg.contains("`matrix` disagrees"), "{msg}");
+        let msg = grasp_err(&format!(
+            r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1],
+                "matrix": [[2, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0.2], [0, 0, 0, 1]]}}]}}"#
+        ));
+        assert!(msg.contains("grasp 0 `matrix` is not a rigid pose"), "{msg}");
+        assert!(grasp_err("{").contains("not a grasp file"));
     }
 }

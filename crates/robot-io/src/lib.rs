@@ -14,6 +14,7 @@
 //! # Ok::<(), robot_io::Error>(())
 //! ```
 
+mod approach;
 mod chain;
 mod error;
 mod files;
@@ -24,15 +25,19 @@ mod jacobian;
 mod mesh_path;
 mod panda;
 
+pub use crate::approach::{
+    Approach, MAX_APPROACH_STEPS, PANDA_READY_Q, approach_trajectory, panda_grasp_ik,
+    panda_grasp_trajectory,
+};
 pub use crate::chain::{
     Chain, CollisionShape, Geometry, Joint, JointKind, JointLimits, JointValue, Link, LinkMesh,
     MAX_URDF_BYTES, load_urdf,
 };
 pub use crate::error::{Error, Result};
 pub use crate::files::{
-    GRASP_CONVENTION, GraspFile, GraspRecord, JointCsv, JointTrajectory, MAX_GRASP_FILE_BYTES,
+    GRASP_CONVENTION, GRASP_MATRIX_TOLERANCE, Grasp, GraspFile, QUATERNION_NORM_TOLERANCE, JointCsv, JointTrajectory, MAX_GRASP_FILE_BYTES,
     MAX_JOINT_CSV_BYTES, MAX_JSON_BYTES, PoseRows, pose_from_rows, pose_to_rows, read_grasp_file,
-    read_joint_csv, read_json, read_trajectory_json, write_atomic, write_joint_csv, write_json,
+    read_joint_csv, read_json, read_trajectory_json, write_atomic, write_grasp_file, write_joint_csv, write_json,
 };
 pub use crate::fk::LimitViolation;
 pub use crate::gripper::{
