@@ -18,9 +18,9 @@ use crate::util::{ensure_not_input, git_commit, print_stdout, workspace_root, wr
 /// Arguments of `cargo xtask fk`.
 #[derive(Args)]
 pub struct FkArgs {
-    /// The robot's URDF file.
+    /// The robot's URDF file (default: the built-in Panda, `crates/robot-io/assets/panda/panda.urdf`).
     #[arg(long)]
-    urdf: PathBuf,
+    urdf: Option<PathBuf>,
     /// Root directory that mesh references are resolved under (refusing paths that leave it).
     #[arg(long)]
     root: Option<PathBuf>,
@@ -42,22 +42,42 @@ pub struct FkArgs {
 /// Arguments of `cargo xtask ik`.
 #[derive(Args)]
 pub struct IkArgs {
-    /// The robot's URDF file.
+    /// The robot's URDF file (pose targets only; a grasp file always targets the built-in Panda).
     #[arg(long)]
-    urdf: PathBuf,
+    urdf: Option<PathBuf>,
     /// Root directory that mesh references are resolved under.
     #[arg(long)]
     root: Option<PathBuf>,
-    /// The link whose pose is prescribed.
+    /// The link whose pose is prescribed (pose targets only; a grasp file targets `panda_grasp`).
     #[arg(long)]
-    link: String,
-    /// Target JSON: `{"frame": <root link>, "base_from_target": [4×4, ...], "seed_q": [...]?,
-    /// "path": false, "config": {...}?}`.
+    link: Option<String>,
+    /// Target JSON: a grasp file (`{"frame", "grasps": [{"position", "orientation_xyzw",
+    /// "width", ...}]}`, robot-io README) or pose targets `{"frame": <root link>,
+    /// "base_from_target": [4×4, ...], "seed_q": [...]?, "path": false, "config": {...}?}`.
     #[arg(long)]
     target: PathBuf,
-    /// Output JSON with one solution per target.
+    /// Output: JSON with one solution per target or grasp; with `--approach`, the joint
+    /// trajectory CSV (`time_s` and the joint names in the header).
     #[arg(long)]
     out: PathBuf,
+    /// Grasp file only: write the pre-grasp → grasp joint trajectory, the pre-grasp backed off
+    /// this far (m) along the approach axis.
+    #[arg(long)]
+    approach: Option<f64>,
+    /// Grasp file only: the grasp to use (index in the file; default: all for the JSON output,
+    /// 0, the best, for `--approach`).
+    #[arg(long)]
+    grasp: Option<usize>,
+    /// With `--approach`: samples of the trajectory, both ends included.
+    #[arg(long, default_value_t = 21)]
+    steps: usize,
+    /// With `--approach`: duration of the approach (s).
+    #[arg(long, default_value_t = 2.0)]
+    duration: f64,
+    /// Grasp file only: the robot base's pose in the file's frame, `x,y,z,qx,qy,qz,qw`
+    /// (m; without it the file's frame must be `panda_link0`).
+    #[arg(long)]
+    base_in_frame: Option<String>,
     /// Seed of the random restarts.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -84,8 +104,14 @@ fn load(urdf: &Path, root: Option<&Path>) -> anyhow::Result<Chain> {
     robot_io::load_urdf(urdf, root).with_context(|| format!("loading `{}`", urdf.display()))
 }
 
+/// The URDF given, or the built-in Panda's.
+fn urdf_or_panda(urdf: &Option<PathBuf>) -> PathBuf {
+    urdf.clone().unwrap_or_else(robot_io::panda_urdf_path)
+}
+
 pub fn fk(args: FkArgs) -> anyhow::Result<()> {
-    let chain = load(&args.urdf, args.root.as_deref())?;
+    let urdf = urdf_or_panda(&args.urdf);
+    let chain = load(&urdf, args.root.as_deref())?;
     if args.list_joints {
         return print_stdout(|out| {
             writeln!(
@@ -109,7 +135,7 @@ pub fn fk(args: FkArgs) -> anyhow::Result<()> {
     let (Some(joints), Some(out)) = (args.joints, args.out) else {
         bail!("--joints and --out are required unless --list-joints is given");
     };
-    ensure_not_input(&out, &[&args.urdf, &joints])?;
+    ensure_not_input(&out, &[&urdf, &joints])?;
     let names = chain.joint_names();
     let csv = robot_io::read_joint_csv(&joints, Some(&names))?;
     check_limits(&chain, &csv.rows, &joints, args.strict)?;
@@ -126,7 +152,7 @@ pub fn fk(args: FkArgs) -> anyhow::Result<()> {
     }
     let output = FkOutput {
         robot: chain.name().to_string(),
-        urdf: args.urdf.display().to_string(),
+        urdf: urdf.display().to_string(),
         base_frame: chain.root_name().to_string(),
         units: "m, rad",
         joint_names: names.iter().map(|s| s.to_string()).collect(),
@@ -247,10 +273,34 @@ fn middle_of_limits(chain: &Chain) -> Vec<f64> {
 }
 
 pub fn ik(args: IkArgs) -> anyhow::Result<()> {
-    ensure_not_input(&args.out, &[&args.urdf, &args.target])?;
-    let chain = load(&args.urdf, args.root.as_deref())?;
-    let link = chain.link_index(&args.link)?;
-    let file: IkTargetFile = robot_io::read_json(&args.target)?;
+    let urdf = urdf_or_panda(&args.urdf);
+    ensure_not_input(&args.out, &[&urdf, &args.target])?;
+    let json: serde_json::Value = robot_io::read_json(&args.target)?;
+    if json.get("grasps").is_some() {
+        return ik_grasps(&args);
+    }
+    for (given, flag) in [
+        (args.approach.is_some(), "--approach"),
+        (args.grasp.is_some(), "--grasp"),
+        (args.base_in_frame.is_some(), "--base-in-frame"),
+    ] {
+        if given {
+            bail!(
+                "{flag} needs a grasp file as --target; `{}` has no \"grasps\"",
+                args.target.display()
+            );
+        }
+    }
+    let Some(link_name) = args.link.clone() else {
+        bail!(
+            "--link is required with pose targets (`{}` is not a grasp file)",
+            args.target.display()
+        );
+    };
+    let chain = load(&urdf, args.root.as_deref())?;
+    let link = chain.link_index(&link_name)?;
+    let file: IkTargetFile = serde_json::from_value(json)
+        .map_err(|e| anyhow::anyhow!("`{}`: {e}", args.target.display()))?;
     if file.frame != chain.root_name() {
         bail!(
             "`{}`: targets are in frame `{}`, but the robot's base frame is `{}`",
@@ -324,7 +374,7 @@ pub fn ik(args: IkArgs) -> anyhow::Result<()> {
         .collect();
     let output = IkOutput {
         robot: chain.name().to_string(),
-        link: args.link.clone(),
+        link: link_name.clone(),
         frame: chain.root_name().to_string(),
         units: "m, rad",
         joint_names: chain.joint_names().iter().map(|s| s.to_string()).collect(),
@@ -340,7 +390,7 @@ pub fn ik(args: IkArgs) -> anyhow::Result<()> {
             out,
             "ik: {solved}/{} targets solved for link `{}` -> {}",
             targets.len(),
-            args.link,
+            link_name,
             args.out.display()
         )
     })?;
@@ -352,6 +402,165 @@ pub fn ik(args: IkArgs) -> anyhow::Result<()> {
             shown_failures(&failed),
             args.out.display()
         );
+    }
+    Ok(())
+}
+
+/// The pose `x,y,z,qx,qy,qz,qw` of `--base-in-frame`.
+fn parse_pose(text: &str) -> anyhow::Result<Isometry3<f64>> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|f| f.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("--base-in-frame `{text}`: {e}"))?;
+    if v.len() != 7 || v.iter().any(|x| !x.is_finite()) {
+        bail!("--base-in-frame `{text}`: expected 7 finite numbers x,y,z,qx,qy,qz,qw");
+    }
+    let q = nalgebra::Quaternion::new(v[6], v[3], v[4], v[5]);
+    if (q.norm() - 1.0).abs() > robot_io::QUATERNION_NORM_TOLERANCE {
+        bail!(
+            "--base-in-frame `{text}`: the quaternion has norm {}, not 1",
+            q.norm()
+        );
+    }
+    Ok(Isometry3::from_parts(
+        nalgebra::Translation3::new(v[0], v[1], v[2]),
+        nalgebra::UnitQuaternion::from_quaternion(q),
+    ))
+}
+
+/// One grasp's row of `ik --target grasps.json`.
+#[derive(Serialize)]
+struct GraspIkRow {
+    grasp: usize,
+    success: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    q: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    position_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rotation_error_rad: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+}
+
+/// `ik --target grasps.json`: the Panda's joint vector of each grasp, or with `--approach`
+/// the pre-grasp → grasp trajectory of one grasp as a joint CSV.
+fn ik_grasps(args: &IkArgs) -> anyhow::Result<()> {
+    if args.urdf.is_some() || args.link.is_some() {
+        bail!(
+            "`{}` is a grasp file: it targets the built-in Panda's `{}` frame; --urdf and --link apply to pose targets",
+            args.target.display(),
+            robot_io::PANDA_GRASP_LINK
+        );
+    }
+    let file = robot_io::read_grasp_file(&args.target)?;
+    let base_from_frame = match &args.base_in_frame {
+        Some(text) => parse_pose(text)?.inverse(),
+        None if file.frame == robot_io::PANDA_BASE_LINK => Isometry3::identity(),
+        None => bail!(
+            "`{}`: the grasps are in frame `{}`, not the Panda's base `{}`; give --base-in-frame x,y,z,qx,qy,qz,qw (the base's pose in `{}`)",
+            args.target.display(),
+            file.frame,
+            robot_io::PANDA_BASE_LINK,
+            file.frame
+        ),
+    };
+    let config = IkConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let in_file = || format!("`{}`", args.target.display());
+    if let Some(distance_m) = args.approach {
+        let index = args.grasp.unwrap_or(0);
+        let approach = robot_io::Approach {
+            distance_m,
+            steps: args.steps,
+            duration_s: args.duration,
+        };
+        let traj = robot_io::panda_grasp_trajectory(
+            &file,
+            index,
+            &base_from_frame,
+            &approach,
+            &config,
+            &mut rng,
+        )
+        .with_context(in_file)?;
+        let names: Vec<&str> = traj.joint_names.iter().map(String::as_str).collect();
+        robot_io::write_joint_csv(&args.out, &names, Some(&traj.times_s), &traj.positions)?;
+        return print_stdout(|out| {
+            writeln!(
+                out,
+                "ik: grasp {index} of `{}`: {} joint vectors of {} joints over {} s, from the pre-grasp {} m back along the approach to the grasp -> {}",
+                args.target.display(),
+                traj.positions.len(),
+                names.len(),
+                approach.duration_s,
+                distance_m,
+                args.out.display()
+            )
+        });
+    }
+    let indices = match args.grasp {
+        Some(g) => g..g + 1,
+        None => 0..file.grasps.len(),
+    };
+    let mut rows = Vec::with_capacity(indices.len());
+    let mut failed = Vec::new();
+    for i in indices {
+        match robot_io::panda_grasp_ik(&file, i, &base_from_frame, &config, &mut rng) {
+            Ok(s) => rows.push(GraspIkRow {
+                grasp: i,
+                success: true,
+                q: Some(s.q.iter().copied().collect()),
+                position_error_m: Some(s.position_error_m),
+                rotation_error_rad: Some(s.rotation_error_rad),
+                error: None,
+            }),
+            Err(e @ robot_io::Error::Grasp { .. }) => {
+                failed.push(e.to_string());
+                rows.push(GraspIkRow {
+                    grasp: i,
+                    success: false,
+                    q: None,
+                    position_error_m: None,
+                    rotation_error_rad: None,
+                    error: Some(e.to_string()),
+                });
+            }
+            Err(e) => return Err(e).with_context(in_file),
+        }
+    }
+    let solved = rows.len() - failed.len();
+    let chain = robot_io::panda()?;
+    let output = serde_json::json!({
+        "robot": chain.name(),
+        "link": robot_io::PANDA_GRASP_LINK,
+        "frame": file.frame,
+        "units": "m, rad",
+        "joint_names": chain.joint_names(),
+        "solutions": rows,
+    });
+    let mut bytes = serde_json::to_vec_pretty(&output)?;
+    bytes.push(b'\n');
+    write_atomic(&args.out, &bytes)?;
+    print_stdout(|out| {
+        writeln!(
+            out,
+            "ik: {solved}/{} grasps of `{}` reached by the Panda -> {}",
+            rows.len(),
+            args.target.display(),
+            args.out.display()
+        )
+    })?;
+    if solved == 0 {
+        bail!(
+            "ik: no grasp of `{}` is reachable: {}",
+            args.target.display(),
+            shown_failures(&failed)
+        );
+    }
+    for f in &failed {
+        tracing::warn!("`{}`: {f}", args.target.display());
     }
     Ok(())
 }
@@ -552,7 +761,7 @@ mod tests {
 
     fn fk_args(joints: &Path, out: &Path, strict: bool) -> FkArgs {
         FkArgs {
-            urdf: two_link_urdf(),
+            urdf: Some(two_link_urdf()),
             root: None,
             joints: Some(joints.to_path_buf()),
             out: Some(out.to_path_buf()),
@@ -587,12 +796,17 @@ mod tests {
 
     fn ik_args(urdf: &Path, link: &str, target: &Path, out: &Path) -> IkArgs {
         IkArgs {
-            urdf: urdf.to_path_buf(),
+            urdf: Some(urdf.to_path_buf()),
             root: None,
-            link: link.to_string(),
+            link: Some(link.to_string()),
             target: target.to_path_buf(),
             out: out.to_path_buf(),
             seed: 0,
+            approach: None,
+            grasp: None,
+            steps: 21,
+            duration: 2.0,
+            base_in_frame: None,
         }
     }
 

@@ -189,7 +189,7 @@ pub fn panda_grasp_ik(
 ) -> Result<IkSolution> {
     let wrap = |e| Error::Grasp {
         index,
-        source: Box::new(e),
+        reason: Box::new(e),
     };
     let (arm, link, target, travel) = panda_setup(file, index, base_from_frame).map_err(wrap)?;
     let mut s = ik(&arm, link, &target, &PANDA_READY_Q, config, rng).map_err(wrap)?;
@@ -216,7 +216,7 @@ pub fn panda_grasp_trajectory(
 ) -> Result<JointTrajectory> {
     let wrap = |e| Error::Grasp {
         index,
-        source: Box::new(e),
+        reason: Box::new(e),
     };
     let (arm, link, target, travel) = panda_setup(file, index, base_from_frame).map_err(wrap)?;
     let mut traj = approach_trajectory(&arm, link, &target, approach, &PANDA_READY_Q, config, rng)

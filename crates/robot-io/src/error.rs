@@ -344,12 +344,12 @@ pub enum Error {
         count: usize,
     },
     /// A failure about one grasp of a grasp file.
-    #[error("grasp {index}: {source}")]
+    #[error("grasp {index}: {reason}")]
     Grasp {
         /// The grasp's index in the file.
         index: usize,
-        /// What went wrong.
-        source: Box<Error>,
+        /// What went wrong (shown in this error's message, so not its `source`).
+        reason: Box<Error>,
     },
     /// A CSV file that does not parse.
     #[error("`{path}` line {line}: {message}")]

@@ -188,7 +188,12 @@ impl Grasp {
                 "`orientation_xyzw` has a non-finite value at index {c}"
             )));
         }
-        let norm = self.orientation_xyzw.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let norm = self
+            .orientation_xyzw
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
         if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
             return Err(bad(format!(
                 "`orientation_xyzw` {:?} has norm {norm}, not 1 (tolerance {QUATERNION_NORM_TOLERANCE})",
@@ -307,7 +312,9 @@ fn parse_grasp_file(bytes: &[u8], path: &Path) -> Result<GraspFile> {
         .grasps
         .into_iter()
         .enumerate()
-        .map(|(i, v)| serde_json::from_value::<Grasp>(v).map_err(|e| json(format!("grasp {i}: {e}"))))
+        .map(|(i, v)| {
+            serde_json::from_value::<Grasp>(v).map_err(|e| json(format!("grasp {i}: {e}")))
+        })
         .collect::<Result<Vec<_>>>()?;
     let mut file = GraspFile {
         frame: raw.frame,
@@ -752,7 +759,10 @@ mod tests {
 
         // Within the tolerance: normalised (0.9995² ≈ 0.999).
         let near = parse_grasp_file(
-            format!(r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 0.9995]}}]}}"#).as_bytes(),
+            format!(
+                r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 0.9995]}}]}}"#
+            )
+            .as_bytes(),
             Path::new("g.json"),
         )
         .unwrap();
@@ -764,22 +774,28 @@ mod tests {
         assert!(msg.contains("grasp 1") && msg.contains("norm 2"), "{msg}");
         // A missing field, an unknown field, a wrong top level.
         let msg = grasp_err(&format!(r#"{{"frame": "o", "grasps": [{{{ONE}}}]}}"#));
-        assert!(msg.contains("grasp 0") && msg.contains("`orientation_xyzw`"), "{msg}");
+        assert!(
+            msg.contains("grasp 0") && msg.contains("`orientation_xyzw`"),
+            "{msg}"
+        );
         let msg = grasp_err(&format!(
             r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1], "opening_m": 1}}]}}"#
         ));
-        assert!(msg.contains("grasp 0") && msg.contains("`opening_m`"), "{msg}");
+        assert!(
+            msg.contains("grasp 0") && msg.contains("`opening_m`"),
+            "{msg}"
+        );
         let msg = grasp_err(r#"[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]"#);
         assert!(msg.contains("not a grasp file"), "{msg}");
         let msg = grasp_err(r#"{"grasps": []}"#);
         assert!(msg.contains("`frame`"), "{msg}");
-        let msg = grasp_err(&format!(
-            r#"{{"frame": "o", "grasps": [{{"position": [0, 0], "width": 0.05, "orientation_xyzw": [0, 0, 0, 1]}}]}}"#
-        ));
+        let msg = grasp_err(
+            r#"{"frame": "o", "grasps": [{"position": [0, 0], "width": 0.05, "orientation_xyzw": [0, 0, 0, 1]}]}"#,
+        );
         assert!(msg.contains("grasp 0") && msg.contains("length 3"), "{msg}");
-        let msg = grasp_err(&format!(
-            r#"{{"frame": "o", "grasps": [{{"position": [0, 0, 0], "width": -0.05, "orientation_xyzw": [0, 0, 0, 1]}}]}}"#
-        ));
+        let msg = grasp_err(
+            r#"{"frame": "o", "grasps": [{"position": [0, 0, 0], "width": -0.05, "orientation_xyzw": [0, 0, 0, 1]}]}"#,
+        );
         assert!(msg.contains("grasp 0") && msg.contains("`width`"), "{msg}");
         // A matrix that disagrees with the position (x 0.3 instead of 0.1), and one that is
         // not a rigid pose.
@@ -787,12 +803,18 @@ mod tests {
             r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1],
                 "matrix": [[1, 0, 0, 0.3], [0, 1, 0, 0], [0, 0, 1, 0.2], [0, 0, 0, 1]]}}]}}"#
         ));
-        assert!(msg.contains("grasp 0") && msg.contains("`matrix` disagrees"), "{msg}");
+        assert!(
+            msg.contains("grasp 0") && msg.contains("`matrix` disagrees"),
+            "{msg}"
+        );
         let msg = grasp_err(&format!(
             r#"{{"frame": "o", "grasps": [{{{ONE}, "orientation_xyzw": [0, 0, 0, 1],
                 "matrix": [[2, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0.2], [0, 0, 0, 1]]}}]}}"#
         ));
-        assert!(msg.contains("grasp 0 `matrix` is not a rigid pose"), "{msg}");
+        assert!(
+            msg.contains("grasp 0 `matrix` is not a rigid pose"),
+            "{msg}"
+        );
         assert!(grasp_err("{").contains("not a grasp file"));
     }
 }

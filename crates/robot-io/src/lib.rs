@@ -35,9 +35,10 @@ pub use crate::chain::{
 };
 pub use crate::error::{Error, Result};
 pub use crate::files::{
-    GRASP_CONVENTION, GRASP_MATRIX_TOLERANCE, Grasp, GraspFile, QUATERNION_NORM_TOLERANCE, JointCsv, JointTrajectory, MAX_GRASP_FILE_BYTES,
-    MAX_JOINT_CSV_BYTES, MAX_JSON_BYTES, PoseRows, pose_from_rows, pose_to_rows, read_grasp_file,
-    read_joint_csv, read_json, read_trajectory_json, write_atomic, write_grasp_file, write_joint_csv, write_json,
+    GRASP_CONVENTION, GRASP_MATRIX_TOLERANCE, Grasp, GraspFile, JointCsv, JointTrajectory,
+    MAX_GRASP_FILE_BYTES, MAX_JOINT_CSV_BYTES, MAX_JSON_BYTES, PoseRows, QUATERNION_NORM_TOLERANCE,
+    pose_from_rows, pose_to_rows, read_grasp_file, read_joint_csv, read_json, read_trajectory_json,
+    write_atomic, write_grasp_file, write_joint_csv, write_json,
 };
 pub use crate::fk::LimitViolation;
 pub use crate::gripper::{
