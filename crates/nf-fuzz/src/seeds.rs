@@ -166,17 +166,10 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
             vec![img(4, 3)?, img(16, 16)?]
         }
         Reader::Grasp => {
-            let pose = robot_io::pose_to_rows(&nalgebra::Isometry3::translation(0.1, -0.2, 0.3));
-            let grasps = robot_io::GraspFile {
-                frame: "world".into(),
-                gripper: "franka_hand".into(),
-                convention: robot_io::GRASP_CONVENTION.into(),
-                grasps: vec![robot_io::GraspRecord {
-                    frame_from_grasp: pose,
-                    opening_m: 0.04,
-                    score: Some(0.5),
-                }],
-            };
+            let pose = nalgebra::Isometry3::translation(0.1, -0.2, 0.3);
+            let mut grasp = robot_io::Grasp::from_pose(&pose, 0.04);
+            grasp.score = Some(0.5);
+            let grasps = robot_io::GraspFile::new("world", vec![grasp]);
             let traj = robot_io::JointTrajectory {
                 robot: "panda".into(),
                 joint_names: vec!["j1".into(), "j2".into()],
