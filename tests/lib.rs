@@ -258,6 +258,178 @@ pub fn relative_images(path: &str, text: &str) -> Vec<String> {
     out
 }
 
+/// Marker that excuses a long function: a comment line `// long-function: <why>` directly
+/// above the `fn` item (attributes and doc comments may sit between them).
+pub const LONG_FUNCTION_MARKER: &str = "// long-function:";
+
+/// Functions of a Rust source text longer than `max_lines` lines (from the line of `fn` to
+/// the line of its closing brace) without a `// long-function: <why>` comment above them, as
+/// `path:line: fn NAME is N lines`. The body is found by brace matching that skips comments,
+/// string, raw-string and char literals; `fn` declarations without a body are ignored.
+pub fn long_functions(path: &str, text: &str, max_lines: usize) -> Vec<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let starts = line_starts(text);
+    let mut out = vec![];
+    for (i, line) in lines.iter().enumerate() {
+        let Some(name) = fn_item_name(line) else {
+            continue;
+        };
+        let Some(end) = body_end(text, starts[i]) else {
+            continue;
+        };
+        let last = starts.partition_point(|&s| s <= end) - 1;
+        let length = last - i + 1;
+        if length > max_lines && !has_reason(&lines[..i]) {
+            out.push(format!("{path}:{}: fn {name} is {length} lines", i + 1));
+        }
+    }
+    out
+}
+
+/// Byte offset of the start of every line of `text`.
+fn line_starts(text: &str) -> Vec<usize> {
+    let mut starts = vec![0];
+    starts.extend(text.match_indices('\n').map(|(i, _)| i + 1));
+    starts
+}
+
+/// The name of the function whose item starts on `line` (`pub(crate) const unsafe fn name`,
+/// …), or `None`.
+fn fn_item_name(line: &str) -> Option<&str> {
+    let mut rest = line.trim_start();
+    loop {
+        let before = rest;
+        for prefix in [
+            "pub(crate) ",
+            "pub(super) ",
+            "pub ",
+            "const ",
+            "async ",
+            "unsafe ",
+        ] {
+            rest = rest.strip_prefix(prefix).unwrap_or(rest);
+        }
+        if let Some(after) = rest.strip_prefix("extern \"") {
+            rest = after.split_once("\" ").map_or(rest, |(_, r)| r);
+        }
+        if rest == before {
+            break;
+        }
+    }
+    let rest = rest.strip_prefix("fn ")?;
+    let end = rest
+        .find(|c: char| !(c.is_alphanumeric() || c == '_'))
+        .unwrap_or(rest.len());
+    (end > 0).then(|| &rest[..end])
+}
+
+/// Whether the lines above a `fn` item (the last of `above` first, skipping attributes and
+/// doc comments) carry a `// long-function: <why>` comment with a non-empty reason.
+fn has_reason(above: &[&str]) -> bool {
+    for line in above.iter().rev() {
+        let line = line.trim();
+        if let Some(why) = line.strip_prefix(LONG_FUNCTION_MARKER) {
+            return !why.trim().is_empty();
+        }
+        if !(line.starts_with("#[") || line.starts_with("///")) {
+            return false;
+        }
+    }
+    false
+}
+
+/// Byte offset of the `}` that closes the body of the function item starting at `from`, or
+/// `None` for a declaration without a body (`;` before any `{` outside brackets) or an
+/// unbalanced text.
+fn body_end(text: &str, from: usize) -> Option<usize> {
+    let bytes = text.as_bytes();
+    let mut i = from;
+    let mut brackets = 0usize;
+    let mut depth = 0usize;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'/' if bytes.get(i + 1) == Some(&b'/') => {
+                i = text[i..].find('\n').map_or(bytes.len(), |n| i + n);
+                continue;
+            }
+            b'/' if bytes.get(i + 1) == Some(&b'*') => {
+                i = text[i + 2..]
+                    .find("*/")
+                    .map_or(bytes.len(), |n| i + 2 + n + 2);
+                continue;
+            }
+            b'"' => {
+                i = string_end(bytes, i + 1);
+                continue;
+            }
+            b'r' if is_raw_string(bytes, i) => {
+                let hashes = bytes[i + 1..].iter().take_while(|&&b| b == b'#').count();
+                let close = format!("\"{}", "#".repeat(hashes));
+                let open = i + 1 + hashes + 1;
+                i = text[open..]
+                    .find(&close)
+                    .map_or(bytes.len(), |n| open + n + close.len());
+                continue;
+            }
+            b'\'' => {
+                i = char_end(text, i);
+                continue;
+            }
+            b'(' | b'[' if depth == 0 => brackets += 1,
+            b')' | b']' if depth == 0 => brackets = brackets.saturating_sub(1),
+            b';' if depth == 0 && brackets == 0 => return None,
+            b'{' => depth += 1,
+            b'}' => {
+                depth = depth.checked_sub(1)?;
+                if depth == 0 {
+                    return Some(i);
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    None
+}
+
+/// Index after the closing quote of a string literal whose contents start at `i`.
+fn string_end(bytes: &[u8], mut i: usize) -> usize {
+    while i < bytes.len() {
+        match bytes[i] {
+            b'\\' => i += 2,
+            b'"' => return i + 1,
+            _ => i += 1,
+        }
+    }
+    bytes.len()
+}
+
+/// Whether a raw string literal (`r"`, `r#"`, `br#"`) starts at the `r` at `i`.
+fn is_raw_string(bytes: &[u8], i: usize) -> bool {
+    let ident_before = i > 0 && {
+        let b = bytes[i - 1];
+        (b.is_ascii_alphanumeric() || b == b'_') && b != b'b'
+    };
+    let after = bytes[i + 1..].iter().find(|&&b| b != b'#');
+    !ident_before && after == Some(&b'"')
+}
+
+/// Index after a char literal starting at the quote at `i`, or after the quote alone for a
+/// lifetime (`'a`).
+fn char_end(text: &str, i: usize) -> usize {
+    let rest = &text[i + 1..];
+    if rest.starts_with('\\') {
+        return rest[2..]
+            .find('\'')
+            .map_or(text.len(), |n| i + 1 + 2 + n + 1);
+    }
+    let mut chars = rest.char_indices();
+    match (chars.next(), chars.next()) {
+        (Some(_), Some((n, '\''))) => i + 1 + n + 1,
+        _ => i + 1,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -373,5 +545,25 @@ mod tests {
         let v = relative_images("README.md", text);
         assert_eq!(v.len(), 2, "{v:?}");
         assert!(v[0].starts_with("README.md:1:") && v[1].starts_with("README.md:2:"));
+    }
+
+    #[test]
+    fn long_functions_without_a_reason_are_found() {
+        let body = "    let s = \"}\"; // }\n    let c = '{';\n".repeat(3);
+        let long = format!("fn long<'a>(x: &'a [u8; 2]) {{\n{body}}}\n");
+        let text = format!(
+            "//! Docs.\n{long}\n// long-function: one table of cases\n#[inline]\npub(crate) {long}\nfn short() {{ let r = r#\"{{\"#; }}\nfn decl(x: u8);\n/* fn hidden() {{ */\n    pub fn after() {{\n{body}    }}\n"
+        );
+        let v = long_functions("src/a.rs", &text, 5);
+        assert_eq!(
+            v,
+            [
+                "src/a.rs:2: fn long is 8 lines",
+                "src/a.rs:25: fn after is 8 lines"
+            ]
+        );
+        assert!(long_functions("src/a.rs", &text, 8).is_empty());
+        let empty_reason = format!("// long-function:\n{long}");
+        assert_eq!(long_functions("b.rs", &empty_reason, 5).len(), 1);
     }
 }

@@ -4,8 +4,9 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use workspace_tests::{
-    Graph, env_reads, escaping_includes, graph_block, graph_mismatches, outside_references,
-    parse_graph, relative_images, unlisted_crates, workspace_dependencies, workspace_root,
+    Graph, LONG_FUNCTION_MARKER, env_reads, escaping_includes, graph_block, graph_mismatches,
+    long_functions, outside_references, parse_graph, relative_images, unlisted_crates,
+    workspace_dependencies, workspace_root,
 };
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -296,5 +297,33 @@ fn crates_are_complete_when_packaged() {
         problems.is_empty(),
         "files a published crate would not contain (keep assets inside the crate, README images as https:// URLs):\n{}",
         problems.join("\n")
+    );
+}
+
+/// The longest a function may be without a `// long-function: <why>` comment (issue 17).
+const MAX_FUNCTION_LINES: usize = 150;
+
+#[test]
+fn no_long_function_without_a_reason() {
+    let root = workspace_root();
+    let mut files = Vec::new();
+    for name in crate_names() {
+        rust_files(&root.join("crates").join(name).join("src"), &mut files);
+    }
+    rust_files(&root.join("xtask").join("src"), &mut files);
+    assert!(files.len() > 10, "found only {} source files", files.len());
+    files.sort();
+    let long: Vec<String> = files
+        .iter()
+        .flat_map(|f| {
+            let text = std::fs::read_to_string(f).unwrap_or_default();
+            let rel = f.strip_prefix(&root).unwrap_or(f).display().to_string();
+            long_functions(&rel, &text, MAX_FUNCTION_LINES)
+        })
+        .collect();
+    assert!(
+        long.is_empty(),
+        "functions over {MAX_FUNCTION_LINES} lines (split them, or say why above the `fn` with `{LONG_FUNCTION_MARKER} <why>`):\n{}",
+        long.join("\n")
     );
 }
