@@ -355,11 +355,81 @@ pub fn run_and_report(
         all.push((*part, r));
     }
     let (acfg, acats, aseeds) = alignment_plan(alignment_preset, seed);
+    let alignment = run_alignments(&acfg, &acats, &aseeds, progress)?;
+    let commit = &settings.commit;
+    let mut md = String::new();
+    training_section(&mut md, preset, seed, commit, models);
+    let totals = transfer_section(&mut md, preset, &protocol, &all);
+    alignment_section(
+        &mut md,
+        preset,
+        alignment_preset,
+        &acfg,
+        &acats,
+        &aseeds,
+        &alignment,
+    );
+    closing_sections(
+        &mut md,
+        &fig_list,
+        preset,
+        alignment_preset,
+        &acfg,
+        acats.len(),
+        aseeds.len(),
+    );
+    let json = serde_json::json!({
+        "preset": preset,
+        "seed": seed,
+        "commit": commit,
+        "training": models.iter().map(|(p, m, s)| serde_json::json!({
+            "part": p.name(),
+            "config": m.train_config,
+            "epochs_done": m.epochs_done,
+            "seconds": s,
+            "training_seconds": training_seconds(m),
+            "history": m.history,
+            "runs": m.runs,
+            "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
+        })).collect::<Vec<_>>(),
+        "transfer_config": transfer_config(preset, seed),
+        "view_protocol": protocol,
+        "alignment_preset": alignment_preset,
+        "alignment_config": acfg,
+        "alignment": alignment,
+        "results": all.iter().map(|(p, r)| serde_json::json!({"part": p.name(), "objects": r})).collect::<Vec<_>>(),
+    });
+    nf_io::write_atomic(
+        &out.join("results.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    let report = out.join("REPORT.md");
+    nf_io::write_atomic(&report, md.as_bytes())?;
+    let (succ, n): (usize, usize) = totals
+        .iter()
+        .fold((0, 0), |acc, t| (acc.0 + t.0, acc.1 + t.1));
+    let summary = format!(
+        "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
+    );
+    Ok(Outcome {
+        report,
+        summary,
+        results: json,
+    })
+}
+
+/// Runs the self-alignment experiment for every category of `cats` and seed of `seeds`.
+fn run_alignments(
+    acfg: &grasp_transfer::alignment::AlignmentConfig,
+    cats: &[sdf_data::Category],
+    seeds: &[u64],
+    progress: Progress,
+) -> crate::Result<Vec<grasp_transfer::alignment::AlignmentResult>> {
     let mut alignment = Vec::new();
-    for cat in &acats {
-        for &s in &aseeds {
+    for cat in cats {
+        for &s in seeds {
             progress(&format!("== self-alignment: {} seed {s}", cat.name()));
-            let r = run_alignment(*cat, &acfg, s, progress)?;
+            let r = run_alignment(*cat, acfg, s, progress)?;
             progress(&format!(
                 "  chamfer before {:.5}, after {:.5} ({:.0} s)",
                 mean(&r.chamfer_before),
@@ -369,8 +439,17 @@ pub fn run_and_report(
             alignment.push(r);
         }
     }
-    let commit = &settings.commit;
-    let mut md = String::new();
+    Ok(alignment)
+}
+
+/// The report's title and its training section (table, who trained which epochs, loss curves).
+fn training_section(
+    md: &mut String,
+    preset: Size,
+    seed: u64,
+    commit: &str,
+    models: &[(Part, PartModel, f64)],
+) {
     let _ = writeln!(md, "# Grasp transfer (method A): reproduction report\n");
     let _ = writeln!(md, "Preset **{preset:?}**, seed {seed}, commit `{commit}`.");
     let _ = writeln!(
@@ -433,6 +512,15 @@ pub fn run_and_report(
         md,
         "Total training loss per epoch (log scale), blue handle, red rim, green cuboid. *Training s* is the sum of the recorded epoch times over every run that trained the model (a model resumed from a checkpoint counts its earlier segments; dataset building is not included); *this run s* is this command's time for the part (near 0 when a finished model was loaded).\n"
     );
+}
+
+/// The report's transfer section; returns `(successes, objects)` of each candidate row.
+fn transfer_section(
+    md: &mut String,
+    preset: Size,
+    protocol: &ViewProtocol,
+    all: &[(Part, Vec<ObjectResult>)],
+) -> Vec<(usize, usize)> {
     let _ = writeln!(md, "## Transfer onto partial views of unseen objects\n");
     let (n_obj, res) = (objects_per_category(preset), protocol.resolution);
     let _ = writeln!(
@@ -461,7 +549,7 @@ pub fn run_and_report(
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     let mut totals = Vec::new();
-    for (part, res) in &all {
+    for (part, res) in all {
         let mut keys: Vec<(String, String)> = Vec::new();
         for r in res {
             let k = (r.category.clone(), r.setting.clone());
@@ -501,10 +589,23 @@ pub fn run_and_report(
                 sel.len()
             );
             if setting.starts_with("candidate") {
-                totals.push((part.name(), cat.clone(), succ, sel.len()));
+                totals.push((succ, sel.len()));
             }
         }
     }
+    totals
+}
+
+/// The report's self-alignment section.
+fn alignment_section(
+    md: &mut String,
+    preset: Size,
+    alignment_preset: Size,
+    acfg: &grasp_transfer::alignment::AlignmentConfig,
+    acats: &[sdf_data::Category],
+    aseeds: &[u64],
+    alignment: &[grasp_transfer::alignment::AlignmentResult],
+) {
     let _ = writeln!(md, "\n## Self-alignment of whole objects\n");
     if alignment_preset != preset {
         let _ = writeln!(
@@ -531,7 +632,7 @@ pub fn run_and_report(
         "| category | pre-alignment | after learned alignment | runs | s/run |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|");
-    for cat in &acats {
+    for cat in acats {
         let runs: Vec<&grasp_transfer::alignment::AlignmentResult> = alignment
             .iter()
             .filter(|r| r.category == cat.name())
@@ -556,12 +657,24 @@ pub fn run_and_report(
             runs.len()
         );
     }
+}
+
+/// The report's figure list and its "not done" section.
+fn closing_sections(
+    md: &mut String,
+    fig_list: &[(String, String)],
+    preset: Size,
+    alignment_preset: Size,
+    acfg: &grasp_transfer::alignment::AlignmentConfig,
+    categories: usize,
+    seeds: usize,
+) {
     let _ = writeln!(md, "\n## Figures\n");
     let _ = writeln!(
         md,
         "Grey: observed cloud (darker is nearer); blue: vertices of the reconstructed local surface of the best hypothesis (level 0.035, as the official notebook); red boxes: the open hand at the best grasp; RGB axes: the ground-truth part frame (x red = approach, z blue = closing direction).\n"
     );
-    for (name, caption) in &fig_list {
+    for (name, caption) in fig_list {
         let _ = writeln!(md, "![{caption}](figures/{name})\n\n{caption}\n");
     }
     let _ = writeln!(md, "## Not done in this run\n");
@@ -569,10 +682,7 @@ pub fn run_and_report(
         let _ = writeln!(
             md,
             "- The whole-object self-alignment experiment ran at preset {alignment_preset:?}: {} objects, {} epochs, {} categories × {} seeds, where the paper has 64 objects, 2000 epochs, 4 categories × 5 seeds.",
-            acfg.train.instances,
-            acfg.train.epochs,
-            acats.len(),
-            aseeds.len()
+            acfg.train.instances, acfg.train.epochs, categories, seeds
         );
     }
     let _ = writeln!(
@@ -589,44 +699,6 @@ pub fn run_and_report(
         md,
         "\nCross-category rows are the honest outcome of this run; where they are weak the usual causes are a local surface that differs in size or curvature from the training part (a kettle handle vs. a mug handle) and partial views that miss the part."
     );
-    let json = serde_json::json!({
-        "preset": preset,
-        "seed": seed,
-        "commit": commit,
-        "training": models.iter().map(|(p, m, s)| serde_json::json!({
-            "part": p.name(),
-            "config": m.train_config,
-            "epochs_done": m.epochs_done,
-            "seconds": s,
-            "training_seconds": training_seconds(m),
-            "history": m.history,
-            "runs": m.runs,
-            "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
-        })).collect::<Vec<_>>(),
-        "transfer_config": transfer_config(preset, seed),
-        "view_protocol": protocol,
-        "alignment_preset": alignment_preset,
-        "alignment_config": acfg,
-        "alignment": alignment,
-        "results": all.iter().map(|(p, r)| serde_json::json!({"part": p.name(), "objects": r})).collect::<Vec<_>>(),
-    });
-    nf_io::write_atomic(
-        &out.join("results.json"),
-        serde_json::to_string_pretty(&json)?.as_bytes(),
-    )?;
-    let report = out.join("REPORT.md");
-    nf_io::write_atomic(&report, md.as_bytes())?;
-    let (succ, n): (usize, usize) = totals
-        .iter()
-        .fold((0, 0), |acc, t| (acc.0 + t.2, acc.1 + t.3));
-    let summary = format!(
-        "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
-    );
-    Ok(Outcome {
-        report,
-        summary,
-        results: json,
-    })
 }
 
 /// Sum of the recorded epoch times of a model, over every run that trained it.

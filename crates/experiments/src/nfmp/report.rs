@@ -361,65 +361,9 @@ fn run_task(
             splits: nfmp_splits,
         });
         // Baselines.
-        let mut baseline_preds: Vec<Vec<Vec<nfmp::Trajectory>>> = Vec::new();
-        for (label, cond, iters) in [
-            (
-                "CNMP (task parameters)",
-                Some(CnmpCondition::TaskParams),
-                cfg.cnmp_iterations,
-            ),
-            (
-                "CNN-CNMP (image)",
-                Some(CnmpCondition::Image),
-                cfg.cnn_cnmp_iterations,
-            ),
-            ("TP-ProMP (task parameters)", None, 0),
-        ] {
-            let t = Instant::now();
-            let predict: Box<dyn Fn(&Demonstration) -> crate::Result<nfmp::Trajectory>> = match cond
-            {
-                Some(c) => {
-                    let mut cc = CnmpConfig::new(c);
-                    cc.iterations = iters;
-                    cc.image_size = cfg.cnn_image_size.min(cfg.image_size);
-                    let m = nfmp::train_cnmp(&train, &cc, &mut rng, dev)?;
-                    Box::new(move |d| Ok(m.predict(d)?))
-                }
-                None => {
-                    let m = nfmp::fit_tp_promp(&train, &cfg.promp)?;
-                    Box::new(move |d| {
-                        Ok(m.predict(
-                            d.task_params.as_deref().unwrap_or_default(),
-                            d.trajectory.t(),
-                        )?)
-                    })
-                }
-            };
-            let train_seconds = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let mut res = Vec::new();
-            let mut all_preds = Vec::new();
-            for split in &splits {
-                let preds = split
-                    .demos
-                    .iter()
-                    .map(&predict)
-                    .collect::<crate::Result<Vec<_>>>()?;
-                res.push(split_result(split, errors(&preds, &split.demos)?));
-                all_preds.push(preds);
-            }
-            progress(&format!(
-                "  {} / {name}: {label} in {train_seconds:.1} s",
-                task.name()
-            ));
-            methods.push(MethodResult {
-                method: label.into(),
-                train_seconds,
-                eval_seconds: t.elapsed().as_secs_f64(),
-                splits: res,
-            });
-            baseline_preds.push(all_preds);
-        }
+        let (baselines, baseline_preds) =
+            run_baselines(task, name, cfg, &train, &splits, &mut rng, dev, progress)?;
+        methods.extend(baselines);
         if si == 0 {
             // Predicted vs true joints on one unseen scene (index 5 of the first unseen split, or its last).
             let split = &splits[1];
@@ -465,6 +409,81 @@ fn run_task(
             .map(linearity)
             .collect::<crate::Result<Vec<_>>>()?,
     })
+}
+
+/// Trains and evaluates the three baselines on `train`: their results, and their predictions
+/// for every scene of every split.
+#[allow(clippy::too_many_arguments)]
+fn run_baselines(
+    task: Task,
+    name: &str,
+    cfg: &ModeConfig,
+    train: &[Demonstration],
+    splits: &[Split],
+    rng: &mut ChaCha8Rng,
+    dev: &Device,
+    progress: Progress,
+) -> crate::Result<(Vec<MethodResult>, Vec<Vec<Vec<nfmp::Trajectory>>>)> {
+    let mut methods = Vec::new();
+    let mut baseline_preds: Vec<Vec<Vec<nfmp::Trajectory>>> = Vec::new();
+    for (label, cond, iters) in [
+        (
+            "CNMP (task parameters)",
+            Some(CnmpCondition::TaskParams),
+            cfg.cnmp_iterations,
+        ),
+        (
+            "CNN-CNMP (image)",
+            Some(CnmpCondition::Image),
+            cfg.cnn_cnmp_iterations,
+        ),
+        ("TP-ProMP (task parameters)", None, 0),
+    ] {
+        let t = Instant::now();
+        let predict: Box<dyn Fn(&Demonstration) -> crate::Result<nfmp::Trajectory>> = match cond {
+            Some(c) => {
+                let mut cc = CnmpConfig::new(c);
+                cc.iterations = iters;
+                cc.image_size = cfg.cnn_image_size.min(cfg.image_size);
+                let m = nfmp::train_cnmp(train, &cc, rng, dev)?;
+                Box::new(move |d| Ok(m.predict(d)?))
+            }
+            None => {
+                let m = nfmp::fit_tp_promp(train, &cfg.promp)?;
+                Box::new(move |d| {
+                    Ok(m.predict(
+                        d.task_params.as_deref().unwrap_or_default(),
+                        d.trajectory.t(),
+                    )?)
+                })
+            }
+        };
+        let train_seconds = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let mut res = Vec::new();
+        let mut all_preds = Vec::new();
+        for split in splits {
+            let preds = split
+                .demos
+                .iter()
+                .map(&predict)
+                .collect::<crate::Result<Vec<_>>>()?;
+            res.push(split_result(split, errors(&preds, &split.demos)?));
+            all_preds.push(preds);
+        }
+        progress(&format!(
+            "  {} / {name}: {label} in {train_seconds:.1} s",
+            task.name()
+        ));
+        methods.push(MethodResult {
+            method: label.into(),
+            train_seconds,
+            eval_seconds: t.elapsed().as_secs_f64(),
+            splits: res,
+        });
+        baseline_preds.push(all_preds);
+    }
+    Ok((methods, baseline_preds))
 }
 
 /// Runs the reproduction and writes `<out_root>/nfmp/REPORT.md`, `results.json` and the figures.
