@@ -296,25 +296,9 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
     })
 }
 
-fn report_markdown(r: &Record) -> String {
-    let mut s = String::new();
+/// The spectral-bias section of the report.
+fn spectral_section(s: &mut String, r: &Record) {
     let c = r.config;
-    let _ = writeln!(s, "# Thesis figures for the shared parts (nf-core)\n");
-    let _ = writeln!(
-        s,
-        "Mode `{}`, seed {}, commit `{}`, total {:.1} s (spectral bias {:.1} s, alignment {:.1} s).",
-        r.mode,
-        r.seed,
-        r.git_commit,
-        r.timings_s.total,
-        r.timings_s.spectral_bias,
-        r.timings_s.alignment
-    );
-    let _ = writeln!(
-        s,
-        "Every number below was measured by this run; the full record is `thesis.json`.\n"
-    );
-
     let _ = writeln!(s, "## Spectral bias (thesis Fig. 2.2)\n");
     let sc = &c.spectral;
     let _ = writeln!(
@@ -350,64 +334,10 @@ fn report_markdown(r: &Record) -> String {
             .collect::<Vec<_>>()
             .join(" → ")
     );
+}
 
-    let _ = writeln!(s, "## Coarse-to-fine pose alignment (thesis Fig. 2.3)\n");
-    let a = &c.align;
-    let _ = writeln!(
-        s,
-        "{n} copies of a procedurally drawn \"6\" ({sz}×{sz}, stroke half-width in [{hw0}, {hw1}]) under random SE(2) perturbations (rotation U(±{rot}°), translation U(±{tr})² in normalised units where the image spans [−1, 1], i.e. up to {trpx:.1} px per axis).\nAn auto-decoded field (code width {ld}, hypernetwork heads {hh:?} generating a ReLU field with hidden {hid:?}) and one pose per copy, starting at the identity, are trained jointly on the reconstruction loss alone ({steps} Adam steps, {ppc} random pixels per copy per step; lr: network {ln}, codes {lc}, poses {lp}).\nThe three variants differ only in the encoding: none, L = {l} from the start, and L = {l} opened coarse-to-fine (BARF mask, α from 0 to L between {w0:.0}% and {w1:.0}% of training).",
-        n = a.n_copies,
-        sz = a.size,
-        hw0 = a.half_width.0,
-        hw1 = a.half_width.1,
-        rot = a.max_rotation_deg,
-        tr = a.max_translation,
-        trpx = a.max_translation * (a.size - 1) as f64 / 2.0,
-        ld = a.latent_dim,
-        hh = a.hyper_hidden,
-        hid = a.hidden,
-        steps = a.steps,
-        ppc = a.pixels_per_copy,
-        ln = a.lr_net,
-        lc = a.lr_codes,
-        lp = a.lr_pose,
-        l = a.n_bands,
-        w0 = a.c2f_window.0 * 100.0,
-        w1 = a.c2f_window.1 * 100.0,
-    );
-    let _ = writeln!(
-        s,
-        "Pose errors are per copy after fitting the one global transform by which the learned canonical frame may differ from the drawing's (pairwise relative-pose errors need no such fit and are given too).\n"
-    );
-    let _ = writeln!(
-        s,
-        "![coarse-to-fine alignment](fig2_3_coarse_to_fine.png)\n"
-    );
-    let _ = writeln!(
-        s,
-        "| variant | rotation error (°) | translation error (px) | pairwise rot. (°) | pairwise trans. (px) | reconstruction PSNR (dB) | MSE | time (s) |"
-    );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
-    let b = r.alignment_baseline;
-    let _ = writeln!(
-        s,
-        "| identity poses (before training) | {:.2} | {:.2} | | | | | |",
-        b.rotation_error_deg, b.translation_error_px
-    );
-    for v in r.alignment {
-        let _ = writeln!(
-            s,
-            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.5} | {:.1} |",
-            v.name,
-            v.rotation_error_deg,
-            v.translation_error_px,
-            v.pairwise_rotation_error_deg,
-            v.pairwise_translation_error_px,
-            v.reconstruction_psnr_db,
-            v.reconstruction_mse,
-            v.seconds
-        );
-    }
+/// The report's check of the thesis' alignment claim, variant by variant.
+fn alignment_claim(s: &mut String, r: &Record) {
     let find = |name: &str| r.alignment.iter().find(|v| v.name == name);
     if let (Some(none), Some(high), Some(c2f)) = (
         find("no encoding"),
@@ -468,6 +398,88 @@ fn report_markdown(r: &Record) -> String {
             }
         );
     }
+}
+
+/// The thesis report in Markdown.
+fn report_markdown(r: &Record) -> String {
+    let mut s = String::new();
+    let c = r.config;
+    let _ = writeln!(s, "# Thesis figures for the shared parts (nf-core)\n");
+    let _ = writeln!(
+        s,
+        "Mode `{}`, seed {}, commit `{}`, total {:.1} s (spectral bias {:.1} s, alignment {:.1} s).",
+        r.mode,
+        r.seed,
+        r.git_commit,
+        r.timings_s.total,
+        r.timings_s.spectral_bias,
+        r.timings_s.alignment
+    );
+    let _ = writeln!(
+        s,
+        "Every number below was measured by this run; the full record is `thesis.json`.\n"
+    );
+
+    spectral_section(&mut s, r);
+
+    let _ = writeln!(s, "## Coarse-to-fine pose alignment (thesis Fig. 2.3)\n");
+    let a = &c.align;
+    let _ = writeln!(
+        s,
+        "{n} copies of a procedurally drawn \"6\" ({sz}×{sz}, stroke half-width in [{hw0}, {hw1}]) under random SE(2) perturbations (rotation U(±{rot}°), translation U(±{tr})² in normalised units where the image spans [−1, 1], i.e. up to {trpx:.1} px per axis).\nAn auto-decoded field (code width {ld}, hypernetwork heads {hh:?} generating a ReLU field with hidden {hid:?}) and one pose per copy, starting at the identity, are trained jointly on the reconstruction loss alone ({steps} Adam steps, {ppc} random pixels per copy per step; lr: network {ln}, codes {lc}, poses {lp}).\nThe three variants differ only in the encoding: none, L = {l} from the start, and L = {l} opened coarse-to-fine (BARF mask, α from 0 to L between {w0:.0}% and {w1:.0}% of training).",
+        n = a.n_copies,
+        sz = a.size,
+        hw0 = a.half_width.0,
+        hw1 = a.half_width.1,
+        rot = a.max_rotation_deg,
+        tr = a.max_translation,
+        trpx = a.max_translation * (a.size - 1) as f64 / 2.0,
+        ld = a.latent_dim,
+        hh = a.hyper_hidden,
+        hid = a.hidden,
+        steps = a.steps,
+        ppc = a.pixels_per_copy,
+        ln = a.lr_net,
+        lc = a.lr_codes,
+        lp = a.lr_pose,
+        l = a.n_bands,
+        w0 = a.c2f_window.0 * 100.0,
+        w1 = a.c2f_window.1 * 100.0,
+    );
+    let _ = writeln!(
+        s,
+        "Pose errors are per copy after fitting the one global transform by which the learned canonical frame may differ from the drawing's (pairwise relative-pose errors need no such fit and are given too).\n"
+    );
+    let _ = writeln!(
+        s,
+        "![coarse-to-fine alignment](fig2_3_coarse_to_fine.png)\n"
+    );
+    let _ = writeln!(
+        s,
+        "| variant | rotation error (°) | translation error (px) | pairwise rot. (°) | pairwise trans. (px) | reconstruction PSNR (dB) | MSE | time (s) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let b = r.alignment_baseline;
+    let _ = writeln!(
+        s,
+        "| identity poses (before training) | {:.2} | {:.2} | | | | | |",
+        b.rotation_error_deg, b.translation_error_px
+    );
+    for v in r.alignment {
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.5} | {:.1} |",
+            v.name,
+            v.rotation_error_deg,
+            v.translation_error_px,
+            v.pairwise_rotation_error_deg,
+            v.pairwise_translation_error_px,
+            v.reconstruction_psnr_db,
+            v.reconstruction_mse,
+            v.seconds
+        );
+    }
+    alignment_claim(&mut s, r);
     let _ = writeln!(
         s,
         "\nHow the configuration was chosen: the perturbation range and the code regulariser were set after four quick-mode tuning runs (seed 0). With ±25° rotations every variant aligned; with ±45–60° and a weak code regulariser (weight 1e-3) the codes absorbed part of the misalignment and coarse-to-fine aligned no better than the high-frequency encoding (both about 14° at ±60°). The regulariser weight 10 used here keeps the codes small, so that the poses, not the codes, have to account for the misalignment. The coarse-to-fine window is method A's (10%–50%), not tuned."

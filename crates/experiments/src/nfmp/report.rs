@@ -527,14 +527,14 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
     })
 }
 
-fn markdown(
+/// The report's title, its metric and its configuration section.
+fn header_and_configuration(
+    s: &mut String,
     ctx: &Reproduction,
     cfg: &ModeConfig,
-    tasks: &[TaskResult],
     commit: &str,
     seconds: f64,
-) -> (String, String) {
-    let mut s = String::new();
+) {
     let _ = writeln!(s, "# NFMP reproduction ({:?} mode)\n", ctx.size);
     let _ = writeln!(
         s,
@@ -593,6 +593,18 @@ fn markdown(
         );
     }
     let _ = writeln!(s);
+}
+
+/// The report in Markdown, and its one-line summary.
+fn markdown(
+    ctx: &Reproduction,
+    cfg: &ModeConfig,
+    tasks: &[TaskResult],
+    commit: &str,
+    seconds: f64,
+) -> (String, String) {
+    let mut s = String::new();
+    header_and_configuration(&mut s, ctx, cfg, commit, seconds);
     let mut claim_rows = Vec::new();
     for t in tasks {
         let _ = writeln!(

@@ -235,17 +235,34 @@ fn transform(p: &Tensor, theta: &Tensor, trans: &Tensor) -> candle_core::Result<
     Tensor::cat(&[qx, qy], 2)
 }
 
-/// Draws the data, trains the three variants and measures them.
-pub fn run(
-    cfg: &AlignConfig,
-    seed: u64,
-    progress: crate::Progress,
-) -> crate::Result<(AlignBaseline, Vec<AlignVariant>, AlignImages)> {
-    let dev = Device::Cpu;
-    let (n, s) = (cfg.n_copies, cfg.size);
-    let npx = s * s;
-    let px_per_unit = (s - 1) as f64 / 2.0;
+/// Mean squared error of the reconstruction `rec`, each value clamped to [0, 1], against `targets`.
+fn clamped_mse(rec: &[f32], targets: &[f32]) -> f64 {
+    rec.iter()
+        .zip(targets)
+        .map(|(&a, &b)| f64::from(a.clamp(0.0, 1.0) - b).powi(2))
+        .sum::<f64>()
+        / rec.len() as f64
+}
 
+/// The pose `g` repeated for `n` copies, as the rotation (n × 1) and translation (n × 2)
+/// tensors `transform` takes.
+fn pose_tensors(g: &Se2, n: usize, dev: &Device) -> crate::Result<(Tensor, Tensor)> {
+    let g_theta = Tensor::from_vec(vec![g.theta as f32; n], (n, 1), dev)?;
+    let g_t = Tensor::from_vec(
+        (0..n)
+            .flat_map(|_| [g.t[0] as f32, g.t[1] as f32])
+            .collect::<Vec<f32>>(),
+        (n, 2),
+        dev,
+    )?;
+    Ok((g_theta, g_t))
+}
+
+/// The perturbed copies of the experiment: their `canonical_from_copy` poses, their images,
+/// and the baseline of identity poses.
+fn perturbed_copies(cfg: &AlignConfig, seed: u64) -> (Vec<Se2>, Vec<Image>, AlignBaseline) {
+    let (n, s) = (cfg.n_copies, cfg.size);
+    let px_per_unit = (s - 1) as f64 / 2.0;
     // The data: canonical_from_copy poses and stroke widths.
     let mut data_rng = ChaCha8Rng::seed_from_u64(seed);
     let max_rot = cfg.max_rotation_deg.to_radians();
@@ -276,6 +293,62 @@ pub fn run(
         rotation_error_deg: r0.to_degrees(),
         translation_error_px: t0 * px_per_unit,
     };
+    (truth, targets, baseline)
+}
+
+/// The three variants compared: name, frequency bands, schedule.
+fn variants(cfg: &AlignConfig) -> [(&'static str, usize, Schedule); 3] {
+    [
+        ("no encoding", 0, Schedule::AllBands),
+        ("high frequency", cfg.n_bands, Schedule::AllBands),
+        (
+            "coarse-to-fine",
+            cfg.n_bands,
+            Schedule::Window(WindowSchedule {
+                total_epochs: cfg.steps as f64,
+                start: cfg.c2f_window.0,
+                end: cfg.c2f_window.1,
+            }),
+        ),
+    ]
+}
+
+/// The `size`×`size` one-channel images whose pixels `v` holds one after the other.
+fn images_of(v: &[f32], size: usize) -> Vec<Image> {
+    v.chunks(size * size)
+        .map(|c| Image {
+            width: size,
+            height: size,
+            channels: 1,
+            data: c.to_vec(),
+        })
+        .collect()
+}
+
+/// The poses the model learned, from its rotation `theta` (n × 1) and translation `trans` (n × 2).
+fn learned_poses(theta: &Var, trans: &Var) -> crate::Result<Vec<Se2>> {
+    let th: Vec<f32> = theta.as_tensor().flatten_all()?.to_vec1()?;
+    let tr: Vec<f32> = trans.as_tensor().flatten_all()?.to_vec1()?;
+    Ok((0..th.len())
+        .map(|i| Se2 {
+            theta: f64::from(th[i]),
+            t: [f64::from(tr[2 * i]), f64::from(tr[2 * i + 1])],
+        })
+        .collect())
+}
+
+/// Draws the data, trains the three variants and measures them.
+pub fn run(
+    cfg: &AlignConfig,
+    seed: u64,
+    progress: crate::Progress,
+) -> crate::Result<(AlignBaseline, Vec<AlignVariant>, AlignImages)> {
+    let dev = Device::Cpu;
+    let (n, s) = (cfg.n_copies, cfg.size);
+    let npx = s * s;
+    let px_per_unit = (s - 1) as f64 / 2.0;
+
+    let (truth, targets, baseline) = perturbed_copies(cfg, seed);
 
     let coords: Vec<[f32; 2]> = Image::pixel_coords(s);
     let all_targets: Vec<f32> = targets
@@ -290,19 +363,7 @@ pub fn run(
         &dev,
     )?;
 
-    let variants: [(&str, usize, Schedule); 3] = [
-        ("no encoding", 0, Schedule::AllBands),
-        ("high frequency", cfg.n_bands, Schedule::AllBands),
-        (
-            "coarse-to-fine",
-            cfg.n_bands,
-            Schedule::Window(WindowSchedule {
-                total_epochs: cfg.steps as f64,
-                start: cfg.c2f_window.0,
-                end: cfg.c2f_window.1,
-            }),
-        ),
-    ];
+    let variants = variants(cfg);
     let mut results = Vec::new();
     let mut images = AlignImages {
         targets: targets.clone(),
@@ -378,21 +439,9 @@ pub fn run(
             .forward_generated(&params, &q, alpha)?
             .flatten_all()?
             .to_vec1()?;
-        let mse = rec
-            .iter()
-            .zip(&all_targets)
-            .map(|(&a, &b)| f64::from(a.clamp(0.0, 1.0) - b).powi(2))
-            .sum::<f64>()
-            / rec.len() as f64;
+        let mse = clamped_mse(&rec, &all_targets);
         curve.push((cfg.steps, mse));
-        let th: Vec<f32> = theta.as_tensor().flatten_all()?.to_vec1()?;
-        let tr: Vec<f32> = trans.as_tensor().flatten_all()?.to_vec1()?;
-        let learned: Vec<Se2> = (0..n)
-            .map(|i| Se2 {
-                theta: f64::from(th[i]),
-                t: [f64::from(tr[2 * i]), f64::from(tr[2 * i + 1])],
-            })
-            .collect();
+        let learned = learned_poses(&theta, &trans)?;
         let (rot, tra) = gauge_errors(&truth, &learned);
         let per_copy: Vec<f64> = per_copy_errors(&truth, &learned)
             .iter()
@@ -402,31 +451,14 @@ pub fn run(
 
         // Canonical renders: every code seen through the fitted gauge, i.e. in the drawing's frame.
         let g = fit_gauge(&truth, &learned);
-        let g_theta = Tensor::from_vec(vec![g.theta as f32; n], (n, 1), &dev)?;
-        let g_t = Tensor::from_vec(
-            (0..n)
-                .flat_map(|_| [g.t[0] as f32, g.t[1] as f32])
-                .collect::<Vec<f32>>(),
-            (n, 2),
-            &dev,
-        )?;
+        let (g_theta, g_t) = pose_tensors(&g, n, &dev)?;
         let qc = transform(&full_p, &g_theta, &g_t)?;
         let canon: Vec<f32> = f
             .forward_generated(&params, &qc, alpha)?
             .flatten_all()?
             .to_vec1()?;
-        let split = |v: &[f32]| -> Vec<Image> {
-            v.chunks(npx)
-                .map(|c| Image {
-                    width: s,
-                    height: s,
-                    channels: 1,
-                    data: c.to_vec(),
-                })
-                .collect()
-        };
-        images.reconstructions.push(split(&rec));
-        images.canonical.push(split(&canon));
+        images.reconstructions.push(images_of(&rec, s));
+        images.canonical.push(images_of(&canon, s));
         let variant = AlignVariant {
             name: name.to_string(),
             n_bands,
