@@ -407,6 +407,7 @@ fn losses(
 /// Fits `model` to `cloud` (world frame, metres) and returns grasps in the world frame, best
 /// first. `candidates` are candidate part frames in the world frame (`world_from_candidate`);
 /// none → automatic search over the whole object.
+// long-function: not split yet (issue 17): `guard` is editing this function for config validation, so a split here would not stay local; split it after that lands
 pub fn transfer(
     model: &PartModel,
     cloud: &[Point3<f64>],

@@ -48,6 +48,7 @@ fn decode(bytes: &[u8], kind: u8, size: usize) -> Option<f64> {
 }
 
 /// Parses PCD bytes.
+// long-function: not split yet (issue 17): it parses the header (nine local accumulators), checks sizes and reads binary or ascii data in one pass over one cursor and line count; splitting it means new helper types outside this function, so it waits for sdf-data's owner
 pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     let mut pos = 0;
     let mut line_no = 0;
