@@ -45,6 +45,18 @@ pub fn write_atomic_with(
         write(&mut w).map_err(io("writing", path))?;
         w.flush().map_err(io("writing", path))?;
     }
+    // `tempfile` creates its files private (0600); an output is an ordinary file: keep the
+    // destination's mode where it exists, 0644 otherwise.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path)
+            .map(|m| m.permissions().mode() & 0o7777)
+            .unwrap_or(0o644);
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(mode))
+            .map_err(io("setting the mode of", path))?;
+    }
     tmp.as_file().sync_all().map_err(io("flushing", path))?;
     tmp.persist(path)
         .map_err(|e| io("renaming into", path)(e.error))?;
@@ -123,6 +135,20 @@ mod tests {
         assert!(err.to_string().contains("plain"), "{err}");
         assert_eq!(std::fs::read(&file).unwrap(), b"keep");
         assert!(leftovers(dir.path()).is_empty());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn outputs_are_ordinary_files_and_keep_an_existing_mode() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.txt");
+        write_atomic(&p, b"one").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&p), 0o644);
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o640)).unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(mode(&p), 0o640);
     }
 
     #[test]

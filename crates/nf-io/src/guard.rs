@@ -44,13 +44,9 @@ impl<'a> Output<'a> {
 ///
 /// The result is absolute. A relative path is taken relative to the current folder.
 pub fn resolve(path: &Path) -> Result<PathBuf> {
-    let absolute = if path.is_absolute() {
-        path.to_path_buf()
-    } else {
-        std::env::current_dir()
-            .map_err(io("reading the current folder for", path))?
-            .join(path)
-    };
+    // `std::path::absolute` joins a relative path to the process's current folder, as the OS
+    // does when the path is opened; it keeps `..` for the walk below.
+    let absolute = std::path::absolute(path).map_err(io("making absolute", path))?;
     let components: Vec<Component<'_>> = absolute.components().collect();
     // The longest existing prefix (at worst the root, which always exists).
     for split in (1..=components.len()).rev() {
