@@ -14,6 +14,33 @@ fn workspace() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
 }
 
+/// The config and weights files of the generation in a model folder (`<stem>.<g>.json`,
+/// `<stem>.<g>.safetensors`, committed by its `manifest.json`); a model seed is the three
+/// files joined (manifest, then config and weights), see `target::write_model_folder`.
+fn generation_files(dir: &Path, stem: &str) -> Result<[std::path::PathBuf; 2], String> {
+    let mut json = None;
+    let mut weights = None;
+    for entry in std::fs::read_dir(dir).map_err(|e| format!("`{}`: {e}", dir.display()))? {
+        let path = entry.map_err(|e| e.to_string())?.path();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if name.starts_with(&format!("{stem}.")) && name.ends_with(".json") {
+            json = Some(path);
+        } else if name.starts_with(&format!("{stem}.")) && name.ends_with(".safetensors") {
+            weights = Some(path);
+        }
+    }
+    match (json, weights) {
+        (Some(j), Some(w)) => Ok([j, w]),
+        _ => Err(format!(
+            "`{}` holds no `{stem}.<g>.json` + `.safetensors`",
+            dir.display()
+        )),
+    }
+}
+
 fn read(path: &Path) -> Result<Vec<u8>, String> {
     std::fs::read(path).map_err(|e| format!("seed `{}`: {e}", path.display()))
 }
@@ -148,7 +175,7 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
         ],
         Reader::Urdf => vec![
             read(&workspace().join("crates/robot-io/test_data/two_link.urdf"))?,
-            read(&workspace().join("assets/panda/panda.urdf"))?,
+            robot_io::PANDA_URDF.as_bytes().to_vec(),
             b"<?xml version=\"1.0\"?>\n<robot name=\"m\">\n  <link name=\"base\"/>\n  <link name=\"a\"/>\n  <link name=\"b\"/>\n  <joint name=\"j1\" type=\"revolute\">\n    <parent link=\"base\"/>\n    <child link=\"a\"/>\n    <origin xyz=\"0 0 0.5\" rpy=\"0 0 0\"/>\n    <axis xyz=\"0 0 1\"/>\n    <limit lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"1\"/>\n  </joint>\n  <joint name=\"j2\" type=\"prismatic\">\n    <parent link=\"a\"/>\n    <child link=\"b\"/>\n    <axis xyz=\"1 0 0\"/>\n    <limit lower=\"0\" upper=\"0.1\" effort=\"1\" velocity=\"1\"/>\n    <mimic joint=\"j1\" multiplier=\"0.5\" offset=\"0.01\"/>\n  </joint>\n</robot>\n".to_vec(),
         ],
         Reader::JointCsv => vec![
@@ -226,9 +253,10 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
                 .map_err(|e| e.to_string())?;
             let d = dir.join("seed-part");
             grasp_transfer::save_model(&model, &d).map_err(|e| e.to_string())?;
+            let [json, weights] = generation_files(&d, "model")?;
             vec![join_pair(
-                &read(&d.join("model.json"))?,
-                &read(&d.join("model.safetensors"))?,
+                &read(&d.join("manifest.json"))?,
+                &join_pair(&read(&json)?, &read(&weights)?),
             )]
         }
         Reader::NfmpModel => {
@@ -239,9 +267,13 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
             let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
             let model = nfmp::NfmpModel::new(&cfg, &mut rng, &candle_core::Device::Cpu)
                 .map_err(|e| e.to_string())?;
-            let w = dir.join("seed-nfmp.safetensors");
-            model.save(&w).map_err(|e| e.to_string())?;
-            vec![join_pair(&read(&w.with_extension("json"))?, &read(&w)?)]
+            let d = dir.join("seed-nfmp");
+            model.save(&d).map_err(|e| e.to_string())?;
+            let [json, weights] = generation_files(&d, "model")?;
+            vec![join_pair(
+                &read(&d.join("manifest.json"))?,
+                &join_pair(&read(&json)?, &read(&weights)?),
+            )]
         }
     })
 }

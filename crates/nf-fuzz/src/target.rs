@@ -231,6 +231,24 @@ pub(crate) fn checkpoint_vars() -> Result<Vec<(String, Var)>, String> {
     ])
 }
 
+/// Writes a model-folder input (manifest, then config and weights, joined by [`join_pair`])
+/// as `manifest.json`, `model.<g>.json` and `model.<g>.safetensors` in a fresh `dir`, with
+/// `g` the (possibly mutated) manifest's `generation` where it is a small number, else 1.
+fn write_model_folder(dir: &Path, data: &[u8]) -> bool {
+    let (manifest, rest) = split_pair(data);
+    let (config, weights) = split_pair(rest);
+    let g = serde_json::from_slice::<serde_json::Value>(manifest)
+        .ok()
+        .and_then(|v| v.get("generation").and_then(|g| g.as_u64()))
+        .filter(|g| *g < 1 << 20)
+        .unwrap_or(1);
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).is_ok()
+        && write(&dir.join("manifest.json"), manifest)
+        && write(&dir.join(format!("model.{g}.json")), config)
+        && write(&dir.join(format!("model.{g}.safetensors")), weights)
+}
+
 fn write(path: &Path, bytes: &[u8]) -> bool {
     std::fs::write(path, bytes).is_ok()
 }
@@ -376,22 +394,13 @@ impl Target {
                 }
             }
             Reader::GraspModel => {
-                let (json, weights) = split_pair(data);
                 let dir = self.scratch("part");
-                if !(write(&dir.join("model.json"), json)
-                    && write(&dir.join("model.safetensors"), weights))
-                {
-                    return false;
-                }
-                grasp_transfer::load_model(&dir, &Device::Cpu).is_ok()
+                write_model_folder(&dir, data)
+                    && grasp_transfer::load_model(&dir, &Device::Cpu).is_ok()
             }
             Reader::NfmpModel => {
-                let (json, weights) = split_pair(data);
-                let w = self.scratch("nfmp.safetensors");
-                if !(write(&self.scratch("nfmp.json"), json) && write(&w, weights)) {
-                    return false;
-                }
-                nfmp::NfmpModel::load(&w, &Device::Cpu).is_ok()
+                let dir = self.scratch("nfmp");
+                write_model_folder(&dir, data) && nfmp::NfmpModel::load(&dir, &Device::Cpu).is_ok()
             }
         }
     }
