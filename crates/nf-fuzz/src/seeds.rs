@@ -239,41 +239,47 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
                 .map_err(|e| e.to_string())?;
             vec![join_pair(&read(&dir.join("seed.json"))?, &read(&w)?)]
         }
-        Reader::GraspModel => {
-            let mut cfg = grasp_transfer::TrainConfig::smoke();
-            cfg.model = grasp_transfer::ModelConfig {
-                latent_dim: 2,
-                hidden: 4,
-                hidden_layers: 1,
-                hyper_hidden: 2,
-                pe_bands: 1,
-            };
-            cfg.instances = 2;
-            let model = grasp_transfer::PartModel::new("fuzz", &cfg, &candle_core::Device::Cpu)
-                .map_err(|e| e.to_string())?;
-            let d = dir.join("seed-part");
-            grasp_transfer::save_model(&model, &d).map_err(|e| e.to_string())?;
-            let [json, weights] = generation_files(&d, "model")?;
-            vec![join_pair(
-                &read(&d.join("manifest.json"))?,
-                &join_pair(&read(&json)?, &read(&weights)?),
-            )]
-        }
-        Reader::NfmpModel => {
-            let mut cfg = nfmp::NfmpConfig::official(2, 4, 4, 2, 5);
-            cfg.hidden = 4;
-            cfg.latent_dim = 2;
-            cfg.hyper_hidden = 2;
-            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
-            let model = nfmp::NfmpModel::new(&cfg, &mut rng, &candle_core::Device::Cpu)
-                .map_err(|e| e.to_string())?;
-            let d = dir.join("seed-nfmp");
-            model.save(&d).map_err(|e| e.to_string())?;
-            let [json, weights] = generation_files(&d, "model")?;
-            vec![join_pair(
-                &read(&d.join("manifest.json"))?,
-                &join_pair(&read(&json)?, &read(&weights)?),
-            )]
-        }
+        Reader::GraspModel => grasp_model_seeds(dir)?,
+        Reader::NfmpModel => nfmp_model_seeds(dir)?,
     })
+}
+
+/// The seed of the grasp-model target: a tiny part model saved as a model folder.
+fn grasp_model_seeds(dir: &Path) -> Result<Vec<Vec<u8>>, String> {
+    let mut cfg = grasp_transfer::TrainConfig::smoke();
+    cfg.model = grasp_transfer::ModelConfig {
+        latent_dim: 2,
+        hidden: 4,
+        hidden_layers: 1,
+        hyper_hidden: 2,
+        pe_bands: 1,
+    };
+    cfg.instances = 2;
+    let model = grasp_transfer::PartModel::new("fuzz", &cfg, &candle_core::Device::Cpu)
+        .map_err(|e| e.to_string())?;
+    let d = dir.join("seed-part");
+    grasp_transfer::save_model(&model, &d).map_err(|e| e.to_string())?;
+    let [json, weights] = generation_files(&d, "model")?;
+    Ok(vec![join_pair(
+        &read(&d.join("manifest.json"))?,
+        &join_pair(&read(&json)?, &read(&weights)?),
+    )])
+}
+
+/// The seed of the nfmp-model target: a tiny NFMP model saved as a model folder.
+fn nfmp_model_seeds(dir: &Path) -> Result<Vec<Vec<u8>>, String> {
+    let mut cfg = nfmp::NfmpConfig::official(2, 4, 4, 2, 5);
+    cfg.hidden = 4;
+    cfg.latent_dim = 2;
+    cfg.hyper_hidden = 2;
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    let model = nfmp::NfmpModel::new(&cfg, &mut rng, &candle_core::Device::Cpu)
+        .map_err(|e| e.to_string())?;
+    let d = dir.join("seed-nfmp");
+    model.save(&d).map_err(|e| e.to_string())?;
+    let [json, weights] = generation_files(&d, "model")?;
+    Ok(vec![join_pair(
+        &read(&d.join("manifest.json"))?,
+        &join_pair(&read(&json)?, &read(&weights)?),
+    )])
 }
