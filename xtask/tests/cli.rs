@@ -250,6 +250,8 @@ fn nfmp_outputs_over_the_model_or_the_data_are_refused() {
     ];
     assert_refused(dir.path(), &args, "missing/../scene.png", "scene.png");
     // Issue 18: `train nfmp --out D/demo_000/trajectory.csv` destroyed the data set.
+    // A model is a folder now: the trajectory file is refused as an output folder, and a
+    // folder inside the data set as lying inside an input.
     let args = [
         "train",
         "nfmp",
@@ -258,7 +260,11 @@ fn nfmp_outputs_over_the_model_or_the_data_are_refused() {
         "--out",
         "d/demo_000/trajectory.csv",
     ];
-    assert_refused(dir.path(), &args, "d/demo_000/trajectory.csv", "`d`");
+    let (code, err) = xtask(dir.path(), &args);
+    assert_eq!(code, 1, "{args:?}: {err}");
+    assert!(err.contains("d/demo_000/trajectory.csv"), "{err}");
+    let args = ["train", "nfmp", "--data", "d", "--out", "d/model"];
+    assert_refused(dir.path(), &args, "d/model", "`d`");
     // `eval nfmp --out` inside the data folder.
     let args = [
         "eval",
@@ -279,15 +285,22 @@ fn nfmp_outputs_over_the_model_or_the_data_are_refused() {
 
 #[test]
 fn train_nfmp_refuses_a_json_output_before_training() {
-    // Issue 18: `train nfmp --out x.json` refused only after training. The data folder holds no
-    // demonstrations: reading it would fail with another message, so this one comes first.
-    let dir = folder_with(&[("d/readme.txt", "empty")]);
+    // Issue 18: `train nfmp --out x.json` refused only after training. NFMP models are folders
+    // now (issue 17), so an `--out` that is an existing file (the user's `x.json`) is refused,
+    // and before any work: the data folder holds no demonstrations, and reading it would fail
+    // with another message, so this one comes first.
+    let dir = folder_with(&[("d/readme.txt", "empty"), ("x.json", "{\"mine\": 1}")]);
     let (code, err) = xtask(
         dir.path(),
         &["train", "nfmp", "--data", "d", "--out", "x.json"],
     );
     assert_eq!(code, 1);
-    assert!(err.contains("ends in `.json`"), "{err}");
+    assert!(err.contains("must be a folder"), "{err}");
+    assert!(!err.contains("holds no demonstrations"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("x.json")).unwrap(),
+        "{\"mine\": 1}"
+    );
 }
 
 #[test]
