@@ -958,3 +958,36 @@ fn crashes_at_random_commit_steps_resume_to_the_same_model() {
         }
     }
 }
+
+#[test]
+fn fuzz_findings_of_the_older_loader_are_refused() {
+    // Issue 18: edited sizes in an older `model.json` asked for 32–64 GiB or built a
+    // 65536-layer model before the weights were checked. The loader now bounds the sizes and
+    // checks the tensor shapes first: each input must be refused with an error naming the
+    // folder (an allocation of that size would abort this test process instead).
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("test_data/fuzz");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("bin") {
+            continue;
+        }
+        let data = std::fs::read(&path).unwrap();
+        let n = u32::from_le_bytes([data[0], data[1], data[2], data[3]]) as usize;
+        let (json, weights) = data[4..].split_at(n.min(data.len() - 4));
+        let model = tempfile::tempdir().unwrap();
+        std::fs::write(model.path().join("model.json"), json).unwrap();
+        std::fs::write(model.path().join("model.safetensors"), weights).unwrap();
+        let err = grasp_transfer::load_model(model.path(), &candle_core::Device::Cpu)
+            .err()
+            .unwrap_or_else(|| panic!("`{}` was accepted", path.display()));
+        assert!(
+            err.to_string()
+                .contains(&model.path().display().to_string()),
+            "`{}`: {err}",
+            path.display()
+        );
+        seen += 1;
+    }
+    assert_eq!(seen, 7, "the seven findings of docs/reliability.md");
+}
