@@ -78,9 +78,7 @@ pub fn record(file: &str, text: &str) -> serde_json::Value {
 
 /// The 64-bit FNV-1a hash of `text` (a short fingerprint for a report's line; not cryptographic).
 pub fn fnv1a64(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    nf_core::checkpoint::fnv1a64(text.as_bytes())
 }
 
 #[cfg(test)]

@@ -581,8 +581,9 @@ pub fn first_difference(
     walk("", expected, found)
 }
 
-/// 64-bit FNV-1a: a fast non-cryptographic hash, enough to tell two saves apart.
-fn fnv1a64(bytes: &[u8]) -> u64 {
+/// 64-bit FNV-1a: a fast non-cryptographic hash, enough to tell two saves apart (also the
+/// fingerprint the reports print for a preset file).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= u64::from(b);
