@@ -174,6 +174,10 @@ pub struct EvalArgs {
     /// Size of the whole-object self-alignment experiment (default: `--preset`).
     #[arg(long, value_enum)]
     alignment: Option<Preset>,
+    /// Also simulate every evaluated grasp (rapier3d: lift 20 cm with the Panda hand) and
+    /// report physics success per category and setting.
+    #[arg(long)]
+    physics: bool,
 }
 
 /// Arguments of `cargo xtask eval grasp-alignment`.
@@ -486,6 +490,9 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         alignment: args.alignment.unwrap_or(args.preset).into(),
         seed: args.seed,
         commit: util::git_commit(),
+        physics: args
+            .physics
+            .then(|| experiments::grasp::physics::PhysicsSettings::for_size(args.preset.into())),
     };
     let o = experiment::run_and_report(&models, &settings, &out, &mut util::progress_line)?;
     println!("report: {}", o.report.display());
@@ -562,6 +569,10 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         alignment: Preset::from(ctx.alignment).into(),
         seed: ctx.seed,
         commit: util::git_commit(),
+        // The reproduction reports physics success (issue 14).
+        physics: Some(experiments::grasp::physics::PhysicsSettings::for_size(
+            preset.into(),
+        )),
     };
     let o = experiment::run_and_report(&models, &settings, &out, &mut util::progress_line)?;
     Ok(Outcome::Ran {

@@ -36,6 +36,9 @@ pub enum Error {
     /// Grasp transfer failed.
     #[error(transparent)]
     Grasp(#[from] grasp_transfer::Error),
+    /// A physics trial failed.
+    #[error(transparent)]
+    Physics(#[from] grasp_sim::Error),
     /// NFMP failed.
     #[error(transparent)]
     Nfmp(#[from] nfmp::Error),

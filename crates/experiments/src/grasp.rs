@@ -5,6 +5,8 @@
 
 pub mod dataset;
 pub mod evaluate;
+pub mod physics;
+mod physics_figure;
 pub mod plot;
 
 use grasp_transfer::parts::{Part, PoolConfig};

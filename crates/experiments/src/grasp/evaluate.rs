@@ -43,6 +43,9 @@ pub struct ObjectResult {
     pub points: usize,
     /// Fit loss of the best grasp.
     pub fit_loss: f64,
+    /// The physics trial of the best grasp (`--physics`; absent when not simulated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics: Option<super::physics::PhysicsResult>,
 }
 
 /// Held-out objects per test category at `size`.
@@ -115,7 +118,8 @@ fn nearest_rim_error(g: &Isometry3<f64>, obs: &Observation) -> (f64, f64) {
 
 /// Transfers `model`'s grasp onto held-out objects of each of its part's test categories,
 /// observed by `protocol`, writes the first object's figure of each category into `figures`
-/// (adding `(file, caption)` to `figure_names`) and returns the errors.
+/// (adding `(file, caption)` to `figure_names`) and returns the errors; with a `physics`
+/// checker, also simulates each best grasp of the objects it covers.
 pub fn evaluate(
     part: Part,
     model: &PartModel,
@@ -124,6 +128,7 @@ pub fn evaluate(
     seed: u64,
     figures: &Path,
     figure_names: &mut Vec<(String, String)>,
+    mut physics: Option<&mut super::physics::PhysicsChecker>,
     progress: Progress,
 ) -> crate::Result<Vec<ObjectResult>> {
     let n_obj = objects_per_category(size);
@@ -140,6 +145,11 @@ pub fn evaluate(
             let obj = sdf_data::generate(cat, &mut rng);
             let obs = observe(&obj, part.kind(), protocol, &mut rng)
                 .with_context(|| format!("rendering a {}", cat.name()))?;
+            if let Some(c) = physics.as_deref_mut()
+                && c.covers(k)
+            {
+                c.check_truth(part, &obs)?;
+            }
             let mut settings = vec![(
                 "candidate ±10°, ±1 cm".to_string(),
                 vec![perturb(&obs.world_from_part, &mut rng, 10.0, 0.01)],
@@ -168,6 +178,21 @@ pub fn evaluate(
                 let te = translation_error(&g, &obs.world_from_part) * 1e3;
                 let re = grasp_rotation_error(&g, &obs.world_from_part).to_degrees();
                 let collision_free = best.colliding_points == Some(0);
+                let phys = match physics.as_deref_mut() {
+                    Some(c) if c.covers(k) => {
+                        let label =
+                            format!("{} model on a {} ({setting})", part.name(), cat.name());
+                        let keep = ci == 0 && k == 0 && !cands.is_empty();
+                        Some(c.check(&obs, &g, &label, keep).with_context(|| {
+                            format!(
+                                "physics trial of the {} model on a {}",
+                                part.name(),
+                                cat.name()
+                            )
+                        })?)
+                    }
+                    _ => None,
+                };
                 if k == 0 {
                     let name = format!(
                         "grasp_{}_{}_{}.png",
@@ -191,10 +216,12 @@ pub fn evaluate(
                     ));
                 }
                 progress(&format!(
-                    "  {} {:<8} #{k} {setting:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s",
+                    "  {} {:<8} #{k} {setting:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s{}",
                     part.name(),
                     cat.name(),
-                    obs.cloud.len()
+                    obs.cloud.len(),
+                    phys.as_ref()
+                        .map_or(String::new(), |p| format!("  physics: {}", p.outcome))
                 ));
                 if part == Part::Rim && cands.is_empty() {
                     // The rim is one of a body of revolution's equivalent rim frames: also
@@ -216,6 +243,7 @@ pub fn evaluate(
                         seconds: secs,
                         points: obs.cloud.len(),
                         fit_loss: best.fit_loss,
+                        physics: phys.clone(),
                     });
                 }
                 out.push(ObjectResult {
@@ -228,6 +256,7 @@ pub fn evaluate(
                     seconds: secs,
                     points: obs.cloud.len(),
                     fit_loss: best.fit_loss,
+                    physics: phys,
                 });
             }
         }
@@ -314,6 +343,8 @@ pub struct EvalSettings {
     pub seed: u64,
     /// The code version recorded in the report.
     pub commit: String,
+    /// The physics check of every evaluated grasp (`--physics`); `None`: geometric success only.
+    pub physics: Option<super::physics::PhysicsSettings>,
 }
 
 /// Runs the evaluation for every `(part, model, seconds this run spent training it)` and writes
@@ -339,6 +370,10 @@ pub fn run_and_report(
         &figures.join("loss_curves.png"),
         &plot::loss_plot(&curves, 640, 360)?,
     )?;
+    let mut checker = match &settings.physics {
+        Some(p) => Some(super::physics::PhysicsChecker::new(p.clone(), seed)?),
+        None => None,
+    };
     let mut all = Vec::new();
     for (part, model, _) in models {
         progress(&format!("== evaluating the {} model", part.name()));
@@ -350,6 +385,7 @@ pub fn run_and_report(
             seed,
             &figures,
             &mut fig_list,
+            checker.as_mut(),
             progress,
         )?;
         all.push((*part, r));
@@ -360,6 +396,10 @@ pub fn run_and_report(
     let mut md = String::new();
     training_section(&mut md, preset, seed, commit, models);
     let totals = transfer_section(&mut md, preset, &protocol, &all);
+    if let Some(c) = &checker {
+        super::physics::physics_section(&mut md, c, &all);
+        c.write_figures(&figures, &mut fig_list)?;
+    }
     alignment_section(
         &mut md,
         preset,
@@ -372,6 +412,7 @@ pub fn run_and_report(
     closing_sections(
         &mut md,
         &fig_list,
+        settings.physics.is_some(),
         preset,
         alignment_preset,
         &acfg,
@@ -395,6 +436,7 @@ pub fn run_and_report(
             "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
         })).collect::<Vec<_>>(),
         "transfer_config": transfer_config(preset, seed),
+        "physics": settings.physics,
         "view_protocol": protocol,
         "alignment_preset": alignment_preset,
         "alignment_config": acfg,
@@ -410,9 +452,19 @@ pub fn run_and_report(
     let (succ, n): (usize, usize) = totals
         .iter()
         .fold((0, 0), |acc, t| (acc.0 + t.0, acc.1 + t.1));
-    let summary = format!(
+    let mut summary = format!(
         "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
     );
+    if checker.is_some() {
+        let sim: Vec<_> = all
+            .iter()
+            .flat_map(|(_, r)| r.iter())
+            .filter(|r| r.setting.starts_with("candidate"))
+            .filter_map(|r| r.physics.as_ref())
+            .collect();
+        let ok = sim.iter().filter(|p| p.success).count();
+        let _ = write!(summary, "; physics success {ok}/{} of them", sim.len());
+    }
     Ok(Outcome {
         report,
         summary,
@@ -670,6 +722,7 @@ fn alignment_section(
 fn closing_sections(
     md: &mut String,
     fig_list: &[(String, String)],
+    physics: bool,
     preset: Size,
     alignment_preset: Size,
     acfg: &grasp_transfer::alignment::AlignmentConfig,
@@ -692,10 +745,12 @@ fn closing_sections(
             acfg.train.instances, acfg.train.epochs, categories, seeds
         );
     }
-    let _ = writeln!(
-        md,
-        "- No grasp-success simulation (the paper's physics evaluation); success here is the geometric threshold above."
-    );
+    if !physics {
+        let _ = writeln!(
+            md,
+            "- No grasp-success simulation (the paper's physics evaluation; `--physics`); success here is the geometric threshold above."
+        );
+    }
     if preset != Size::Full {
         let _ = writeln!(
             md,

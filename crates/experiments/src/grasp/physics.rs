@@ -1,0 +1,285 @@
+//! Physics-checked success of the evaluated grasps (issue 14): each transferred grasp is
+//! simulated with `grasp-sim` (the Panda hand from its URDF closing on the test object's convex
+//! decomposition on a table, lift 20 cm, hold) and counted as a success when the object comes
+//! up between the fingers; the report gets a column per category, setting and method, and the
+//! picture of one trial per part.
+//!
+//! The object is the test object's own mesh at the pose the view protocol placed it
+//! (`Observation::world_from_object`, standing on the table plane z = 0); the grasp is the
+//! evaluated one. Trial seeds are the evaluation seed plus a running count, so a run is
+//! reproducible from its seed.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use grasp_sim::{DecompositionCache, DecompositionConfig, Hand, ObjectShape, Trial, TrialConfig};
+use grasp_transfer::parts::Part;
+use nalgebra::Isometry3;
+
+use super::Observation;
+use super::evaluate::ObjectResult;
+use crate::Size;
+
+/// What the physics check simulates, and how much of the evaluation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PhysicsSettings {
+    /// The trial protocol and its physical parameters.
+    pub trial: TrialConfig,
+    /// The convex decomposition of the test objects.
+    pub decomposition: DecompositionConfig,
+    /// Objects per category whose grasps are simulated (the first ones of each category).
+    pub objects_per_category: usize,
+}
+
+impl PhysicsSettings {
+    /// The settings of a run size: the default trial and decomposition; every object of the
+    /// evaluation at every size (a trial costs well under a second, the decomposition of a new
+    /// object about as much; see `docs/experiments.md`).
+    pub fn for_size(size: Size) -> Self {
+        PhysicsSettings {
+            trial: TrialConfig::default(),
+            decomposition: DecompositionConfig::default(),
+            objects_per_category: match size {
+                Size::Smoke => 1,
+                Size::Quick => 100,
+                Size::Full => 1000,
+            },
+        }
+    }
+}
+
+/// The physics result of one evaluated grasp.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PhysicsResult {
+    /// Outcome name (`success`, `starts in collision`, `missed`, `dropped`).
+    pub outcome: String,
+    /// The object came up with the hand, between both fingers.
+    pub success: bool,
+    /// The open hand intersected the object or the table at a start pose (not simulated).
+    pub flagged: bool,
+    /// Slip of the object in the hand from the end of closing to the end, mm (when closed on
+    /// it).
+    pub slip_mm: Option<f64>,
+    /// How far the object rose, m.
+    pub lift_m: f64,
+    /// Mass of the simulated object, kg.
+    pub object_mass_kg: f64,
+    /// The trial's seed.
+    pub seed: u64,
+    /// Wall-clock time of the trial, decomposition excluded, s.
+    pub seconds: f64,
+    /// Wall-clock time of the object's decomposition (0 when it came from the cache), s.
+    pub decomposition_seconds: f64,
+}
+
+/// One kept trial, for the report's pictures.
+pub struct Example {
+    /// Caption.
+    pub label: String,
+    /// The simulated object.
+    pub shape: Arc<ObjectShape>,
+    /// The trial.
+    pub trial: Trial,
+}
+
+/// Runs the physics trials of one evaluation: the hand, the decompositions of the objects seen
+/// so far, the seed counter and the kept examples.
+pub struct PhysicsChecker {
+    hand: Hand,
+    cache: DecompositionCache,
+    /// The settings it runs with.
+    pub settings: PhysicsSettings,
+    seed: u64,
+    trials: u64,
+    /// The first trial of each part, kept for the report's pictures.
+    pub examples: Vec<Example>,
+    /// The trial of each covered object's ground-truth part frame: `(part, category, result)`,
+    /// the reference a transferred grasp is compared with.
+    pub truth: Vec<(String, String, PhysicsResult)>,
+}
+
+impl PhysicsChecker {
+    /// A checker with the Panda hand, trial seeds `seed + 0, seed + 1, …`.
+    pub fn new(settings: PhysicsSettings, seed: u64) -> crate::Result<Self> {
+        Ok(PhysicsChecker {
+            hand: Hand::panda()?,
+            cache: DecompositionCache::new(settings.decomposition.clone()),
+            settings,
+            seed,
+            trials: 0,
+            examples: Vec::new(),
+            truth: Vec::new(),
+        })
+    }
+
+    /// Whether object `k` (0-based) of a category is simulated.
+    pub fn covers(&self, k: usize) -> bool {
+        k < self.settings.objects_per_category
+    }
+
+    /// Simulates `world_from_grasp` on the observed object; keeps the trial as the example of
+    /// `label` when `keep` is set.
+    pub fn check(
+        &mut self,
+        obs: &Observation,
+        world_from_grasp: &Isometry3<f64>,
+        label: &str,
+        keep: bool,
+    ) -> crate::Result<PhysicsResult> {
+        let start = Instant::now();
+        let before = self.cache.len();
+        let name = format!("test {}", obs.object.category.name());
+        let shape = self.cache.get(&obs.object.mesh, &name)?;
+        let decomposition_seconds = if self.cache.len() > before {
+            start.elapsed().as_secs_f64()
+        } else {
+            0.0
+        };
+        let seed = self.seed.wrapping_add(self.trials);
+        self.trials += 1;
+        let t0 = Instant::now();
+        let trial = grasp_sim::run_trial(
+            &self.hand,
+            &shape,
+            &obs.world_from_object,
+            world_from_grasp,
+            &self.settings.trial,
+            seed,
+        )?;
+        let seconds = t0.elapsed().as_secs_f64();
+        let result = PhysicsResult {
+            outcome: trial.outcome.name().to_string(),
+            success: trial.outcome.is_success(),
+            flagged: trial.outcome.is_flagged(),
+            slip_mm: trial.slip_m.map(|s| s * 1e3),
+            lift_m: trial.lift_achieved_m,
+            object_mass_kg: trial.object_mass_kg,
+            seed,
+            seconds,
+            decomposition_seconds,
+        };
+        if keep {
+            self.examples.push(Example {
+                label: format!("{label}: {}", result.outcome),
+                shape,
+                trial,
+            });
+        }
+        Ok(result)
+    }
+
+    /// Simulates the ground-truth part frame of `obs` (the reference of its category's row).
+    pub fn check_truth(&mut self, part: Part, obs: &Observation) -> crate::Result<()> {
+        let r = self.check(obs, &obs.world_from_part, "ground truth", false)?;
+        self.truth.push((
+            part.name().to_string(),
+            obs.object.category.name().to_string(),
+            r,
+        ));
+        Ok(())
+    }
+
+    /// Writes each kept example's picture into `figures` as `physics_<i>.png`, adding
+    /// `(file, caption)` to `figure_names`.
+    pub fn write_figures(
+        &self,
+        figures: &Path,
+        figure_names: &mut Vec<(String, String)>,
+    ) -> crate::Result<()> {
+        for (i, e) in self.examples.iter().enumerate() {
+            let png = super::physics_figure::trial_png(&self.hand, &e.shape, &e.trial, 320)?;
+            let name = format!("physics_{i}.png");
+            nf_io::write_atomic(&figures.join(&name), &png)?;
+            figure_names.push((
+                name,
+                format!(
+                    "physics trial, {} (left: the open hand at the grasp, right: the end; blue: the object's convex parts, red: the hand)",
+                    e.label
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The report's physics section: per part, category and setting, the simulated grasps'
+/// success and how the others ended.
+pub fn physics_section(
+    md: &mut String,
+    checker: &PhysicsChecker,
+    all: &[(Part, Vec<ObjectResult>)],
+) {
+    let settings = &checker.settings;
+    let t = &settings.trial;
+    let _ = writeln!(md, "\n## Physics-checked grasp success\n");
+    let _ = writeln!(
+        md,
+        "Each evaluated grasp of the first {} object(s) per category simulated in rapier3d (`grasp-sim`): the object's convex decomposition (V-HACD, resolution {}, at most {} parts) at {} kg/m³ resting on a table, the Panda hand from its URDF (kinematic hand body; fingers on prismatic joints, {} N each, the URDF effort unless set), friction {}, opened {} m behind the grasp along its approach axis, approach, close, lift {} m, hold {} s{}.",
+        settings.objects_per_category.min(1000),
+        settings.decomposition.resolution,
+        settings.decomposition.max_convex_hulls,
+        t.density_kg_m3,
+        t.finger_force_n
+            .map_or("20".to_string(), |f| format!("{f}")),
+        t.friction,
+        t.backoff_m,
+        t.lift_m,
+        t.hold_s,
+        if t.shake.is_some() { ", shake" } else { "" }
+    );
+    let _ = writeln!(
+        md,
+        "Success: the object rose at least {:.0} % of the lift and both fingers still touch it. *Flagged*: the open hand intersects the object or the table at the grasp or at the start of the approach (not simulated, not a success). *Ground truth*: the same trial at the true part frame of the same objects, the reference a transferred grasp is measured against (a ground-truth frame that fails in physics is not a grasp this hand can hold).\n",
+        100.0 * t.min_lift_fraction
+    );
+    let _ = writeln!(
+        md,
+        "| part | category | setting | simulated | physics success | flagged | missed | dropped | median slip mm | s/trial | ground truth success |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for (part, res) in all {
+        let mut keys: Vec<(String, String)> = Vec::new();
+        for r in res.iter().filter(|r| r.physics.is_some()) {
+            let k = (r.category.clone(), r.setting.clone());
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+        for (cat, setting) in keys {
+            let sel: Vec<&PhysicsResult> = res
+                .iter()
+                .filter(|r| r.category == cat && r.setting == setting)
+                .filter_map(|r| r.physics.as_ref())
+                .collect();
+            let count = |name: &str| sel.iter().filter(|p| p.outcome == name).count();
+            let mut slips: Vec<f64> = sel.iter().filter_map(|p| p.slip_mm).collect();
+            slips.sort_by(f64::total_cmp);
+            let slip = if slips.is_empty() {
+                "–".to_string()
+            } else {
+                format!("{:.1}", slips[slips.len() / 2])
+            };
+            let secs = super::evaluate::mean(&sel.iter().map(|p| p.seconds).collect::<Vec<_>>());
+            let n = sel.len();
+            let truth: Vec<&PhysicsResult> = checker
+                .truth
+                .iter()
+                .filter(|(p, c, _)| p == part.name() && *c == cat)
+                .map(|(_, _, r)| r)
+                .collect();
+            let _ = writeln!(
+                md,
+                "| {} | {cat} | {setting} | {n} | {}/{n} | {} | {} | {} | {slip} | {secs:.2} | {}/{} |",
+                part.name(),
+                count("success"),
+                count("starts in collision"),
+                count("missed"),
+                count("dropped"),
+                truth.iter().filter(|r| r.success).count(),
+                truth.len(),
+            );
+        }
+    }
+}
