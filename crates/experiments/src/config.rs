@@ -23,8 +23,7 @@ pub fn load_over<T: DeserializeOwned>(preset: &str, path: &Path) -> Result<T> {
 
 /// [`load_over`] over a configuration value: `base` written as TOML, then `path`'s keys over it.
 pub fn over<T: serde::Serialize + DeserializeOwned>(base: &T, path: &Path) -> Result<T> {
-    let text = toml::to_string(base)
-        .map_err(|e| Error::Invalid(format!("writing the preset as toml: {e}")))?;
+    let text = toml::to_string(base)?;
     load_over(&text, path)
 }
 
@@ -38,16 +37,24 @@ pub fn parse_over<T: DeserializeOwned>(preset: &str, text: &str, origin: &str) -
                 let line = before.matches('\n').count() + 1;
                 let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
                 let source = text.lines().nth(line - 1).unwrap_or("").trim();
-                Error::Invalid(format!(
-                    "config `{origin}` line {line}, column {column} (`{source}`): {msg}"
-                ))
+                Error::ConfigAt {
+                    origin: origin.to_string(),
+                    line,
+                    column,
+                    text: source.to_string(),
+                    message: msg,
+                }
             }
-            None => Error::Invalid(format!("config `{origin}`: {msg}")),
+            None => Error::Config {
+                origin: origin.to_string(),
+                message: msg,
+            },
         }
     };
     let mut user = DeTable::parse(text).map_err(at)?;
-    let base = DeTable::parse(preset)
-        .map_err(|e| Error::Invalid(format!("the preset does not parse: {}", e.message())))?;
+    let base = DeTable::parse(preset).map_err(|e| Error::PresetParse {
+        message: e.message().to_string(),
+    })?;
     merge(user.get_mut(), base.into_inner());
     T::deserialize(toml::de::Deserializer::from(user)).map_err(at)
 }

@@ -14,9 +14,119 @@ pub enum Error {
         /// Why it failed.
         source: Box<Error>,
     },
-    /// Experiment data that breaks a precondition (a view that sees nothing, an empty series).
-    #[error("{0}")]
-    Invalid(String),
+    /// A user's configuration file does not parse or does not fit the configuration, at a place.
+    #[error("config `{origin}` line {line}, column {column} (`{text}`): {message}")]
+    ConfigAt {
+        /// The file (or a description of the text).
+        origin: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The line's text, trimmed.
+        text: String,
+        /// What the TOML reader said.
+        message: String,
+    },
+    /// A user's configuration file does not fit the configuration (no place known).
+    #[error("config `{origin}`: {message}")]
+    Config {
+        /// The file (or a description of the text).
+        origin: String,
+        /// What the TOML reader said.
+        message: String,
+    },
+    /// A preset could not be written as TOML (a bug: presets are plain data).
+    #[error("writing the preset as toml: {0}")]
+    PresetToToml(#[from] toml::ser::Error),
+    /// A preset's text does not parse (a bug: presets are checked by the tests).
+    #[error("the preset does not parse: {message}")]
+    PresetParse {
+        /// What the TOML reader said.
+        message: String,
+    },
+    /// A figure of zero width or height was asked for.
+    #[error("figure size {width}x{height} is empty")]
+    FigureSize {
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+    },
+    /// A figure was asked for with nothing to draw.
+    #[error("no {what} to draw")]
+    NothingToDraw {
+        /// What is missing ("scenes").
+        what: &'static str,
+    },
+    /// An optimisation of an experiment produced a NaN or infinite loss.
+    #[error("`{name}`: loss is {loss} at step {step}")]
+    Diverged {
+        /// The run (field or method name).
+        name: String,
+        /// The step.
+        step: usize,
+        /// The loss.
+        loss: f64,
+    },
+    /// An image with a channel count PNG does not take.
+    #[error("cannot write a png with {channels} channels")]
+    PngChannels {
+        /// Channels of the image.
+        channels: usize,
+    },
+    /// The linear fit of the task parameters is singular.
+    #[error("singular task-parameter design: pivot {pivot} of {k} is {value:e}")]
+    SingularDesign {
+        /// The column.
+        pivot: usize,
+        /// Columns of the design.
+        k: usize,
+        /// The pivot's magnitude.
+        value: f64,
+    },
+    /// A demonstration without the task parameters the experiment needs.
+    #[error("demonstration `{demo}` has no task parameters")]
+    MissingTaskParams {
+        /// The demonstration's name.
+        demo: String,
+    },
+    /// A procedural mesh without vertices.
+    #[error("the procedural {category} mesh is empty")]
+    EmptyMesh {
+        /// The object's category.
+        category: &'static str,
+    },
+    /// An object of this category has no part of this kind.
+    #[error("a {category} has no {part} part")]
+    NoSuchPart {
+        /// The object's category.
+        category: &'static str,
+        /// The part asked for.
+        part: &'static str,
+    },
+    /// A view protocol with no view or a negative shift or jitter.
+    #[error(
+        "invalid view protocol: {views} views, shift {max_shift_m} m, jitter {azimuth_jitter_rad} rad; needs at least one view and non-negative shift and jitter"
+    )]
+    ViewProtocol {
+        /// Views per object.
+        views: usize,
+        /// Largest shift, metres.
+        max_shift_m: f64,
+        /// Azimuth jitter, radians.
+        azimuth_jitter_rad: f64,
+    },
+    /// A rendered view sees nothing of the object.
+    #[error("{name}: view {view} sees nothing of the object (writing `{dir}`)")]
+    EmptyView {
+        /// The object.
+        name: String,
+        /// Index of the view.
+        view: usize,
+        /// The folder being written.
+        dir: PathBuf,
+    },
     /// Reading or creating a file or folder failed.
     #[error("{action} `{path}`: {source}")]
     Io {
@@ -98,31 +208,3 @@ impl<T, E: Into<Error>> Context<T> for std::result::Result<T, E> {
         })
     }
 }
-
-impl<T> Context<T> for Option<T> {
-    fn context(self, context: impl std::fmt::Display) -> Result<T> {
-        self.ok_or_else(|| Error::Invalid(context.to_string()))
-    }
-    fn with_context<C: std::fmt::Display>(self, f: impl FnOnce() -> C) -> Result<T> {
-        self.ok_or_else(|| Error::Invalid(f().to_string()))
-    }
-}
-
-/// Returns an [`Error::Invalid`] with a formatted message.
-macro_rules! bail {
-    ($($arg:tt)*) => {
-        return Err($crate::Error::Invalid(format!($($arg)*)))
-    };
-}
-
-/// Returns an [`Error::Invalid`] with a formatted message unless `cond` holds.
-macro_rules! ensure {
-    ($cond:expr, $($arg:tt)*) => {
-        let holds: bool = $cond;
-        if !holds {
-            $crate::error::bail!($($arg)*);
-        }
-    };
-}
-
-pub(crate) use {bail, ensure};

@@ -14,8 +14,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use sdf_data::{DepthCamera, DepthNoise, Intrinsics, PartKind, ProceduralObject, Scene};
 
-use crate::error::{Context, ensure};
-use crate::{Result, Size};
+use crate::{Error, Result, Size};
 
 pub use evaluate::{ObjectResult, run_and_report};
 
@@ -119,10 +118,13 @@ pub fn render_views(
     protocol: &ViewProtocol,
     rng: &mut ChaCha8Rng,
 ) -> Result<Views> {
-    ensure!(
-        protocol.views > 0 && protocol.max_shift_m >= 0.0 && protocol.azimuth_jitter_rad >= 0.0,
-        "invalid view protocol {protocol:?}: needs at least one view and non-negative shift and jitter"
-    );
+    if !(protocol.views > 0 && protocol.max_shift_m >= 0.0 && protocol.azimuth_jitter_rad >= 0.0) {
+        return Err(Error::ViewProtocol {
+            views: protocol.views,
+            max_shift_m: protocol.max_shift_m,
+            azimuth_jitter_rad: protocol.azimuth_jitter_rad,
+        });
+    }
     let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
     let shift = protocol.max_shift_m;
     let (dx, dy) = if shift > 0.0 {
@@ -196,9 +198,10 @@ pub fn observe(
     protocol: &ViewProtocol,
     rng: &mut ChaCha8Rng,
 ) -> Result<Observation> {
-    let object_from_part = obj
-        .part(kind)
-        .with_context(|| format!("a {} has no {} part", obj.category.name(), kind.name()))?;
+    let object_from_part = obj.part(kind).ok_or(Error::NoSuchPart {
+        category: obj.category.name(),
+        part: kind.name(),
+    })?;
     let v = render_views(obj, protocol, rng)?;
     let cloud = v.views.into_iter().flat_map(|view| view.points).collect();
     Ok(Observation {

@@ -96,8 +96,12 @@ pub struct AlignmentResult {
 
 /// Symmetric Chamfer distance (mean squared nearest-neighbour distances both ways).
 pub fn chamfer(a: &[Point3<f64>], b: &[Point3<f64>]) -> Result<f64> {
-    let ta = CloudDistance::new(a).map_err(|e| Error::Invalid(format!("chamfer: {e}")))?;
-    let tb = CloudDistance::new(b).map_err(|e| Error::Invalid(format!("chamfer: {e}")))?;
+    let geometry = |source| Error::Geometry {
+        context: "chamfer",
+        source,
+    };
+    let ta = CloudDistance::new(a).map_err(geometry)?;
+    let tb = CloudDistance::new(b).map_err(geometry)?;
     let ab: f64 = tb.distances(a).iter().map(|d| d * d).sum::<f64>() / a.len() as f64;
     let ba: f64 = ta.distances(b).iter().map(|d| d * d).sum::<f64>() / b.len() as f64;
     Ok(ab + ba)
@@ -148,9 +152,7 @@ pub fn self_alignment_with_progress(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n = config.train.instances;
     if n < 2 {
-        return Err(Error::Invalid(
-            "self-alignment needs at least 2 instances".into(),
-        ));
+        return Err(Error::TooFewInstances { got: n });
     }
     let mut instances = Vec::with_capacity(n);
     let mut clean = Vec::with_capacity(n);

@@ -28,25 +28,29 @@ pub const MAX_CLOUD_POINTS: usize = 1_000_000;
 pub const MAX_MESH_RESOLUTION: usize = 256;
 
 /// `value` must lie in `lo..=hi`.
-fn count(what: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+fn count(field: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {
     if (lo..=hi).contains(&value) {
         Ok(())
     } else {
-        Err(Error::Invalid(format!(
-            "transfer {what} is {value}, expected {lo} to {hi}"
-        )))
+        Err(Error::CountOutOfRange {
+            field,
+            value,
+            lo,
+            hi,
+        })
     }
 }
 
 /// `value` must be finite and > 0 (`strict`) or >= 0.
-fn real(what: &str, value: f64, strict: bool) -> Result<()> {
+fn real(field: &'static str, value: f64, strict: bool) -> Result<()> {
     if value.is_finite() && (value > 0.0 || (!strict && value == 0.0)) {
         Ok(())
     } else {
-        let need = if strict { "> 0" } else { ">= 0" };
-        Err(Error::Invalid(format!(
-            "transfer {what} is {value}, expected a finite number {need}"
-        )))
+        Err(Error::NotPositive {
+            field,
+            value,
+            bound: if strict { "> 0" } else { ">= 0" },
+        })
     }
 }
 
@@ -275,10 +279,12 @@ impl TransferConfig {
         real("smallest start scale", self.init_scale_range.0, true)?;
         real("largest start scale", self.init_scale_range.1, true)?;
         if self.init_scale_range.0 > self.init_scale_range.1 {
-            return Err(Error::Invalid(format!(
-                "transfer start scales {:?} are not ordered (smallest first)",
-                self.init_scale_range
-            )));
+            return Err(Error::RangeOutOfOrder {
+                field: "start scales",
+                lo: self.init_scale_range.0,
+                hi: self.init_scale_range.1,
+                rule: "are not ordered (smallest first)",
+            });
         }
         real("free-space margin", self.free_space_margin, false)?;
         real("local ball radius", self.radius, true)?;
@@ -288,23 +294,26 @@ impl TransferConfig {
         real("smallest extent", self.extent_range_m.0, true)?;
         real("largest extent", self.extent_range_m.1, true)?;
         if self.extent_range_m.0 >= self.extent_range_m.1 {
-            return Err(Error::Invalid(format!(
-                "transfer extent range {:?} m is empty (smallest first)",
-                self.extent_range_m
-            )));
+            return Err(Error::RangeOutOfOrder {
+                field: "extent range (m)",
+                lo: self.extent_range_m.0,
+                hi: self.extent_range_m.1,
+                rule: "is empty (smallest first)",
+            });
         }
         let (lo, hi) = self.search_support;
         if !(0.0..=1.0).contains(&lo) || !(0.0..=1.0).contains(&hi) || lo > hi {
-            return Err(Error::Invalid(format!(
-                "transfer search support {:?} must be shares of the cloud, 0 <= min <= max <= 1",
-                self.search_support
-            )));
+            return Err(Error::RangeOutOfOrder {
+                field: "search support",
+                lo,
+                hi,
+                rule: "must be shares of the cloud, 0 <= min <= max <= 1",
+            });
         }
         if !self.mesh_level.is_finite() {
-            return Err(Error::Invalid(format!(
-                "transfer mesh level is {}, expected a finite number",
-                self.mesh_level
-            )));
+            return Err(Error::MeshLevelNotFinite {
+                value: f64::from(self.mesh_level),
+            });
         }
         // The automatic search's hypotheses, and one candidate's.
         let auto = 2usize
@@ -323,11 +332,15 @@ impl TransferConfig {
             || per_step > MAX_POINTS_PER_STEP
             || held > MAX_HYPOTHESIS_POINTS
         {
-            return Err(Error::Invalid(format!(
-                "{what} makes {hypotheses} hypotheses with {per_step} samples per step and \
-                 {held} points held; the limits are {MAX_HYPOTHESES} hypotheses, \
-                 {MAX_POINTS_PER_STEP} samples per step and {MAX_HYPOTHESIS_POINTS} points"
-            )));
+            return Err(Error::TooManyHypotheses {
+                source_of: what.to_string(),
+                hypotheses,
+                per_step,
+                held,
+                max_hypotheses: MAX_HYPOTHESES,
+                max_per_step: MAX_POINTS_PER_STEP,
+                max_held: MAX_HYPOTHESIS_POINTS,
+            });
         }
         Ok(())
     }

@@ -74,22 +74,22 @@ impl PartDataset {
     /// Checks the instances: at least one, non-empty pools, matching lengths, finite values.
     pub fn new(instances: Vec<PartInstance>) -> Result<Self> {
         if instances.is_empty() {
-            return Err(Error::Invalid("part dataset has no instances".into()));
+            return Err(Error::EmptyDataset);
         }
         for (i, inst) in instances.iter().enumerate() {
             if inst.surface.is_empty() || inst.sdf_points.is_empty() {
-                return Err(Error::Invalid(format!(
-                    "instance {i} has {} surface and {} sdf samples; both must be non-empty",
-                    inst.surface.len(),
-                    inst.sdf_points.len()
-                )));
+                return Err(Error::EmptyInstance {
+                    index: i,
+                    surface: inst.surface.len(),
+                    sdf: inst.sdf_points.len(),
+                });
             }
             if inst.sdf_points.len() != inst.sdf_values.len() {
-                return Err(Error::Invalid(format!(
-                    "instance {i} has {} sdf points but {} values",
-                    inst.sdf_points.len(),
-                    inst.sdf_values.len()
-                )));
+                return Err(Error::SdfValueCount {
+                    index: i,
+                    points: inst.sdf_points.len(),
+                    values: inst.sdf_values.len(),
+                });
             }
             let finite = inst
                 .surface
@@ -98,9 +98,7 @@ impl PartDataset {
                 .all(|p| p.iter().all(|v| v.is_finite()))
                 && inst.sdf_values.iter().all(|v| v.is_finite());
             if !finite {
-                return Err(Error::Invalid(format!(
-                    "instance {i} has non-finite samples"
-                )));
+                return Err(Error::NonFiniteSample { index: i });
             }
         }
         Ok(Self { instances })

@@ -65,7 +65,7 @@ impl FieldNet {
         let mut vars: Vec<(String, Var)> = varmap
             .data()
             .lock()
-            .map_err(|_| crate::Error::Invalid("hypernetwork var map poisoned".into()))?
+            .map_err(|_| crate::Error::Poisoned)?
             .iter()
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
@@ -145,12 +145,18 @@ impl FieldNet {
         let (b, n, three) = points.dims3().ctx("sdf points")?;
         let (bl, l) = latents.dims2().ctx("sdf latents")?;
         if three != 3 || bl != b || l != self.config.latent_dim {
-            return Err(crate::Error::Invalid(format!(
-                "sdf: points {:?} and latents {:?} do not match (latent dim {})",
-                points.dims(),
-                latents.dims(),
-                self.config.latent_dim
-            )));
+            return Err(crate::Error::ShapeMismatch {
+                what: "sdf points (b, n, 3) and latents (b, l)",
+                expected: format!(
+                    "points (b, n, 3) and latents (b, {})",
+                    self.config.latent_dim
+                ),
+                found: format!(
+                    "points {:?} and latents {:?}",
+                    points.dims(),
+                    latents.dims()
+                ),
+            });
         }
         Ok((b, n, three))
     }
@@ -237,11 +243,11 @@ pub fn to_canonical(points: &Tensor, twists: &Tensor, scales: &Tensor) -> Result
     let (b, _, _) = points.dims3().ctx("to_canonical points")?;
     let (bs, k) = scales.dims2().ctx("to_canonical scales")?;
     if bs != b || !(k == 1 || k == 3) {
-        return Err(crate::Error::Invalid(format!(
-            "to_canonical: scales {:?} for points {:?}",
-            scales.dims(),
-            points.dims()
-        )));
+        return Err(crate::Error::ShapeMismatch {
+            what: "to_canonical scales",
+            expected: format!("({b}, 1) or ({b}, 3) for points {:?}", points.dims()),
+            found: format!("{:?}", scales.dims()),
+        });
     }
     let (rot, trans) = lie::tensor::se3_exp_parts(twists).ctx("se3 exp")?;
     nf_core::fused::pose_transform(points, &rot, &trans, scales).ctx("pose transform")

@@ -97,8 +97,8 @@ impl PartModel {
     pub fn new(name: &str, config: &TrainConfig, device: &Device) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let net = FieldNet::new(&config.model, &mut rng, device)?;
-        let d = Normal::new(0.0, config.latent_init_std).map_err(|e| {
-            Error::Invalid(format!("latent_init_std {}: {e}", config.latent_init_std))
+        let d = Normal::new(0.0, config.latent_init_std).map_err(|_| Error::LatentInitStd {
+            value: config.latent_init_std,
         })?;
         let n = config.instances;
         let z: Vec<f64> = (0..n * config.model.latent_dim)

@@ -104,8 +104,11 @@ impl PoolConfig {
     }
 }
 
-fn sd(e: sdf_data::Error) -> Error {
-    Error::Invalid(format!("sdf-data: {e}"))
+fn sd(source: sdf_data::Error) -> Error {
+    Error::Geometry {
+        context: "sampling a training object",
+        source,
+    }
 }
 
 /// The training objects of `part`: `n` mugs (handle, rim) or the official cuboid set
@@ -201,12 +204,9 @@ pub fn part_instance(
     pools: &PoolConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<PartInstance> {
-    let object_from_part = obj.part(kind).ok_or_else(|| {
-        Error::Invalid(format!(
-            "a {} has no {} part",
-            obj.category.name(),
-            kind.name()
-        ))
+    let object_from_part = obj.part(kind).ok_or_else(|| Error::NoSuchPart {
+        category: obj.category.name(),
+        part: kind.name(),
     })?;
     let (surface_n, points_n, sdf, sim) = normalised_samples(obj, pools, rng)?;
     // Part frame in normalised coordinates: same rotation, origin mapped by the similarity.

@@ -48,17 +48,18 @@ pub fn train_with_faults(
 ) -> Result<()> {
     let cfg = model.train_config.clone();
     if dataset.instances.len() < cfg.instances {
-        return Err(Error::Invalid(format!(
-            "training needs {} instances but the dataset has {}",
-            cfg.instances,
-            dataset.instances.len()
-        )));
+        return Err(Error::NotEnoughInstances {
+            need: cfg.instances,
+            have: dataset.instances.len(),
+        });
     }
     if cfg.batch_size == 0 || cfg.batch_size > cfg.instances || cfg.samples_per_instance < 16 {
-        return Err(Error::Invalid(format!(
-            "batch size {} must be in 1..={} and samples per instance {} at least 16",
-            cfg.batch_size, cfg.instances, cfg.samples_per_instance
-        )));
+        return Err(Error::BatchShape {
+            batch_size: cfg.batch_size,
+            instances: cfg.instances,
+            samples_per_instance: cfg.samples_per_instance,
+            min_samples: 16,
+        });
     }
     if model.adam.is_none() {
         model.adam = Some(model.make_adam()?);
@@ -124,10 +125,12 @@ pub fn train_with_faults(
             seconds: start.elapsed().as_secs_f64(),
         };
         if !stats.loss.is_finite() {
-            return Err(Error::Invalid(format!(
-                "training diverged at epoch {epoch}: loss {}",
-                stats.loss
-            )));
+            return Err(Error::Diverged {
+                stage: "training",
+                unit: "epoch",
+                step: epoch,
+                loss: stats.loss,
+            });
         }
         model.epochs_done = epoch + 1;
         model.history.push(stats.clone());

@@ -116,8 +116,10 @@ pub fn validate_cloud(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<
         });
     }
     // A cloud on a line fixes no pose (issue 18: 60 collinear points got 3 grasps).
-    sdf_data::check_not_degenerate(cloud, "the point cloud")
-        .map_err(|e| Error::Invalid(e.to_string()))?;
+    sdf_data::check_not_degenerate(cloud, "the point cloud").map_err(|source| Error::Geometry {
+        context: "checking the point cloud",
+        source,
+    })?;
     let (lo, hi) = bbox(cloud).unwrap_or((Point3::origin(), Point3::origin()));
     let extent = (hi - lo).max();
     let (min_m, max_m) = config.extent_range_m;
@@ -166,7 +168,7 @@ pub fn validate_candidates(
         let t = c.translation.vector;
         let q = c.rotation.coords;
         if !t.iter().chain(q.iter()).all(|v| v.is_finite()) {
-            return Err(Error::Invalid(format!("candidate frame {i} is not finite")));
+            return Err(Error::NonFiniteCandidate { index: i });
         }
         let origin = Point3::from(t);
         let nearest = cloud
@@ -456,7 +458,11 @@ fn losses(
 /// Fits `model` to `cloud` (world frame, metres) and returns grasps in the world frame, best
 /// first. `candidates` are candidate part frames in the world frame (`world_from_candidate`);
 /// none → automatic search over the whole object.
-// long-function: not split yet (issue 17): `guard` is editing this function for config validation, so a split here would not stay local; split it after that lands
+///
+/// The steps, in the order they draw from the seeded random stream: `check_inputs`,
+/// `Prepared::new` (subsampling, normalisation, free-space samples), `base_frames`,
+/// `start_hypotheses`, `Fit::run` (the optimisation with successive halving), `Fit::select`
+/// (fresh samples, ranking, deduplication, collisions), then the local surfaces.
 pub fn transfer(
     model: &PartModel,
     cloud: &[Point3<f64>],
@@ -464,261 +470,32 @@ pub fn transfer(
     config: &TransferConfig,
 ) -> Result<TransferResult> {
     let start_time = Instant::now();
-    config.validate()?;
-    validate_cloud(cloud, config)?;
-    if !candidates.is_empty() {
-        config.check_hypotheses(
-            candidates
-                .len()
-                .saturating_mul(2)
-                .saturating_mul(config.restarts),
-            &format!("{} candidate frames", candidates.len()),
-        )?;
-    }
-    validate_candidates(cloud, candidates, config)?;
+    check_inputs(cloud, candidates, config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let dev = model.latents.device().clone();
-    // Subsample for speed.
-    let mut pts: Vec<Point3<f64>> = cloud.to_vec();
-    if pts.len() > config.max_points {
-        for i in 0..config.max_points {
-            let j = rng.random_range(i..pts.len());
-            pts.swap(i, j);
-        }
-        pts.truncate(config.max_points);
-    }
-    let norm = UnitSphere::of_cloud(&pts).ok_or(Error::ImplausibleExtent {
-        extent_m: 0.0,
-        min_m: config.extent_range_m.0,
-        max_m: config.extent_range_m.1,
-        hint: ", all points coincide".into(),
-    })?;
-    let pn: Vec<Point3<f64>> = pts.iter().map(|p| norm.apply(p)).collect();
-    // Free-space samples: the bbox enlarged by the margin, but not below the object.
-    let (lo, hi) = bbox(&pn).unwrap_or((Point3::origin(), Point3::origin()));
-    let m = config.free_space_margin;
-    let free: Vec<Point3<f64>> = (0..config.free_space_samples)
-        .map(|_| {
-            Point3::new(
-                rng.random_range(lo.x - m..=hi.x + m),
-                rng.random_range(lo.y - m..=hi.y + m),
-                rng.random_range(lo.z + 1e-5..=hi.z + m),
-            )
-        })
-        .collect();
-    let free_udf = unsigned_distances(&free, &pn);
-    // Base frames.
-    let mut bases: Vec<(Isometry3<f64>, bool, Option<usize>)> = Vec::new();
+    let mut prepared = Prepared::new(cloud, config, &mut rng)?;
     let auto = candidates.is_empty();
-    if auto {
-        let centres = farthest_point_sampling(&pn, config.search_centres, &mut rng);
-        let centroid = Point3::origin(); // the normalisation centres the cloud on its mean
-        let k = config.search_orientations.max(1);
-        for c in &centres {
-            let normal = if config.search_normal_aligned {
-                outward_normal(&pn, c, &centroid, 24)
-            } else {
-                None
-            };
-            match normal {
-                // Approach along the inward normal, rolls evenly spaced over [0, π) from a
-                // random offset (the flips cover [π, 2π)).
-                Some(n) => {
-                    let offset = rng.random_range(0.0..std::f64::consts::PI / k as f64);
-                    for j in 0..k {
-                        let roll = offset + std::f64::consts::PI * j as f64 / k as f64;
-                        let b = approach_frame(c, &n, roll);
-                        bases.push((b, false, None));
-                        bases.push((b * flip_x(), true, None));
-                    }
-                }
-                None => {
-                    for _ in 0..k {
-                        let b = Isometry3::from_parts(
-                            Translation3::from(c.coords),
-                            random_rotation(&mut rng),
-                        );
-                        bases.push((b, false, None));
-                        bases.push((b * flip_x(), true, None));
-                    }
-                }
-            }
-        }
-    } else {
-        for (i, c) in candidates.iter().enumerate() {
-            let b = norm.frame_to_normalised(c);
-            bases.push((b, false, Some(i)));
-            bases.push((b * flip_x(), true, Some(i)));
-        }
-    }
+    let bases = base_frames(&prepared, candidates, config, &mut rng);
     let restarts = if auto { 1 } else { config.restarts };
-    let tw = Normal::new(0.0, config.init_twist_std.max(1e-12)).expect("positive std");
-    let mut hyps = Vec::new();
-    for (base, flipped, candidate) in &bases {
-        for _ in 0..restarts {
-            let xi: [f64; 6] = std::array::from_fn(|_| tw.sample(&mut rng));
-            let s = rng.random_range(config.init_scale_range.0..=config.init_scale_range.1);
-            let g = se3_exp(&xi);
-            let mut start = g.to_homogeneous();
-            for r in 0..3 {
-                for c in 0..3 {
-                    start[(r, c)] *= s;
-                }
-            }
-            let base_inv = base.inverse();
-            let map = |p: &Point3<f64>| -> [f32; 3] {
-                let q = base_inv * p;
-                to_f32(&Point3::from((start * q.to_homogeneous()).xyz()))
-            };
-            hyps.push(Hypothesis {
-                base: *base,
-                flipped: *flipped,
-                candidate: *candidate,
-                start,
-                start_scale: s,
-                observed: pn.iter().map(map).collect(),
-                free: free.iter().map(map).collect(),
-            });
-        }
-    }
+    let hyps = start_hypotheses(&bases, restarts, &prepared, config, &mut rng);
     let n_hyp = hyps.len();
-    let mut alive: Vec<usize> = (0..n_hyp).collect();
-    let mut st = FitState::new(n_hyp, model.net.config.latent_dim, config.lr, &dev)?;
     // The hypernetwork is frozen at test time (spec §5): no gradient reaches it.
-    let net = model.net.frozen()?;
-    // Successive halving in the automatic search: prune at evenly spaced steps of the first half.
-    let mut prune_at = Vec::new();
-    if auto && n_hyp > config.search_keep.max(1) {
-        let rounds = ((n_hyp as f64 / config.search_keep.max(1) as f64)
-            .log2()
-            .ceil() as usize)
-            .max(1);
-        for r in 0..rounds {
-            prune_at.push(((r + 1) * config.steps / 2 / rounds).max(1));
-        }
-    }
-    let n = config.surface_per_step + config.free_per_step;
-    // The automatic search ranks hypotheses whose ball holds an implausible share of the cloud
-    // last (a ball that grazes the cloud fits two points perfectly; one blown up over the whole
-    // object is no local surface); candidate frames keep the official ranking by loss alone.
-    let support_range = if auto {
-        let (lo, hi) = config.search_support;
-        let m = pn.len() as f64;
-        ((lo * m).ceil() as usize, (hi * m).floor() as usize)
-    } else {
-        (0, usize::MAX)
+    let mut fit = Fit {
+        net: model.net.frozen()?,
+        st: FitState::new(n_hyp, model.net.config.latent_dim, config.lr, &dev)?,
+        alive: (0..n_hyp).collect(),
+        hyps,
+        free_udf: std::mem::take(&mut prepared.free_udf),
+        support_range: support_range(auto, prepared.pn.len(), config),
+        dev,
     };
-    let mut loss_curve = Vec::with_capacity(config.steps);
-    for step in 0..config.steps {
-        let twists = f64_from_tensor(st.twists.as_tensor())?;
-        let scales = f64_from_tensor(st.scales.as_tensor())?;
-        let (c, t, support) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
-        let h = alive.len();
-        let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("fit coords")?;
-        let targets = Tensor::from_vec(t, (h, n), &dev).ctx("fit targets")?;
-        let (total, score) = losses(&net, &st, &alive, &coords, &targets, config)?;
-        let grads = total.backward().ctx("fit backward")?;
-        st.adam.step(&grads).ctx("fit adam step")?;
-        let tv = total.to_scalar::<f32>().ctx("fit loss")? as f64;
-        if !tv.is_finite() {
-            return Err(Error::Invalid(format!(
-                "transfer diverged at step {step}: loss {tv}"
-            )));
-        }
-        loss_curve.push(tv);
-        // Halve once per pruning point at this step (several may coincide).
-        let mut halvings = 0;
-        while prune_at.first() == Some(&(step + 1)) {
-            prune_at.remove(0);
-            halvings += 1;
-        }
-        if halvings > 0 {
-            let s = f64_from_tensor(&score)?;
-            let order = ranking(&s, &support, support_range);
-            let keep_n = (alive.len() >> halvings.min(usize::BITS as usize - 1))
-                .max(config.search_keep.max(1))
-                .min(alive.len());
-            let mut keep: Vec<usize> = order[..keep_n].to_vec();
-            keep.sort_unstable();
-            alive = keep.iter().map(|&k| alive[k]).collect();
-        }
-    }
-    // Selection: fresh samples, no optimiser step.
-    let twists = f64_from_tensor(st.twists.as_tensor())?;
-    let scales = f64_from_tensor(st.scales.as_tensor())?;
-    let (c, t, support) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
-    let h = alive.len();
-    let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("sel coords")?;
-    let targets = Tensor::from_vec(t, (h, n), &dev).ctx("sel targets")?;
-    let (_, score) = losses(&net, &st, &alive, &coords, &targets, config)?;
-    let score = f64_from_tensor(&score)?;
-    let latents = f64_from_tensor(st.latents.as_tensor())?;
-    let canonical_from_grasp = model.canonical_from_grasp()?;
-    let world_from_normalised = norm.inverse_matrix();
-    let order = ranking(&score, &support, support_range);
-    let mut grasps: Vec<Grasp> = Vec::new();
-    let mut removed = 0;
-    let ld = model.net.config.latent_dim;
-    for slot in order {
-        if grasps.len() >= config.top_k.max(1) {
-            break;
-        }
-        let hyp = &hyps[alive[slot]];
-        let (rigid, a) = learned(&twists, &scales, alive[slot]);
-        let mut p = rigid.to_homogeneous();
-        for r in 0..3 {
-            for c in 0..4 {
-                p[(r, c)] *= a;
-            }
-        }
-        let p_inv = p.try_inverse().unwrap_or_else(Matrix4::identity);
-        let start_inv = hyp.start.try_inverse().unwrap_or_else(Matrix4::identity);
-        let world_from_canonical =
-            world_from_normalised * hyp.base.to_homogeneous() * start_inv * p_inv;
-        let f = if hyp.flipped {
-            flip_x().inverse().to_homogeneous()
-        } else {
-            Matrix4::identity()
-        };
-        let world_from_gripper =
-            strip_scale(&(world_from_canonical * canonical_from_grasp.to_homogeneous() * f));
-        if !world_from_gripper
-            .translation
-            .vector
-            .iter()
-            .all(|v| v.is_finite())
-        {
-            continue;
-        }
-        let duplicate = grasps.iter().any(|g| {
-            translation_error(&g.world_from_gripper, &world_from_gripper) < 0.01
-                && grasp_rotation_error(&g.world_from_gripper, &world_from_gripper)
-                    < 15f64.to_radians()
-        });
-        if duplicate {
-            continue;
-        }
-        let collisions = colliding_points(&world_from_gripper, cloud);
-        if config.filter_collisions && collisions > 0 {
-            removed += 1;
-            continue;
-        }
-        grasps.push(Grasp {
-            world_from_gripper,
-            fit_loss: score[slot],
-            latent: latents[alive[slot] * ld..(alive[slot] + 1) * ld]
-                .iter()
-                .map(|&v| v as f32)
-                .collect(),
-            world_from_canonical,
-            flipped: hyp.flipped,
-            candidate: hyp.candidate,
-            colliding_points: Some(collisions),
-            support: support[slot],
-            surface_vertices: Vec::new(),
-            surface_triangles: Vec::new(),
-        });
-    }
+    let prune_at = if auto {
+        pruning_steps(n_hyp, config)
+    } else {
+        Vec::new()
+    };
+    let loss_curve = fit.run(prune_at, config, &mut rng)?;
+    let (mut grasps, removed) = fit.select(model, &prepared.norm, cloud, config, &mut rng)?;
     if config.mesh_resolution >= 2 {
         for g in &mut grasps {
             let (v, t) = local_surface(
@@ -741,6 +518,377 @@ pub fn transfer(
     })
 }
 
+/// Checks the configuration, the cloud and the candidate frames before any work.
+fn check_inputs(
+    cloud: &[Point3<f64>],
+    candidates: &[Isometry3<f64>],
+    config: &TransferConfig,
+) -> Result<()> {
+    config.validate()?;
+    validate_cloud(cloud, config)?;
+    if !candidates.is_empty() {
+        config.check_hypotheses(
+            candidates
+                .len()
+                .saturating_mul(2)
+                .saturating_mul(config.restarts),
+            &format!("{} candidate frames", candidates.len()),
+        )?;
+    }
+    validate_candidates(cloud, candidates, config)
+}
+
+/// The cloud as the fit sees it: subsampled, normalised to the unit sphere, with free-space
+/// samples and their unsigned distances to it.
+struct Prepared {
+    /// The normalisation `S` (world → normalised).
+    norm: UnitSphere,
+    /// The (subsampled) cloud in the normalised frame.
+    pn: Vec<Point3<f64>>,
+    /// Free-space samples in the normalised frame.
+    free: Vec<Point3<f64>>,
+    /// Unsigned distance of each free-space sample to `pn`.
+    free_udf: Vec<f64>,
+}
+
+impl Prepared {
+    fn new(cloud: &[Point3<f64>], config: &TransferConfig, rng: &mut ChaCha8Rng) -> Result<Self> {
+        // Subsample for speed.
+        let mut pts: Vec<Point3<f64>> = cloud.to_vec();
+        if pts.len() > config.max_points {
+            for i in 0..config.max_points {
+                let j = rng.random_range(i..pts.len());
+                pts.swap(i, j);
+            }
+            pts.truncate(config.max_points);
+        }
+        let norm = UnitSphere::of_cloud(&pts).ok_or(Error::ImplausibleExtent {
+            extent_m: 0.0,
+            min_m: config.extent_range_m.0,
+            max_m: config.extent_range_m.1,
+            hint: ", all points coincide".into(),
+        })?;
+        let pn: Vec<Point3<f64>> = pts.iter().map(|p| norm.apply(p)).collect();
+        // Free-space samples: the bbox enlarged by the margin, but not below the object.
+        let (lo, hi) = bbox(&pn).unwrap_or((Point3::origin(), Point3::origin()));
+        let m = config.free_space_margin;
+        let free: Vec<Point3<f64>> = (0..config.free_space_samples)
+            .map(|_| {
+                Point3::new(
+                    rng.random_range(lo.x - m..=hi.x + m),
+                    rng.random_range(lo.y - m..=hi.y + m),
+                    rng.random_range(lo.z + 1e-5..=hi.z + m),
+                )
+            })
+            .collect();
+        let free_udf = unsigned_distances(&free, &pn);
+        Ok(Self {
+            norm,
+            pn,
+            free,
+            free_udf,
+        })
+    }
+}
+
+/// A base frame `normalised_from_base`, whether it is flipped, and its candidate (`None` in the
+/// automatic search).
+type BaseFrame = (Isometry3<f64>, bool, Option<usize>);
+
+/// The base frames, each also flipped: the candidates mapped into the normalised frame, or
+/// (automatic search) orientations at farthest-point-sampled centres of the cloud.
+fn base_frames(
+    prepared: &Prepared,
+    candidates: &[Isometry3<f64>],
+    config: &TransferConfig,
+    rng: &mut ChaCha8Rng,
+) -> Vec<BaseFrame> {
+    let mut bases: Vec<BaseFrame> = Vec::new();
+    if !candidates.is_empty() {
+        for (i, c) in candidates.iter().enumerate() {
+            let b = prepared.norm.frame_to_normalised(c);
+            bases.push((b, false, Some(i)));
+            bases.push((b * flip_x(), true, Some(i)));
+        }
+        return bases;
+    }
+    let pn = &prepared.pn;
+    let centres = farthest_point_sampling(pn, config.search_centres, rng);
+    let centroid = Point3::origin(); // the normalisation centres the cloud on its mean
+    let k = config.search_orientations.max(1);
+    for c in &centres {
+        let normal = if config.search_normal_aligned {
+            outward_normal(pn, c, &centroid, 24)
+        } else {
+            None
+        };
+        match normal {
+            // Approach along the inward normal, rolls evenly spaced over [0, π) from a
+            // random offset (the flips cover [π, 2π)).
+            Some(n) => {
+                let offset = rng.random_range(0.0..std::f64::consts::PI / k as f64);
+                for j in 0..k {
+                    let roll = offset + std::f64::consts::PI * j as f64 / k as f64;
+                    let b = approach_frame(c, &n, roll);
+                    bases.push((b, false, None));
+                    bases.push((b * flip_x(), true, None));
+                }
+            }
+            None => {
+                for _ in 0..k {
+                    let b =
+                        Isometry3::from_parts(Translation3::from(c.coords), random_rotation(rng));
+                    bases.push((b, false, None));
+                    bases.push((b * flip_x(), true, None));
+                }
+            }
+        }
+    }
+    bases
+}
+
+/// `restarts` hypotheses per base frame, each with a random start similarity, holding the
+/// observed and free-space points in its input frame.
+fn start_hypotheses(
+    bases: &[BaseFrame],
+    restarts: usize,
+    prepared: &Prepared,
+    config: &TransferConfig,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Hypothesis> {
+    let tw = Normal::new(0.0, config.init_twist_std.max(1e-12)).expect("positive std");
+    let mut hyps = Vec::new();
+    for (base, flipped, candidate) in bases {
+        for _ in 0..restarts {
+            let xi: [f64; 6] = std::array::from_fn(|_| tw.sample(rng));
+            let s = rng.random_range(config.init_scale_range.0..=config.init_scale_range.1);
+            let g = se3_exp(&xi);
+            let mut start = g.to_homogeneous();
+            for r in 0..3 {
+                for c in 0..3 {
+                    start[(r, c)] *= s;
+                }
+            }
+            let base_inv = base.inverse();
+            let map = |p: &Point3<f64>| -> [f32; 3] {
+                let q = base_inv * p;
+                to_f32(&Point3::from((start * q.to_homogeneous()).xyz()))
+            };
+            hyps.push(Hypothesis {
+                base: *base,
+                flipped: *flipped,
+                candidate: *candidate,
+                start,
+                start_scale: s,
+                observed: prepared.pn.iter().map(map).collect(),
+                free: prepared.free.iter().map(map).collect(),
+            });
+        }
+    }
+    hyps
+}
+
+/// Successive halving of the automatic search: prune at evenly spaced steps of the first half
+/// (1-based step numbers, ascending; several may coincide).
+fn pruning_steps(n_hyp: usize, config: &TransferConfig) -> Vec<usize> {
+    let mut prune_at = Vec::new();
+    if n_hyp > config.search_keep.max(1) {
+        let rounds = ((n_hyp as f64 / config.search_keep.max(1) as f64)
+            .log2()
+            .ceil() as usize)
+            .max(1);
+        for r in 0..rounds {
+            prune_at.push(((r + 1) * config.steps / 2 / rounds).max(1));
+        }
+    }
+    prune_at
+}
+
+/// The automatic search ranks hypotheses whose ball holds an implausible share of the cloud
+/// last (a ball that grazes the cloud fits two points perfectly; one blown up over the whole
+/// object is no local surface); candidate frames keep the official ranking by loss alone.
+fn support_range(auto: bool, points: usize, config: &TransferConfig) -> (usize, usize) {
+    if auto {
+        let (lo, hi) = config.search_support;
+        let m = points as f64;
+        ((lo * m).ceil() as usize, (hi * m).floor() as usize)
+    } else {
+        (0, usize::MAX)
+    }
+}
+
+/// The optimisation of all hypotheses against the frozen field.
+struct Fit {
+    net: FieldNet,
+    st: FitState,
+    hyps: Vec<Hypothesis>,
+    /// Indices of the hypotheses not pruned yet.
+    alive: Vec<usize>,
+    free_udf: Vec<f64>,
+    support_range: (usize, usize),
+    dev: Device,
+}
+
+impl Fit {
+    /// Draws one step's samples of the alive hypotheses and evaluates their losses:
+    /// `(total, per-hypothesis score, support)`.
+    fn evaluate(
+        &self,
+        config: &TransferConfig,
+        rng: &mut ChaCha8Rng,
+        what: &str,
+    ) -> Result<(Tensor, Tensor, Vec<usize>)> {
+        let twists = f64_from_tensor(self.st.twists.as_tensor())?;
+        let scales = f64_from_tensor(self.st.scales.as_tensor())?;
+        let (c, t, support) = draw(
+            &self.hyps,
+            &self.alive,
+            &twists,
+            &scales,
+            &self.free_udf,
+            config,
+            rng,
+        );
+        let (h, n) = (
+            self.alive.len(),
+            config.surface_per_step + config.free_per_step,
+        );
+        let coords = Tensor::from_vec(c, (h, n, 3), &self.dev).ctx(&format!("{what} coords"))?;
+        let targets = Tensor::from_vec(t, (h, n), &self.dev).ctx(&format!("{what} targets"))?;
+        let (total, score) = losses(&self.net, &self.st, &self.alive, &coords, &targets, config)?;
+        Ok((total, score, support))
+    }
+
+    /// `config.steps` Adam steps, halving the alive hypotheses at the steps `prune_at`; returns
+    /// the loss curve.
+    fn run(
+        &mut self,
+        mut prune_at: Vec<usize>,
+        config: &TransferConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Vec<f64>> {
+        let mut loss_curve = Vec::with_capacity(config.steps);
+        for step in 0..config.steps {
+            let (total, score, support) = self.evaluate(config, rng, "fit")?;
+            let grads = total.backward().ctx("fit backward")?;
+            self.st.adam.step(&grads).ctx("fit adam step")?;
+            let tv = total.to_scalar::<f32>().ctx("fit loss")? as f64;
+            if !tv.is_finite() {
+                return Err(Error::Diverged {
+                    stage: "transfer",
+                    unit: "step",
+                    step,
+                    loss: tv,
+                });
+            }
+            loss_curve.push(tv);
+            // Halve once per pruning point at this step (several may coincide).
+            let mut halvings = 0;
+            while prune_at.first() == Some(&(step + 1)) {
+                prune_at.remove(0);
+                halvings += 1;
+            }
+            if halvings > 0 {
+                let s = f64_from_tensor(&score)?;
+                let order = ranking(&s, &support, self.support_range);
+                let keep_n = (self.alive.len() >> halvings.min(usize::BITS as usize - 1))
+                    .max(config.search_keep.max(1))
+                    .min(self.alive.len());
+                let mut keep: Vec<usize> = order[..keep_n].to_vec();
+                keep.sort_unstable();
+                self.alive = keep.iter().map(|&k| self.alive[k]).collect();
+            }
+        }
+        Ok(loss_curve)
+    }
+
+    /// Selection: fresh samples (no optimiser step), the alive hypotheses ranked, mapped to
+    /// world grasps, deduplicated and (if configured) filtered for collisions, up to `top_k`.
+    /// Returns the grasps and how many were removed for collision.
+    fn select(
+        &self,
+        model: &PartModel,
+        norm: &UnitSphere,
+        cloud: &[Point3<f64>],
+        config: &TransferConfig,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(Vec<Grasp>, usize)> {
+        let twists = f64_from_tensor(self.st.twists.as_tensor())?;
+        let scales = f64_from_tensor(self.st.scales.as_tensor())?;
+        let (_, score, support) = self.evaluate(config, rng, "sel")?;
+        let score = f64_from_tensor(&score)?;
+        let latents = f64_from_tensor(self.st.latents.as_tensor())?;
+        let canonical_from_grasp = model.canonical_from_grasp()?;
+        let world_from_normalised = norm.inverse_matrix();
+        let order = ranking(&score, &support, self.support_range);
+        let mut grasps: Vec<Grasp> = Vec::new();
+        let mut removed = 0;
+        let ld = model.net.config.latent_dim;
+        for slot in order {
+            if grasps.len() >= config.top_k.max(1) {
+                break;
+            }
+            let h = self.alive[slot];
+            let hyp = &self.hyps[h];
+            let (rigid, a) = learned(&twists, &scales, h);
+            let mut p = rigid.to_homogeneous();
+            for r in 0..3 {
+                for c in 0..4 {
+                    p[(r, c)] *= a;
+                }
+            }
+            let p_inv = p.try_inverse().unwrap_or_else(Matrix4::identity);
+            let start_inv = hyp.start.try_inverse().unwrap_or_else(Matrix4::identity);
+            let world_from_canonical =
+                world_from_normalised * hyp.base.to_homogeneous() * start_inv * p_inv;
+            let f = if hyp.flipped {
+                flip_x().inverse().to_homogeneous()
+            } else {
+                Matrix4::identity()
+            };
+            let world_from_gripper =
+                strip_scale(&(world_from_canonical * canonical_from_grasp.to_homogeneous() * f));
+            if !world_from_gripper
+                .translation
+                .vector
+                .iter()
+                .all(|v| v.is_finite())
+            {
+                continue;
+            }
+            let duplicate = grasps.iter().any(|g| {
+                translation_error(&g.world_from_gripper, &world_from_gripper) < 0.01
+                    && grasp_rotation_error(&g.world_from_gripper, &world_from_gripper)
+                        < 15f64.to_radians()
+            });
+            if duplicate {
+                continue;
+            }
+            let collisions = colliding_points(&world_from_gripper, cloud);
+            if config.filter_collisions && collisions > 0 {
+                removed += 1;
+                continue;
+            }
+            grasps.push(Grasp {
+                world_from_gripper,
+                fit_loss: score[slot],
+                latent: latents[h * ld..(h + 1) * ld]
+                    .iter()
+                    .map(|&v| v as f32)
+                    .collect(),
+                world_from_canonical,
+                flipped: hyp.flipped,
+                candidate: hyp.candidate,
+                colliding_points: Some(collisions),
+                support: support[slot],
+                surface_vertices: Vec::new(),
+                surface_triangles: Vec::new(),
+            });
+        }
+        Ok((grasps, removed))
+    }
+}
+
 /// The local surface of `latent` (level set `level` of the field on a `res`³ grid over the
 /// canonical cube [−0.5, 0.5]³, spec §5 step 7), mapped into the world by `world_from_canonical`.
 pub fn local_surface(
@@ -753,10 +901,11 @@ pub fn local_surface(
     let dev = model.latents.device().clone();
     let ld = model.net.config.latent_dim;
     if latent.len() != ld {
-        return Err(Error::Invalid(format!(
-            "latent has {} values, the model expects {ld}",
-            latent.len()
-        )));
+        return Err(Error::ShapeMismatch {
+            what: "local surface latent",
+            expected: format!("{ld} values"),
+            found: format!("{} values", latent.len()),
+        });
     }
     let z = Tensor::from_vec(latent.to_vec(), (1, ld), &dev).ctx("mesh latent")?;
     let grid = nf_core::ScalarGrid::from_batch_fn([res; 3], [-0.5; 3], [0.5; 3], |points| {
@@ -775,9 +924,14 @@ pub fn local_surface(
         // A failed evaluation yields an empty (all outside) field rather than a panic.
         eval().unwrap_or_else(|_| vec![1.0; n])
     })
-    .map_err(|e| Error::Invalid(format!("local surface grid: {e}")))?;
-    let mesh = nf_core::extract_isosurface(&grid, level)
-        .map_err(|e| Error::Invalid(format!("local surface: {e}")))?;
+    .map_err(|source| Error::Grid {
+        context: "local surface grid",
+        source,
+    })?;
+    let mesh = nf_core::extract_isosurface(&grid, level).map_err(|source| Error::Grid {
+        context: "local surface",
+        source,
+    })?;
     let vertices = mesh
         .vertices
         .iter()

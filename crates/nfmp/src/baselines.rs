@@ -40,17 +40,16 @@ pub(crate) fn param_ranges(demos: &[Demonstration]) -> Result<Vec<(f64, f64)>> {
             r.1 = r.1.max(v);
         }
     }
-    ranges.ok_or_else(|| Error::Config("no demonstrations".into()))
+    ranges.ok_or(Error::EmptyTrainingSet)
 }
 
 /// Min-max scaling of parameters to [−1, 1] (a constant parameter maps to 0).
 pub(crate) fn scale_params(p: &[f64], ranges: &[(f64, f64)]) -> Result<Vec<f64>> {
     if p.len() != ranges.len() {
-        return Err(Error::Config(format!(
-            "{} task parameters given; the model was fitted with {}",
-            p.len(),
-            ranges.len()
-        )));
+        return Err(Error::TaskParamCount {
+            given: p.len(),
+            fitted: ranges.len(),
+        });
     }
     Ok(p.iter()
         .zip(ranges)

@@ -25,26 +25,30 @@ pub const MAX_HYPER_HIDDEN: usize = 256;
 pub const MAX_LATENT_DIM: usize = 1024;
 
 /// `value` must lie in `lo..=hi`.
-fn count(what: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+fn count(field: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {
     if (lo..=hi).contains(&value) {
         Ok(())
     } else {
-        Err(Error::Config(format!(
-            "{what} is {value}, expected {lo} to {hi}"
-        )))
+        Err(Error::CountOutOfRange {
+            field,
+            value,
+            lo,
+            hi,
+        })
     }
 }
 
 /// `value` must be finite and > 0 (`strict`) or >= 0.
-fn real(what: &str, value: f64, strict: bool) -> Result<()> {
+fn real(field: &'static str, value: f64, strict: bool) -> Result<()> {
     let ok = value.is_finite() && if strict { value > 0.0 } else { value >= 0.0 };
     if ok {
         Ok(())
     } else {
-        let need = if strict { "> 0" } else { ">= 0" };
-        Err(Error::Config(format!(
-            "{what} is {value}, expected a finite number {need}"
-        )))
+        Err(Error::NotPositive {
+            field,
+            value,
+            bound: if strict { "> 0" } else { ">= 0" },
+        })
     }
 }
 
@@ -227,7 +231,9 @@ impl TrainConfig {
         real("training coarse-to-fine scale", self.c2f_scale, false)?;
         self.validation
             .validate()
-            .map_err(|e| Error::Config(format!("validation settings: {e}")))
+            .map_err(|e| Error::ValidationSettings {
+                source: Box::new(e),
+            })
     }
 
     /// The official settings (one restart; spec §3.2), except [`TrainConfig::joint_offset`],

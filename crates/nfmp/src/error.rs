@@ -159,9 +159,119 @@ pub enum Error {
     /// A tensor operation failed.
     #[error("tensor: {0}")]
     Candle(#[from] candle_core::Error),
-    /// A configuration value is out of range.
-    #[error("invalid configuration: {0}")]
-    Config(String),
+    /// A count of a configuration lies outside its range.
+    #[error("{field} is {value}, expected {lo} to {hi}")]
+    CountOutOfRange {
+        /// The setting, in words ("training epochs").
+        field: &'static str,
+        /// Its value.
+        value: usize,
+        /// Smallest allowed.
+        lo: usize,
+        /// Largest allowed.
+        hi: usize,
+    },
+    /// A real setting is NaN, infinite or below its bound.
+    #[error("{field} is {value}, expected a finite number {bound}")]
+    NotPositive {
+        /// The setting, in words ("inference start logit").
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The bound it must meet (`> 0` or `>= 0`).
+        bound: &'static str,
+    },
+    /// The inference settings used by validation are refused.
+    #[error("validation settings: {source}")]
+    ValidationSettings {
+        /// Why.
+        #[source]
+        source: Box<Error>,
+    },
+    /// A setting that sizes a network or a batch is zero.
+    #[error("zero-sized {what} setting in {settings}")]
+    ZeroSized {
+        /// Which configuration ("model", "cnmp").
+        what: &'static str,
+        /// The whole configuration, debug-printed.
+        settings: String,
+    },
+    /// The joint offset has another length than the joints.
+    #[error("joint offset of {values} values for {dof} joints")]
+    JointOffsetLength {
+        /// Values given.
+        values: usize,
+        /// Joints of the model.
+        dof: usize,
+    },
+    /// The joint offset holds a NaN or infinite value.
+    #[error("joint offset is not finite: {offset:?}")]
+    JointOffsetNotFinite {
+        /// The offset.
+        offset: Vec<f64>,
+    },
+    /// A baseline was fitted to no demonstrations.
+    #[error("no demonstrations to fit")]
+    EmptyTrainingSet,
+    /// Task parameters of another length than the model was fitted with.
+    #[error("{given} task parameters given; the model was fitted with {fitted}")]
+    TaskParamCount {
+        /// Parameters given.
+        given: usize,
+        /// Parameters of the fit.
+        fitted: usize,
+    },
+    /// Tensors handed to the model do not have the shapes it needs.
+    #[error("{what}: expected {expected}, found {found}")]
+    ShapeMismatch {
+        /// The operation and its argument.
+        what: &'static str,
+        /// The shape needed.
+        expected: String,
+        /// The shape given.
+        found: String,
+    },
+    /// An optimisation produced a NaN or infinite loss.
+    #[error("{stage} loss became {loss} at {unit} {step}")]
+    Diverged {
+        /// What was being optimised ("training", "cnmp", "scene").
+        stage: &'static str,
+        /// "epoch", "iteration" or "inference step".
+        unit: &'static str,
+        /// The epoch, iteration or step.
+        step: usize,
+        /// The loss.
+        loss: f64,
+    },
+    /// ProMP's covariance is not positive definite.
+    #[error("matrix not positive definite at pivot {pivot} ({value})")]
+    NotPositiveDefinite {
+        /// The pivot.
+        pivot: usize,
+        /// The value found there.
+        value: f64,
+    },
+    /// ProMP was configured with no basis function.
+    #[error("promp needs at least one basis function")]
+    NoBasisFunctions,
+    /// A CNMP layer has no bias (a bug in building the network).
+    #[error("cnmp layer {layer} has no bias")]
+    MissingBias {
+        /// Index of the layer.
+        layer: usize,
+    },
+    /// The scene images do not suit the CNN-conditioned CNMP.
+    #[error(
+        "cnn-cnmp needs square images whose size is a multiple of a power-of-two size of at least 8; got {width}x{height} for size {size}"
+    )]
+    CnnImageSize {
+        /// Image width.
+        width: usize,
+        /// Image height.
+        height: usize,
+        /// The CNN input size asked for.
+        size: usize,
+    },
 }
 
 /// The crate's result type.

@@ -138,9 +138,12 @@ pub(crate) fn fit_weights(
         let loss = (mse(&rgb, &y)? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
         if !last.is_finite() {
-            return Err(Error::Config(format!(
-                "scene loss became {last} at inference step {it}"
-            )));
+            return Err(Error::Diverged {
+                stage: "scene",
+                unit: "inference step",
+                step: it,
+                loss: last,
+            });
         }
         opt.backward_step(&loss)?;
     }

@@ -138,20 +138,21 @@ impl NfmpModel {
             || config.dof == 0
             || config.n_train == 0
         {
-            return Err(Error::Config(format!("zero-sized model: {config:?}")));
+            return Err(Error::ZeroSized {
+                what: "model",
+                settings: format!("{config:?}"),
+            });
         }
         if !config.joint_offset.is_empty() && config.joint_offset.len() != config.dof {
-            return Err(Error::Config(format!(
-                "joint offset of {} values for {} joints",
-                config.joint_offset.len(),
-                config.dof
-            )));
+            return Err(Error::JointOffsetLength {
+                values: config.joint_offset.len(),
+                dof: config.dof,
+            });
         }
         if config.joint_offset.iter().any(|v| !v.is_finite()) {
-            return Err(Error::Config(format!(
-                "joint offset is not finite: {:?}",
-                config.joint_offset
-            )));
+            return Err(Error::JointOffsetNotFinite {
+                offset: config.joint_offset.clone(),
+            });
         }
         let vb = seeded_var_builder(&varmap, rng, DType::F32, device);
         let nets = Nets::build(config, &vb)?;
@@ -270,10 +271,11 @@ impl NfmpModel {
         let (b, _) = z.dims2()?;
         let (bx, _, d) = x.dims3()?;
         if bx != b || d != 2 {
-            return Err(Error::Config(format!(
-                "scene: {b} codes for points of shape {:?}",
-                x.shape()
-            )));
+            return Err(Error::ShapeMismatch {
+                what: "scene points",
+                expected: format!("({b}, n, 2) for {b} codes"),
+                found: format!("{:?}", x.dims()),
+            });
         }
         let params = self.hyper_deform.forward(z)?;
         let dx = self.deform.forward_generated(&params, x, alpha_deform)?;

@@ -145,9 +145,12 @@ pub fn train(
                 *s += v?;
             }
             if !sums[0].is_finite() {
-                return Err(Error::Config(format!(
-                    "training loss became non-finite at epoch {epoch}"
-                )));
+                return Err(Error::Diverged {
+                    stage: "training",
+                    unit: "epoch",
+                    step: epoch,
+                    loss: sums[0],
+                });
             }
             opt.backward_step(&total)?;
             steps += 1;

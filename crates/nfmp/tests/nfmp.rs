@@ -547,7 +547,14 @@ fn inference_rejects_a_bad_start_logit() {
         cfg.start_logit = bad;
         let e = nfmp::infer(&model, &image(16, 16, 0), &cfg, &mut rng).unwrap_err();
         assert!(
-            matches!(e, Error::Config(ref m) if m.contains("start logit")),
+            matches!(
+                e,
+                Error::NotPositive {
+                    field: "inference start logit",
+                    bound: ">= 0",
+                    ..
+                }
+            ),
             "{e}"
         );
     }

@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::time::Instant;
 
-use crate::error::{Context, bail};
+use crate::error::Context;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -261,10 +261,11 @@ pub fn write_test_object(
     for (k, view) in placed.views.iter().enumerate() {
         let cloud_file = format!("view_{k}.pcd");
         if view.points.is_empty() {
-            bail!(
-                "{name}: view {k} sees nothing of the object (writing `{}`)",
-                dir.display()
-            );
+            return Err(crate::Error::EmptyView {
+                name: name.to_string(),
+                view: k,
+                dir: dir.to_path_buf(),
+            });
         }
         write_cloud(
             &dir.join(&cloud_file),
@@ -462,7 +463,10 @@ fn write_previews(dir: &Path, seed: u64, progress: Progress) -> crate::Result<()
     let (w, h) = (320u32, 240u32);
     for c in Category::ALL {
         let obj = generate(c, &mut rng_for(seed, 900_000 + category_index(c)));
-        let (lo, hi) = obj.mesh.bounding_box().context("empty procedural mesh")?;
+        let (lo, hi) = obj
+            .mesh
+            .bounding_box()
+            .ok_or(crate::Error::EmptyMesh { category: c.name() })?;
         let centre = Point3::from((lo.coords + hi.coords) / 2.0);
         let radius = (hi - lo).norm() / 2.0;
         let fov = 35f64.to_radians();

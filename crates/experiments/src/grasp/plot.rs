@@ -24,8 +24,7 @@ fn paint(rgb: [u8; 3], alpha: u8) -> Paint<'static> {
 /// Line plot of several series on a log-y axis with light grid lines at each power of ten.
 /// Returns PNG bytes.
 pub fn loss_plot(series: &[Vec<f64>], width: u32, height: u32) -> crate::Result<Vec<u8>> {
-    let mut pm = Pixmap::new(width, height)
-        .ok_or_else(|| crate::Error::Invalid(format!("bad figure size {width}x{height}")))?;
+    let mut pm = Pixmap::new(width, height).ok_or(crate::Error::FigureSize { width, height })?;
     pm.fill(Color::WHITE);
     let vals: Vec<f64> = series
         .iter()
@@ -112,8 +111,10 @@ pub fn grasp_view(
     view_dir: Vector3<f64>,
     size: u32,
 ) -> crate::Result<Vec<u8>> {
-    let mut pm = Pixmap::new(size, size)
-        .ok_or_else(|| crate::Error::Invalid(format!("bad figure size {size}x{size}")))?;
+    let mut pm = Pixmap::new(size, size).ok_or(crate::Error::FigureSize {
+        width: size,
+        height: size,
+    })?;
     pm.fill(Color::WHITE);
     let d = view_dir.normalize();
     let right = Vector3::z()

@@ -20,8 +20,10 @@ fn paint(rgb: [u8; 3]) -> Paint<'static> {
 }
 
 fn canvas(w: u32, h: u32) -> crate::Result<Pixmap> {
-    let mut pm =
-        Pixmap::new(w, h).ok_or_else(|| crate::Error::Invalid(format!("empty figure {w}x{h}")))?;
+    let mut pm = Pixmap::new(w, h).ok_or(crate::Error::FigureSize {
+        width: w,
+        height: h,
+    })?;
     pm.fill(Color::WHITE);
     Ok(pm)
 }
@@ -42,7 +44,7 @@ pub fn scene_grid(rows: &[Vec<&SceneImage>], scale: usize) -> crate::Result<Vec<
         .first()
         .and_then(|r| r.first())
         .map(|s| (s.width, s.height))
-        .ok_or_else(|| crate::Error::Invalid("no scenes to draw".into()))?;
+        .ok_or(crate::Error::NothingToDraw { what: "scenes" })?;
     let gap = 4;
     let cols = rows.iter().map(Vec::len).max().unwrap_or(0);
     let cw = (cols * (w * scale + gap) + gap) as u32;

@@ -129,7 +129,9 @@ fn linearity(split: &Split) -> crate::Result<Linearity> {
         .map(|d| {
             d.task_params
                 .as_deref()
-                .context("a demonstration without task parameters")
+                .ok_or_else(|| crate::Error::MissingTaskParams {
+                    demo: d.name.clone(),
+                })
         })
         .collect::<crate::Result<_>>()?;
     let k = p[0].len() + 1;
@@ -160,7 +162,13 @@ fn linearity(split: &Split) -> crate::Result<Linearity> {
         let piv = (c..k)
             .max_by(|&a, &b| xtx[a][c].abs().total_cmp(&xtx[b][c].abs()))
             .unwrap_or(c);
-        crate::error::ensure!(xtx[piv][c].abs() > 1e-12, "singular task-parameter design");
+        if xtx[piv][c].abs() <= 1e-12 {
+            return Err(crate::Error::SingularDesign {
+                pivot: c,
+                k,
+                value: xtx[piv][c].abs(),
+            });
+        }
         xtx.swap(c, piv);
         xty.swap(c, piv);
         for r in 0..k {

@@ -425,7 +425,13 @@ pub fn run(
             let loss = (&mse + (l2_regulariser(codes.table())? * cfg.code_reg)?)?;
             if step % every == 0 {
                 let v = f64::from(mse.to_scalar::<f32>()?);
-                crate::error::ensure!(v.is_finite(), "`{name}`: loss is {v} at step {step}");
+                if !v.is_finite() {
+                    return Err(crate::Error::Diverged {
+                        name: name.to_string(),
+                        step,
+                        loss: v,
+                    });
+                }
                 curve.push((step, v));
             }
             opt.backward_step(&loss)?;

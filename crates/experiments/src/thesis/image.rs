@@ -93,7 +93,7 @@ impl Image {
             enc.set_color(match self.channels {
                 1 => png::ColorType::Grayscale,
                 3 => png::ColorType::Rgb,
-                c => crate::error::bail!("cannot write a PNG with {c} channels"),
+                channels => return Err(crate::Error::PngChannels { channels }),
             });
             enc.set_depth(png::BitDepth::Eight);
             let mut writer = enc.write_header().context("writing PNG header")?;

@@ -85,7 +85,13 @@ pub fn run(
             let loss = (f.forward(&x, alpha)? - &y)?.sqr()?.mean_all()?;
             if step % every == 0 {
                 let mse = f64::from(loss.to_scalar::<f32>()?);
-                crate::error::ensure!(mse.is_finite(), "`{name}`: loss is {mse} at step {step}");
+                if !mse.is_finite() {
+                    return Err(crate::Error::Diverged {
+                        name: name.to_string(),
+                        step,
+                        loss: mse,
+                    });
+                }
                 curve.push((step, -10.0 * mse.max(1e-12).log10()));
             }
             opt.backward_step(&loss)?;

@@ -84,11 +84,9 @@ fn run(layers: &[Linear], x: &Tensor) -> Result<Tensor> {
     let params = MlpParams {
         layers: layers
             .iter()
-            .map(|l| {
-                let bias = l
-                    .bias()
-                    .cloned()
-                    .ok_or_else(|| Error::Config("cnmp layer without a bias".into()))?;
+            .enumerate()
+            .map(|(layer, l)| {
+                let bias = l.bias().cloned().ok_or(Error::MissingBias { layer })?;
                 Ok(Layer {
                     weight: l.weight().t()?,
                     bias,
@@ -236,9 +234,10 @@ pub fn train_cnmp(
 ) -> Result<Cnmp> {
     crate::demo::check_consistent(demos, std::path::Path::new("<training set>"))?;
     if cfg.iterations == 0 || cfg.batch == 0 || cfg.max_observations == 0 || cfg.hidden == 0 {
-        return Err(Error::Config(format!(
-            "cnmp: zero-sized setting in {cfg:?}"
-        )));
+        return Err(Error::ZeroSized {
+            what: "cnmp",
+            settings: format!("{cfg:?}"),
+        });
     }
     let dof = demos[0].trajectory.dof();
     let steps = demos[0].trajectory.steps();
@@ -262,10 +261,11 @@ pub fn train_cnmp(
                 || s < 8
                 || !native.is_multiple_of(s)
             {
-                return Err(Error::Config(format!(
-                    "cnn-cnmp needs square images whose size is a multiple of a power-of-two size of at least 8; got {}x{} for size {s}",
-                    native, demos[0].scene.height
-                )));
+                return Err(Error::CnnImageSize {
+                    width: native,
+                    height: demos[0].scene.height,
+                    size: s,
+                });
             }
             let n_stride = s.trailing_zeros() as usize - 2;
             let conv = |stride, padding| Conv2dConfig {
@@ -345,9 +345,12 @@ pub fn train_cnmp(
         let nll = (sigma.log()? + ((yy - mean)? / &sigma)?.sqr()? * 0.5)?.mean_all()?;
         let v = nll.to_scalar::<f32>()?;
         if !v.is_finite() {
-            return Err(Error::Config(format!(
-                "cnmp loss became {v} at iteration {it}"
-            )));
+            return Err(Error::Diverged {
+                stage: "cnmp",
+                unit: "iteration",
+                step: it,
+                loss: v as f64,
+            });
         }
         opt.backward_step(&nll)?;
     }

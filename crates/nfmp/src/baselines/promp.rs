@@ -76,9 +76,7 @@ pub(crate) fn solve_spd(a: &[f64], b: &[f64], n: usize, m: usize) -> Result<Vec<
             }
             if i == j {
                 if s <= 0.0 || !s.is_finite() {
-                    return Err(Error::Config(format!(
-                        "matrix not positive definite at pivot {i} ({s})"
-                    )));
+                    return Err(Error::NotPositiveDefinite { pivot: i, value: s });
                 }
                 l[i * n + i] = s.sqrt();
             } else {
@@ -147,9 +145,7 @@ fn demo_weights(tr: &Trajectory, cfg: &ProMpConfig) -> Result<Vec<f64>> {
 /// Fits the model on demonstrations with task parameters.
 pub fn fit_tp_promp(demos: &[Demonstration], cfg: &ProMpConfig) -> Result<TpProMp> {
     if cfg.basis == 0 {
-        return Err(Error::Config(
-            "promp needs at least one basis function".into(),
-        ));
+        return Err(Error::NoBasisFunctions);
     }
     let ranges = param_ranges(demos)?;
     let m = ranges.len();
