@@ -283,3 +283,120 @@ pub fn physics_section(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+    use rand::SeedableRng;
+
+    /// A procedural box and a top-down grasp of its centre, 3 cm below its top, with the
+    /// fingers closing across its narrower horizontal side (a grasp with a known answer: the
+    /// Panda opens 8 cm, the procedural boxes are narrower than that on one side).
+    fn box_scene() -> (Observation, Isometry3<f64>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let object = sdf_data::generate(sdf_data::Category::Box, &mut rng);
+        let (lo, hi) = object.mesh.vertices.iter().fold(
+            (
+                Vector3::repeat(f64::INFINITY),
+                Vector3::repeat(f64::NEG_INFINITY),
+            ),
+            |(lo, hi), v| (lo.inf(&v.coords), hi.sup(&v.coords)),
+        );
+        let centre = 0.5 * (lo + hi);
+        let ext = hi - lo;
+        // Closing along the narrower of world x and y.
+        let close = if ext.x < ext.y {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        assert!(
+            ext.x.min(ext.y) < 0.075,
+            "box {ext:?} too wide for the test"
+        );
+        let approach = -Vector3::z();
+        let y = close.cross(&approach);
+        let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[approach, y, close]));
+        let tcp = Vector3::new(centre.x, centre.y, hi.z - 0.03);
+        let g = Isometry3::from_parts(tcp.into(), UnitQuaternion::from_rotation_matrix(&r));
+        let obs = Observation {
+            world_from_part: object.part(sdf_data::PartKind::Side).unwrap(),
+            object,
+            world_from_object: Isometry3::identity(),
+            cloud: Vec::new(),
+        };
+        (obs, g)
+    }
+
+    #[test]
+    fn a_centred_box_grasp_succeeds_and_one_far_away_misses() {
+        let (obs, g) = box_scene();
+        let mut c = PhysicsChecker::new(PhysicsSettings::for_size(Size::Smoke), 9).unwrap();
+        let ok = c.check(&obs, &g, "centre", true).unwrap();
+        assert!(ok.success, "{ok:?}");
+        assert_eq!(ok.outcome, "success");
+        assert!(ok.decomposition_seconds > 0.0);
+        let far = Isometry3::translation(0.3, 0.0, 0.1) * g;
+        let miss = c.check(&obs, &far, "far", false).unwrap();
+        assert_eq!(miss.outcome, "missed", "{miss:?}");
+        // The second trial reused the decomposition and took the next seed.
+        assert_eq!(miss.decomposition_seconds, 0.0);
+        assert_eq!((ok.seed, miss.seed), (9, 10));
+        assert_eq!(c.examples.len(), 1);
+
+        // The report row counts them.
+        let row = |setting: &str, p: PhysicsResult| ObjectResult {
+            category: "box".to_string(),
+            setting: setting.to_string(),
+            translation_mm: 0.0,
+            rotation_deg: 0.0,
+            success: true,
+            collision_free: true,
+            seconds: 0.0,
+            points: 0,
+            fit_loss: 0.0,
+            physics: Some(p),
+        };
+        let all = vec![(
+            Part::Cuboid,
+            vec![row("candidate", ok), row("candidate", miss)],
+        )];
+        let mut md = String::new();
+        physics_section(&mut md, &c, &all);
+        assert!(
+            md.contains("| cuboid | box | candidate | 2 | 1/2 | 0 | 1 | 0 |"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn the_trial_picture_shows_both_moments() {
+        let (obs, g) = box_scene();
+        let mut c = PhysicsChecker::new(PhysicsSettings::for_size(Size::Smoke), 1).unwrap();
+        c.check(&obs, &g, "centre", true).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let mut names = Vec::new();
+        c.write_figures(dir.path(), &mut names).unwrap();
+        assert_eq!(names.len(), 1);
+        let bytes = std::fs::read(dir.path().join(&names[0].0)).unwrap();
+        let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (640, 320));
+        let ch = info.line_size / info.width as usize;
+        // Count strongly red pixels (the hand) in each half: both panels draw it.
+        let red = |x0: usize| {
+            (0..320usize)
+                .flat_map(|y| (x0..x0 + 320).map(move |x| (x, y)))
+                .filter(|&(x, y)| {
+                    let p = &buf[y * info.line_size + x * ch..];
+                    p[0] > 200 && p[1] < 150 && p[2] < 150
+                })
+                .count()
+        };
+        assert!(red(0) > 100 && red(320) > 100, "{} {}", red(0), red(320));
+    }
+}

@@ -96,9 +96,9 @@ pub fn trial_png(
         }
     }
     if !(lo.0.is_finite() && hi.0.is_finite()) {
-        return Err(crate::Error::Invalid(
-            "trial figure: nothing to draw".to_string(),
-        ));
+        return Err(crate::Error::NothingToDraw {
+            what: "trial shapes",
+        });
     }
     let margin = 0.02;
     let (lo, hi) = (
@@ -107,8 +107,10 @@ pub fn trial_png(
     );
     let span = (hi.0 - lo.0).max(hi.1 - lo.1).max(1e-3);
     let s = size as f64 / span;
-    let mut pm = Pixmap::new(2 * size, size)
-        .ok_or_else(|| crate::Error::Invalid(format!("bad figure size {size}")))?;
+    let mut pm = Pixmap::new(2 * size, size).ok_or(crate::Error::FigureSize {
+        width: 2 * size,
+        height: size,
+    })?;
     pm.fill(Color::WHITE);
     for (panel, (obj, hnd)) in moments.iter().enumerate() {
         let x0 = panel as f64 * size as f64;
