@@ -98,7 +98,7 @@ pub struct AlignmentResult {
 pub fn chamfer(a: &[Point3<f64>], b: &[Point3<f64>]) -> Result<f64> {
     let geometry = |source| Error::Geometry {
         context: "chamfer",
-        source,
+        source: Box::new(source),
     };
     let ta = CloudDistance::new(a).map_err(geometry)?;
     let tb = CloudDistance::new(b).map_err(geometry)?;

@@ -260,18 +260,18 @@ pub enum Error {
     Geometry {
         /// What was being done.
         context: &'static str,
-        /// The sdf-data error.
+        /// The sdf-data error (boxed: it is large).
         #[source]
-        source: sdf_data::Error,
+        source: Box<sdf_data::Error>,
     },
     /// The local surface's grid or isosurface could not be built.
     #[error("{context}: {source}")]
     Grid {
         /// What was being done.
         context: &'static str,
-        /// The nf-core error.
+        /// The nf-core error (boxed: it is large).
         #[source]
-        source: nf_core::GridError,
+        source: Box<nf_core::GridError>,
     },
 }
 

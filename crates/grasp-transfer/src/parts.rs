@@ -107,7 +107,7 @@ impl PoolConfig {
 fn sd(source: sdf_data::Error) -> Error {
     Error::Geometry {
         context: "sampling a training object",
-        source,
+        source: Box::new(source),
     }
 }
 

@@ -118,7 +118,7 @@ pub fn validate_cloud(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<
     // A cloud on a line fixes no pose (issue 18: 60 collinear points got 3 grasps).
     sdf_data::check_not_degenerate(cloud, "the point cloud").map_err(|source| Error::Geometry {
         context: "checking the point cloud",
-        source,
+        source: Box::new(source),
     })?;
     let (lo, hi) = bbox(cloud).unwrap_or((Point3::origin(), Point3::origin()));
     let extent = (hi - lo).max();
@@ -926,11 +926,11 @@ pub fn local_surface(
     })
     .map_err(|source| Error::Grid {
         context: "local surface grid",
-        source,
+        source: Box::new(source),
     })?;
     let mesh = nf_core::extract_isosurface(&grid, level).map_err(|source| Error::Grid {
         context: "local surface",
-        source,
+        source: Box::new(source),
     })?;
     let vertices = mesh
         .vertices

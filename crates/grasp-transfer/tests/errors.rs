@@ -206,13 +206,16 @@ fn shapes_candidates_and_parts_that_do_not_fit_are_refused_with_their_data() {
 
 #[test]
 fn geometry_failures_keep_their_sdf_data_cause() {
-    assert!(matches!(
-        chamfer(&[], &[Point3::origin()]),
+    match chamfer(&[], &[Point3::origin()]) {
         Err(Error::Geometry {
             context: "chamfer",
-            source: sdf_data::Error::Empty { what: "points", .. },
-        })
-    ));
+            source,
+        }) => assert!(
+            matches!(*source, sdf_data::Error::Empty { what: "points", .. }),
+            "{source:?}"
+        ),
+        other => panic!("{other:?}"),
+    }
 
     let mut cfg = AlignmentConfig::smoke();
     cfg.train.instances = 1;

@@ -58,173 +58,19 @@ fn decode(bytes: &[u8], kind: u8, size: usize) -> Option<f64> {
     })
 }
 
-/// Parses PCD bytes.
-// long-function: not split yet (issue 17): it parses the header (nine local accumulators), checks sizes and reads binary or ascii data in one pass over one cursor and line count; splitting it means new helper types outside this function, so it waits for sdf-data's owner
+/// Parses PCD bytes: `Header::parse`, `Layout::of` (the record layout, checked), the size
+/// checks against the bytes present, then `read_binary` or `read_ascii`.
 pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
-    let mut pos = 0;
-    let mut line_no = 0;
-    let mut names: Vec<String> = Vec::new();
-    let mut sizes: Vec<usize> = Vec::new();
-    let mut kinds: Vec<u8> = Vec::new();
-    let mut counts: Vec<usize> = Vec::new();
-    let mut n_points: Option<u64> = None;
-    let mut width_height = (None::<u64>, None::<u64>);
-    let data;
-    loop {
-        if pos >= bytes.len() {
-            return Err(Error::parse(
-                path,
-                line_no,
-                "header ends without a `DATA` line",
-            ));
-        }
-        let end = bytes[pos..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .map_or(bytes.len(), |e| pos + e);
-        let line = std::str::from_utf8(&bytes[pos..end])
-            .map_err(|_| Error::parse(path, line_no + 1, "header line is not utf-8"))?;
-        pos = (end + 1).min(bytes.len());
-        line_no += 1;
-        let line = line.split('#').next().unwrap_or("").trim();
-        let mut tok = line.split_ascii_whitespace();
-        let Some(key) = tok.next() else { continue };
-        let rest: Vec<&str> = tok.collect();
-        let ints = |what: &str| -> Result<Vec<u64>> {
-            rest.iter()
-                .map(|t| {
-                    t.parse::<u64>().map_err(|_| {
-                        Error::parse(path, line_no, format!("malformed {what} value `{t}`"))
-                    })
-                })
-                .collect()
-        };
-        match key.to_ascii_uppercase().as_str() {
-            "VERSION" | "VIEWPOINT" => {}
-            "FIELDS" => names = rest.iter().map(|s| s.to_string()).collect(),
-            "SIZE" => sizes = ints("SIZE")?.into_iter().map(|v| v as usize).collect(),
-            "TYPE" => {
-                kinds = rest
-                    .iter()
-                    .map(|t| match t.as_bytes() {
-                        [k @ (b'F' | b'I' | b'U')] => Ok(*k),
-                        _ => Err(Error::parse(path, line_no, format!("unknown TYPE `{t}`"))),
-                    })
-                    .collect::<Result<_>>()?
-            }
-            "COUNT" => counts = ints("COUNT")?.into_iter().map(|v| v as usize).collect(),
-            "WIDTH" => width_height.0 = ints("WIDTH")?.first().copied(),
-            "HEIGHT" => width_height.1 = ints("HEIGHT")?.first().copied(),
-            "POINTS" => n_points = ints("POINTS")?.first().copied(),
-            "DATA" => {
-                data = rest
-                    .first()
-                    .map(|s| s.to_ascii_lowercase())
-                    .unwrap_or_default();
-                break;
-            }
-            other => {
-                return Err(Error::parse(
-                    path,
-                    line_no,
-                    format!("unknown header keyword `{other}`"),
-                ));
-            }
-        }
-    }
-    if counts.is_empty() {
-        counts = vec![1; names.len()];
-    }
-    if names.is_empty()
-        || sizes.len() != names.len()
-        || kinds.len() != names.len()
-        || counts.len() != names.len()
-    {
-        return Err(Error::parse(
-            path,
-            line_no,
-            format!(
-                "FIELDS ({}), SIZE ({}), TYPE ({}) and COUNT ({}) must have the same length",
-                names.len(),
-                sizes.len(),
-                kinds.len(),
-                counts.len()
-            ),
-        ));
-    }
-    let n = match (n_points, width_height) {
-        (Some(n), _) => n,
-        (None, (Some(w), Some(h))) => w.saturating_mul(h),
-        _ => {
-            return Err(Error::parse(
-                path,
-                line_no,
-                "header has neither POINTS nor WIDTH and HEIGHT",
-            ));
-        }
-    };
-    let mut fields = Vec::with_capacity(names.len());
-    let (mut offset, mut value_offset) = (0usize, 0usize);
-    for i in 0..names.len() {
-        if counts[i] == 0 || counts[i] as u64 > MAX_PCD_COUNT {
-            return Err(Error::parse(
-                path,
-                line_no,
-                format!(
-                    "field `{}` has COUNT {}, expected 1 to {MAX_PCD_COUNT}",
-                    names[i], counts[i]
-                ),
-            ));
-        }
-        if decode(&[0u8; 8], kinds[i], sizes[i]).is_none() {
-            return Err(Error::parse(
-                path,
-                line_no,
-                format!(
-                    "field `{}` has unsupported TYPE {} SIZE {}",
-                    names[i], kinds[i] as char, sizes[i]
-                ),
-            ));
-        }
-        fields.push(Field {
-            name: names[i].clone(),
-            size: sizes[i],
-            kind: kinds[i],
-            offset,
-            value_offset,
-        });
-        // Bounded above: sizes ≤ 8 (checked by `decode`), counts ≤ MAX_PCD_COUNT, and at most
-        // one field per header token.
-        offset = sizes[i]
-            .checked_mul(counts[i])
-            .and_then(|b| offset.checked_add(b))
-            .ok_or_else(|| Error::parse(path, line_no, "record size overflows"))?;
-        value_offset = value_offset
-            .checked_add(counts[i])
-            .ok_or_else(|| Error::parse(path, line_no, "values per point overflow"))?;
-    }
-    let find = |name: &str| fields.iter().find(|f| f.name == name);
-    let xyz = [find("x"), find("y"), find("z")];
-    let [Some(fx), Some(fy), Some(fz)] = xyz else {
-        return Err(Error::parse(
-            path,
-            0,
-            "fields `x`, `y` and `z` are required",
-        ));
-    };
-    let nrm = [find("normal_x"), find("normal_y"), find("normal_z")];
-    let normal_fields = match nrm {
-        [Some(a), Some(b), Some(c)] => Some([a, b, c]),
-        _ => None,
-    };
-    let record = offset;
-    let n_values = value_offset;
-    let body = &bytes[pos.min(bytes.len())..];
+    let header = Header::parse(bytes, path)?;
+    let line_no = header.lines;
+    let layout = Layout::of(&header, path)?;
+    let body = &bytes[header.body_start.min(bytes.len())..];
     let available = body.len() as u64;
-    let (needed, what) = match data.as_str() {
-        "binary" => ((record as u64).saturating_mul(n), "points"),
+    let n = layout.points;
+    let (needed, what) = match header.data.as_str() {
+        "binary" => ((layout.record as u64).saturating_mul(n), "points"),
         // At least one character and one separator per value.
-        "ascii" => ((2 * n_values as u64).saturating_mul(n), "points"),
+        "ascii" => ((2 * layout.values as u64).saturating_mul(n), "points"),
         "binary_compressed" => {
             return Err(Error::parse(
                 path,
@@ -256,54 +102,312 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             format!("header announces {n} points, more than the limit of {MAX_CLOUD_POINTS}"),
         ));
     }
-    let n = n as usize;
-    let mut points = Vec::with_capacity(n);
-    let mut normals = normal_fields.map(|_| Vec::with_capacity(n));
-    if data == "binary" {
-        for i in 0..n {
-            let rec = &body[i * record..(i + 1) * record];
-            let get = |f: &Field| decode(&rec[f.offset..], f.kind, f.size).unwrap_or(f64::NAN);
-            points.push(Point3::new(get(fx), get(fy), get(fz)));
-            if let (Some(nf), Some(out)) = (normal_fields, normals.as_mut()) {
-                out.push(Vector3::new(get(nf[0]), get(nf[1]), get(nf[2])));
-            }
-        }
+    if header.data == "binary" {
+        Ok(read_binary(body, n as usize, &layout))
     } else {
-        let text = std::str::from_utf8(body)
-            .map_err(|_| Error::parse(path, line_no + 1, "ascii data is not utf-8"))?;
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        let mut values = Vec::with_capacity(n_values);
-        for _ in 0..n {
-            let Some((k, line)) = lines.next() else {
+        read_ascii(body, n as usize, &layout, line_no, path)
+    }
+}
+
+/// A PCD header as read, before any check of its consistency.
+struct Header {
+    names: Vec<String>,
+    sizes: Vec<usize>,
+    kinds: Vec<u8>,
+    counts: Vec<usize>,
+    n_points: Option<u64>,
+    width_height: (Option<u64>, Option<u64>),
+    /// The `DATA` value, lowercase.
+    data: String,
+    /// Byte offset of the data after the header.
+    body_start: usize,
+    /// Lines of the header (the `DATA` line is the last).
+    lines: usize,
+}
+
+impl Header {
+    /// Reads header lines up to and including `DATA`; unknown keywords and malformed values are
+    /// errors naming the line.
+    fn parse(bytes: &[u8], path: &Path) -> Result<Self> {
+        let mut h = Header {
+            names: Vec::new(),
+            sizes: Vec::new(),
+            kinds: Vec::new(),
+            counts: Vec::new(),
+            n_points: None,
+            width_height: (None, None),
+            data: String::new(),
+            body_start: 0,
+            lines: 0,
+        };
+        let mut pos = 0;
+        loop {
+            if pos >= bytes.len() {
                 return Err(Error::parse(
                     path,
-                    0,
-                    format!("header announces {n} points, the data has {}", points.len()),
-                ));
-            };
-            let data_line = line_no + 1 + k;
-            values.clear();
-            for t in line.split_ascii_whitespace() {
-                values.push(t.parse::<f64>().map_err(|_| {
-                    Error::parse(path, data_line, format!("malformed number `{t}`"))
-                })?);
-            }
-            if values.len() != n_values {
-                return Err(Error::parse(
-                    path,
-                    data_line,
-                    format!("{} values, the header declares {n_values}", values.len()),
+                    h.lines,
+                    "header ends without a `DATA` line",
                 ));
             }
-            let get = |f: &Field| values[f.value_offset];
-            points.push(Point3::new(get(fx), get(fy), get(fz)));
-            if let (Some(nf), Some(out)) = (normal_fields, normals.as_mut()) {
-                out.push(Vector3::new(get(nf[0]), get(nf[1]), get(nf[2])));
+            let end = bytes[pos..]
+                .iter()
+                .position(|&b| b == b'\n')
+                .map_or(bytes.len(), |e| pos + e);
+            let line = std::str::from_utf8(&bytes[pos..end])
+                .map_err(|_| Error::parse(path, h.lines + 1, "header line is not utf-8"))?;
+            pos = (end + 1).min(bytes.len());
+            h.lines += 1;
+            if h.line(line, path)? {
+                h.body_start = pos;
+                return Ok(h);
             }
         }
+    }
+
+    /// Takes one header line; true at the `DATA` line.
+    fn line(&mut self, line: &str, path: &Path) -> Result<bool> {
+        let line_no = self.lines;
+        let line = line.split('#').next().unwrap_or("").trim();
+        let mut tok = line.split_ascii_whitespace();
+        let Some(key) = tok.next() else {
+            return Ok(false);
+        };
+        let rest: Vec<&str> = tok.collect();
+        let ints = |what: &str| -> Result<Vec<u64>> {
+            rest.iter()
+                .map(|t| {
+                    t.parse::<u64>().map_err(|_| {
+                        Error::parse(path, line_no, format!("malformed {what} value `{t}`"))
+                    })
+                })
+                .collect()
+        };
+        match key.to_ascii_uppercase().as_str() {
+            "VERSION" | "VIEWPOINT" => {}
+            "FIELDS" => self.names = rest.iter().map(|s| s.to_string()).collect(),
+            "SIZE" => self.sizes = ints("SIZE")?.into_iter().map(|v| v as usize).collect(),
+            "TYPE" => {
+                self.kinds = rest
+                    .iter()
+                    .map(|t| match t.as_bytes() {
+                        [k @ (b'F' | b'I' | b'U')] => Ok(*k),
+                        _ => Err(Error::parse(path, line_no, format!("unknown TYPE `{t}`"))),
+                    })
+                    .collect::<Result<_>>()?
+            }
+            "COUNT" => self.counts = ints("COUNT")?.into_iter().map(|v| v as usize).collect(),
+            "WIDTH" => self.width_height.0 = ints("WIDTH")?.first().copied(),
+            "HEIGHT" => self.width_height.1 = ints("HEIGHT")?.first().copied(),
+            "POINTS" => self.n_points = ints("POINTS")?.first().copied(),
+            "DATA" => {
+                self.data = rest
+                    .first()
+                    .map(|s| s.to_ascii_lowercase())
+                    .unwrap_or_default();
+                return Ok(true);
+            }
+            other => {
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    format!("unknown header keyword `{other}`"),
+                ));
+            }
+        }
+        Ok(false)
+    }
+}
+
+/// The record layout a consistent header declares.
+struct Layout {
+    fields: Vec<Field>,
+    /// The `x`, `y`, `z` fields (indices into `fields`).
+    xyz: [usize; 3],
+    /// The `normal_x`, `normal_y`, `normal_z` fields, when all three are present.
+    normals: Option<[usize; 3]>,
+    /// Bytes per binary record.
+    record: usize,
+    /// Values per ASCII line.
+    values: usize,
+    /// Points announced.
+    points: u64,
+}
+
+impl Layout {
+    /// Checks the header's lengths, counts, types and point count, and lays out the fields
+    /// with checked arithmetic.
+    fn of(h: &Header, path: &Path) -> Result<Self> {
+        let line_no = h.lines;
+        let names = &h.names;
+        let counts = if h.counts.is_empty() {
+            vec![1; names.len()]
+        } else {
+            h.counts.clone()
+        };
+        if names.is_empty()
+            || h.sizes.len() != names.len()
+            || h.kinds.len() != names.len()
+            || counts.len() != names.len()
+        {
+            return Err(Error::parse(
+                path,
+                line_no,
+                format!(
+                    "FIELDS ({}), SIZE ({}), TYPE ({}) and COUNT ({}) must have the same length",
+                    names.len(),
+                    h.sizes.len(),
+                    h.kinds.len(),
+                    counts.len()
+                ),
+            ));
+        }
+        let points = match (h.n_points, h.width_height) {
+            (Some(n), _) => n,
+            (None, (Some(w), Some(h))) => w.saturating_mul(h),
+            _ => {
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    "header has neither POINTS nor WIDTH and HEIGHT",
+                ));
+            }
+        };
+        let mut fields = Vec::with_capacity(names.len());
+        let (mut offset, mut value_offset) = (0usize, 0usize);
+        for i in 0..names.len() {
+            let (size, kind) = (h.sizes[i], h.kinds[i]);
+            if counts[i] == 0 || counts[i] as u64 > MAX_PCD_COUNT {
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    format!(
+                        "field `{}` has COUNT {}, expected 1 to {MAX_PCD_COUNT}",
+                        names[i], counts[i]
+                    ),
+                ));
+            }
+            if decode(&[0u8; 8], kind, size).is_none() {
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    format!(
+                        "field `{}` has unsupported TYPE {} SIZE {size}",
+                        names[i], kind as char
+                    ),
+                ));
+            }
+            fields.push(Field {
+                name: names[i].clone(),
+                size,
+                kind,
+                offset,
+                value_offset,
+            });
+            // Bounded above: sizes ≤ 8 (checked by `decode`), counts ≤ MAX_PCD_COUNT, and at
+            // most one field per header token.
+            offset = size
+                .checked_mul(counts[i])
+                .and_then(|b| offset.checked_add(b))
+                .ok_or_else(|| Error::parse(path, line_no, "record size overflows"))?;
+            value_offset = value_offset
+                .checked_add(counts[i])
+                .ok_or_else(|| Error::parse(path, line_no, "values per point overflow"))?;
+        }
+        let find = |name: &str| fields.iter().position(|f| f.name == name);
+        let [Some(x), Some(y), Some(z)] = [find("x"), find("y"), find("z")] else {
+            return Err(Error::parse(
+                path,
+                0,
+                "fields `x`, `y` and `z` are required",
+            ));
+        };
+        let normals = match [find("normal_x"), find("normal_y"), find("normal_z")] {
+            [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+            _ => None,
+        };
+        Ok(Self {
+            fields,
+            xyz: [x, y, z],
+            normals,
+            record: offset,
+            values: value_offset,
+            points,
+        })
+    }
+
+    /// The point and (if declared) the normal of one record, each field read by `get`.
+    fn point(
+        &self,
+        get: impl Fn(&Field) -> f64,
+        points: &mut Vec<Point3<f64>>,
+        normals: Option<&mut Vec<Vector3<f64>>>,
+    ) {
+        let v = |i: usize| get(&self.fields[i]);
+        let [x, y, z] = self.xyz;
+        points.push(Point3::new(v(x), v(y), v(z)));
+        if let (Some([a, b, c]), Some(out)) = (self.normals, normals) {
+            out.push(Vector3::new(v(a), v(b), v(c)));
+        }
+    }
+}
+
+/// `n` packed little-endian records (the caller checked that `body` holds them).
+fn read_binary(body: &[u8], n: usize, layout: &Layout) -> PointCloud {
+    let mut points = Vec::with_capacity(n);
+    let mut normals = layout.normals.map(|_| Vec::with_capacity(n));
+    let record = layout.record;
+    for i in 0..n {
+        let rec = &body[i * record..(i + 1) * record];
+        let get = |f: &Field| decode(&rec[f.offset..], f.kind, f.size).unwrap_or(f64::NAN);
+        layout.point(get, &mut points, normals.as_mut());
+    }
+    PointCloud { points, normals }
+}
+
+/// `n` text lines of values (blank lines skipped); `header_lines` numbers the data lines in
+/// errors.
+fn read_ascii(
+    body: &[u8],
+    n: usize,
+    layout: &Layout,
+    header_lines: usize,
+    path: &Path,
+) -> Result<PointCloud> {
+    let mut points = Vec::with_capacity(n);
+    let mut normals = layout.normals.map(|_| Vec::with_capacity(n));
+    let n_values = layout.values;
+    let text = std::str::from_utf8(body)
+        .map_err(|_| Error::parse(path, header_lines + 1, "ascii data is not utf-8"))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let mut values = Vec::with_capacity(n_values);
+    for _ in 0..n {
+        let Some((k, line)) = lines.next() else {
+            return Err(Error::parse(
+                path,
+                0,
+                format!("header announces {n} points, the data has {}", points.len()),
+            ));
+        };
+        let data_line = header_lines + 1 + k;
+        values.clear();
+        for t in line.split_ascii_whitespace() {
+            values.push(
+                t.parse::<f64>().map_err(|_| {
+                    Error::parse(path, data_line, format!("malformed number `{t}`"))
+                })?,
+            );
+        }
+        if values.len() != n_values {
+            return Err(Error::parse(
+                path,
+                data_line,
+                format!("{} values, the header declares {n_values}", values.len()),
+            ));
+        }
+        layout.point(|f| values[f.value_offset], &mut points, normals.as_mut());
     }
     Ok(PointCloud { points, normals })
 }
