@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use workspace_tests::{
     Graph, LONG_FUNCTION_MARKER, env_reads, escaping_includes, graph_block, graph_mismatches,
-    long_functions, outside_references, parse_graph, relative_images, unlisted_crates,
-    workspace_dependencies, workspace_root,
+    long_functions, normal_dependencies, outside_references, parse_graph, relative_images,
+    unlisted_crates, unused_dependencies, workspace_dependencies, workspace_root,
 };
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -141,7 +141,7 @@ fn ci_runs_the_readme_test_command() {
     let ci = std::fs::read_to_string(root.join(".ci/run")).expect(".ci/run exists");
     for command in [
         "cargo test --workspace",
-        "cargo xtask reproduce-paper all --quick",
+        "cargo xtask reproduce-paper all --preset quick",
     ] {
         assert!(readme.contains(command), "README lacks `{command}`");
     }
@@ -150,7 +150,7 @@ fn ci_runs_the_readme_test_command() {
         ".ci/run must call the README's test command exactly"
     );
     assert!(
-        ci.contains("cargo xtask reproduce-paper all --smoke"),
+        ci.contains("cargo xtask reproduce-paper all --preset smoke"),
         ".ci/run must run the main job in its smallest setting"
     );
 }
@@ -332,4 +332,49 @@ fn no_long_function_without_a_reason() {
         "functions over {MAX_FUNCTION_LINES} lines (split them, or say why above the `fn` with `{LONG_FUNCTION_MARKER} <why>`):\n{}",
         long.join("\n")
     );
+}
+
+/// Each `[dependencies]` entry of every crate is named in its sources (`src/`, `build.rs`):
+/// an entry nothing names only costs build time (issue 17).
+#[test]
+fn every_dependency_is_used() {
+    let root = workspace_root();
+    let mut problems = Vec::new();
+    for name in workspace_crates() {
+        let dir = if name == "xtask" {
+            root.join("xtask")
+        } else {
+            root.join("crates").join(&name)
+        };
+        let toml = std::fs::read_to_string(dir.join("Cargo.toml")).unwrap_or_default();
+        let mut files = Vec::new();
+        rust_files(&dir.join("src"), &mut files);
+        files.push(dir.join("build.rs"));
+        let sources: Vec<String> = files
+            .iter()
+            .filter_map(|f| std::fs::read_to_string(f).ok())
+            .collect();
+        for dep in unused_dependencies(&normal_dependencies(&toml), &sources) {
+            problems.push(format!(
+                "{name}: `{dep}` is in [dependencies] but no source names it"
+            ));
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "unused dependencies (remove them, or move them to [dev-dependencies]):\n{}",
+        problems.join("\n")
+    );
+}
+
+#[test]
+fn the_unused_dependency_check_finds_an_unnamed_entry() {
+    let toml = "[package]\nname = \"x\"\n[dependencies]\ncandle-core.workspace = true\nserde = { workspace = true }\n[dependencies.rayon]\nversion = \"1\"\n[dev-dependencies]\napprox = \"1\"\n";
+    let deps = normal_dependencies(toml);
+    assert_eq!(
+        deps.iter().map(String::as_str).collect::<Vec<_>>(),
+        ["candle-core", "rayon", "serde"]
+    );
+    let sources = vec!["use candle_core::Tensor;\n#[derive(serde::Serialize)]".to_string()];
+    assert_eq!(unused_dependencies(&deps, &sources), ["rayon"]);
 }

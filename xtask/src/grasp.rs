@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use grasp_transfer::PartModel;
 use grasp_transfer::parts::Part;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -14,39 +14,10 @@ use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
 use experiments::grasp::evaluate as experiment;
 
-use crate::reproduce::{Ctx, Mode, Outcome};
+use crate::reproduce::{Ctx, Outcome};
 use crate::util::{self, Output, check_outputs};
 
-/// Size of a run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize)]
-pub enum Preset {
-    /// Seconds (CI).
-    Smoke,
-    /// Minutes on 2 cores.
-    Quick,
-    /// The paper's configuration.
-    Full,
-}
-
-impl From<Mode> for Preset {
-    fn from(m: Mode) -> Self {
-        match m {
-            Mode::Smoke => Preset::Smoke,
-            Mode::Quick => Preset::Quick,
-            Mode::Full => Preset::Full,
-        }
-    }
-}
-
-impl From<Preset> for experiments::Size {
-    fn from(p: Preset) -> Self {
-        match p {
-            Preset::Smoke => experiments::Size::Smoke,
-            Preset::Quick => experiments::Size::Quick,
-            Preset::Full => experiments::Size::Full,
-        }
-    }
-}
+pub use crate::util::Preset;
 
 impl Preset {
     /// Every configuration of this preset (`crates/grasp-transfer/presets/<preset>.toml`) with the
@@ -104,7 +75,8 @@ pub struct TrainArgs {
     /// `crates/grasp-transfer/presets/*.toml`) replace the preset's and `--seed`'s; `--epochs` wins over it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Checkpoint folder: resumed if it holds an unfinished run of the same part and
+    /// Checkpoint folder (default `target/grasp-transfer/models/<part>` of the current
+    /// directory): resumed if it holds an unfinished run of the same part and
     /// configuration, left alone if finished, extended if asked for more epochs; any other
     /// checkpoint (or one that does not load) is refused unless `--restart`.
     #[arg(long)]
@@ -165,7 +137,8 @@ pub struct EvalArgs {
     /// Size of the evaluation.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
-    /// Output folder for the report.
+    /// Output folder for the report (default `target/grasp-transfer/eval` of the current
+    /// directory).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Seed.
@@ -308,11 +281,9 @@ pub(crate) fn train_part(
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     candle_threads_default();
     let part = parse_part(&args.part)?;
-    let dir = args.out.unwrap_or_else(|| {
-        util::workspace_root()
-            .join("target/grasp-transfer/models")
-            .join(part.name())
-    });
+    let dir = args
+        .out
+        .unwrap_or_else(|| PathBuf::from("target/grasp-transfer/models").join(part.name()));
     let model = train_part(
         part,
         args.preset,
@@ -458,8 +429,10 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
             result.seconds,
             args.out.display()
         ),
-        None => println!(
-            "no collision-free grasp found ({} removed for collision) → `{}`",
+        None => anyhow::bail!(
+            "no collision-free grasp found among {} hypotheses ({} removed for collision); \
+             the empty result is in `{}`",
+            result.hypotheses,
             result.removed_for_collision,
             args.out.display()
         ),
@@ -471,7 +444,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     candle_threads_default();
     let out = args
         .out
-        .unwrap_or_else(|| util::workspace_root().join("target/grasp-transfer/eval"));
+        .unwrap_or_else(|| PathBuf::from("target/grasp-transfer/eval"));
     check_outputs(&[&args.models], &[Output::Folder(&out)])?;
     let device = candle_core::Device::Cpu;
     let mut models = Vec::new();
@@ -539,7 +512,7 @@ pub fn align(args: AlignArgs) -> anyhow::Result<()> {
 
 pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
     candle_threads_default();
-    let preset = Preset::from(ctx.mode);
+    let preset = ctx.mode;
     let out = ctx.out_root.join("grasp-transfer");
     let mut models = Vec::new();
     for part in Part::ALL {
@@ -559,7 +532,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
     }
     let settings = experiment::EvalSettings {
         size: preset.into(),
-        alignment: Preset::from(ctx.alignment).into(),
+        alignment: ctx.alignment.into(),
         seed: ctx.seed,
         commit: util::git_commit(),
     };

@@ -21,9 +21,9 @@ pub struct GenDataArgs {
     /// Output folder; each task goes to `<out>/<task>/{train_3x3,test_4x4,test_5x5}` (3 axes for between-walls).
     #[arg(long)]
     out: PathBuf,
-    /// 64×64 scenes instead of 128×128.
-    #[arg(long)]
-    quick: bool,
+    /// Scene size: full (the default) 128×128, quick and smoke 64×64.
+    #[command(flatten)]
+    size: util::SizeArgs,
     /// Recorded in `dataset.json` (the generators draw no random numbers).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -40,9 +40,12 @@ pub struct TrainArgs {
     /// refused unless `--restart`.
     #[arg(long)]
     out: PathBuf,
-    /// Reduced CPU configuration (width 64, 1024 pixels, 600 epochs) instead of the official one.
-    #[arg(long)]
-    quick: bool,
+    /// Configuration: full (the default) the official one (`crates/nfmp/presets/official.toml`),
+    /// quick the reduced CPU one (width 64, 1024 pixels, 600 epochs;
+    /// `crates/experiments/presets/nfmp-train-quick.toml`), smoke the CI reproduction's
+    /// (`[nfmp]` of `crates/experiments/presets/nfmp-smoke.toml`, 40 epochs).
+    #[command(flatten)]
+    size: util::SizeArgs,
     /// A TOML file over the configuration: its keys (any of `[train]`, `[train.loss]`,
     /// `[train.validation]`, as in `crates/nfmp/presets/official.toml`) replace the preset's;
     /// `--epochs` wins over it.
@@ -111,7 +114,10 @@ pub struct EvalArgs {
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
     check_outputs(&[], &[Output::Folder(&args.out)])?;
-    let size = if args.quick { 64 } else { 128 };
+    let size = match args.size.or(util::Preset::Full) {
+        util::Preset::Full => 128,
+        util::Preset::Quick | util::Preset::Smoke => 64,
+    };
     let g = generate::Generator::new()?;
     for task in [Task::ReachIntoHole, Task::BetweenWalls] {
         let t0 = std::time::Instant::now();
@@ -146,10 +152,10 @@ fn checkpoint_files(model: &std::path::Path) -> [PathBuf; 2] {
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     check_outputs(&[&args.data], &[Output::Folder(&args.out)])?;
     let demos = nfmp::read_demos(&args.data)?;
-    let mut cfg = if args.quick {
-        quick_train_config(args.epochs.unwrap_or(600))
-    } else {
-        nfmp::TrainConfig::official()
+    let mut cfg = match args.size.or(util::Preset::Full) {
+        util::Preset::Quick => quick_train_config(args.epochs.unwrap_or(600)),
+        util::Preset::Smoke => experiments::nfmp::mode_config(experiments::Size::Smoke).nfmp,
+        util::Preset::Full => nfmp::TrainConfig::official(),
     };
     if let Some(path) = &args.config {
         let base = nfmp::presets::Preset {

@@ -10,16 +10,8 @@ use clap::{Args, ValueEnum};
 
 use crate::{grasp, nfmp_cmds, thesis, util};
 
-/// How much compute a reproduction may use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Mode {
-    /// Seconds to a few minutes: proves the pipeline runs end to end (CI).
-    Smoke,
-    /// Minutes on 2 cores, with a documented accuracy cost.
-    Quick,
-    /// The papers' configurations (hours).
-    Full,
-}
+/// How much compute a reproduction may use (the one `--preset` of every command).
+pub use crate::util::Preset as Mode;
 
 /// Which reproduction to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -39,18 +31,13 @@ pub enum Target {
 pub struct ReproduceArgs {
     /// Which reproduction to run.
     target: Target,
-    /// Minutes-scale configuration.
-    #[arg(long, conflicts_with_all = ["smoke", "full"])]
-    quick: bool,
-    /// Smallest configuration (CI).
-    #[arg(long, conflicts_with_all = ["quick", "full"])]
-    smoke: bool,
-    /// The papers' configuration (the default when neither --quick nor --smoke is given).
-    #[arg(long)]
-    full: bool,
-    /// Where reports and models go (default `target/reproduce` for --quick,
-    /// `target/reproduce-smoke` for --smoke, `target/reproduce-full` for the papers'
-    /// configuration, so that one size never replaces another's models).
+    /// Size of every reproduction (default quick; full is the papers' configuration, hours to
+    /// days, and prints its time estimate before starting).
+    #[command(flatten)]
+    size: util::SizeArgs,
+    /// Where reports and models go (default, relative to the current directory:
+    /// `target/reproduce` for quick, `target/reproduce-smoke` for smoke,
+    /// `target/reproduce-full` for full, so that one size never replaces another's models).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Seed of every random choice.
@@ -109,17 +96,7 @@ impl Ctx {
     }
 }
 
-impl From<Mode> for experiments::Size {
-    fn from(m: Mode) -> Self {
-        match m {
-            Mode::Smoke => experiments::Size::Smoke,
-            Mode::Quick => experiments::Size::Quick,
-            Mode::Full => experiments::Size::Full,
-        }
-    }
-}
-
-/// Default output folder of each size (relative to the workspace root). A model folder that
+/// Default output folder of each size (relative to the current directory). A model folder that
 /// holds another configuration stops the run (or, with `--restart`, is moved aside), so sizes
 /// must not share one: a smoke run (CI's) in a work tree would otherwise stop at the quick
 /// run's models.
@@ -131,21 +108,52 @@ fn default_out(mode: Mode) -> &'static str {
     }
 }
 
-pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
-    let mode = if args.smoke {
-        Mode::Smoke
-    } else if args.quick {
-        Mode::Quick
+/// The time estimate printed before a full run, from the rates measured on 2 cores in
+/// `docs/experiments.md` (part training 3.15–3.42 s per epoch × 2000 epochs; self-alignment
+/// ≈ 3.1 h per run × 20 runs; NFMP's estimate from its per-epoch and per-step rates).
+fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
+    let mut parts = Vec::new();
+    let all = target == Target::All;
+    if mode == Mode::Full && (all || target == Target::GraspTransfer) {
+        parts.push("grasp transfer's three part models about 1.8 h each (5.5 h)");
+    }
+    if alignment == Mode::Full && (all || target == Target::GraspTransfer) {
+        parts.push("its whole-object self-alignment (20 runs of 2000 epochs) about 62 h");
+    }
+    if mode == Mode::Full && (all || target == Target::Nfmp) {
+        parts.push("NFMP's trainings, validations and test inferences about 26 h");
+    }
+    if parts.is_empty() {
+        "estimate: the full thesis figures take minutes".to_string()
     } else {
-        Mode::Full
+        format!(
+            "estimate for the full configuration on 2 cores (docs/experiments.md): {}; \
+             interrupt with Ctrl-C, a rerun resumes the trained models",
+            parts.join(", ")
+        )
+    }
+}
+
+pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
+    let mode = match args.size.given() {
+        Some(mode) => mode,
+        None => {
+            eprintln!(
+                "note: no size given; running `--preset quick` (minutes on 2 cores). \
+                 `--preset full` runs the papers' configurations (hours to days)."
+            );
+            Mode::Quick
+        }
     };
+    let alignment = args.alignment.unwrap_or(mode);
+    if mode == Mode::Full || alignment == Mode::Full {
+        eprintln!("{}", full_estimate(args.target, mode, alignment));
+    }
     let ctx = Ctx {
         mode,
-        out_root: args
-            .out
-            .unwrap_or_else(|| util::workspace_root().join(default_out(mode))),
+        out_root: args.out.unwrap_or_else(|| PathBuf::from(default_out(mode))),
         seed: args.seed,
-        alignment: args.alignment.unwrap_or(mode),
+        alignment,
         restart: args.restart,
         break_lock: args.break_lock,
     };

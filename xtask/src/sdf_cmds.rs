@@ -62,15 +62,16 @@ pub struct GenDataArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// 16 training mugs, 16 primitives, 3 test objects per category, 96-pixel test views
-    /// (full: 64, 64, 10, 160 pixels; the views are the evaluation's `ViewProtocol`).
-    #[arg(long)]
-    pub quick: bool,
+    /// Size: quick and smoke 16 training mugs, 16 primitives, 3 test objects per category,
+    /// 96-pixel test views; full (the default) 64, 64, 10, 160 pixels (the views are the
+    /// evaluation's `ViewProtocol`).
+    #[command(flatten)]
+    pub size: crate::util::SizeArgs,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Also write SDF samples (safetensors) of each training object: the official mixture
-    /// (divided by 10 with --quick).
+    /// (divided by 10 with `--preset quick`).
     #[arg(long)]
     pub sdf_samples: bool,
     /// Also write one shaded picture per category (with its part frames) into this folder.
@@ -104,7 +105,7 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
     outputs.extend(args.previews.as_deref().map(Output::Folder));
     check_outputs(&[], &outputs)?;
     let config = experiments::grasp::dataset::DatasetConfig {
-        quick: args.quick,
+        quick: args.size.or(crate::util::Preset::Full) != crate::util::Preset::Full,
         seed: args.seed,
         sdf_samples: args.sdf_samples,
     };

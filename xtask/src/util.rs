@@ -17,6 +17,69 @@ pub fn bounded(lo: u64, hi: u64) -> clap::builder::RangedU64ValueParser<usize> {
     clap::builder::RangedU64ValueParser::<usize>::new().range(lo..=hi)
 }
 
+/// Size of a run, spelled `--preset smoke|quick|full` on every command that has one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+pub enum Preset {
+    /// Seconds to a few minutes: proves the pipeline runs end to end (CI).
+    Smoke,
+    /// Minutes on 2 cores, with a documented accuracy cost.
+    Quick,
+    /// The papers' configurations (hours).
+    Full,
+}
+
+impl From<Preset> for experiments::Size {
+    fn from(p: Preset) -> Self {
+        match p {
+            Preset::Smoke => experiments::Size::Smoke,
+            Preset::Quick => experiments::Size::Quick,
+            Preset::Full => experiments::Size::Full,
+        }
+    }
+}
+
+/// `--preset`, and the older spellings `--smoke`, `--quick`, `--full` as hidden aliases that
+/// print a one-line deprecation note (flattened into the commands that had them).
+#[derive(clap::Args, Clone, Copy, Debug, Default)]
+pub struct SizeArgs {
+    /// Size of the run: smoke (seconds, CI), quick (minutes on 2 cores) or full (the papers').
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
+    /// Deprecated spelling of `--preset smoke`.
+    #[arg(long, hide = true, conflicts_with_all = ["preset", "quick", "full"])]
+    pub smoke: bool,
+    /// Deprecated spelling of `--preset quick`.
+    #[arg(long, hide = true, conflicts_with_all = ["preset", "smoke", "full"])]
+    pub quick: bool,
+    /// Deprecated spelling of `--preset full`.
+    #[arg(long, hide = true, conflicts_with_all = ["preset", "smoke", "quick"])]
+    pub full: bool,
+}
+
+impl SizeArgs {
+    /// The size asked for (an old spelling prints its deprecation note), or `None`.
+    pub fn given(&self) -> Option<Preset> {
+        let old = [
+            (self.smoke, Preset::Smoke, "--smoke"),
+            (self.quick, Preset::Quick, "--quick"),
+            (self.full, Preset::Full, "--full"),
+        ];
+        for (set, preset, flag) in old {
+            if set {
+                let name = format!("{preset:?}").to_lowercase();
+                eprintln!("note: `{flag}` is deprecated; spell it `--preset {name}`");
+                return Some(preset);
+            }
+        }
+        self.preset
+    }
+
+    /// The size asked for, or `default`.
+    pub fn or(&self, default: Preset) -> Preset {
+        self.given().unwrap_or(default)
+    }
+}
+
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

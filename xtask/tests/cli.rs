@@ -361,3 +361,58 @@ fn benchmark_flags_that_would_be_ignored_are_errors() {
         );
     }
 }
+
+/// One spelling of a size (issue 17): `--preset`; the old flags are hidden aliases with a
+/// deprecation note; `reproduce-paper` without a size runs quick and says so, and `--preset full`
+/// prints its time estimate before any work. Each run stops at the output guard (an existing
+/// file as `--out`), so nothing is computed.
+#[test]
+fn sizes_are_spelled_preset_and_the_old_flags_are_deprecated_aliases() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("taken"), "x").unwrap();
+    let run = |args: &[&str]| xtask(dir.path(), args);
+
+    let (code, err) = run(&["reproduce-paper", "thesis", "--out", "taken"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("no size given; running `--preset quick`"),
+        "{err}"
+    );
+
+    let (code, err) = run(&["reproduce-paper", "thesis", "--smoke", "--out", "taken"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("`--smoke` is deprecated; spell it `--preset smoke`"),
+        "{err}"
+    );
+    let (_, err) = run(&[
+        "reproduce-paper",
+        "thesis",
+        "--preset",
+        "smoke",
+        "--out",
+        "taken",
+    ]);
+    assert!(
+        !err.contains("deprecated") && !err.contains("no size given"),
+        "{err}"
+    );
+
+    let (code, err) = run(&[
+        "reproduce-paper",
+        "all",
+        "--preset",
+        "full",
+        "--out",
+        "taken",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("estimate for the full configuration"), "{err}");
+    assert!(err.contains("62 h") && err.contains("26 h"), "{err}");
+
+    // Two sizes at once are a command-line error (clap exits 2).
+    let (code, err) = run(&["reproduce-paper", "thesis", "--quick", "--preset", "full"]);
+    assert_eq!(code, 2, "{err}");
+    let (code, err) = run(&["gen-data", "nfmp", "--quick", "--smoke", "--out", "x"]);
+    assert_eq!(code, 2, "{err}");
+}

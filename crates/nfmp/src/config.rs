@@ -1,7 +1,7 @@
 //! Configurations: the model's shape ([`NfmpConfig`]), training ([`TrainConfig`]) and inference ([`InferConfig`]).
 //!
 //! Defaults are the official code's values (spec `method-nfmp.md` §2–4); the reduced CPU settings
-//! are built by the caller (e.g. `cargo xtask reproduce-paper nfmp --quick`) and recorded beside their results.
+//! are built by the caller (e.g. `cargo xtask reproduce-paper nfmp --preset quick`) and recorded beside their results.
 
 use serde::{Deserialize, Serialize};
 

@@ -514,9 +514,9 @@ fn header_and_configuration(
         "Commit `{commit}`, seed {}, {seconds:.0} s in total on this machine (CPU). Written by `cargo xtask reproduce-paper nfmp{}`; every number below comes from this run (`results.json` has all of them, per scene).\n",
         ctx.seed,
         match ctx.size {
-            Size::Smoke => " --smoke",
-            Size::Quick => " --quick",
-            Size::Full => "",
+            Size::Smoke => " --preset smoke",
+            Size::Quick => " --preset quick",
+            Size::Full => " --preset full",
         }
     );
     let _ = writeln!(
@@ -562,7 +562,7 @@ fn header_and_configuration(
     if ctx.size != Size::Full {
         let _ = writeln!(
             s,
-            "- This is a reduced CPU configuration (the official one trains 1500 epochs with 256-wide fields on 8192 pixels per scene, `--full`); numbers are indicative of the pipeline, not of the method's best accuracy."
+            "- This is a reduced CPU configuration (the official one trains 1500 epochs with 256-wide fields on 8192 pixels per scene, `--preset full`); numbers are indicative of the pipeline, not of the method's best accuracy."
         );
     }
     let _ = writeln!(s);
