@@ -208,3 +208,16 @@ impl<T, E: Into<Error>> Context<T> for std::result::Result<T, E> {
         })
     }
 }
+
+/// [`Error::Diverged`] unless `loss` is finite.
+pub(crate) fn finite_loss(name: &str, step: usize, loss: f64) -> Result<()> {
+    if loss.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::Diverged {
+            name: name.to_string(),
+            step,
+            loss,
+        })
+    }
+}

@@ -20,8 +20,9 @@ pub use image::Image;
 use image::{draw_text, text_width};
 pub use spectral::{SpectralConfig, SpectralVariant};
 
-/// Both experiments' settings for one size.
-#[derive(Clone, Debug, Serialize)]
+/// Both experiments' settings for one size (one file `presets/thesis-<size>.toml`).
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ThesisConfig {
     /// Fig. 2.2: spectral bias.
     pub spectral: SpectralConfig,
@@ -29,98 +30,30 @@ pub struct ThesisConfig {
     pub align: AlignConfig,
 }
 
-/// The configuration of each size.
-pub fn config(size: Size) -> ThesisConfig {
-    let variants = |low: usize, high: usize| {
-        vec![
-            ("no encoding".to_string(), 0),
-            (format!("low L={low}"), low),
-            (format!("high L={high}"), high),
-        ]
-    };
+/// The TOML text of the preset of each size, `presets/thesis-{smoke,quick,full}.toml`.
+pub fn config_text(size: Size) -> &'static str {
     match size {
-        Size::Smoke => ThesisConfig {
-            spectral: SpectralConfig {
-                size: 24,
-                hidden: vec![32, 32],
-                steps: 300,
-                lr: 3e-3,
-                variants: variants(1, 4),
-            },
-            align: AlignConfig {
-                n_copies: 4,
-                size: 16,
-                hidden: vec![32, 32],
-                n_bands: 4,
-                latent_dim: 8,
-                hyper_hidden: vec![16],
-                steps: 400,
-                pixels_per_copy: 64,
-                lr_net: 1e-3,
-                lr_codes: 1e-3,
-                lr_pose: 3e-3,
-                code_reg: 10.0,
-                max_rotation_deg: 60.0,
-                max_translation: 0.4,
-                half_width: (0.1, 0.13),
-                c2f_window: (0.1, 0.5),
-            },
-        },
-        Size::Quick => ThesisConfig {
-            spectral: SpectralConfig {
-                size: 48,
-                hidden: vec![96, 96, 96],
-                steps: 800,
-                lr: 1e-3,
-                variants: variants(2, 5),
-            },
-            align: AlignConfig {
-                n_copies: 8,
-                size: 32,
-                hidden: vec![64, 64],
-                n_bands: 5,
-                latent_dim: 16,
-                hyper_hidden: vec![32],
-                steps: 1000,
-                pixels_per_copy: 192,
-                lr_net: 1e-3,
-                lr_codes: 1e-3,
-                lr_pose: 3e-3,
-                code_reg: 10.0,
-                max_rotation_deg: 60.0,
-                max_translation: 0.4,
-                half_width: (0.1, 0.13),
-                c2f_window: (0.1, 0.5),
-            },
-        },
-        Size::Full => ThesisConfig {
-            spectral: SpectralConfig {
-                size: 128,
-                hidden: vec![256, 256, 256, 256],
-                steps: 3000,
-                lr: 1e-3,
-                variants: variants(2, 7),
-            },
-            align: AlignConfig {
-                n_copies: 16,
-                size: 32,
-                hidden: vec![128, 128, 128],
-                n_bands: 5,
-                latent_dim: 32,
-                hyper_hidden: vec![64],
-                steps: 5000,
-                pixels_per_copy: 512,
-                lr_net: 1e-3,
-                lr_codes: 1e-3,
-                lr_pose: 3e-3,
-                code_reg: 10.0,
-                max_rotation_deg: 60.0,
-                max_translation: 0.4,
-                half_width: (0.1, 0.13),
-                c2f_window: (0.1, 0.5),
-            },
-        },
+        Size::Smoke => include_str!("../presets/thesis-smoke.toml"),
+        Size::Quick => include_str!("../presets/thesis-quick.toml"),
+        Size::Full => include_str!("../presets/thesis-full.toml"),
     }
+}
+
+/// The repository path of the preset file of each size.
+pub fn config_file(size: Size) -> String {
+    let name = format!("{size:?}").to_lowercase();
+    format!("crates/experiments/presets/thesis-{name}.toml")
+}
+
+/// The configuration of each size, parsed from its embedded preset file.
+pub fn config(size: Size) -> ThesisConfig {
+    // The shipped files are checked by the tests below; a failure is a build error.
+    toml::from_str(config_text(size)).unwrap_or_else(|e| {
+        panic!(
+            "the shipped preset {} does not parse: {e}",
+            config_file(size)
+        )
+    })
 }
 
 /// Everything the JSON records.
@@ -130,6 +63,7 @@ struct Record<'a> {
     seed: u64,
     git_commit: String,
     config: &'a ThesisConfig,
+    preset_file: serde_json::Value,
     timings_s: Timings,
     spectral_bias: &'a [SpectralVariant],
     alignment_baseline: &'a AlignBaseline,
@@ -259,6 +193,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
         seed: ctx.seed,
         git_commit: ctx.commit.clone(),
         config: &cfg,
+        preset_file: crate::config::record(&config_file(ctx.size), config_text(ctx.size)),
         timings_s: timings,
         spectral_bias: &spectral,
         alignment_baseline: &baseline,
@@ -493,4 +428,68 @@ fn report_markdown(r: &Record) -> String {
         "\nDifferences from the thesis: a drawn glyph instead of MNIST sixes, a small network and few steps in the `smoke` and `quick` modes; one seed, no error bars; the numbers are this run's only."
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped files parse, and hold the values the thesis reproduction used before they
+    /// were files (the smoke and quick sizes of commit 8ab38fe, written out here by hand).
+    #[test]
+    fn the_shipped_presets_parse_and_keep_the_former_values() {
+        for size in [Size::Smoke, Size::Quick, Size::Full] {
+            let c = config(size);
+            assert_eq!(c.spectral.variants.len(), 3, "{size:?}");
+            assert_eq!(c.spectral.variants[0], ("no encoding".to_string(), 0));
+        }
+        let s = config(Size::Smoke);
+        assert_eq!(
+            (s.spectral.size, s.spectral.steps, s.spectral.lr),
+            (24, 300, 3e-3)
+        );
+        assert_eq!(s.spectral.hidden, [32, 32]);
+        assert_eq!(s.spectral.variants[2], ("high L=4".to_string(), 4));
+        assert_eq!(
+            (
+                s.align.n_copies,
+                s.align.size,
+                s.align.steps,
+                s.align.pixels_per_copy
+            ),
+            (4, 16, 400, 64)
+        );
+        assert_eq!((s.align.n_bands, s.align.latent_dim), (4, 8));
+        assert_eq!(s.align.hyper_hidden, [16]);
+        assert_eq!(
+            (s.align.half_width, s.align.c2f_window),
+            ((0.1, 0.13), (0.1, 0.5))
+        );
+        assert_eq!(
+            (
+                s.align.lr_net,
+                s.align.lr_codes,
+                s.align.lr_pose,
+                s.align.code_reg
+            ),
+            (1e-3, 1e-3, 3e-3, 10.0)
+        );
+        let q = config(Size::Quick);
+        assert_eq!(q.spectral.hidden, [96, 96, 96]);
+        assert_eq!(q.spectral.variants[1], ("low L=2".to_string(), 2));
+        assert_eq!(
+            (q.align.n_copies, q.align.steps, q.align.pixels_per_copy),
+            (8, 1000, 192)
+        );
+        let f = config(Size::Full);
+        assert_eq!((f.spectral.size, f.spectral.steps), (128, 3000));
+        assert_eq!(f.align.hidden, [128, 128, 128]);
+        assert_eq!(f.spectral.variants[2], ("high L=7".to_string(), 7));
+    }
+
+    #[test]
+    fn a_preset_with_an_unknown_key_is_refused() {
+        let text = config_text(Size::Smoke).replace("[align]\n", "[align]\nnot_a_key = 1\n");
+        assert!(toml::from_str::<ThesisConfig>(&text).is_err());
+    }
 }

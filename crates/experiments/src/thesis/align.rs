@@ -29,7 +29,8 @@ use serde::Serialize;
 use super::image::{Image, glyph_copy, psnr};
 
 /// Settings of the alignment figure.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AlignConfig {
     /// Number of perturbed copies.
     pub n_copies: usize,
@@ -425,13 +426,7 @@ pub fn run(
             let loss = (&mse + (l2_regulariser(codes.table())? * cfg.code_reg)?)?;
             if step % every == 0 {
                 let v = f64::from(mse.to_scalar::<f32>()?);
-                if !v.is_finite() {
-                    return Err(crate::Error::Diverged {
-                        name: name.to_string(),
-                        step,
-                        loss: v,
-                    });
-                }
+                crate::error::finite_loss(name, step, v)?;
                 curve.push((step, v));
             }
             opt.backward_step(&loss)?;

@@ -14,7 +14,8 @@ use serde::Serialize;
 use super::image::{Image, psnr, test_image};
 
 /// Settings of the spectral-bias figure.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SpectralConfig {
     /// Image side in pixels.
     pub size: usize,
@@ -85,13 +86,7 @@ pub fn run(
             let loss = (f.forward(&x, alpha)? - &y)?.sqr()?.mean_all()?;
             if step % every == 0 {
                 let mse = f64::from(loss.to_scalar::<f32>()?);
-                if !mse.is_finite() {
-                    return Err(crate::Error::Diverged {
-                        name: name.to_string(),
-                        step,
-                        loss: mse,
-                    });
-                }
+                crate::error::finite_loss(name, step, mse)?;
                 curve.push((step, -10.0 * mse.max(1e-12).log10()));
             }
             opt.backward_step(&loss)?;
