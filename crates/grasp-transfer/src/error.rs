@@ -91,6 +91,10 @@ pub enum Error {
         /// What is in the way.
         problem: String,
     },
+    /// A folder of the user's meshes or its demonstration is unusable
+    /// ([`crate::user_data::UserDataError`] names the file and the field).
+    #[error(transparent)]
+    UserData(Box<crate::user_data::UserDataError>),
     /// A configuration or dataset value is out of range.
     #[error("invalid input: {0}")]
     Invalid(String),

@@ -45,6 +45,7 @@ pub mod parts;
 pub mod presets;
 mod train;
 mod transfer;
+pub mod user_data;
 
 pub use crate::checkpoint::{
     KIND as MODEL_KIND, MAX_BANDS, MAX_INSTANCES, MAX_LAYERS, MAX_WIDTH, Opened, Start,
@@ -66,3 +67,7 @@ pub use crate::config::{
     MAX_POINTS_PER_STEP, MAX_TRANSFER_STEPS,
 };
 pub use crate::transfer::{candidate_reach_m, validate_candidates};
+pub use crate::user_data::{
+    MeshFolder, UserDataError, UserMesh, UserTrainReport, UserTraining, read_mesh_folder,
+    train_from_folder, user_dataset,
+};
