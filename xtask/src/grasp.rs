@@ -94,9 +94,9 @@ fn parse_part(s: &str) -> anyhow::Result<Part> {
 /// Arguments of `cargo xtask train grasp-transfer`.
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Part model: handle, rim or cuboid.
-    #[arg(long, default_value = "handle")]
-    part: String,
+    /// Part model: handle, rim or cuboid (default handle; not with `--meshes`).
+    #[arg(long)]
+    part: Option<String>,
     /// Size of the run.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
@@ -123,6 +123,19 @@ pub struct TrainArgs {
     /// never broken.
     #[arg(long)]
     break_lock: bool,
+    /// Train on your own meshes instead of a procedural category: a folder of OBJ, STL or PLY
+    /// files (at least 2, metres, in one shared canonical pose); needs `--grasp` and `--out`.
+    /// Nothing in the folder is ever written.
+    #[arg(long, requires_all = ["grasp", "out"], conflicts_with = "part")]
+    meshes: Option<PathBuf>,
+    /// The one demonstrated grasp (a grasp file, robot-io README): `mesh` names the mesh of
+    /// `--meshes` it is on, the pose in that mesh's frame.
+    #[arg(long, requires = "meshes")]
+    grasp: Option<PathBuf>,
+    /// Radius of the local surface around the grasp, metres on the demonstration mesh
+    /// (default: 0.5 of the mesh's bounding radius, the paper's).
+    #[arg(long, requires = "meshes")]
+    part_radius: Option<f64>,
 }
 
 /// Arguments of `cargo xtask transfer`.
@@ -134,13 +147,18 @@ pub struct TransferArgs {
     /// Point cloud in the world frame, metres (PCD, PLY or XYZ).
     #[arg(long)]
     cloud: PathBuf,
-    /// Output JSON (grasps best first).
+    /// Output grasp file (robot-io README: best first, in the cloud's frame, with width,
+    /// score, fit loss, support, collisions and the 4×4 `matrix`); `ik --target` reads it.
     #[arg(long)]
     out: PathBuf,
-    /// Candidate part frames: a JSON file with a list of 4×4 row-major matrices (world frame).
-    /// Without it the whole object is searched.
+    /// Candidate part frames: a grasp file in the cloud's frame (or, as before, a JSON list of
+    /// 4×4 row-major matrices). Without it the whole object is searched.
     #[arg(long)]
     candidates: Option<PathBuf>,
+    /// Name of the cloud's frame, written as the grasp file's `frame` (e.g. `panda_link0` when
+    /// the cloud is in the robot's base frame, so that `ik --target` needs no `--base-in-frame`).
+    #[arg(long, default_value = "world")]
+    frame: String,
     /// Also draw the cloud, the local surface and the grasp.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -307,7 +325,10 @@ pub(crate) fn train_part(
 
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     candle_threads_default();
-    let part = parse_part(&args.part)?;
+    if let (Some(meshes), Some(grasp), Some(out)) = (&args.meshes, &args.grasp, &args.out) {
+        return train_own(&args, meshes, grasp, out);
+    }
+    let part = parse_part(args.part.as_deref().unwrap_or("handle"))?;
     let dir = args.out.unwrap_or_else(|| {
         util::workspace_root()
             .join("target/grasp-transfer/models")
@@ -329,6 +350,111 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         part.name(),
         model.epochs_done,
         dir.display()
+    );
+    Ok(())
+}
+
+/// `cargo xtask train grasp-transfer --meshes DIR --grasp FILE --out DIR`: the user's own
+/// meshes through [`grasp_transfer::train_from_folder`], with a progress bar.
+fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyhow::Result<()> {
+    check_outputs(&[meshes, grasp], &[Output::Folder(out)])?;
+    let resolved = args
+        .preset
+        .resolve(Part::Handle, args.seed, args.config.as_deref())?;
+    let mut train = resolved.train;
+    if let Some(e) = args.epochs {
+        train.epochs = e;
+    }
+    let name = grasp
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "part".into());
+    let options = grasp_transfer::UserTraining {
+        train,
+        pools: resolved.pools,
+        part_radius_m: args.part_radius,
+        restart: args.restart,
+        name,
+    };
+    let _lock = util::lock_output(
+        out,
+        &format!("train grasp-transfer --meshes {}", meshes.display()),
+        args.restart || args.break_lock,
+    )?;
+    // The folder is read before the bar starts: say what was found.
+    let folder = grasp_transfer::read_mesh_folder(meshes, grasp)?;
+    for w in folder.warnings() {
+        eprintln!("warning: {w}");
+    }
+    let cfg = grasp_transfer::user_data::user_train_config(&folder, &options)?;
+    eprintln!(
+        "{} meshes of `{}` (demonstration on `{}`, its frame {:.1} mm from the surface); {} epochs of batch {}, local radius {:.3} (unit sphere)",
+        folder.meshes.len(),
+        meshes.display(),
+        folder.meshes[0].file_name(),
+        folder.grasp_surface_distance_m * 1e3,
+        cfg.epochs,
+        cfg.batch_size,
+        cfg.radius
+    );
+    drop(folder);
+    let bar = ProgressBar::new(cfg.epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} epochs {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix("train own meshes");
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let every = (cfg.epochs / 10).max(1);
+    let total = cfg.epochs;
+    let report = grasp_transfer::train_from_folder(
+        meshes,
+        grasp,
+        out,
+        &options,
+        &candle_core::Device::Cpu,
+        &mut |s| {
+            if !tty && ((s.epoch + 1) % every == 0 || s.epoch + 1 == total) {
+                eprintln!(
+                    "train epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
+                    s.epoch + 1,
+                    total,
+                    s.loss,
+                    s.sdf,
+                    s.latent,
+                    s.translation,
+                    s.seconds
+                );
+            }
+            bar.set_position(s.epoch as u64 + 1);
+            bar.set_message(format!(
+                "loss {:.2} (sdf {:.2}, z {:.3}, t {:.3})",
+                s.loss, s.sdf, s.latent, s.translation
+            ));
+            true
+        },
+    )?;
+    bar.finish();
+    match report.start {
+        grasp_transfer::Start::Resume { epoch } => eprintln!("resumed at epoch {epoch}"),
+        grasp_transfer::Start::Finished => {
+            eprintln!("`{}` holds the finished model; nothing to train", out.display())
+        }
+        _ => {}
+    }
+    if let Some(aside) = &report.moved_aside {
+        eprintln!("moved the old `{}` aside to `{}`", out.display(), aside.display());
+    }
+    let last = report.model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
+    println!(
+        "trained `{}` on {} meshes ({} epochs, final loss {last:.3}); checkpoint `{}`",
+        report.model.name,
+        report.folder.meshes.len(),
+        report.model.epochs_done,
+        out.display()
     );
     Ok(())
 }
@@ -369,22 +495,15 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
         );
     }
     let candidates = match &args.candidates {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading `{}`", p.display()))?;
-            let mats: Vec<[[f64; 4]; 4]> = serde_json::from_str(&text)
-                .with_context(|| format!("`{}` is not a JSON list of 4×4 matrices", p.display()))?;
-            mats.iter()
-                .enumerate()
-                .map(|(i, r)| iso_from_rows(r, p, i))
-                .collect::<anyhow::Result<Vec<_>>>()?
-        }
+        Some(p) => read_candidates(p, &args.frame)?,
         None => Vec::new(),
     };
-    let cfg = args
+    let mut cfg = args
         .preset
         .resolve(Part::Handle, args.seed, args.config.as_deref())?
         .transfer;
+    // The local ball the model was trained with (a `--part-radius` model differs from 0.5).
+    cfg.radius = model.train_config.radius;
     let result =
         grasp_transfer::transfer(&model, &cloud.points, &candidates, &cfg).with_context(|| {
             format!(
@@ -393,38 +512,27 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
                 args.cloud.display()
             )
         })?;
-    let grasps: Vec<serde_json::Value> = result
+    let grasps: Vec<robot_io::Grasp> = result
         .grasps
         .iter()
         .enumerate()
-        .map(|(rank, g)| {
-            serde_json::json!({
-                "rank": rank,
-                "world_from_gripper": rows(&g.world_from_gripper.to_homogeneous()),
-                "fit_loss": g.fit_loss,
-                "flipped": g.flipped,
-                "candidate": g.candidate,
-                "colliding_points": g.colliding_points,
-                "latent": g.latent,
-                "world_from_canonical": rows(&g.world_from_canonical),
-                "local_surface": {"vertices": g.surface_vertices, "triangles": g.surface_triangles},
-            })
-        })
-        .collect();
-    let out = serde_json::json!({
+        .map(|(rank, g)| own_grasp(g, rank, &cloud.points))
+        .collect::<anyhow::Result<_>>()?;
+    let mut file = robot_io::GraspFile::new(&args.frame, grasps);
+    file.details = Some(serde_json::json!({
+        "producer": "cargo xtask transfer",
         "model": args.model.display().to_string(),
         "part": model.name,
         "cloud": args.cloud.display().to_string(),
         "points": cloud.points.len(),
-        "grasp_frame": "approach along +x, fingers close along z (metres, world frame)",
+        "score": "minus the fit loss (higher is better)",
         "hypotheses": result.hypotheses,
         "removed_for_collision": result.removed_for_collision,
         "seconds": result.seconds,
         "config": cfg,
         "commit": util::git_commit(),
-        "grasps": grasps,
-    });
-    util::write_atomic(&args.out, serde_json::to_string_pretty(&out)?.as_bytes())?;
+    }));
+    robot_io::write_grasp_file(&args.out, &file)?;
     if let Some(png) = &args.png {
         let surface: Vec<nalgebra::Point3<f64>> = result
             .grasps
@@ -465,6 +573,74 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
         ),
     }
     Ok(())
+}
+
+/// One transferred grasp as a grasp-file entry: the pose, the opening (the span across the
+/// fingers of the cloud points in the closing region of the fully open hand, plus 1 cm, at most
+/// the hand's 8 cm; 8 cm when the region is empty), score = −fit loss, the support (points in
+/// the closing region) and collisions, and the method's details.
+fn own_grasp(
+    g: &grasp_transfer::Grasp,
+    rank: usize,
+    cloud: &[nalgebra::Point3<f64>],
+) -> anyhow::Result<robot_io::Grasp> {
+    let hand = robot_io::ParallelJawGripper::panda();
+    let open = grasp_transfer::gripper::OPENING_M;
+    let inside = robot_io::closing_region_points(&hand, &g.world_from_gripper, open, cloud)?;
+    let span = inside
+        .iter()
+        .map(|&i| {
+            g.world_from_gripper
+                .inverse_transform_point(&cloud[i])
+                .z
+                .abs()
+        })
+        .fold(None, |m: Option<f64>, z| Some(m.map_or(z, |m| m.max(z))));
+    let width = span.map_or(open, |z| (2.0 * z + 0.01).min(open));
+    let mut out = robot_io::Grasp::from_pose(&g.world_from_gripper, width);
+    out.score = Some(-g.fit_loss);
+    out.fit_loss = Some(g.fit_loss);
+    out.support = Some(inside.len() as u64);
+    out.collisions = g.colliding_points.map(|c| c as u64);
+    out.details = Some(serde_json::json!({
+        "rank": rank,
+        "flipped": g.flipped,
+        "candidate": g.candidate,
+        "ball_support": g.support,
+        "latent": g.latent,
+        "world_from_canonical": rows(&g.world_from_canonical),
+        "local_surface": {"vertices": g.surface_vertices, "triangles": g.surface_triangles},
+    }));
+    Ok(out)
+}
+
+/// The candidate frames of `transfer --candidates`: a grasp file in `frame`, or a JSON list of
+/// 4×4 row-major matrices (the former format).
+fn read_candidates(p: &Path, frame: &str) -> anyhow::Result<Vec<Isometry3<f64>>> {
+    match robot_io::read_grasp_file(p) {
+        Ok(file) => {
+            anyhow::ensure!(
+                file.frame == frame,
+                "`{}`: the candidates are in frame `{}`, but the cloud is in `{frame}` (--frame)",
+                p.display(),
+                file.frame
+            );
+            Ok(file.poses())
+        }
+        Err(grasp_err) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading `{}`", p.display()))?;
+            match serde_json::from_str::<Vec<[[f64; 4]; 4]>>(&text) {
+                Ok(mats) => mats
+                    .iter()
+                    .enumerate()
+                    .map(|(i, r)| iso_from_rows(r, p, i))
+                    .collect(),
+                Err(_) => Err(anyhow::Error::new(grasp_err)
+                    .context("--candidates is neither a grasp file nor a list of 4×4 matrices")),
+            }
+        }
+    }
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
