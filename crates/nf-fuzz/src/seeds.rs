@@ -163,6 +163,7 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
                 b
             },
             b"VERSION .7\nFIELDS x y z intensity\nSIZE 8 8 8 2\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 1\nHEIGHT 2\nDATA ascii\n1 2 3 4\n5 6 7 8\n".to_vec(),
+            pcd_compressed_seed(),
         ],
         Reader::Xyz => vec![
             via_file(dir, "c.xyz", |p| sdf_data::write_cloud(p, &small_cloud(false)).map_err(e))?,
@@ -282,4 +283,25 @@ fn nfmp_model_seeds(dir: &Path) -> Result<Vec<Vec<u8>>, String> {
         &read(&d.join("manifest.json"))?,
         &join_pair(&read(&json)?, &read(&weights)?),
     )])
+}
+
+/// A PCL-style `DATA binary_compressed` PCD (float32 x y z, u32 rgb, 2 points): the fields one
+/// after the other, LZF-coded by hand as literal runs and one back-reference (the two equal rgb
+/// values), so the fuzzer starts inside the decoder.
+fn pcd_compressed_seed() -> Vec<u8> {
+    let mut raw = Vec::new();
+    for v in [0.5f32, 1.0, -1.25, 2.0, 2.0, 3.0] {
+        raw.extend_from_slice(&v.to_le_bytes());
+    }
+    let mut lzf = vec![23u8];
+    lzf.extend_from_slice(&raw);
+    // rgb: 4 literal bytes, then 4 bytes copied from 4 back (length 4 − 2 = 2 in the top bits).
+    lzf.push(3);
+    lzf.extend_from_slice(&0xff00ffu32.to_le_bytes());
+    lzf.extend_from_slice(&[2 << 5, 3]);
+    let mut b = b"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA binary_compressed\n".to_vec();
+    b.extend_from_slice(&(lzf.len() as u32).to_le_bytes());
+    b.extend_from_slice(&32u32.to_le_bytes());
+    b.extend_from_slice(&lzf);
+    b
 }

@@ -23,7 +23,7 @@ use crate::mesh::check_finite;
 use crate::mesh_io::{extension, read_bytes, read_ply_data, write_atomic, write_ply_bytes};
 
 pub use self::npy::{MAX_NPY_HEADER, read_npy_points};
-pub use self::pcd::{MAX_PCD_COUNT, PcdEncoding};
+pub use self::pcd::{LZF_MAX_RATIO, MAX_PCD_COUNT, MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress};
 
 /// The most points a cloud file may announce (2^28 ≈ 268 million, 6.4 GB as `f64` points); a
 /// header announcing more is refused before any allocation.
@@ -32,7 +32,7 @@ pub const MAX_CLOUD_POINTS: usize = 1 << 28;
 /// Point-cloud file formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CloudFormat {
-    /// Point Cloud Library `.pcd`, ASCII or binary (not `binary_compressed`).
+    /// Point Cloud Library `.pcd`: ASCII, binary or `binary_compressed` (LZF).
     Pcd,
     /// `.ply` vertices (faces ignored).
     Ply,
@@ -133,10 +133,12 @@ pub fn read_cloud_dropping_non_finite(path: &Path) -> Result<(PointCloud, usize)
     Ok((cloud.select(&keep), dropped))
 }
 
-/// Writes a point cloud atomically, the format chosen by the extension (PCD binary, PLY binary
-/// little-endian, XYZ text with full precision, `.npy` `float64` without the normals).
+/// Writes a point cloud atomically, the format chosen by the extension (PCD binary `float32`,
+/// `SIZE 4`, as PCL's `PointXYZ` loaders expect; PLY binary little-endian `f64`, XYZ text with
+/// full precision, `.npy` `float64` without the normals). For an exact PCD round trip write
+/// [`PcdEncoding::Binary`] (`f64`) with [`write_cloud_with`].
 pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
-    write_cloud_with(path, cloud, PcdEncoding::Binary)
+    write_cloud_with(path, cloud, PcdEncoding::BinaryF32)
 }
 
 /// [`write_cloud`] with a choice of PCD encoding (ignored for other formats).

@@ -42,7 +42,8 @@ pub use crate::cloud::{
     principal_spread, radius_inliers, radius_outlier_removal, voxel_downsample,
 };
 pub use crate::cloud_io::{
-    CloudFormat, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT, PcdEncoding, read_cloud,
+    CloudFormat, LZF_MAX_RATIO, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT,
+    MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress, read_cloud,
     read_cloud_bytes, read_cloud_dropping_non_finite, read_npy_points, write_cloud,
     write_cloud_with,
 };

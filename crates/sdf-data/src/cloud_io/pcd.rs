@@ -1,4 +1,5 @@
-//! PCD (Point Cloud Library) files, version 0.7: `DATA ascii` and `DATA binary`.
+//! PCD (Point Cloud Library) files, version 0.7: `DATA ascii`, `DATA binary` and
+//! `DATA binary_compressed` (what PCL and Open3D write by default).
 //!
 //! Fields `x y z` are required, `normal_x normal_y normal_z` are read when present, every other
 //! field is skipped. Types `F` (4 or 8 bytes), `I` and `U` (1, 2, 4 or 8 bytes) are understood.
@@ -8,6 +9,16 @@
 //! announced number of points must fit in the bytes that follow the header (at least one byte per
 //! value in binary, one character and one separator per value in ASCII) and stay below
 //! [`crate::MAX_CLOUD_POINTS`] before anything is allocated for them.
+//!
+//! `binary_compressed` (PCL's `PCDWriter::writeBinaryCompressed`): after the header, the
+//! compressed and the uncompressed size (two little-endian `u32`), then the LZF-compressed
+//! data, which uncompressed is the records' fields one after the other (all points' `x`, then
+//! all `y`, ...). The uncompressed size must be exactly points × record size, at most
+//! [`MAX_PCD_UNCOMPRESSED`] bytes and at most [`LZF_MAX_RATIO`] × the compressed size (the most
+//! LZF can expand), all checked before the output is allocated; the decoder ([`lzf_decompress`])
+//! refuses a back-reference before the start, a run past the end and a short result.
+//! LZF is decoded here by hand (about 40 lines): the crates.io `lzf` crate is marked deprecated
+//! by its author, and the format is small and fully specified (liblzf's `lzf_d.c`).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -22,13 +33,77 @@ use crate::error::{Error, Result};
 /// 1 for coordinates and at most a few hundred for descriptors (FPFH: 33, SHOT: 352).
 pub const MAX_PCD_COUNT: u64 = 4096;
 
+/// Largest uncompressed data of a `binary_compressed` PCD (1 GiB).
+pub const MAX_PCD_UNCOMPRESSED: u64 = 1 << 30;
+/// The most LZF expands: a 3-byte back-reference copies 264 bytes.
+pub const LZF_MAX_RATIO: u64 = 88;
+
 /// How a PCD file stores its points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PcdEncoding {
-    /// One text line per point.
+    /// One text line per point, full `f64` precision.
     Ascii,
-    /// Packed little-endian records.
+    /// Packed little-endian `f64` records (`SIZE 8`): exact round trips.
     Binary,
+    /// Packed little-endian `f32` records (`SIZE 4`, `TYPE F`): what PCL's `PointXYZ` loaders
+    /// expect; coordinates are rounded to `f32` (about 0.06 µm at 1 m).
+    BinaryF32,
+}
+
+/// Decompresses LZF `input` into exactly `out_len` bytes (liblzf's format: a control byte
+/// below 32 starts a literal run of `ctrl + 1` bytes; otherwise its top 3 bits are the
+/// back-reference length − 2 (7: one more length byte follows), its low 5 bits and the next
+/// byte the offset − 1). Errors on a malformed stream, never reads or writes out of bounds, and
+/// allocates `out_len` bytes once.
+pub fn lzf_decompress(input: &[u8], out_len: usize) -> std::result::Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(out_len);
+    let mut i = 0;
+    while i < input.len() {
+        let ctrl = input[i] as usize;
+        i += 1;
+        if ctrl < 32 {
+            let len = ctrl + 1;
+            let run = input
+                .get(i..i + len)
+                .ok_or_else(|| format!("literal run of {len} bytes at byte {} passes the end of the data", i - 1))?;
+            if out.len() + len > out_len {
+                return Err(format!("data decompress to more than the announced {out_len} bytes"));
+            }
+            out.extend_from_slice(run);
+            i += len;
+        } else {
+            let mut len = ctrl >> 5;
+            if len == 7 {
+                len += *input.get(i).ok_or("back-reference length passes the end of the data")? as usize;
+                i += 1;
+            }
+            len += 2;
+            let low = *input.get(i).ok_or("back-reference offset passes the end of the data")? as usize;
+            i += 1;
+            let offset = ((ctrl & 0x1f) << 8 | low) + 1;
+            if offset > out.len() {
+                return Err(format!(
+                    "back-reference {offset} bytes back at output byte {} reaches before the start",
+                    out.len()
+                ));
+            }
+            if out.len() + len > out_len {
+                return Err(format!("data decompress to more than the announced {out_len} bytes"));
+            }
+            let start = out.len() - offset;
+            for k in 0..len {
+                let b = out[start + k];
+                out.push(b);
+            }
+        }
+    }
+    if out.len() != out_len {
+        return Err(format!(
+            "data decompress to {} bytes, the header announces {out_len}",
+            out.len()
+        ));
+    }
+    Ok(out)
 }
 
 #[derive(Clone, Debug)]
@@ -39,6 +114,8 @@ struct Field {
     /// Byte offset in a binary record / value offset in an ASCII line.
     offset: usize,
     value_offset: usize,
+    /// Values per point.
+    count: usize,
 }
 
 fn decode(bytes: &[u8], kind: u8, size: usize) -> Option<f64> {
@@ -192,6 +269,7 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             kind: kinds[i],
             offset,
             value_offset,
+            count: counts[i] as usize,
         });
         // Bounded above: sizes ≤ 8 (checked by `decode`), counts ≤ MAX_PCD_COUNT, and at most
         // one field per header token.
@@ -225,13 +303,8 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
         "binary" => ((record as u64).saturating_mul(n), "points"),
         // At least one character and one separator per value.
         "ascii" => ((2 * n_values as u64).saturating_mul(n), "points"),
-        "binary_compressed" => {
-            return Err(Error::parse(
-                path,
-                line_no,
-                "`DATA binary_compressed` is not supported (ascii and binary are)",
-            ));
-        }
+        // The two sizes; the rest is checked below.
+        "binary_compressed" => (8, "compressed sizes"),
         other => {
             return Err(Error::parse(
                 path,
@@ -259,7 +332,47 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     let n = n as usize;
     let mut points = Vec::with_capacity(n);
     let mut normals = normal_fields.map(|_| Vec::with_capacity(n));
-    if data == "binary" {
+    if data == "binary_compressed" {
+        let word = |k: usize| u32::from_le_bytes([body[k], body[k + 1], body[k + 2], body[k + 3]]) as u64;
+        let (compressed, uncompressed) = (word(0), word(4));
+        let data_bytes = &body[8..];
+        let bad = |message: String| Error::parse(path, line_no, message);
+        if compressed > data_bytes.len() as u64 {
+            return Err(Error::Truncated {
+                path: path.to_path_buf(),
+                what: "compressed bytes",
+                claimed: compressed,
+                needed_bytes: compressed,
+                available_bytes: data_bytes.len() as u64,
+            });
+        }
+        let want = (record as u64).saturating_mul(n as u64);
+        if uncompressed != want {
+            return Err(bad(format!(
+                "binary_compressed data announce {uncompressed} uncompressed bytes; {n} points of {record} bytes are {want}"
+            )));
+        }
+        if uncompressed > MAX_PCD_UNCOMPRESSED
+            || uncompressed > compressed.saturating_mul(LZF_MAX_RATIO).saturating_add(264)
+        {
+            return Err(bad(format!(
+                "binary_compressed data announce {uncompressed} uncompressed bytes from {compressed} compressed; at most {LZF_MAX_RATIO} × the compressed size and {MAX_PCD_UNCOMPRESSED} bytes are accepted"
+            )));
+        }
+        let raw = lzf_decompress(&data_bytes[..compressed as usize], uncompressed as usize)
+            .map_err(|m| bad(format!("binary_compressed data: {m}")))?;
+        // Field-major: field f's values of all points start at n · offset.
+        let get = |f: &Field, i: usize| {
+            let at = n * f.offset + i * f.size * f.count;
+            decode(&raw[at..], f.kind, f.size).unwrap_or(f64::NAN)
+        };
+        for i in 0..n {
+            points.push(Point3::new(get(fx, i), get(fy, i), get(fz, i)));
+            if let (Some(nf), Some(out)) = (normal_fields, normals.as_mut()) {
+                out.push(Vector3::new(get(nf[0], i), get(nf[1], i), get(nf[2], i)));
+            }
+        }
+    } else if data == "binary" {
         for i in 0..n {
             let rec = &body[i * record..(i + 1) * record];
             let get = |f: &Field| decode(&rec[f.offset..], f.kind, f.size).unwrap_or(f64::NAN);
@@ -308,7 +421,8 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     Ok(PointCloud { points, normals })
 }
 
-/// PCD bytes with `F 8` (double) fields, so a round trip is exact.
+/// PCD bytes: `F 8` (double) fields for [`PcdEncoding::Binary`] and [`PcdEncoding::Ascii`], so
+/// a round trip is exact; `F 4` for [`PcdEncoding::BinaryF32`].
 pub(crate) fn write(cloud: &PointCloud, encoding: PcdEncoding) -> Vec<u8> {
     let n = cloud.len();
     let with_normals = cloud.normals.is_some();
@@ -326,7 +440,8 @@ pub(crate) fn write(cloud: &PointCloud, encoding: PcdEncoding) -> Vec<u8> {
     );
     let _ = writeln!(h, "VERSION 0.7");
     let _ = writeln!(h, "FIELDS {names}");
-    let _ = writeln!(h, "SIZE {}", rep("8"));
+    let f32_data = encoding == PcdEncoding::BinaryF32;
+    let _ = writeln!(h, "SIZE {}", rep(if f32_data { "4" } else { "8" }));
     let _ = writeln!(h, "TYPE {}", rep("F"));
     let _ = writeln!(h, "COUNT {}", rep("1"));
     let _ = writeln!(h, "WIDTH {n}");
@@ -338,7 +453,7 @@ pub(crate) fn write(cloud: &PointCloud, encoding: PcdEncoding) -> Vec<u8> {
         "DATA {}",
         match encoding {
             PcdEncoding::Ascii => "ascii",
-            PcdEncoding::Binary => "binary",
+            PcdEncoding::Binary | PcdEncoding::BinaryF32 => "binary",
         }
     );
     let mut out = h.into_bytes();
@@ -352,6 +467,11 @@ pub(crate) fn write(cloud: &PointCloud, encoding: PcdEncoding) -> Vec<u8> {
             PcdEncoding::Binary => {
                 for v in vals {
                     out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+            PcdEncoding::BinaryF32 => {
+                for v in vals {
+                    out.extend_from_slice(&(v as f32).to_le_bytes());
                 }
             }
             PcdEncoding::Ascii => {

@@ -26,11 +26,33 @@ fn round_trips_are_exact() {
     let dir = tempfile::tempdir().unwrap();
     for normals in [false, true] {
         let c = cloud(normals);
-        for name in ["c.pcd", "c.ply", "c.xyz", "c.txt"] {
+        for name in ["c.ply", "c.xyz", "c.txt"] {
             let p = dir.path().join(name);
             write_cloud(&p, &c).unwrap();
             assert_eq!(read_cloud(&p).unwrap(), c, "{name} normals={normals}");
         }
+        // PCD: float32 by default (`SIZE 4`, PCL's PointXYZ), exact after rounding to f32;
+        // f64 (`SIZE 8`) on request, exact.
+        let p = dir.path().join("c.pcd");
+        write_cloud(&p, &c).unwrap();
+        let text = std::fs::read(&p).unwrap();
+        let header = String::from_utf8_lossy(&text[..text.len().min(300)]).into_owned();
+        assert!(header.contains("SIZE 4 4 4") && header.contains("TYPE F F F"), "{header}");
+        let rounded = PointCloud {
+            points: c
+                .points
+                .iter()
+                .map(|q| q.map(|v| f64::from(v as f32)))
+                .collect(),
+            normals: c.normals.as_ref().map(|n| {
+                n.iter()
+                    .map(|v| v.map(|x| f64::from(x as f32)))
+                    .collect()
+            }),
+        };
+        assert_eq!(read_cloud(&p).unwrap(), rounded, "pcd f32 normals={normals}");
+        write_cloud_with(&p, &c, PcdEncoding::Binary).unwrap();
+        assert_eq!(read_cloud(&p).unwrap(), c, "pcd f64 normals={normals}");
         let p = dir.path().join("a.pcd");
         write_cloud_with(&p, &c, PcdEncoding::Ascii).unwrap();
         assert!(std::fs::read_to_string(&p).unwrap().contains("DATA ascii"));
@@ -140,7 +162,7 @@ fn malformed_clouds() {
         "lzf.pcd",
         &pcl_style("binary_compressed", 1, b"\0\0\0\0"),
     );
-    assert!(err(&p).to_string().contains("binary_compressed"));
+    assert!(matches!(err(&p), Error::Truncated { .. }), "{}", err(&p));
     let p = write(dir.path(), "empty.xyz", b"# nothing\n");
     assert!(matches!(err(&p), Error::Empty { .. }));
 }
@@ -277,4 +299,78 @@ fn npy_headers_are_checked_before_allocating() {
     b.splice(fortran..fortran + 5, *b"True ");
     let p = write(dir.path(), "bad.npy", &b);
     assert!(read_cloud(&p).unwrap_err().to_string().contains("Fortran"));
+}
+
+#[test]
+fn lzf_decodes_by_the_format_and_refuses_malformed_streams() {
+    // By hand from the format: literal run of 3 ("abc"), then a back-reference of length 9
+    // (top bits 7, extra length byte 0) from 3 back.
+    let out = sdf_data::lzf_decompress(&[0x02, b'a', b'b', b'c', 0xE0, 0x00, 0x02], 12).unwrap();
+    assert_eq!(out, b"abcabcabcabc");
+    // A back-reference before the start, a literal past the end, too much and too little data.
+    assert!(sdf_data::lzf_decompress(&[0x20, 0x05], 3).unwrap_err().contains("before the start"));
+    assert!(sdf_data::lzf_decompress(&[0x05, 1, 2], 6).unwrap_err().contains("end"));
+    assert!(sdf_data::lzf_decompress(&[0x02, 1, 2, 3], 2).is_err());
+    assert!(sdf_data::lzf_decompress(&[0x02, 1, 2, 3], 4).is_err());
+}
+
+/// The PCL layout of `binary_compressed`: fields one after the other, LZF with a header of
+/// compressed and uncompressed sizes.
+fn compressed_pcd(lzf: &[u8], uncompressed: u32, n: usize) -> Vec<u8> {
+    let mut body = (lzf.len() as u32).to_le_bytes().to_vec();
+    body.extend_from_slice(&uncompressed.to_le_bytes());
+    body.extend_from_slice(lzf);
+    pcl_style("binary_compressed", n, &body)
+}
+
+#[test]
+fn pcd_binary_compressed_reads_the_pcl_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let pts = [[0.5f32, -1.25, 2.0], [1.0, 2.0, 3.0], [-0.125, 0.0, 7.5]];
+    // Field-major: x of every point, then y, then z, then rgb.
+    let mut raw = Vec::new();
+    for k in 0..3 {
+        for p in &pts {
+            raw.extend_from_slice(&p[k].to_le_bytes());
+        }
+    }
+    // 36 bytes of coordinates as literal runs of 32 and 4, then rgb: one 4-byte literal and a
+    // back-reference of 8 bytes from 4 back (the three rgb values are equal).
+    let mut lzf = vec![31u8];
+    lzf.extend_from_slice(&raw[..32]);
+    lzf.push(3);
+    lzf.extend_from_slice(&raw[32..]);
+    lzf.push(3);
+    lzf.extend_from_slice(&0xff00ffu32.to_le_bytes());
+    lzf.extend_from_slice(&[6 << 5, 3]);
+    let p = write(dir.path(), "c.pcd", &compressed_pcd(&lzf, 48, 3));
+    let c = read_cloud(&p).unwrap();
+    let expect: Vec<Point3<f64>> = pts
+        .iter()
+        .map(|p| Point3::new(p[0].into(), p[1].into(), p[2].into()))
+        .collect();
+    assert_eq!(c.points, expect);
+
+    // The uncompressed size must be points × record.
+    let p = write(dir.path(), "size.pcd", &compressed_pcd(&lzf, 44, 3));
+    assert!(err(&p).to_string().contains("48"), "{}", err(&p));
+    // A huge claim (4 G points' worth from 10 bytes) is refused before anything is allocated.
+    let p = write(
+        dir.path(),
+        "huge.pcd",
+        &compressed_pcd(&[0u8; 10], u32::MAX - 15, (u32::MAX / 16) as usize),
+    );
+    let e = err(&p).to_string();
+    assert!(e.contains("points") || e.contains("compressed"), "{e}");
+    // More compressed bytes announced than follow.
+    let mut bad = compressed_pcd(&lzf, 48, 3);
+    bad.truncate(bad.len() - 5);
+    let p = write(dir.path(), "short.pcd", &bad);
+    assert!(matches!(err(&p), Error::Truncated { .. }), "{}", err(&p));
+    // A malformed stream names the problem.
+    let mut broken = lzf.clone();
+    let last = broken.len() - 1;
+    broken[last] = 200; // a back-reference far before the start
+    let p = write(dir.path(), "broken.pcd", &compressed_pcd(&broken, 48, 3));
+    assert!(err(&p).to_string().contains("before the start"), "{}", err(&p));
 }
