@@ -159,6 +159,15 @@ pub struct TransferArgs {
     /// the cloud is in the robot's base frame, so that `ik --target` needs no `--base-in-frame`).
     #[arg(long, default_value = "world")]
     frame: String,
+    /// Keep only the cloud's points in this box of its frame, `xmin,ymin,zmin,xmax,ymax,zmax`
+    /// (m), before anything else (a raw scene cloud: the object and a margin).
+    #[arg(long)]
+    crop: Option<String>,
+    /// Remove the table plane (RANSAC, seeded by `--seed`: a plane within 20° of the frame's
+    /// `+z`, its points within 5 mm and everything below it). The cloud must be in a frame whose
+    /// `+z` points up from the table: map a camera-frame cloud by `world_from_camera` first.
+    #[arg(long)]
+    remove_table: bool,
     /// Also draw the cloud, the local surface and the grasp.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -494,6 +503,7 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
             args.cloud.display()
         );
     }
+    let cloud = prepare_scene(cloud, &args)?;
     let candidates = match &args.candidates {
         Some(p) => read_candidates(p, &args.frame)?,
         None => Vec::new(),
@@ -612,6 +622,57 @@ fn own_grasp(
         "local_surface": {"vertices": g.surface_vertices, "triangles": g.surface_triangles},
     }));
     Ok(out)
+}
+
+/// `--crop` then `--remove-table` on the cloud read by `transfer`, saying what each removed.
+fn prepare_scene(
+    mut cloud: sdf_data::PointCloud,
+    args: &TransferArgs,
+) -> anyhow::Result<sdf_data::PointCloud> {
+    if let Some(text) = &args.crop {
+        let v: Vec<f64> = text
+            .split(',')
+            .map(|t| t.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| anyhow::anyhow!("--crop `{text}`: {e}"))?;
+        anyhow::ensure!(
+            v.len() == 6,
+            "--crop `{text}`: expected 6 numbers xmin,ymin,zmin,xmax,ymax,zmax"
+        );
+        let before = cloud.points.len();
+        let kept = sdf_data::crop_box(
+            &cloud.points,
+            &nalgebra::Point3::new(v[0], v[1], v[2]),
+            &nalgebra::Point3::new(v[3], v[4], v[5]),
+        )
+        .with_context(|| format!("--crop `{text}`"))?;
+        eprintln!(
+            "--crop kept {} of {before} points of `{}`",
+            kept.len(),
+            args.cloud.display()
+        );
+        cloud = sdf_data::PointCloud::from_points(kept);
+    }
+    if args.remove_table {
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(args.seed);
+        let t = sdf_data::remove_table_plane(
+            &cloud.points,
+            &sdf_data::TablePlaneConfig::default(),
+            &mut rng,
+        )
+        .with_context(|| format!("--remove-table on `{}`", args.cloud.display()))?;
+        eprintln!(
+            "--remove-table: plane normal ({:.3}, {:.3}, {:.3}) at {:.4} m, {} points removed, {} kept",
+            t.normal.x,
+            t.normal.y,
+            t.normal.z,
+            t.offset,
+            t.inliers,
+            t.kept.len()
+        );
+        cloud = sdf_data::PointCloud::from_points(t.kept);
+    }
+    Ok(cloud)
 }
 
 /// The candidate frames of `transfer --candidates`: a grasp file in `frame`, or a JSON list of

@@ -31,6 +31,7 @@ mod mesh_io;
 mod normalize;
 mod procedural;
 mod sampling;
+mod scene_cloud;
 mod sdf;
 mod watertight;
 
@@ -68,5 +69,6 @@ pub use crate::sampling::{
     SdfSampleSet, SdfSamplingConfig, SurfaceNormals, SurfaceSamples, sample_ball, sample_box,
     sample_near_surface, sample_sdf, sample_surface, vertex_normals,
 };
+pub use crate::scene_cloud::{TablePlane, TablePlaneConfig, crop_box, remove_table_plane};
 pub use crate::sdf::{MeshSdf, SdfSample, SignRule, signed_distances};
 pub use crate::watertight::{EdgeDefects, WatertightMesh, check_watertight, edge_defects};
