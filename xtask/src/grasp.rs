@@ -136,6 +136,11 @@ pub struct TrainArgs {
     /// (default: 0.5 of the mesh's bounding radius, the paper's).
     #[arg(long, requires = "meshes")]
     part_radius: Option<f64>,
+    /// The meshes are not in one shared pose: first bring every mesh into the demonstration
+    /// mesh's frame by the whole-object self-alignment (the preset's `[alignment]` model), then
+    /// train the part model; prints how far each mesh was moved.
+    #[arg(long, requires = "meshes")]
+    align: bool,
 }
 
 /// Arguments of `cargo xtask transfer`.
@@ -380,10 +385,11 @@ fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyho
         .unwrap_or_else(|| "part".into());
     let options = grasp_transfer::UserTraining {
         train,
-        pools: resolved.pools,
+        pools: resolved.pools.clone(),
         part_radius_m: args.part_radius,
         restart: args.restart,
         name,
+        align: args.align.then(|| resolved.alignment.clone()),
     };
     let _lock = util::lock_output(
         out,
@@ -425,7 +431,18 @@ fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyho
         out,
         &options,
         &candle_core::Device::Cpu,
-        &mut |s| {
+        &mut |stage, s| {
+            if stage == grasp_transfer::user_data::Stage::Align {
+                if s.epoch == 0 || (s.epoch + 1) % 25 == 0 {
+                    eprintln!(
+                        "align epoch {}: loss {:.3} (sdf {:.3})",
+                        s.epoch + 1,
+                        s.loss,
+                        s.sdf
+                    );
+                }
+                return true;
+            }
             if !tty && ((s.epoch + 1) % every == 0 || s.epoch + 1 == total) {
                 eprintln!(
                     "train epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
@@ -456,6 +473,17 @@ fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyho
     }
     if let Some(aside) = &report.moved_aside {
         eprintln!("moved the old `{}` aside to `{}`", out.display(), aside.display());
+    }
+    if let Some(moves) = &report.moves {
+        for m in moves {
+            println!(
+                "aligned `{}`: turned by {:.1}°, shifted by {:.1} mm into the frame of `{}`",
+                m.file,
+                m.angle_deg,
+                m.shift_m * 1e3,
+                report.folder.meshes[0].file_name()
+            );
+        }
     }
     let last = report.model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
     println!(

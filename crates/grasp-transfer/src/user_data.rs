@@ -433,15 +433,32 @@ impl PartInstance {
         pool_radius: f64,
         rng: &mut ChaCha8Rng,
     ) -> std::result::Result<PartInstance, UserDataError> {
+        Self::from_mesh_normalized(
+            mesh,
+            &mesh.normalized_from_grasp(object_from_grasp),
+            pools,
+            pool_radius,
+            rng,
+        )
+    }
+
+    /// [`PartInstance::from_mesh`] with the grasp frame given in the mesh's normalised frame
+    /// (`normalized_from_grasp`, unit-sphere units), as after [`align_meshes`].
+    pub fn from_mesh_normalized(
+        mesh: &UserMesh,
+        normalized_from_grasp: &Isometry3<f64>,
+        pools: &PoolConfig,
+        pool_radius: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> std::result::Result<PartInstance, UserDataError> {
         let s = mesh_samples(mesh, pools, rng)?;
-        let normalized_from_grasp = mesh.normalized_from_grasp(object_from_grasp);
         let err = |cause| UserDataError::Mesh {
             file: mesh.path.clone(),
             cause,
         };
-        let surf = sdf_data::local_surface(&s.surface, &normalized_from_grasp, pool_radius)
+        let surf = sdf_data::local_surface(&s.surface, normalized_from_grasp, pool_radius)
             .map_err(err)?;
-        let near = sdf_data::local_surface(&s.points, &normalized_from_grasp, pool_radius)
+        let near = sdf_data::local_surface(&s.points, normalized_from_grasp, pool_radius)
             .map_err(err)?;
         if surf.points.is_empty() || near.points.is_empty() {
             return Err(UserDataError::EmptyLocalSurface {
@@ -597,14 +614,33 @@ pub fn user_dataset(
     radius: f64,
     seed: u64,
 ) -> Result<PartDataset> {
+    user_dataset_aligned(folder, None, pools, radius, seed)
+}
+
+/// [`user_dataset`] after [`align_meshes`]: mesh `i`'s grasp frame is the demonstration's
+/// carried through `aligned[i]` (`normalized_0_from_normalized_i`) instead of applied in its
+/// own frame; `None` is [`user_dataset`].
+pub fn user_dataset_aligned(
+    folder: &MeshFolder,
+    aligned: Option<&[Isometry3<f64>]>,
+    pools: &PoolConfig,
+    radius: f64,
+    seed: u64,
+) -> Result<PartDataset> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let demo = folder.meshes[0].normalized_from_grasp(&folder.object_from_grasp);
     let instances = folder
         .meshes
         .iter()
-        .map(|m| {
-            PartInstance::from_mesh(
+        .enumerate()
+        .map(|(i, m)| {
+            let frame = match aligned {
+                Some(a) => a[i].inverse() * demo,
+                None => m.normalized_from_grasp(&folder.object_from_grasp),
+            };
+            PartInstance::from_mesh_normalized(
                 m,
-                &folder.object_from_grasp,
+                &frame,
                 pools,
                 POOL_RADIUS_FACTOR * radius,
                 &mut rng,
@@ -612,6 +648,72 @@ pub fn user_dataset(
         })
         .collect::<std::result::Result<Vec<_>, _>>()?;
     PartDataset::new(instances)
+}
+
+/// How far [`align_meshes`] moved one mesh into the demonstration mesh's frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MeshMove {
+    /// The mesh file name.
+    pub file: String,
+    /// Rotation angle, degrees.
+    pub angle_deg: f64,
+    /// Shift of the bounding-box centre, metres (demonstration mesh's scale).
+    pub shift_m: f64,
+}
+
+/// Whole-object self-alignment of the folder's meshes (the model of the paper's whole-object
+/// experiment, [`crate::alignment`]): one model over every normalised mesh whole (ball radius
+/// `config.train.radius`, poses without scale), whose learned rigid poses `P_i` bring the
+/// meshes into one canonical frame; returns `normalized_0_from_normalized_i = P_0⁻¹ P_i` per
+/// mesh (identity for the demonstration's) and how far each was moved. `config.train`'s
+/// instances become the meshes, its batch at most their number. Progress goes to `progress`.
+pub fn align_meshes(
+    folder: &MeshFolder,
+    config: &crate::alignment::AlignmentConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&EpochStats) -> bool,
+) -> Result<(Vec<Isometry3<f64>>, Vec<MeshMove>)> {
+    let n = folder.meshes.len();
+    let mut tc = config.train.clone();
+    tc.instances = n;
+    tc.batch_size = tc.batch_size.clamp(1, n);
+    let mut rng = ChaCha8Rng::seed_from_u64(tc.seed);
+    let instances = folder
+        .meshes
+        .iter()
+        .map(|m| {
+            PartInstance::from_mesh_normalized(
+                m,
+                &Isometry3::identity(),
+                &config.pools,
+                1e9,
+                &mut rng,
+            )
+        })
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let dataset = PartDataset::new(instances)?;
+    let mut model = PartModel::new("alignment", &tc, device)?;
+    crate::train::train(&mut model, &dataset, None, progress)?;
+    let rigid = |p: &crate::dataset::InstancePose| {
+        Isometry3::from_parts(
+            p.translation.into(),
+            nalgebra::UnitQuaternion::from_matrix(&p.rotation),
+        )
+    };
+    let poses = model.poses()?;
+    let p0_inv = rigid(&poses[0]).inverse();
+    let s0 = folder.meshes[0].normalized_from_object.scaling();
+    let aligned: Vec<Isometry3<f64>> = poses.iter().map(|p| p0_inv * rigid(p)).collect();
+    let moves = aligned
+        .iter()
+        .zip(&folder.meshes)
+        .map(|(a, m)| MeshMove {
+            file: m.file_name(),
+            angle_deg: a.rotation.angle().to_degrees(),
+            shift_m: a.translation.vector.norm() / s0,
+        })
+        .collect();
+    Ok((aligned, moves))
 }
 
 /// The options of [`train_from_folder`].
@@ -632,6 +734,20 @@ pub struct UserTraining {
     pub restart: bool,
     /// The model's name (recorded in the checkpoint; a resume must use the same).
     pub name: String,
+    /// Run the whole-object self-alignment ([`align_meshes`]) first with these settings, for
+    /// meshes that are not in one shared pose; `None`: the meshes are taken as aligned. The
+    /// alignment is not checkpointed: a resumed run aligns again (deterministically, from the
+    /// same seed and thread count).
+    pub align: Option<crate::alignment::AlignmentConfig>,
+}
+
+/// Which stage of [`train_from_folder`] a progress report is from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// The whole-object self-alignment (`UserTraining::align`).
+    Align,
+    /// The part model.
+    Part,
 }
 
 /// What [`train_from_folder`] did.
@@ -646,6 +762,8 @@ pub struct UserTrainReport {
     pub folder: MeshFolder,
     /// The configuration trained with.
     pub config: TrainConfig,
+    /// With `align`: how far each mesh was moved into the demonstration mesh's frame.
+    pub moves: Option<Vec<MeshMove>>,
 }
 
 /// The training configuration [`train_from_folder`] uses for `folder`: see [`UserTraining`].
@@ -677,7 +795,7 @@ pub fn train_from_folder(
     out: &Path,
     options: &UserTraining,
     device: &Device,
-    progress: &mut dyn FnMut(&EpochStats) -> bool,
+    progress: &mut dyn FnMut(Stage, &EpochStats) -> bool,
 ) -> Result<UserTrainReport> {
     if is_inside(out, meshes_dir) {
         return Err(UserDataError::OutputInsideMeshes {
@@ -692,10 +810,28 @@ pub fn train_from_folder(
         mut model,
         start,
         moved_aside,
-    } = open_for_training(out, &options.name, &config, options.restart, device)?;
+    } = open_for_training(out, &model_name(options), &config, options.restart, device)?;
+    let mut moves = None;
     if model.epochs_done < config.epochs {
-        let dataset = user_dataset(&folder, &options.pools, config.radius, config.seed)?;
-        crate::train::train(&mut model, &dataset, Some(out), progress)?;
+        let aligned = match &options.align {
+            Some(a) => {
+                let (aligned, m) =
+                    align_meshes(&folder, a, device, &mut |s| progress(Stage::Align, s))?;
+                moves = Some(m);
+                Some(aligned)
+            }
+            None => None,
+        };
+        let dataset = user_dataset_aligned(
+            &folder,
+            aligned.as_deref(),
+            &options.pools,
+            config.radius,
+            config.seed,
+        )?;
+        crate::train::train(&mut model, &dataset, Some(out), &mut |s| {
+            progress(Stage::Part, s)
+        })?;
     }
     Ok(UserTrainReport {
         model,
@@ -703,7 +839,18 @@ pub fn train_from_folder(
         moved_aside,
         folder,
         config,
+        moves,
     })
+}
+
+/// The checkpoint's model name: `options.name`, with ` (aligned)` when the meshes are
+/// self-aligned first (so that a resume with and without `align` cannot mix).
+pub fn model_name(options: &UserTraining) -> String {
+    if options.align.is_some() {
+        format!("{} (aligned)", options.name)
+    } else {
+        options.name.clone()
+    }
 }
 
 /// Whether `path` is `dir` or lies inside it (both resolved through their nearest existing

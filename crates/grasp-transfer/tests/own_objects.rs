@@ -63,6 +63,7 @@ fn smoke_training() -> UserTraining {
         part_radius_m: None,
         restart: false,
         name: "mug-handle".into(),
+        align: None,
     }
 }
 
@@ -104,7 +105,7 @@ fn trains_from_obj_files_and_transfers_to_an_unseen_mug() {
         &out,
         &smoke_training(),
         &candle_core::Device::Cpu,
-        &mut |s| {
+        &mut |_, s| {
             epochs += 1;
             s.loss.is_finite()
         },
@@ -124,7 +125,7 @@ fn trains_from_obj_files_and_transfers_to_an_unseen_mug() {
         &out,
         &smoke_training(),
         &candle_core::Device::Cpu,
-        &mut |_| panic!("a finished model trains no more"),
+        &mut |_, _| panic!("a finished model trains no more"),
     )
     .unwrap();
     assert_eq!(again.start, grasp_transfer::Start::Finished);
@@ -170,7 +171,7 @@ fn refused(meshes: &Path, demo: &Path) -> UserDataError {
         &out,
         &smoke_training(),
         &candle_core::Device::Cpu,
-        &mut |_| panic!("bad input trains nothing"),
+        &mut |_, _| panic!("bad input trains nothing"),
     )
     .err()
     .expect("bad input must be refused");
@@ -277,7 +278,7 @@ fn bad_input_is_refused_naming_the_file_and_the_field() {
         &meshes.join("model"),
         &smoke_training(),
         &candle_core::Device::Cpu,
-        &mut |_| panic!("refused"),
+        &mut |_, _| panic!("refused"),
     )
     .err()
     .unwrap();
