@@ -467,12 +467,19 @@ fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyho
     match report.start {
         grasp_transfer::Start::Resume { epoch } => eprintln!("resumed at epoch {epoch}"),
         grasp_transfer::Start::Finished => {
-            eprintln!("`{}` holds the finished model; nothing to train", out.display())
+            eprintln!(
+                "`{}` holds the finished model; nothing to train",
+                out.display()
+            )
         }
         _ => {}
     }
     if let Some(aside) = &report.moved_aside {
-        eprintln!("moved the old `{}` aside to `{}`", out.display(), aside.display());
+        eprintln!(
+            "moved the old `{}` aside to `{}`",
+            out.display(),
+            aside.display()
+        );
     }
     if let Some(moves) = &report.moves {
         for m in moves {
@@ -485,7 +492,12 @@ fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyho
             );
         }
     }
-    let last = report.model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
+    let last = report
+        .model
+        .history
+        .last()
+        .map(|s| s.loss)
+        .unwrap_or(f64::NAN);
     println!(
         "trained `{}` on {} meshes ({} epochs, final loss {last:.3}); checkpoint `{}`",
         report.model.name,

@@ -92,7 +92,10 @@ fn grasp_file_round_trips_through_transfer_ik_and_fk() {
     let truth = base_from_object * mugs[4].part(PartKind::Handle).unwrap();
     robot_io::write_grasp_file(
         &dir.join("candidates.json"),
-        &robot_io::GraspFile::new("panda_link0", vec![robot_io::Grasp::from_pose(&truth, 0.08)]),
+        &robot_io::GraspFile::new(
+            "panda_link0",
+            vec![robot_io::Grasp::from_pose(&truth, 0.08)],
+        ),
     )
     .unwrap();
     ok(
@@ -143,5 +146,9 @@ fn grasp_file_round_trips_through_transfer_ik_and_fk() {
     let p = Vector3::from_fn(|i, _| last[i][3].as_f64().unwrap());
     let want = Vector3::from(g.position);
     let err = (p - want).norm();
-    assert!(err < 1e-3, "tcp at {p:?}, the grasp at {want:?}: {:.3} mm", err * 1e3);
+    assert!(
+        err < 1e-3,
+        "tcp at {p:?}, the grasp at {want:?}: {:.3} mm",
+        err * 1e3
+    );
 }

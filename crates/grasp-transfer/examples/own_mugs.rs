@@ -11,7 +11,8 @@
 //! `DIR/scenes/truth.json`; `--rotate` instead turns each training mesh by a random rotation
 //! (the `--align` measurement).
 //!
-//! `… -- score DIR` reads `DIR/scenes/grasps_<k>.json` (what `cargo xtask transfer` wrote) and
+//! `… -- score DIR [TAG]` reads `DIR/scenes/grasps_<k>.json` (`grasps_<TAG>_<k>.json` with a
+//! tag; what `cargo xtask transfer` wrote) and
 //! prints, per scene, the best grasp's distance and angle (modulo the gripper's 180° symmetry)
 //! from the true handle frame; success is ≤ 10 mm and ≤ 15°.
 
@@ -34,9 +35,13 @@ const SCENES: usize = 6;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
-        Some("make") if args.len() >= 2 => make(Path::new(&args[1]), args.iter().any(|a| a == "--rotate")),
-        Some("score") if args.len() == 2 => score(Path::new(&args[1])),
-        _ => Err("usage: own_mugs make DIR [--rotate] | own_mugs score DIR".into()),
+        Some("make") if args.len() >= 2 => {
+            make(Path::new(&args[1]), args.iter().any(|a| a == "--rotate"))
+        }
+        Some("score") if (2..=3).contains(&args.len()) => {
+            score(Path::new(&args[1]), args.get(2).map(String::as_str))
+        }
+        _ => Err("usage: own_mugs make DIR [--rotate] | own_mugs score DIR [TAG]".into()),
     }
 }
 
@@ -58,19 +63,28 @@ fn make(dir: &Path, rotate: bool) -> Result<(), Box<dyn std::error::Error>> {
                 gauss(&mut rot_rng),
                 gauss(&mut rot_rng),
             ));
-            let mut mesh = sdf_data::read_mesh_bytes(text.as_bytes(), sdf_data::MeshFormat::Obj, Path::new(&name))?;
+            let mut mesh = sdf_data::read_mesh_bytes(
+                text.as_bytes(),
+                sdf_data::MeshFormat::Obj,
+                Path::new(&name),
+            )?;
             let (lo, hi) = mesh.bounding_box().ok_or("empty mesh")?;
             let c = nalgebra::center(&lo, &hi).coords;
-            let m = Isometry3::from_parts(c.into(), q) * Isometry3::from_parts((-c).into(), UnitQuaternion::identity());
+            let m = Isometry3::from_parts(c.into(), q)
+                * Isometry3::from_parts((-c).into(), UnitQuaternion::identity());
             mesh = mesh.transformed(&m);
             text = String::from_utf8(obj_bytes(&mesh))?;
             moved.push((name.clone(), q.angle().to_degrees()));
         }
         std::fs::write(dir.join("meshes").join(&name), text)?;
     }
-    let mut demo = robot_io::Grasp::from_pose(&CadMug::sample(TRAIN_SEEDS.start).handle_frame(), 0.02);
+    let mut demo =
+        robot_io::Grasp::from_pose(&CadMug::sample(TRAIN_SEEDS.start).handle_frame(), 0.02);
     demo.mesh = Some(format!("mug_{:02}.obj", TRAIN_SEEDS.start));
-    robot_io::write_grasp_file(&dir.join("demo.json"), &robot_io::GraspFile::new("object", vec![demo]))?;
+    robot_io::write_grasp_file(
+        &dir.join("demo.json"),
+        &robot_io::GraspFile::new("object", vec![demo]),
+    )?;
 
     let unseen = CadMug::sample(UNSEEN_SEED);
     std::fs::write(dir.join("scenes/unseen.obj"), unseen.obj("unseen"))?;
@@ -80,7 +94,8 @@ fn make(dir: &Path, rotate: bool) -> Result<(), Box<dyn std::error::Error>> {
     for k in 0..SCENES {
         let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let (dx, dy) = (rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05));
-        let world_from_object = Isometry3::new(Vector3::new(dx, dy, 0.0), Vector3::new(0.0, 0.0, yaw));
+        let world_from_object =
+            Isometry3::new(Vector3::new(dx, dy, 0.0), Vector3::new(0.0, 0.0, yaw));
         let scene = Scene::new(&[mesh.transformed(&world_from_object)])?;
         let intr = Intrinsics::from_fov_y(50f64.to_radians(), 96, 96)?;
         let centre = world_from_object * Point3::new(0.0, 0.0, 0.05);
@@ -96,25 +111,39 @@ fn make(dir: &Path, rotate: bool) -> Result<(), Box<dyn std::error::Error>> {
             let view = scene.partial_view(&cam, &noise, &mut rng)?;
             points.extend(view.points.into_iter().filter(|p| p.z > 0.002));
         }
-        sdf_data::write_cloud(&dir.join(format!("scenes/scene_{k}.pcd")), &PointCloud::from_points(points.clone()))?;
+        sdf_data::write_cloud(
+            &dir.join(format!("scenes/scene_{k}.pcd")),
+            &PointCloud::from_points(points.clone()),
+        )?;
         let truth = world_from_object * unseen.handle_frame();
         truths.push(robot_io::Grasp::from_pose(&truth, 0.02));
-        println!("scene {k}: {} points, yaw {:.1}°", points.len(), yaw.to_degrees());
+        println!(
+            "scene {k}: {} points, yaw {:.1}°",
+            points.len(),
+            yaw.to_degrees()
+        );
     }
-    robot_io::write_grasp_file(&dir.join("scenes/truth.json"), &robot_io::GraspFile::new("world", truths))?;
+    robot_io::write_grasp_file(
+        &dir.join("scenes/truth.json"),
+        &robot_io::GraspFile::new("world", truths),
+    )?;
     for (name, deg) in moved {
         println!("{name} turned by {deg:.1}°");
     }
     Ok(())
 }
 
-fn score(dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
+fn score(dir: &Path, tag: Option<&str>) -> Result<(), Box<dyn std::error::Error>> {
     let truth = robot_io::read_grasp_file(&dir.join("scenes/truth.json"))?;
     let mut ok = 0;
     println!("| scene | translation error mm | rotation error ° | fit loss | success |");
     println!("|---|---|---|---|---|");
     for (k, t) in truth.grasps.iter().enumerate() {
-        let file = robot_io::read_grasp_file(&dir.join(format!("scenes/grasps_{k}.json")))?;
+        let name = match tag {
+            Some(t) => format!("scenes/grasps_{t}_{k}.json"),
+            None => format!("scenes/grasps_{k}.json"),
+        };
+        let file = robot_io::read_grasp_file(&dir.join(name))?;
         let Some(best) = file.grasps.first() else {
             println!("| {k} | no grasp | | | no |");
             continue;
@@ -131,7 +160,10 @@ fn score(dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
             if success { "yes" } else { "no" }
         );
     }
-    println!("handle grasped (≤ 10 mm, ≤ 15°) in {ok} of {} scenes", truth.grasps.len());
+    println!(
+        "handle grasped (≤ 10 mm, ≤ 15°) in {ok} of {} scenes",
+        truth.grasps.len()
+    );
     Ok(())
 }
 

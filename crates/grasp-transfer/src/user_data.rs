@@ -247,7 +247,9 @@ impl UserMesh {
         };
         mesh.validate().map_err(mesh_err)?;
         let (lo, hi) = mesh.bounding_box().ok_or_else(|| {
-            mesh_err(sdf_data::Error::InvalidArgument("the mesh has no vertices".into()))
+            mesh_err(sdf_data::Error::InvalidArgument(
+                "the mesh has no vertices".into(),
+            ))
         })?;
         let extent = (hi - lo).max();
         let (min_m, max_m) = MESH_EXTENT_RANGE_M;
@@ -282,19 +284,14 @@ impl UserMesh {
                 // Closed shells that may overlap (parts exported without a boolean union): the
                 // nearest face can be a buried one, so pseudo-normals can give the wrong sign;
                 // the winding number counts 2 in an overlap, which is inside.
-                let warning = flipped.then(|| {
-                    format!("mesh `{}`: faces pointed inward; flipped", path.display())
-                });
+                let warning = flipped
+                    .then(|| format!("mesh `{}`: faces pointed inward; flipped", path.display()));
                 let sdf = MeshSdf::with_winding_number(w.mesh()).map_err(mesh_err)?;
                 (w.into_inner(), sdf, SignRule::WindingNumber, warning)
             }
             Ok((w, flipped)) => {
-                let warning = flipped.then(|| {
-                    format!(
-                        "mesh `{}`: faces pointed inward; flipped",
-                        path.display()
-                    )
-                });
+                let warning = flipped
+                    .then(|| format!("mesh `{}`: faces pointed inward; flipped", path.display()));
                 let sdf = MeshSdf::new(&w);
                 (w.into_inner(), sdf, SignRule::PseudoNormal, warning)
             }
@@ -336,7 +333,8 @@ impl UserMesh {
     /// `normalized_from_grasp`: a grasp frame given in the object frame (metres), its origin
     /// mapped by the normalisation, its rotation kept.
     pub fn normalized_from_grasp(&self, object_from_grasp: &Isometry3<f64>) -> Isometry3<f64> {
-        let origin = self.normalized_from_object * Point3::from(object_from_grasp.translation.vector);
+        let origin =
+            self.normalized_from_object * Point3::from(object_from_grasp.translation.vector);
         Isometry3::from_parts(origin.coords.into(), object_from_grasp.rotation)
     }
 }
@@ -456,10 +454,10 @@ impl PartInstance {
             file: mesh.path.clone(),
             cause,
         };
-        let surf = sdf_data::local_surface(&s.surface, normalized_from_grasp, pool_radius)
-            .map_err(err)?;
-        let near = sdf_data::local_surface(&s.points, normalized_from_grasp, pool_radius)
-            .map_err(err)?;
+        let surf =
+            sdf_data::local_surface(&s.surface, normalized_from_grasp, pool_radius).map_err(err)?;
+        let near =
+            sdf_data::local_surface(&s.points, normalized_from_grasp, pool_radius).map_err(err)?;
         if surf.points.is_empty() || near.points.is_empty() {
             return Err(UserDataError::EmptyLocalSurface {
                 file: mesh.path.clone(),
@@ -492,7 +490,10 @@ pub struct MeshFolder {
 impl MeshFolder {
     /// The warnings of the meshes (not watertight, flipped), each naming its file.
     pub fn warnings(&self) -> Vec<String> {
-        self.meshes.iter().filter_map(|m| m.warning.clone()).collect()
+        self.meshes
+            .iter()
+            .filter_map(|m| m.warning.clone())
+            .collect()
     }
 }
 
@@ -582,7 +583,7 @@ pub fn read_mesh_folder(
         meshes.push(UserMesh::read(&files[i])?);
     }
     let distance = meshes[0].distance_m(&Point3::from(object_from_grasp.translation.vector));
-    if !(distance <= MAX_GRASP_SURFACE_DISTANCE_M) {
+    if distance.is_nan() || distance > MAX_GRASP_SURFACE_DISTANCE_M {
         return Err(UserDataError::GraspFarFromSurface {
             file: grasp_file.to_path_buf(),
             mesh: demo_name,
@@ -778,7 +779,9 @@ pub fn user_train_config(folder: &MeshFolder, options: &UserTraining) -> Result<
     cfg.instances = n;
     cfg.radius = match options.part_radius_m {
         None => DEFAULT_PART_RADIUS,
-        Some(r) if r.is_finite() && r > 0.0 => r * folder.meshes[0].normalized_from_object.scaling(),
+        Some(r) if r.is_finite() && r > 0.0 => {
+            r * folder.meshes[0].normalized_from_object.scaling()
+        }
         Some(r) => return Err(UserDataError::BadPartRadius { radius_m: r }.into()),
     };
     Ok(cfg)
@@ -894,7 +897,10 @@ mod tests {
         let cube = TriangleMesh::cuboid(Vector3::new(40.0, 40.0, 50.0));
         let e = UserMesh::new(cube, Path::new("mug_mm.obj")).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("mug_mm.obj") && msg.contains("millimetres"), "{msg}");
+        assert!(
+            msg.contains("mug_mm.obj") && msg.contains("millimetres"),
+            "{msg}"
+        );
         let ok = UserMesh::new(
             TriangleMesh::cuboid(Vector3::new(0.04, 0.04, 0.05)),
             Path::new("a.obj"),

@@ -69,7 +69,11 @@ fn smoke_training() -> UserTraining {
 
 /// Three depth views 120° apart of the mesh placed at `world_from_object` (0.45 m out, 0.35 m
 /// up, 96 pixels, 1 mm noise), merged; points at z ≤ 2 mm removed.
-fn three_views(mesh: &TriangleMesh, world_from_object: &Isometry3<f64>, seed: u64) -> Vec<Point3<f64>> {
+fn three_views(
+    mesh: &TriangleMesh,
+    world_from_object: &Isometry3<f64>,
+    seed: u64,
+) -> Vec<Point3<f64>> {
     let scene = Scene::new(&[mesh.transformed(world_from_object)]).unwrap();
     let intr = Intrinsics::from_fov_y(50f64.to_radians(), 96, 96).unwrap();
     let centre = world_from_object * Point3::new(0.0, 0.0, 0.05);
@@ -117,7 +121,11 @@ fn trains_from_obj_files_and_transfers_to_an_unseen_mug() {
     assert_eq!(report.config.instances, 4);
     assert_eq!(epochs, report.config.epochs);
     // The meshes are two overlapping closed shells: signs from the winding number, no warning.
-    assert!(report.folder.warnings().is_empty(), "{:?}", report.folder.warnings());
+    assert!(
+        report.folder.warnings().is_empty(),
+        "{:?}",
+        report.folder.warnings()
+    );
     // The checkpoint loads and resumes as finished.
     let again = train_from_folder(
         &meshes,
@@ -136,7 +144,8 @@ fn trains_from_obj_files_and_transfers_to_an_unseen_mug() {
     let obj = tmp.path().join("unseen.obj");
     std::fs::write(&obj, unseen.obj("unseen")).unwrap();
     let mesh = sdf_data::read_mesh(&obj).unwrap();
-    let world_from_object = Isometry3::new(Vector3::new(0.03, -0.02, 0.0), Vector3::new(0.0, 0.0, 0.9));
+    let world_from_object =
+        Isometry3::new(Vector3::new(0.03, -0.02, 0.0), Vector3::new(0.0, 0.0, 0.9));
     let cloud = three_views(&mesh, &world_from_object, 5);
     let truth = world_from_object * unseen.handle_frame();
     // A candidate 10 mm / 10° off the truth (the evaluation's protocol).
@@ -148,7 +157,10 @@ fn trains_from_obj_files_and_transfers_to_an_unseen_mug() {
     cfg.filter_collisions = false;
     let r = grasp_transfer::transfer(&model, &cloud, &[candidate], &cfg).unwrap();
     let g = r.grasps[0].world_from_gripper;
-    let (te, re) = (translation_error(&g, &truth), grasp_rotation_error(&g, &truth));
+    let (te, re) = (
+        translation_error(&g, &truth),
+        grasp_rotation_error(&g, &truth),
+    );
     eprintln!(
         "unseen CAD mug, {} points: {:.1} mm, {:.1}° (candidate {:.1} mm, {:.1}°)",
         cloud.len(),
@@ -158,7 +170,12 @@ fn trains_from_obj_files_and_transfers_to_an_unseen_mug() {
         grasp_rotation_error(&candidate, &truth).to_degrees()
     );
     // The bound: the evaluation's success criterion (10 mm, 15°).
-    assert!(te < 0.010 && re < 15f64.to_radians(), "{:.1} mm, {:.1}°", te * 1e3, re.to_degrees());
+    assert!(
+        te < 0.010 && re < 15f64.to_radians(),
+        "{:.1} mm, {:.1}°",
+        te * 1e3,
+        re.to_degrees()
+    );
 }
 
 /// The error of training from `meshes` with the demonstration `demo`, the folder unchanged.
@@ -224,7 +241,10 @@ fn bad_input_is_refused_naming_the_file_and_the_field() {
         matches!(&e, UserDataError::DemoMeshMissing { mesh, .. } if mesh == "mug_05.obj"),
         "{e}"
     );
-    assert!(e.to_string().contains("demo.json") && e.to_string().contains("`mesh`"), "{e}");
+    assert!(
+        e.to_string().contains("demo.json") && e.to_string().contains("`mesh`"),
+        "{e}"
+    );
 
     // A grasp far from every surface: 30 cm above mug 0. Independent truth of the distance:
     // the top of the mug is at its height, so the frame is 0.3 − height... from the rim; the
@@ -239,12 +259,18 @@ fn bad_input_is_refused_naming_the_file_and_the_field() {
         UserDataError::GraspFarFromSurface {
             distance_m, max_m, ..
         } => {
-            assert!((0.3 - 1e-3..=0.3 + m0.r_top).contains(distance_m), "{distance_m}");
+            assert!(
+                (0.3 - 1e-3..=0.3 + m0.r_top).contains(distance_m),
+                "{distance_m}"
+            );
             assert_eq!(*max_m, MAX_GRASP_SURFACE_DISTANCE_M);
         }
         e => panic!("{e}"),
     }
-    assert!(e.to_string().contains("`position`") && e.to_string().contains("demo.json"), "{e}");
+    assert!(
+        e.to_string().contains("`position`") && e.to_string().contains("demo.json"),
+        "{e}"
+    );
 
     // A non-unit quaternion.
     std::fs::write(
@@ -254,13 +280,19 @@ fn bad_input_is_refused_naming_the_file_and_the_field() {
     .unwrap();
     let e = refused(&meshes, &demo);
     assert!(matches!(e, UserDataError::GraspFile(_)), "{e}");
-    assert!(e.to_string().contains("orientation_xyzw") && e.to_string().contains("demo.json"), "{e}");
+    assert!(
+        e.to_string().contains("orientation_xyzw") && e.to_string().contains("demo.json"),
+        "{e}"
+    );
 
     // A grasp file of the wrong schema (a bare 4×4 as the old `transfer` wrote).
     std::fs::write(&demo, "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]").unwrap();
     let e = refused(&meshes, &demo);
     assert!(matches!(e, UserDataError::GraspFile(_)), "{e}");
-    assert!(e.to_string().contains("demo.json") && e.to_string().contains("grasp file"), "{e}");
+    assert!(
+        e.to_string().contains("demo.json") && e.to_string().contains("grasp file"),
+        "{e}"
+    );
 
     // No `mesh` field.
     let mut g = Grasp::from_pose(&m0.handle_frame(), 0.02);

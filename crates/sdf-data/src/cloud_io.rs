@@ -23,7 +23,9 @@ use crate::mesh::check_finite;
 use crate::mesh_io::{extension, read_bytes, read_ply_data, write_atomic, write_ply_bytes};
 
 pub use self::npy::{MAX_NPY_HEADER, read_npy_points};
-pub use self::pcd::{LZF_MAX_RATIO, MAX_PCD_COUNT, MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress};
+pub use self::pcd::{
+    LZF_MAX_RATIO, MAX_PCD_COUNT, MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress,
+};
 
 /// The most points a cloud file may announce (2^28 ≈ 268 million, 6.4 GB as `f64` points); a
 /// header announcing more is refused before any allocation.

@@ -44,9 +44,8 @@ pub use crate::cloud::{
 };
 pub use crate::cloud_io::{
     CloudFormat, LZF_MAX_RATIO, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT,
-    MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress, read_cloud,
-    read_cloud_bytes, read_cloud_dropping_non_finite, read_npy_points, write_cloud,
-    write_cloud_with,
+    MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress, read_cloud, read_cloud_bytes,
+    read_cloud_dropping_non_finite, read_npy_points, write_cloud, write_cloud_with,
 };
 pub use crate::dataset::{
     DATASET_FORMAT_VERSION, DatasetMeta, NormalizationMeta, SdfDataset, read_dataset,

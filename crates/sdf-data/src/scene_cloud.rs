@@ -14,7 +14,11 @@ use rand_chacha::ChaCha8Rng;
 use crate::error::{Error, Result};
 
 /// The points of `points` inside the closed box `[lo, hi]`.
-pub fn crop_box(points: &[Point3<f64>], lo: &Point3<f64>, hi: &Point3<f64>) -> Result<Vec<Point3<f64>>> {
+pub fn crop_box(
+    points: &[Point3<f64>],
+    lo: &Point3<f64>,
+    hi: &Point3<f64>,
+) -> Result<Vec<Point3<f64>>> {
     if !(0..3).all(|k| lo[k].is_finite() && hi[k].is_finite() && lo[k] <= hi[k]) {
         return Err(Error::InvalidArgument(format!(
             "crop box needs finite corners with min ≤ max on every axis, got min {lo:?}, max {hi:?}"
@@ -79,12 +83,13 @@ pub fn remove_table_plane(
     rng: &mut ChaCha8Rng,
 ) -> Result<TablePlane> {
     let up = config.up.try_normalize(1e-12).ok_or_else(|| {
-        Error::InvalidArgument(format!("table plane: `up` {:?} has no direction", config.up))
+        Error::InvalidArgument(format!(
+            "table plane: `up` {:?} has no direction",
+            config.up
+        ))
     })?;
-    if !(config.inlier_distance_m.is_finite() && config.inlier_distance_m > 0.0)
-        || !(0.0..=90.0).contains(&config.max_tilt_deg)
-        || config.iterations == 0
-    {
+    let distance_ok = config.inlier_distance_m.is_finite() && config.inlier_distance_m > 0.0;
+    if !distance_ok || !(0.0..=90.0).contains(&config.max_tilt_deg) || config.iterations == 0 {
         return Err(Error::InvalidArgument(format!(
             "table plane: needs iterations ≥ 1, inlier distance > 0 and tilt in 0..=90°, got {}, {} m, {}°",
             config.iterations, config.inlier_distance_m, config.max_tilt_deg
@@ -211,10 +216,20 @@ mod tests {
     fn ransac_finds_the_table_and_keeps_the_object() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let (pts, table, n) = scene(&mut rng);
-        let r = remove_table_plane(&pts, &TablePlaneConfig::default(), &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+        let r = remove_table_plane(
+            &pts,
+            &TablePlaneConfig::default(),
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
         assert!(r.normal.angle(&n).to_degrees() < 0.5, "{:?}", r.normal);
         let truth = n.dot(&Vector3::new(0.0, 0.0, 0.7));
-        assert!((r.offset - truth).abs() < 5e-4, "offset {} vs {truth}, {} inliers", r.offset, r.inliers);
+        assert!(
+            (r.offset - truth).abs() < 5e-4,
+            "offset {} vs {truth}, {} inliers",
+            r.offset,
+            r.inliers
+        );
         // Every table point removed; the sphere's points more than 5 mm above the table kept.
         let off = |p: &Point3<f64>| n.dot(&p.coords) - 0.7 * n.z;
         let above: Vec<&Point3<f64>> = pts
@@ -226,16 +241,37 @@ mod tests {
         assert!(r.kept.iter().all(|p| off(p) > 0.004));
         assert!(above.iter().all(|p| r.kept.contains(p)));
         // Same seed, same result.
-        let again = remove_table_plane(&pts, &TablePlaneConfig::default(), &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+        let again = remove_table_plane(
+            &pts,
+            &TablePlaneConfig::default(),
+            &mut ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
         assert_eq!(again, r);
     }
 
     #[test]
     fn crop_and_bad_settings() {
-        let pts = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 1.0, 1.0), Point3::new(0.5, 0.2, 0.9)];
-        let c = crop_box(&pts, &Point3::new(0.0, 0.0, 0.0), &Point3::new(0.5, 0.5, 1.0)).unwrap();
+        let pts = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 1.0, 1.0),
+            Point3::new(0.5, 0.2, 0.9),
+        ];
+        let c = crop_box(
+            &pts,
+            &Point3::new(0.0, 0.0, 0.0),
+            &Point3::new(0.5, 0.5, 1.0),
+        )
+        .unwrap();
         assert_eq!(c, vec![pts[0], pts[2]]);
-        assert!(crop_box(&pts, &Point3::new(1.0, 0.0, 0.0), &Point3::new(0.0, 1.0, 1.0)).is_err());
+        assert!(
+            crop_box(
+                &pts,
+                &Point3::new(1.0, 0.0, 0.0),
+                &Point3::new(0.0, 1.0, 1.0)
+            )
+            .is_err()
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         assert!(remove_table_plane(&pts[..2], &TablePlaneConfig::default(), &mut rng).is_err());
         // A vertical wall is no table.

@@ -100,7 +100,11 @@ impl CadMug {
 
     /// The handle grasp frame in the object frame (see the module docs).
     pub fn handle_frame(&self) -> Isometry3<f64> {
-        let origin = Point3::new(self.arc_centre_x() + self.arc_radius, 0.0, self.arc_centre_z);
+        let origin = Point3::new(
+            self.arc_centre_x() + self.arc_radius,
+            0.0,
+            self.arc_centre_z,
+        );
         let x = -Vector3::x();
         let z = Vector3::y();
         let y = z.cross(&x);
@@ -202,8 +206,10 @@ impl CadMug {
 fn append(s: &mut Shells, (v, f): (Vec<Point3<f64>>, Vec<[u32; 3]>)) {
     let base = s.vertices.len() as u32;
     s.vertices.extend(v);
-    s.faces
-        .extend(f.into_iter().map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+    s.faces.extend(
+        f.into_iter()
+            .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+    );
 }
 
 /// Revolves a profile whose first and last points lie on the axis (poles) about `z`.

@@ -63,22 +63,33 @@ pub fn lzf_decompress(input: &[u8], out_len: usize) -> std::result::Result<Vec<u
         i += 1;
         if ctrl < 32 {
             let len = ctrl + 1;
-            let run = input
-                .get(i..i + len)
-                .ok_or_else(|| format!("literal run of {len} bytes at byte {} passes the end of the data", i - 1))?;
+            let run = input.get(i..i + len).ok_or_else(|| {
+                format!(
+                    "literal run of {len} bytes at byte {} passes the end of the data",
+                    i - 1
+                )
+            })?;
             if out.len() + len > out_len {
-                return Err(format!("data decompress to more than the announced {out_len} bytes"));
+                return Err(format!(
+                    "data decompress to more than the announced {out_len} bytes"
+                ));
             }
             out.extend_from_slice(run);
             i += len;
         } else {
             let mut len = ctrl >> 5;
             if len == 7 {
-                len += *input.get(i).ok_or("back-reference length passes the end of the data")? as usize;
+                len += *input
+                    .get(i)
+                    .ok_or("back-reference length passes the end of the data")?
+                    as usize;
                 i += 1;
             }
             len += 2;
-            let low = *input.get(i).ok_or("back-reference offset passes the end of the data")? as usize;
+            let low = *input
+                .get(i)
+                .ok_or("back-reference offset passes the end of the data")?
+                as usize;
             i += 1;
             let offset = ((ctrl & 0x1f) << 8 | low) + 1;
             if offset > out.len() {
@@ -88,7 +99,9 @@ pub fn lzf_decompress(input: &[u8], out_len: usize) -> std::result::Result<Vec<u
                 ));
             }
             if out.len() + len > out_len {
-                return Err(format!("data decompress to more than the announced {out_len} bytes"));
+                return Err(format!(
+                    "data decompress to more than the announced {out_len} bytes"
+                ));
             }
             let start = out.len() - offset;
             for k in 0..len {
@@ -269,7 +282,7 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
             kind: kinds[i],
             offset,
             value_offset,
-            count: counts[i] as usize,
+            count: counts[i],
         });
         // Bounded above: sizes ≤ 8 (checked by `decode`), counts ≤ MAX_PCD_COUNT, and at most
         // one field per header token.
@@ -333,7 +346,8 @@ pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<PointCloud> {
     let mut points = Vec::with_capacity(n);
     let mut normals = normal_fields.map(|_| Vec::with_capacity(n));
     if data == "binary_compressed" {
-        let word = |k: usize| u32::from_le_bytes([body[k], body[k + 1], body[k + 2], body[k + 3]]) as u64;
+        let word =
+            |k: usize| u32::from_le_bytes([body[k], body[k + 1], body[k + 2], body[k + 3]]) as u64;
         let (compressed, uncompressed) = (word(0), word(4));
         let data_bytes = &body[8..];
         let bad = |message: String| Error::parse(path, line_no, message);

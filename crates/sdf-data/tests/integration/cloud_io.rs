@@ -37,20 +37,26 @@ fn round_trips_are_exact() {
         write_cloud(&p, &c).unwrap();
         let text = std::fs::read(&p).unwrap();
         let header = String::from_utf8_lossy(&text[..text.len().min(300)]).into_owned();
-        assert!(header.contains("SIZE 4 4 4") && header.contains("TYPE F F F"), "{header}");
+        assert!(
+            header.contains("SIZE 4 4 4") && header.contains("TYPE F F F"),
+            "{header}"
+        );
         let rounded = PointCloud {
             points: c
                 .points
                 .iter()
                 .map(|q| q.map(|v| f64::from(v as f32)))
                 .collect(),
-            normals: c.normals.as_ref().map(|n| {
-                n.iter()
-                    .map(|v| v.map(|x| f64::from(x as f32)))
-                    .collect()
-            }),
+            normals: c
+                .normals
+                .as_ref()
+                .map(|n| n.iter().map(|v| v.map(|x| f64::from(x as f32))).collect()),
         };
-        assert_eq!(read_cloud(&p).unwrap(), rounded, "pcd f32 normals={normals}");
+        assert_eq!(
+            read_cloud(&p).unwrap(),
+            rounded,
+            "pcd f32 normals={normals}"
+        );
         write_cloud_with(&p, &c, PcdEncoding::Binary).unwrap();
         assert_eq!(read_cloud(&p).unwrap(), c, "pcd f64 normals={normals}");
         let p = dir.path().join("a.pcd");
@@ -308,8 +314,16 @@ fn lzf_decodes_by_the_format_and_refuses_malformed_streams() {
     let out = sdf_data::lzf_decompress(&[0x02, b'a', b'b', b'c', 0xE0, 0x00, 0x02], 12).unwrap();
     assert_eq!(out, b"abcabcabcabc");
     // A back-reference before the start, a literal past the end, too much and too little data.
-    assert!(sdf_data::lzf_decompress(&[0x20, 0x05], 3).unwrap_err().contains("before the start"));
-    assert!(sdf_data::lzf_decompress(&[0x05, 1, 2], 6).unwrap_err().contains("end"));
+    assert!(
+        sdf_data::lzf_decompress(&[0x20, 0x05], 3)
+            .unwrap_err()
+            .contains("before the start")
+    );
+    assert!(
+        sdf_data::lzf_decompress(&[0x05, 1, 2], 6)
+            .unwrap_err()
+            .contains("end")
+    );
     assert!(sdf_data::lzf_decompress(&[0x02, 1, 2, 3], 2).is_err());
     assert!(sdf_data::lzf_decompress(&[0x02, 1, 2, 3], 4).is_err());
 }
@@ -372,5 +386,9 @@ fn pcd_binary_compressed_reads_the_pcl_layout() {
     let last = broken.len() - 1;
     broken[last] = 200; // a back-reference far before the start
     let p = write(dir.path(), "broken.pcd", &compressed_pcd(&broken, 48, 3));
-    assert!(err(&p).to_string().contains("before the start"), "{}", err(&p));
+    assert!(
+        err(&p).to_string().contains("before the start"),
+        "{}",
+        err(&p)
+    );
 }
