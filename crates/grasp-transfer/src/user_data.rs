@@ -860,14 +860,11 @@ pub fn model_name(options: &UserTraining) -> String {
 /// ancestor, so symbolic links and `..` do not hide it).
 pub fn is_inside(path: &Path, dir: &Path) -> bool {
     fn resolve(p: &Path) -> PathBuf {
-        let abs = if p.is_absolute() {
-            p.to_path_buf()
-        } else {
-            std::env::current_dir().unwrap_or_default().join(p)
-        };
-        let mut existing = abs.as_path();
+        // The nearest existing ancestor, canonicalised (a relative path's walk ends at `.`),
+        // then the missing components appended.
+        let mut existing = p;
         let mut rest = Vec::new();
-        while !existing.exists() {
+        while !existing.as_os_str().is_empty() && !existing.exists() {
             match (existing.parent(), existing.file_name()) {
                 (Some(parent), Some(name)) => {
                     rest.push(name.to_os_string());
@@ -876,9 +873,12 @@ pub fn is_inside(path: &Path, dir: &Path) -> bool {
                 _ => break,
             }
         }
-        let mut out = existing
-            .canonicalize()
-            .unwrap_or_else(|_| existing.to_path_buf());
+        let base = if existing.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            existing
+        };
+        let mut out = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
         for name in rest.iter().rev() {
             out.push(name);
         }
