@@ -91,6 +91,10 @@ pub enum Error {
         /// What is in the way.
         problem: String,
     },
+    /// A folder of the user's meshes or its demonstration is unusable
+    /// ([`crate::user_data::UserDataError`] names the file and the field).
+    #[error(transparent)]
+    UserData(Box<crate::user_data::UserDataError>),
     /// A count of the transfer configuration lies outside its range.
     #[error("transfer {field} is {value}, expected {lo} to {hi}")]
     CountOutOfRange {

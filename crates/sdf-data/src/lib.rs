@@ -31,6 +31,7 @@ mod mesh_io;
 mod normalize;
 mod procedural;
 mod sampling;
+mod scene_cloud;
 mod sdf;
 mod watertight;
 
@@ -42,9 +43,9 @@ pub use crate::cloud::{
     principal_spread, radius_inliers, radius_outlier_removal, voxel_downsample,
 };
 pub use crate::cloud_io::{
-    CloudFormat, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT, PcdEncoding, read_cloud,
-    read_cloud_bytes, read_cloud_dropping_non_finite, read_npy_points, write_cloud,
-    write_cloud_with,
+    CloudFormat, LZF_MAX_RATIO, MAX_CLOUD_POINTS, MAX_NPY_HEADER, MAX_PCD_COUNT,
+    MAX_PCD_UNCOMPRESSED, PcdEncoding, lzf_decompress, read_cloud, read_cloud_bytes,
+    read_cloud_dropping_non_finite, read_npy_points, write_cloud, write_cloud_with,
 };
 pub use crate::dataset::{
     DATASET_FORMAT_VERSION, DatasetMeta, NormalizationMeta, SdfDataset, read_dataset,
@@ -67,5 +68,6 @@ pub use crate::sampling::{
     SdfSampleSet, SdfSamplingConfig, SurfaceNormals, SurfaceSamples, sample_ball, sample_box,
     sample_near_surface, sample_sdf, sample_surface, vertex_normals,
 };
+pub use crate::scene_cloud::{TablePlane, TablePlaneConfig, crop_box, remove_table_plane};
 pub use crate::sdf::{MeshSdf, SdfSample, SignRule, signed_distances};
 pub use crate::watertight::{EdgeDefects, WatertightMesh, check_watertight, edge_defects};
