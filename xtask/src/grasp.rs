@@ -12,6 +12,7 @@ use grasp_transfer::parts::Part;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
+use experiments::grasp::baselines::Method;
 use experiments::grasp::evaluate as experiment;
 
 use crate::reproduce::{Ctx, Mode, Outcome};
@@ -123,6 +124,10 @@ pub struct TrainArgs {
     /// never broken.
     #[arg(long)]
     break_lock: bool,
+    /// Train the whole-object baseline model of the part's training objects (issue 14) instead
+    /// of the part model (default folder `target/grasp-transfer/models/whole-<part>`).
+    #[arg(long)]
+    whole: bool,
 }
 
 /// Arguments of `cargo xtask transfer`.
@@ -174,6 +179,38 @@ pub struct EvalArgs {
     /// Size of the whole-object self-alignment experiment (default: `--preset`).
     #[arg(long, value_enum)]
     alignment: Option<Preset>,
+    /// Methods to evaluate, comma-separated: local (the part models), whole (the whole-object
+    /// models in `<models>/whole-<part>`, from `train grasp-transfer --whole` or
+    /// `reproduce-paper`), icp (ICP of the demonstration object).
+    #[arg(long, value_delimiter = ',', default_values_t = [MethodArg::Local, MethodArg::Whole, MethodArg::Icp])]
+    method: Vec<MethodArg>,
+}
+
+/// A method of `eval grasp-transfer --method`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// The local-surface part models.
+    Local,
+    /// The whole-object baseline models.
+    Whole,
+    /// ICP of the demonstration object.
+    Icp,
+}
+
+impl std::fmt::Display for MethodArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.method().name())
+    }
+}
+
+impl MethodArg {
+    fn method(self) -> Method {
+        match self {
+            MethodArg::Local => Method::Local,
+            MethodArg::Whole => Method::Whole,
+            MethodArg::Icp => Method::Icp,
+        }
+    }
 }
 
 /// Arguments of `cargo xtask eval grasp-alignment`.
@@ -197,9 +234,11 @@ pub struct AlignArgs {
     out: Option<PathBuf>,
 }
 
-/// Trains (or resumes) one part model with a progress bar; returns it. The folder is locked
+/// Trains (or resumes) one part model with a progress bar (with `whole`, the part's
+/// whole-object baseline model); returns it. The folder is locked
 /// (`<dir>.lock`) for the whole run; what happens to a checkpoint already there is
 /// [`grasp_transfer::open_for_training`]'s decision.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn train_part(
     part: Part,
     preset: Preset,
@@ -209,27 +248,37 @@ pub(crate) fn train_part(
     config: Option<&Path>,
     restart: bool,
     break_lock: bool,
+    whole: bool,
 ) -> anyhow::Result<PartModel> {
     // The folder is read (resumed) and written: the one output, and no input.
     check_outputs(&[], &[Output::Folder(dir)])?;
     let resolved = preset.resolve(part, seed, config)?;
     let mut cfg = resolved.train;
+    if whole {
+        cfg = grasp_transfer::baselines::whole_object_config(&cfg, &resolved.pools);
+    }
     if let Some(e) = epochs {
         cfg.epochs = e;
     }
+    let name = if whole {
+        format!("whole-{}", part.name())
+    } else {
+        part.name().to_string()
+    };
     let device = candle_core::Device::Cpu;
     let _lock = util::lock_output(
         dir,
-        &format!("train grasp-transfer --part {}", part.name()),
+        &format!("train grasp-transfer --part {name}"),
         restart || break_lock,
     )?;
-    let opened = grasp_transfer::open_for_training(dir, part.name(), &cfg, restart, &device)
-        .map_err(|e| match e {
+    let opened = grasp_transfer::open_for_training(dir, &name, &cfg, restart, &device).map_err(
+        |e| match e {
             grasp_transfer::Error::CheckpointInTheWay { .. } => anyhow::anyhow!(
                 "{e} (pass --restart to move the old folder aside and start afresh)"
             ),
             e => anyhow::Error::new(e),
-        })?;
+        },
+    )?;
     if let Some(aside) = &opened.moved_aside {
         eprintln!(
             "moved the old `{}` aside to `{}`",
@@ -275,7 +324,7 @@ pub(crate) fn train_part(
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    bar.set_prefix(format!("train {}", part.name()));
+    bar.set_prefix(format!("train {name}"));
     bar.set_position(model.epochs_done as u64);
     // indicatif hides the bar without a terminal; then print a line every tenth of the run.
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -283,8 +332,7 @@ pub(crate) fn train_part(
     grasp_transfer::train(&mut model, &dataset, Some(dir), &mut |s| {
         if !tty && ((s.epoch + 1) % every == 0 || s.epoch + 1 == cfg.epochs) {
             eprintln!(
-                "train {} epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
-                part.name(),
+                "train {name} epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
                 s.epoch + 1,
                 cfg.epochs,
                 s.loss,
@@ -309,9 +357,12 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     candle_threads_default();
     let part = parse_part(&args.part)?;
     let dir = args.out.unwrap_or_else(|| {
-        util::workspace_root()
-            .join("target/grasp-transfer/models")
-            .join(part.name())
+        let models = util::workspace_root().join("target/grasp-transfer/models");
+        if args.whole {
+            models.join(format!("whole-{}", part.name()))
+        } else {
+            models.join(part.name())
+        }
     });
     let model = train_part(
         part,
@@ -322,6 +373,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         args.config.as_deref(),
         args.restart,
         args.break_lock,
+        args.whole,
     )?;
     let last = model.history.last().map(|s| s.loss).unwrap_or(f64::NAN);
     println!(
@@ -474,20 +526,38 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| util::workspace_root().join("target/grasp-transfer/eval"));
     check_outputs(&[&args.models], &[Output::Folder(&out)])?;
     let device = candle_core::Device::Cpu;
+    let methods: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| args.method.iter().any(|a| a.method() == *m))
+        .collect();
     let mut models = Vec::new();
+    let mut whole = Vec::new();
     for part in Part::ALL {
         let dir = args.models.join(part.name());
         let m = grasp_transfer::load_model(&dir, &device)
             .with_context(|| format!("loading `{}`", dir.display()))?;
         models.push((part, m, 0.0));
+        if methods.contains(&Method::Whole) {
+            let dir = args.models.join(format!("whole-{}", part.name()));
+            let m = grasp_transfer::load_model(&dir, &device).with_context(|| {
+                format!(
+                    "loading the whole-object model `{}` (train it with `cargo xtask train grasp-transfer --part {} --whole --out {}`, or leave `whole` out of --method)",
+                    dir.display(),
+                    part.name(),
+                    dir.display()
+                )
+            })?;
+            whole.push((part, m, 0.0));
+        }
     }
     let settings = experiment::EvalSettings {
         size: args.preset.into(),
         alignment: args.alignment.unwrap_or(args.preset).into(),
         seed: args.seed,
         commit: util::git_commit(),
+        methods,
     };
-    let o = experiment::run_and_report(&models, &settings, &out, &mut util::progress_line)?;
+    let o = experiment::run_and_report(&models, &whole, &settings, &out, &mut util::progress_line)?;
     println!("report: {}", o.report.display());
     Ok(())
 }
@@ -554,16 +624,36 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
             None,
             ctx.restart,
             ctx.break_lock,
+            false,
         )?;
         models.push((part, m, start.elapsed().as_secs_f64()));
+    }
+    // The whole-object baseline models (issue 14), same training objects and epochs.
+    let mut whole = Vec::new();
+    for part in Part::ALL {
+        let dir = out.join("models").join(format!("whole-{}", part.name()));
+        let start = std::time::Instant::now();
+        let m = train_part(
+            part,
+            preset,
+            &dir,
+            None,
+            ctx.seed,
+            None,
+            ctx.restart,
+            ctx.break_lock,
+            true,
+        )?;
+        whole.push((part, m, start.elapsed().as_secs_f64()));
     }
     let settings = experiment::EvalSettings {
         size: preset.into(),
         alignment: Preset::from(ctx.alignment).into(),
         seed: ctx.seed,
         commit: util::git_commit(),
+        methods: Method::ALL.to_vec(),
     };
-    let o = experiment::run_and_report(&models, &settings, &out, &mut util::progress_line)?;
+    let o = experiment::run_and_report(&models, &whole, &settings, &out, &mut util::progress_line)?;
     Ok(Outcome::Ran {
         report: o.report,
         summary: o.summary,

@@ -3,6 +3,7 @@
 //! evaluation of trained part models ([`evaluate::run_and_report`], `cargo xtask eval
 //! grasp-transfer` and the `grasp-transfer` reproduction); the presets of each run size.
 
+pub mod baselines;
 pub mod dataset;
 pub mod evaluate;
 pub mod plot;

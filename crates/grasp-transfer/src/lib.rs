@@ -33,6 +33,7 @@
 //!    automatic search and collision filtering are additions.
 
 pub mod alignment;
+pub mod baselines;
 mod checkpoint;
 mod config;
 mod dataset;

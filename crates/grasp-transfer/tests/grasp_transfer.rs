@@ -2,9 +2,10 @@
 //! distance is known in closed form, so training data and the ground-truth grasp frame are exact.
 //!
 //! The fast tests train a small model for a few epochs and check the transform chain
-//! (identity, perturbation, flip, checkpoints, bad inputs). Set `NF_LONG_TESTS=1` for the
-//! accuracy test (identity transfer to < 2 mm / 2° after a longer training; ≈ 30 s in
-//! release: `NF_LONG_TESTS=1 cargo test -p grasp-transfer --release`).
+//! (identity, perturbation, flip, collision filter, checkpoints, bad inputs) and a short
+//! identity-transfer accuracy test. The long accuracy test (identity transfer to < 2 mm / 2°
+//! after a longer training and with the official transfer settings; ≈ 30 s in release) is
+//! `#[ignore]`d: `cargo test -p grasp-transfer --release -- --ignored identity`.
 
 use grasp_transfer::frames::{flip_x, grasp_rotation_error, rotation_angle, translation_error};
 use grasp_transfer::{
@@ -630,11 +631,83 @@ fn bad_clouds_are_refused_with_clear_errors() {
 }
 
 #[test]
-fn identity_transfer_recovers_the_demonstrated_grasp() {
-    if std::env::var("NF_LONG_TESTS").is_err() {
-        eprintln!("skipped: set NF_LONG_TESTS=1");
-        return;
+fn identity_transfer_of_the_shared_model_is_accurate() {
+    // The short accuracy test that every `cargo test` runs: the shared smoke-sized model on
+    // its own training object 0, from the exact demonstrated frame, with the fast settings.
+    // Independent truth: the torus' analytic part frame.
+    let model = shared_model();
+    let (cloud, frame) = world_cloud(&world_from_object());
+    let r = transfer(model, &cloud, &[frame], &fast_transfer()).unwrap();
+    let g = r.grasps[0].world_from_gripper;
+    let (te, re) = (
+        translation_error(&g, &frame),
+        grasp_rotation_error(&g, &frame),
+    );
+    eprintln!(
+        "short identity transfer: {:.2} mm, {:.2} deg",
+        te * 1e3,
+        re.to_degrees()
+    );
+    assert!(
+        te < SHORT_IDENTITY_MM * 1e-3 && re < SHORT_IDENTITY_DEG.to_radians(),
+        "{:.2} mm, {:.2} deg",
+        te * 1e3,
+        re.to_degrees()
+    );
+}
+
+/// Bounds of the short identity test (the long one: 2 mm, 2°).
+const SHORT_IDENTITY_MM: f64 = 5.0;
+const SHORT_IDENTITY_DEG: f64 = 5.0;
+
+#[test]
+fn collision_filter_removes_the_grasps_whose_open_hand_holds_points() {
+    // Known answer: the filter acts after the fit, on the ranked list, so with the same seed
+    // the filtered list keeps every grasp of the unfiltered one whose open hand contains no
+    // observed point (counted independently here with the gripper's box test), in the same
+    // order, and returns no grasp that holds one. A point put inside the palm of the best
+    // grasp makes grasps there collide. (A colliding grasp's near-duplicates, dropped from the
+    // unfiltered list, may take its place in the filtered one, so the lists need not be equal.)
+    let model = shared_model();
+    let (mut cloud, frame) = world_cloud(&world_from_object());
+    let mut cfg = fast_transfer();
+    cfg.top_k = 1000;
+    let first = transfer(model, &cloud, &[frame], &cfg).unwrap();
+    let best = first.grasps[0].world_from_gripper;
+    // 7 cm behind the fingertips, in the palm box (see `gripper.rs`' test).
+    cloud.push(best * Point3::new(-0.07, 0.0, 0.0));
+    let open = transfer(model, &cloud, &[frame], &cfg).unwrap();
+    cfg.filter_collisions = true;
+    let filtered = transfer(model, &cloud, &[frame], &cfg).unwrap();
+    let colliding = |g: &Isometry3<f64>| grasp_transfer::gripper::colliding_points(g, &cloud);
+    let open_frames: Vec<Isometry3<f64>> =
+        open.grasps.iter().map(|g| g.world_from_gripper).collect();
+    let expected: Vec<&Isometry3<f64>> = open_frames.iter().filter(|g| colliding(g) == 0).collect();
+    let removed = open_frames.len() - expected.len();
+    assert!(
+        removed >= 1,
+        "no grasp collided; the test would check nothing"
+    );
+    assert!(filtered.removed_for_collision >= removed);
+    assert!(
+        filtered
+            .grasps
+            .iter()
+            .all(|g| colliding(&g.world_from_gripper) == 0 && g.colliding_points == Some(0))
+    );
+    // Every collision-free grasp of the unfiltered list is kept, in order.
+    let mut it = filtered.grasps.iter();
+    for e in expected {
+        assert!(
+            it.any(|g| translation_error(&g.world_from_gripper, e) < 1e-9),
+            "a collision-free grasp was dropped"
+        );
     }
+}
+
+#[test]
+#[ignore = "long: ≈ 30 s in release, minutes in debug; run with --ignored"]
+fn identity_transfer_recovers_the_demonstrated_grasp() {
     let mut cfg = TrainConfig::quick();
     cfg.instances = 8;
     cfg.batch_size = 8;

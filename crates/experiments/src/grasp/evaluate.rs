@@ -14,6 +14,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::baselines::{Method, PartBaselines, methods_section, rate_cell};
 use super::{Observation, ViewProtocol, observe, plot, rows, transfer_config};
 use crate::{Outcome, Progress, Size};
 
@@ -29,6 +30,9 @@ pub struct ObjectResult {
     pub category: String,
     /// Candidate setting (`candidate ±10°, ±1 cm`, `automatic search`, ...).
     pub setting: String,
+    /// Method ([`Method::name`]: `local`, `whole`, `icp`).
+    #[serde(default = "local_name")]
+    pub method: String,
     /// Translation error of the best grasp, millimetres.
     pub translation_mm: f64,
     /// Rotation error of the best grasp (modulo the gripper's symmetry), degrees.
@@ -45,11 +49,15 @@ pub struct ObjectResult {
     pub fit_loss: f64,
 }
 
-/// Held-out objects per test category at `size`.
+fn local_name() -> String {
+    Method::Local.name().to_string()
+}
+
+/// Held-out objects per test category at `size` (issue 14: at least 6 in quick mode).
 pub fn objects_per_category(size: Size) -> usize {
     match size {
         Size::Smoke => 1,
-        Size::Quick => 2,
+        Size::Quick => 6,
         Size::Full => 10,
     }
 }
@@ -82,7 +90,8 @@ pub fn mean(v: &[f64]) -> f64 {
     }
 }
 
-fn median(v: &[f64]) -> f64 {
+/// Median of `v` (NaN when empty).
+pub fn median(v: &[f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -115,10 +124,13 @@ fn nearest_rim_error(g: &Isometry3<f64>, obs: &Observation) -> (f64, f64) {
 
 /// Transfers `model`'s grasp onto held-out objects of each of its part's test categories,
 /// observed by `protocol`, writes the first object's figure of each category into `figures`
-/// (adding `(file, caption)` to `figure_names`) and returns the errors.
+/// (adding `(file, caption)` to `figure_names`) and returns the errors; the baselines of
+/// `baselines` run on the same objects from the same candidate.
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     part: Part,
     model: &PartModel,
+    baselines: &PartBaselines,
     size: Size,
     protocol: &ViewProtocol,
     seed: u64,
@@ -140,13 +152,24 @@ pub fn evaluate(
             let obj = sdf_data::generate(cat, &mut rng);
             let obs = observe(&obj, part.kind(), protocol, &mut rng)
                 .with_context(|| format!("rendering a {}", cat.name()))?;
-            let mut settings = vec![(
-                "candidate ±10°, ±1 cm".to_string(),
-                vec![perturb(&obs.world_from_part, &mut rng, 10.0, 0.01)],
-            )];
-            if ci == 0 && k == 0 {
+            let candidate = perturb(&obs.world_from_part, &mut rng, 10.0, 0.01);
+            let mut settings = vec![("candidate ±10°, ±1 cm".to_string(), vec![candidate])];
+            if k == 0 {
+                // The automatic search on the first object of every category.
                 settings.push(("automatic search".to_string(), Vec::new()));
             }
+            if !baselines.runs(Method::Local) {
+                settings.clear();
+            }
+            out.extend(baselines.run_baselines(
+                part,
+                cat.name(),
+                k,
+                &obs,
+                &candidate,
+                &cfg,
+                progress,
+            )?);
             for (setting, cands) in settings {
                 let start = Instant::now();
                 let r = match grasp_transfer::transfer(model, &obs.cloud, &cands, &cfg) {
@@ -209,6 +232,7 @@ pub fn evaluate(
                     out.push(ObjectResult {
                         category: cat.name().to_string(),
                         setting: name,
+                        method: local_name(),
                         translation_mm: st,
                         rotation_deg: sr,
                         success: st <= SUCCESS_MM && sr <= SUCCESS_DEG,
@@ -221,6 +245,7 @@ pub fn evaluate(
                 out.push(ObjectResult {
                     category: cat.name().to_string(),
                     setting,
+                    method: local_name(),
                     translation_mm: te,
                     rotation_deg: re,
                     success: te <= SUCCESS_MM && re <= SUCCESS_DEG,
@@ -314,13 +339,17 @@ pub struct EvalSettings {
     pub seed: u64,
     /// The code version recorded in the report.
     pub commit: String,
+    /// The methods to run ([`Method::ALL`] in the reproduction).
+    pub methods: Vec<Method>,
 }
 
 /// Runs the evaluation for every `(part, model, seconds this run spent training it)` and writes
 /// `REPORT.md`, `results.json` and `figures/` into `out`; returns the report's path and a
-/// one-line summary.
+/// one-line summary. `whole` holds the whole-object models of the parts (same tuple), needed
+/// when `settings.methods` holds [`Method::Whole`].
 pub fn run_and_report(
     models: &[(Part, PartModel, f64)],
+    whole: &[(Part, PartModel, f64)],
     settings: &EvalSettings,
     out: &Path,
     progress: Progress,
@@ -342,9 +371,12 @@ pub fn run_and_report(
     let mut all = Vec::new();
     for (part, model, _) in models {
         progress(&format!("== evaluating the {} model", part.name()));
+        let whole_model = whole.iter().find(|(p, _, _)| p == part).map(|(_, m, _)| m);
+        let baselines = PartBaselines::new(*part, model, &settings.methods, whole_model, seed)?;
         let r = evaluate(
             *part,
             model,
+            &baselines,
             preset,
             &protocol,
             seed,
@@ -360,6 +392,7 @@ pub fn run_and_report(
     let mut md = String::new();
     training_section(&mut md, preset, seed, commit, models);
     let totals = transfer_section(&mut md, preset, &protocol, &all);
+    methods_section(&mut md, &all, &settings.methods);
     alignment_section(
         &mut md,
         preset,
@@ -384,6 +417,14 @@ pub fn run_and_report(
         "commit": commit,
         "preset_file": crate::config::record(&preset_file(preset), preset_name(preset).text()),
         "alignment_preset_file": crate::config::record(&preset_file(alignment_preset), preset_name(alignment_preset).text()),
+        "methods": settings.methods,
+        "whole_object_training": whole.iter().map(|(p, m, s)| serde_json::json!({
+            "part": p.name(),
+            "config": m.train_config,
+            "epochs_done": m.epochs_done,
+            "seconds": s,
+            "training_seconds": training_seconds(m),
+        })).collect::<Vec<_>>(),
         "training": models.iter().map(|(p, m, s)| serde_json::json!({
             "part": p.name(),
             "config": m.train_config,
@@ -411,7 +452,8 @@ pub fn run_and_report(
         .iter()
         .fold((0, 0), |acc, t| (acc.0 + t.0, acc.1 + t.1));
     let summary = format!(
-        "success {succ}/{n} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)"
+        "local success {} objects (≤{SUCCESS_MM} mm, ≤{SUCCESS_DEG}°, one perturbed candidate)",
+        rate_cell(succ, n)
     );
     Ok(Outcome {
         report,
@@ -568,7 +610,11 @@ fn transfer_section(
             let sel: Vec<&ObjectResult> = res
                 .iter()
                 .filter(|r| r.category == cat && r.setting == setting)
+                .filter(|r| r.method == Method::Local.name())
                 .collect();
+            if sel.is_empty() {
+                continue;
+            }
             let t: Vec<f64> = sel.iter().map(|r| r.translation_mm).collect();
             let a: Vec<f64> = sel.iter().map(|r| r.rotation_deg).collect();
             let succ = sel.iter().filter(|r| r.success).count();
@@ -585,14 +631,14 @@ fn transfer_section(
             let secs = mean(&sel.iter().map(|r| r.seconds).collect::<Vec<_>>());
             let _ = writeln!(
                 md,
-                "| {} | {cat} | {setting} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {succ}/{} | {better} | {free}/{} | {secs:.1} |",
+                "| {} | {cat} | {setting} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {} | {better} | {free}/{} | {secs:.1} |",
                 part.name(),
                 sel.len(),
                 median(&t),
                 mean(&t),
                 median(&a),
                 mean(&a),
-                sel.len(),
+                rate_cell(succ, sel.len()),
                 sel.len()
             );
             if setting.starts_with("candidate") {
