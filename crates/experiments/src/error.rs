@@ -137,6 +137,18 @@ pub enum Error {
         /// The OS error.
         source: std::io::Error,
     },
+    /// A part model's configuration names no training object to take the demonstration from.
+    #[error("the {part} model has no training object to take the demonstration from")]
+    NoDemonstration {
+        /// The part.
+        part: &'static str,
+    },
+    /// The whole-object baseline was asked for without its model.
+    #[error("the whole-object baseline of the {part} part needs its model")]
+    MissingWholeModel {
+        /// The part.
+        part: &'static str,
+    },
     /// An atomic write failed (the message names the file).
     #[error(transparent)]
     Write(#[from] nf_io::Error),

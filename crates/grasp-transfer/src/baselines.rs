@@ -107,13 +107,13 @@ impl DemoSurface {
         n: usize,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self> {
-        let sd = |e: sdf_data::Error| Error::Invalid(format!("demonstration surface: {e}"));
-        let object_from_part = obj.part(kind).ok_or_else(|| {
-            Error::Invalid(format!(
-                "a {} has no {} part",
-                obj.category.name(),
-                kind.name()
-            ))
+        let sd = |source| Error::Geometry {
+            context: "sampling the demonstration surface",
+            source,
+        };
+        let object_from_part = obj.part(kind).ok_or(Error::NoSuchPart {
+            category: obj.category.name(),
+            part: kind.name(),
         })?;
         let union = obj.sdf().map_err(sd)?;
         let s = sdf_data::sample_surface(
@@ -165,11 +165,15 @@ pub fn icp_transfer(
 ) -> Result<IcpResult> {
     let start_time = Instant::now();
     if demo.points.len() < 3 || demo.points.len() != demo.normals.len() {
-        return Err(Error::Invalid(format!(
-            "icp: the demonstration surface has {} points and {} normals; needs at least 3 and one normal per point",
-            demo.points.len(),
-            demo.normals.len()
-        )));
+        return Err(Error::ShapeMismatch {
+            what: "icp demonstration surface (points, normals)",
+            expected: "at least 3 points and one normal per point".into(),
+            found: format!(
+                "{} points, {} normals",
+                demo.points.len(),
+                demo.normals.len()
+            ),
+        });
     }
     if cloud.len() < 6 {
         return Err(Error::TooFewPoints {
@@ -189,16 +193,21 @@ pub fn icp_transfer(
             z: p.z,
         });
     }
-    if !(config.restarts >= 1
-        && config.iterations >= 1
-        && config.max_points >= 6
-        && config.max_pair_m > 0.0
-        && config.max_pair_m.is_finite()
-        && config.max_turn_deg.is_finite())
-    {
-        return Err(Error::Invalid(format!(
-            "icp: needs at least 1 restart, 1 iteration, 6 points and a positive finite pair distance, got {config:?}"
-        )));
+    let bad = |field, value: f64, rule| Err(Error::IcpSetting { field, value, rule });
+    if config.restarts < 1 {
+        return bad("restarts", config.restarts as f64, "at least 1");
+    }
+    if config.iterations < 1 {
+        return bad("iterations", config.iterations as f64, "at least 1");
+    }
+    if config.max_points < 6 {
+        return bad("max_points", config.max_points as f64, "at least 6");
+    }
+    if !(config.max_pair_m > 0.0 && config.max_pair_m.is_finite()) {
+        return bad("max_pair_m", config.max_pair_m, "a finite number > 0");
+    }
+    if !config.max_turn_deg.is_finite() {
+        return bad("max_turn_deg", config.max_turn_deg, "a finite number");
     }
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut pts = cloud.to_vec();
@@ -209,8 +218,10 @@ pub fn icp_transfer(
         }
         pts.truncate(config.max_points);
     }
-    let tree = CloudDistance::new(&demo.points)
-        .map_err(|e| Error::Invalid(format!("icp: demonstration surface: {e}")))?;
+    let tree = CloudDistance::new(&demo.points).map_err(|source| Error::Geometry {
+        context: "icp: the demonstration surface's k-d tree",
+        source,
+    })?;
     let centroid =
         Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
     let mut best: Option<IcpResult> = None;
@@ -393,10 +404,26 @@ mod tests {
             restarts: 0,
             ..cfg.clone()
         };
-        let e = icp_transfer(&demo, &demo.points, &id, &bad)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("restart"), "{e}");
+        let e = icp_transfer(&demo, &demo.points, &id, &bad).unwrap_err();
+        assert!(
+            matches!(e, Error::IcpSetting { field: "restarts", value, .. } if value == 0.0),
+            "{e}"
+        );
+        let bad = IcpConfig {
+            max_pair_m: f64::NAN,
+            ..cfg.clone()
+        };
+        let e = icp_transfer(&demo, &demo.points, &id, &bad).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::IcpSetting {
+                    field: "max_pair_m",
+                    ..
+                }
+            ),
+            "{e}"
+        );
         let e = DemoSurface::of_object(&obj, sdf_data::PartKind::Side, 10, &mut rng)
             .unwrap_err()
             .to_string();

@@ -264,6 +264,16 @@ pub enum Error {
         #[source]
         source: sdf_data::Error,
     },
+    /// A setting of the ICP baseline is out of range (`baselines::IcpConfig`).
+    #[error("icp {field} is {value}, expected {rule}")]
+    IcpSetting {
+        /// The setting, in words.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        rule: &'static str,
+    },
     /// The local surface's grid or isosurface could not be built.
     #[error("{context}: {source}")]
     Grid {

@@ -115,7 +115,7 @@ impl<'a> PartBaselines<'a> {
             let objects = grasp_transfer::parts::training_objects(part, cfg.instances, cfg.seed);
             let obj = objects
                 .first()
-                .with_context(|| format!("the {} model has no training object", part.name()))?;
+                .ok_or(crate::Error::NoDemonstration { part: part.name() })?;
             let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(77));
             Some(
                 DemoSurface::of_object(obj, part.kind(), icp.model_points, &mut rng)
@@ -124,11 +124,9 @@ impl<'a> PartBaselines<'a> {
         } else {
             None
         };
-        crate::error::ensure!(
-            !methods.contains(&Method::Whole) || whole.is_some(),
-            "the whole-object baseline of {} needs its model",
-            part.name()
-        );
+        if methods.contains(&Method::Whole) && whole.is_none() {
+            return Err(crate::Error::MissingWholeModel { part: part.name() });
+        }
         Ok(Self {
             methods: methods.to_vec(),
             whole,
