@@ -349,6 +349,7 @@ mod tests {
         let row = |setting: &str, p: PhysicsResult| ObjectResult {
             category: "box".to_string(),
             setting: setting.to_string(),
+            method: "local".to_string(),
             translation_mm: 0.0,
             rotation_deg: 0.0,
             success: true,
