@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use clap::Args;
+use clap::{Args, ValueEnum};
 use grasp_transfer::PartModel;
 use grasp_transfer::parts::Part;
 use indicatif::{ProgressBar, ProgressStyle};

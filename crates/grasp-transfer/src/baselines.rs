@@ -107,9 +107,9 @@ impl DemoSurface {
         n: usize,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self> {
-        let sd = |source| Error::Geometry {
+        let sd = |source: sdf_data::Error| Error::Geometry {
             context: "sampling the demonstration surface",
-            source,
+            source: Box::new(source),
         };
         let object_from_part = obj.part(kind).ok_or(Error::NoSuchPart {
             category: obj.category.name(),
@@ -220,7 +220,7 @@ pub fn icp_transfer(
     }
     let tree = CloudDistance::new(&demo.points).map_err(|source| Error::Geometry {
         context: "icp: the demonstration surface's k-d tree",
-        source,
+        source: Box::new(source),
     })?;
     let centroid =
         Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
