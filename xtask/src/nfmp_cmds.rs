@@ -104,6 +104,10 @@ pub struct EvalArgs {
     /// Write per-scene errors and blending weights here (JSON).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The model's training folder: also score nearest-demonstration retrieval (the training
+    /// trajectory whose code renders closest to each scene), the baseline NFMP must beat.
+    #[arg(long)]
+    train: Option<PathBuf>,
     /// Seed of the random pixel subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -113,7 +117,7 @@ pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
     check_outputs(&[], &[Output::Folder(&args.out)])?;
     let size = if args.quick { 64 } else { 128 };
     let g = generate::Generator::new()?;
-    for task in [Task::ReachIntoHole, Task::BetweenWalls] {
+    for task in Task::ALL {
         let t0 = std::time::Instant::now();
         let splits = g.task(task, size)?;
         generate::write_task(&args.out, task, size, &splits, args.seed)?;
@@ -210,10 +214,26 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         seed: args.seed,
     });
     model.save(&args.out)?;
+    // Issue 20: the error of scene-only inference on the training scenes themselves, with the
+    // inference settings `nfmp-infer` uses; a large one means even the demonstrations are not
+    // recovered from their scenes.
+    let scenes: Vec<nfmp::SceneImage> = demos.iter().map(|d| d.scene.clone()).collect();
+    let inf = nfmp::infer_many(&model, &scenes, &cfg.validation, false, &mut rng)?;
+    let mut train_errs = Vec::new();
+    for (r, d) in inf.iter().zip(&demos) {
+        train_errs.push(nfmp::mean_joint_error_deg(&r.trajectory, &d.trajectory)?);
+    }
+    let (mean, worst, at) = nfmp::summarise(&train_errs).context("no demonstrations")?;
+    eprintln!(
+        "training-scene error (scene-only inference on the {} training scenes): mean {mean:.2} deg, worst {worst:.2} deg ({})",
+        demos.len(),
+        demos[at].name
+    );
     let log = args.out.join("train.json");
     write_atomic(
         &log,
-        serde_json::to_string_pretty(&serde_json::json!({"config": cfg, "seed": args.seed, "commit": crate::util::git_commit(), "report": report}))?
+        serde_json::to_string_pretty(&serde_json::json!({"config": cfg, "seed": args.seed, "commit": crate::util::git_commit(), "report": report,
+            "training_scene_error_deg": {"mean": mean, "worst": worst, "worst_demo": demos[at].name, "per_demo": train_errs}}))?
             .as_bytes(),
     )?;
     eprintln!(
@@ -265,13 +285,22 @@ pub fn infer(args: InferArgs) -> anyhow::Result<()> {
             .join(", "),
         args.out.display()
     );
+    if r.is_one_hot() {
+        let (i, v) = r.max_weight();
+        eprintln!(
+            "warning: the blend is nearly one-hot (largest weight {v:.3} on training demonstration {i}, above {}): the trajectory is close to that demonstration's, not an interpolation between demonstrations",
+            nfmp::ONE_HOT_WEIGHT
+        );
+    }
     Ok(())
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     let [weights, config] = checkpoint_files(&args.model);
+    let mut inputs: Vec<&std::path::Path> = vec![&weights, &config, &args.data];
+    inputs.extend(args.train.as_deref());
     check_outputs(
-        &[&weights, &config, &args.data],
+        &inputs,
         &args
             .out
             .as_deref()
@@ -294,12 +323,33 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         errs.push(e);
     }
     let (mean, worst, at) = nfmp::summarise(&errs).context("no demonstrations")?;
+    let one_hot = inf.iter().filter(|r| r.is_one_hot()).count();
     eprintln!(
-        "{} scenes in {:.1} s: mean {mean:.3} deg, worst {worst:.3} deg ({})",
+        "{} scenes in {:.1} s: mean {mean:.3} deg, worst {worst:.3} deg ({}); {one_hot} of them nearly one-hot (largest weight above {})",
         demos.len(),
         t0.elapsed().as_secs_f64(),
-        demos[at].name
+        demos[at].name,
+        nfmp::ONE_HOT_WEIGHT
     );
+    let retrieval = match &args.train {
+        Some(dir) => {
+            let train = nfmp::read_demos(dir)?;
+            let r = nfmp::retrieve_nearest(&model, &train, &scenes)
+                .with_context(|| format!("retrieval from `{}`", dir.display()))?;
+            let mut rerrs = Vec::new();
+            for (r, d) in r.iter().zip(&demos) {
+                rerrs.push(nfmp::mean_joint_error_deg(&r.trajectory, &d.trajectory)?);
+            }
+            let (rmean, rworst, _) = nfmp::summarise(&rerrs).context("no demonstrations")?;
+            eprintln!(
+                "retrieval (nearest training demonstration by scene loss): mean {rmean:.3} deg, worst {rworst:.3} deg; NFMP {} it",
+                if mean < rmean { "beats" } else { "does not beat" }
+            );
+            Some(serde_json::json!({"mean_deg": rmean, "worst_deg": rworst, "per_scene_deg": rerrs,
+                "chosen": r.iter().map(|x| x.index).collect::<Vec<_>>()}))
+        }
+        None => None,
+    };
     if let Some(out) = &args.out {
         let rows: Vec<_> = demos
             .iter()
@@ -309,7 +359,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             .collect();
         write_atomic(
             out,
-            serde_json::to_string_pretty(&serde_json::json!({"mean_deg": mean, "worst_deg": worst, "scenes": rows, "seed": args.seed, "commit": crate::util::git_commit()}))?
+            serde_json::to_string_pretty(&serde_json::json!({"mean_deg": mean, "worst_deg": worst, "scenes": rows, "retrieval": retrieval, "seed": args.seed, "commit": crate::util::git_commit()}))?
                 .as_bytes(),
         )?;
     }

@@ -5,16 +5,21 @@
 //! - [`train_cnmp`] with [`CnmpCondition::TaskParams`]: CNMP (Seker et al. 2019) conditioned on the
 //!   true task parameters (spec §5.3);
 //! - [`train_cnmp`] with [`CnmpCondition::Image`]: CNN-CNMP, the same model conditioned on a CNN
-//!   feature of the scene image (spec §5.3).
+//!   feature of the scene image (spec §5.3);
+//! - [`retrieve_nearest`]: nearest-demonstration retrieval (issue 20), the training trajectory
+//!   of the training code with the smallest scene loss (what NFMP's inference would return with a
+//!   one-hot blend); a model that generalises must beat it on unseen scenes.
 //!
 //! The CNMP baselines are conditioned at test time on the first step (t₀, q₀) of the test
 //! demonstration, as the official code does.
 
 mod cnmp;
 mod promp;
+mod retrieval;
 
 pub use cnmp::{Cnmp, CnmpCondition, CnmpConfig, train_cnmp};
 pub use promp::{ProMpConfig, TpProMp, fit_tp_promp};
+pub use retrieval::{Retrieved, retrieve_nearest};
 
 use crate::demo::Demonstration;
 use crate::error::{Error, Result};

@@ -166,6 +166,14 @@ pub struct TrainConfig {
     /// ([`NfmpConfig::joint_offset`]; true by default, false is the official code).
     #[serde(default = "yes")]
     pub joint_offset: bool,
+    /// Weight (× [`LossWeights::motion`]) of the motion loss on blended codes: each step pairs
+    /// every code of the batch with another one of it, z = w·z_i + (1 − w)·z_j with w ~ U(0, 1),
+    /// and fits M_z to the same blend of the two trajectories, w·q_i + (1 − w)·q_j (at the
+    /// step indices of demonstration i). 0, the default, is the official code (no term); a
+    /// deviation that makes the motion between two codes follow their demonstrations' blend
+    /// (issue 20: without it the motion field between codes is untrained).
+    #[serde(default)]
+    pub blend_motion: f64,
 }
 
 fn yes() -> bool {
@@ -225,6 +233,7 @@ impl TrainConfig {
         real("deformation loss weight", self.loss.deformation, false)?;
         real("code loss weight", self.loss.code, false)?;
         real("training coarse-to-fine scale", self.c2f_scale, false)?;
+        real("blended-code motion weight", self.blend_motion, false)?;
         self.validation
             .validate()
             .map_err(|e| Error::Config(format!("validation settings: {e}")))
@@ -263,6 +272,13 @@ pub struct InferConfig {
     /// wrong blend (see the crate README).
     #[serde(default)]
     pub start_logit: f64,
+    /// With a start logit s > 0, also consider every pair of training codes as a start (logits
+    /// s on both, 0 elsewhere), and start each scene at whichever single code or pair renders
+    /// closest to it (full-image MSE). False (the default) considers single codes only. A
+    /// deviation (issue 20): an unseen scene between two training scenes is often explained
+    /// best by a blend of both, which a start on one of them does not reach.
+    #[serde(default)]
+    pub start_pairs: bool,
 }
 
 impl InferConfig {
@@ -355,5 +371,6 @@ mod tests {
         );
         refused_train(|c| c.loss.code = f64::INFINITY, "code loss weight");
         refused_train(|c| c.validation.steps = 0, "validation settings: ");
+        refused_train(|c| c.blend_motion = -1.0, "blended-code motion weight is -1");
     }
 }

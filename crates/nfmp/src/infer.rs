@@ -14,6 +14,10 @@ use crate::demo::{SceneImage, Trajectory};
 use crate::error::{Error, Result};
 use crate::model::NfmpModel;
 
+/// A blend whose largest weight exceeds this is, for the user-facing warnings, a fall-back to one
+/// demonstration (retrieval) rather than an interpolation between several.
+pub const ONE_HOT_WEIGHT: f32 = 0.9;
+
 /// What inference returns for one scene.
 #[derive(Clone, Debug)]
 pub struct Inference {
@@ -25,6 +29,23 @@ pub struct Inference {
     pub scene: Option<SceneImage>,
     /// The scaled scene loss 3e4·MSE of the last fitting step (random pixels).
     pub final_loss: f64,
+}
+
+impl Inference {
+    /// The largest blending weight and its demonstration's index.
+    pub fn max_weight(&self) -> (usize, f32) {
+        self.weights
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a })
+    }
+
+    /// Whether the blend is nearly one-hot (largest weight above [`ONE_HOT_WEIGHT`]): the
+    /// trajectory is then close to one training demonstration's, not an interpolation.
+    pub fn is_one_hot(&self) -> bool {
+        self.max_weight().1 > ONE_HOT_WEIGHT
+    }
 }
 
 /// Coarse-to-fine α of the scene, deformation and motion fields at (possibly scaled) `epoch`:
@@ -117,11 +138,16 @@ pub(crate) fn fit_weights(
     let n = model.config().n_train;
     let b = scenes.len();
     let logits = if cfg.start_logit > 0.0 {
-        let start = nearest_training_codes(model, scenes)?;
-        let mut v = vec![0f32; b * n];
-        for (k, &j) in start.iter().enumerate() {
-            v[k * n + j] = cfg.start_logit as f32;
-        }
+        let v = if cfg.start_pairs {
+            best_starts(model, scenes, cfg.start_logit as f32)?.concat()
+        } else {
+            let start = nearest_training_codes(model, scenes)?;
+            let mut v = vec![0f32; b * n];
+            for (k, &j) in start.iter().enumerate() {
+                v[k * n + j] = cfg.start_logit as f32;
+            }
+            v
+        };
         Var::from_tensor(&Tensor::from_vec(v, (b, n), dev)?)?
     } else {
         Var::zeros((b, n), candle_core::DType::F32, dev)?
@@ -151,6 +177,67 @@ pub(crate) fn fit_weights(
 /// For each scene, the training code whose rendering (all bands on, every pixel) has the
 /// smallest mean squared colour error against it.
 fn nearest_training_codes(model: &NfmpModel, scenes: &[&SceneData]) -> Result<Vec<usize>> {
+    Ok(scene_losses(model, scenes)?
+        .iter()
+        .map(|row| {
+            row.iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .map_or(0, |(j, _)| j)
+        })
+        .collect())
+}
+
+/// For each scene, the start logits among every single training code and every pair of them
+/// (logit `s` on the chosen codes, 0 elsewhere) whose blend renders closest to the scene
+/// (full-image MSE, all bands on).
+fn best_starts(model: &NfmpModel, scenes: &[&SceneData], s: f32) -> Result<Vec<Vec<f32>>> {
+    let n = model.config().n_train;
+    let mut starts: Vec<Vec<f32>> = Vec::with_capacity(n * (n + 1) / 2);
+    for i in 0..n {
+        for j in i..n {
+            let mut v = vec![0f32; n];
+            v[i] = s;
+            v[j] = s;
+            starts.push(v);
+        }
+    }
+    let e = model.embeddings().as_tensor().detach();
+    let flat: Vec<f32> = starts.concat();
+    let w = candle_nn::ops::softmax(
+        &Tensor::from_vec(flat, (starts.len(), n), model.device())?,
+        candle_core::D::Minus1,
+    )?;
+    let z = w.matmul(&e)?;
+    let renders = (0..starts.len())
+        .map(|k| render_rgb(model, &z.narrow(0, k, 1)?))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(scenes
+        .iter()
+        .map(|sc| {
+            let best = renders
+                .iter()
+                .map(|r| squared_error(r, &sc.rgb))
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(0, |(k, _)| k);
+            starts[best].clone()
+        })
+        .collect())
+}
+
+/// Σ of squared colour differences between a rendering (3 values per pixel) and a scene.
+fn squared_error(render: &[f32], scene: &[[f32; 3]]) -> f64 {
+    render
+        .chunks_exact(3)
+        .zip(scene)
+        .map(|(p, q)| (0..3).map(|c| ((p[c] - q[c]) as f64).powi(2)).sum::<f64>())
+        .sum()
+}
+
+/// For each scene, the scene loss 3e4·MSE (every pixel, all bands on) of the rendering of
+/// every training code against it: `scenes.len()` rows of `n_train` values.
+pub(crate) fn scene_losses(model: &NfmpModel, scenes: &[&SceneData]) -> Result<Vec<Vec<f64>>> {
     let e = model.embeddings().as_tensor().detach();
     let n = model.config().n_train;
     let renders = (0..n)
@@ -159,18 +246,11 @@ fn nearest_training_codes(model: &NfmpModel, scenes: &[&SceneData]) -> Result<Ve
     Ok(scenes
         .iter()
         .map(|s| {
-            let se = |r: &Vec<f32>| -> f64 {
-                r.chunks_exact(3)
-                    .zip(&s.rgb)
-                    .map(|(p, q)| (0..3).map(|c| ((p[c] - q[c]) as f64).powi(2)).sum::<f64>())
-                    .sum()
-            };
+            let count = (s.rgb.len() * 3).max(1) as f64;
             renders
                 .iter()
-                .map(se)
-                .enumerate()
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map_or(0, |(j, _)| j)
+                .map(|r| 3e4 * squared_error(r, &s.rgb) / count)
+                .collect()
         })
         .collect())
 }

@@ -17,7 +17,8 @@ pub mod presets;
 mod train;
 
 pub use baselines::{
-    Cnmp, CnmpCondition, CnmpConfig, ProMpConfig, TpProMp, fit_tp_promp, train_cnmp,
+    Cnmp, CnmpCondition, CnmpConfig, ProMpConfig, Retrieved, TpProMp, fit_tp_promp,
+    retrieve_nearest, train_cnmp,
 };
 pub use config::{
     InferConfig, LossWeights, MAX_HIDDEN, MAX_HYPER_HIDDEN, MAX_ITERATIONS, MAX_LATENT_DIM,
@@ -30,7 +31,9 @@ pub use demo::{
     write_demos,
 };
 pub use error::{Error, Result};
-pub use infer::{Inference, alphas_at, generate, infer, infer_many, render_scene};
+pub use infer::{
+    Inference, ONE_HOT_WEIGHT, alphas_at, generate, infer, infer_many, render_scene,
+};
 pub use metric::{mean_joint_error_deg, summarise};
 pub use model::{
     MAX_BANDS, MAX_COUNT, MAX_DIM, MAX_WIDTH, MODEL_KIND, NfmpModel, NfmpStart, TrainingRecord,

@@ -44,6 +44,7 @@ mod tests {
             batch: 40,
             out_steps: 0,
             start_logit: 0.0,
+            start_pairs: false,
         }
     }
 
@@ -69,6 +70,7 @@ mod tests {
             validate_after: 1000,
             validation: previous_infer(),
             joint_offset: true,
+            blend_motion: 0.0,
         }
     }
 

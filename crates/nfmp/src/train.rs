@@ -35,6 +35,8 @@ pub struct EpochLog {
     pub deformation: f64,
     /// 1e6·mean(z²).
     pub code: f64,
+    /// The blended-code motion term, 1e5·blend_motion·MSE(q) (0 when off).
+    pub blend: f64,
 }
 
 /// What happened during training.
@@ -119,7 +121,7 @@ pub fn train(
     for epoch in 0..cfg.epochs {
         let (a_s, a_d, a_m) = alphas_at(&model, epoch as f64 * cfg.c2f_scale);
         order.shuffle(rng);
-        let mut sums = [0.0f64; 5];
+        let mut sums = [0.0f64; 6];
         let mut steps = 0;
         for idx in order.chunks_exact(batch) {
             let ds: Vec<&DemoData> = idx.iter().map(|&i| &data[i]).collect();
@@ -138,8 +140,15 @@ pub fn train(
             let l_motion = (mse(&qh, &q)? * w.motion)?;
             let l_def = ((dx.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?.mean_all()? * w.deformation)?;
             let l_code = (z.sqr()?.mean_all()? * w.code)?;
-            let total = (((&l_scene + &l_motion)? + &l_def)? + &l_code)?;
-            let vals = [&total, &l_scene, &l_motion, &l_def, &l_code]
+            let l_blend = if cfg.blend_motion > 0.0 && idx.len() > 1 {
+                let (zb, tb, qb) = blended(&ds, &z, mcfg.dof, cfg.steps_per_demo, rng, device)?;
+                let qbh = model.motion(&zb, &tb, a_m)?;
+                (mse(&qbh, &qb)? * (w.motion * cfg.blend_motion))?
+            } else {
+                Tensor::zeros((), candle_core::DType::F32, device)?
+            };
+            let total = ((((&l_scene + &l_motion)? + &l_def)? + &l_code)? + &l_blend)?;
+            let vals = [&total, &l_scene, &l_motion, &l_def, &l_code, &l_blend]
                 .map(|t| t.to_scalar::<f32>().map(|v| v as f64));
             for (s, v) in sums.iter_mut().zip(vals) {
                 *s += v?;
@@ -160,6 +169,7 @@ pub fn train(
             motion: sums[2] / k,
             deformation: sums[3] / k,
             code: sums[4] / k,
+            blend: sums[5] / k,
         };
         progress(Progress::Epoch(&log));
         report.epochs.push(log);
@@ -183,6 +193,50 @@ pub fn train(
     }
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
+}
+
+/// Blended codes of a batch and their targets: each code `k` of `z` `(B, latent)` paired with
+/// another code `j ≠ k` of the batch, weight w ~ U(0, 1): codes w·z_k + (1 − w)·z_j `(B, latent)`,
+/// times of demonstration k at `per_demo` random step indices `(B, T, 1)`, and the same blend
+/// of both demonstrations' joints at those indices `(B, T, dof)`.
+fn blended(
+    ds: &[&DemoData],
+    z: &Tensor,
+    dof: usize,
+    per_demo: usize,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<(Tensor, Tensor, Tensor)> {
+    use rand::Rng;
+    let b = ds.len();
+    let partner: Vec<usize> = (0..b)
+        .map(|k| (k + 1 + rng.random_range(0..b - 1)) % b)
+        .collect();
+    let ws: Vec<f32> = (0..b).map(|_| rng.random_range(0.0..1.0)).collect();
+    let mut t = Vec::with_capacity(b * per_demo);
+    let mut q = Vec::with_capacity(b * per_demo * dof);
+    for k in 0..b {
+        let (dk, dj, w) = (ds[k], ds[partner[k]], ws[k]);
+        let steps = dk.t.len().min(dj.t.len());
+        for _ in 0..per_demo {
+            let i = rng.random_range(0..steps);
+            t.push(dk.t[i]);
+            let (a, c) = (&dk.q[i * dof..(i + 1) * dof], &dj.q[i * dof..(i + 1) * dof]);
+            q.extend(a.iter().zip(c).map(|(a, c)| w * a + (1.0 - w) * c));
+        }
+    }
+    let pid = Tensor::from_vec(
+        partner.iter().map(|&j| j as u32).collect::<Vec<_>>(),
+        b,
+        device,
+    )?;
+    let wt = Tensor::from_vec(ws.clone(), (b, 1), device)?;
+    let zb = (z.broadcast_mul(&wt)? + z.index_select(&pid, 0)?.broadcast_mul(&(1.0 - &wt)?)?)?;
+    Ok((
+        zb,
+        Tensor::from_vec(t, (b, per_demo, 1), device)?,
+        Tensor::from_vec(q, (b, per_demo, dof), device)?,
+    ))
 }
 
 /// Mean of every joint over all steps of all demonstrations (rad).

@@ -66,6 +66,9 @@ pub fn mode_config(size: Size) -> ModeConfig {
         .unwrap_or_else(|e| panic!("the shipped preset for {size:?} does not parse: {e}"))
 }
 
+/// The method name of the nearest-demonstration baseline in the tables.
+const RETRIEVAL: &str = "Retrieval (nearest demo by scene loss)";
+
 /// Errors of one method on one test split.
 #[derive(Clone, Debug, Serialize)]
 struct SplitResult {
@@ -93,6 +96,10 @@ struct SubsetResult {
     nfmp_validations: Vec<(usize, f64)>,
     nfmp_best_epoch: usize,
     nfmp_final_losses: Option<nfmp::EpochLog>,
+    /// Per split, the mean over its scenes of NFMP's largest blending weight (1: one-hot).
+    nfmp_mean_max_weight: Vec<f64>,
+    /// The saved NFMP model folder, relative to the output folder.
+    model_dir: String,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -236,28 +243,86 @@ struct Figures {
     scenes: Vec<(String, Vec<u8>)>,
 }
 
+/// One benchmark of the report: its splits (training grid first) and how it was made.
+pub(crate) struct Bench {
+    /// Folder and section name.
+    pub name: String,
+    /// Hidden parameter names.
+    pub parameters: Vec<String>,
+    /// (min, max) of each parameter.
+    pub ranges: Vec<(f64, f64)>,
+    /// Training grid, then the unseen grids.
+    pub splits: Vec<Split>,
+    /// Indices of the training grid's corner scenes, where the corner subset is trained.
+    pub corners: Option<Vec<usize>>,
+    /// Time to build the splits (s).
+    pub generation_seconds: f64,
+}
+
+impl Bench {
+    fn task(task: Task, cfg: &ModeConfig, generator: &Generator) -> crate::Result<Self> {
+        let t0 = Instant::now();
+        let splits = generator.task(task, cfg.image_size)?;
+        // The non-affine task is new (issue 15 item 6); its corner subset is not part of the
+        // data-efficiency study, which keeps the quick run within its time.
+        let corners = (cfg.corner_subsets && task != Task::AroundObstacle)
+            .then(|| task.corner_indices(splits[0].n));
+        Ok(Self {
+            name: task.name().into(),
+            parameters: task.param_names().iter().map(|s| s.to_string()).collect(),
+            ranges: task.ranges().to_vec(),
+            splits,
+            corners,
+            generation_seconds: t0.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// The user-style folder (issue 20; [`super::user_folder`]), written under `dir` and read
+    /// back through `nfmp::read_demos`, as a user's folder would be.
+    fn user_folder(dir: &std::path::Path) -> crate::Result<Self> {
+        let t0 = Instant::now();
+        super::user_folder::write(dir).with_context(|| format!("writing {}", dir.display()))?;
+        let mut splits = Vec::new();
+        for (name, n) in [("train_3x3", 3), ("test_4x4", 4)] {
+            let demos = nfmp::read_demos(&dir.join(name))?;
+            splits.push(Split {
+                name: name.into(),
+                n,
+                demos,
+            });
+        }
+        Ok(Self {
+            name: "user_folder".into(),
+            parameters: vec!["disc_column".into(), "disc_row".into()],
+            ranges: vec![(0.0, 1.0), (0.0, 1.0)],
+            splits,
+            corners: None,
+            generation_seconds: t0.elapsed().as_secs_f64(),
+        })
+    }
+}
+
 fn run_task(
-    task: Task,
+    bench: &Bench,
     cfg: &ModeConfig,
-    generator: &Generator,
     seed: u64,
     dev: &Device,
+    models_dir: &std::path::Path,
     figs: &mut Figures,
     progress: Progress,
 ) -> crate::Result<TaskResult> {
-    let t0 = Instant::now();
-    let splits = generator.task(task, cfg.image_size)?;
-    let generation_seconds = t0.elapsed().as_secs_f64();
+    let splits = &bench.splits;
+    let generation_seconds = bench.generation_seconds;
+    let name_of = bench.name.as_str();
     progress(&format!(
-        "  {}: generated {} splits in {generation_seconds:.1} s",
-        task.name(),
+        "  {name_of}: built {} splits in {generation_seconds:.1} s",
         splits.len()
     ));
     let train_all = &splits[0].demos;
     let mut subsets: Vec<(String, Vec<usize>)> =
         vec![("all".into(), (0..train_all.len()).collect())];
-    if cfg.corner_subsets {
-        subsets.push(("corners".into(), task.corner_indices(splits[0].n)));
+    if let Some(c) = &bench.corners {
+        subsets.push(("corners".into(), c.clone()));
     }
     let mut results = Vec::new();
     let mut weights_fig = Vec::new();
@@ -266,61 +331,63 @@ fn run_task(
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (si as u64 * 7919));
         let mut methods = Vec::new();
         // NFMP.
-        let t = Instant::now();
-        let (model, report) = nfmp::train(&train, &cfg.nfmp, &mut rng, dev, &mut |_| {})
-            .with_context(|| format!("training nfmp on {} / {name}", task.name()))?;
-        let train_seconds = t.elapsed().as_secs_f64();
-        progress(&format!(
-            "  {} / {name}: nfmp trained in {train_seconds:.1} s (kept epoch {})",
-            task.name(),
-            report.best_epoch
-        ));
+        let model_dir = models_dir.join(format!("{name_of}_{name}"));
+        let run_seed = seed ^ (si as u64 * 7919);
+        let (model, report, train_seconds) = train_and_keep(
+            &train,
+            cfg,
+            run_seed,
+            &mut rng,
+            dev,
+            &model_dir,
+            &format!("{name_of} / {name}"),
+            progress,
+        )?;
         let t = Instant::now();
         let mut nfmp_splits = Vec::new();
         let mut nfmp_preds = Vec::new();
+        let mut retrieval_splits = Vec::new();
+        let mut retrieval_seconds = 0.0;
+        let mut max_weights = Vec::new();
         for (k, split) in splits.iter().enumerate() {
             let scenes: Vec<nfmp::SceneImage> =
                 split.demos.iter().map(|d| d.scene.clone()).collect();
             let inf = nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?;
             let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
             nfmp_splits.push(split_result(split, errors(&preds, &split.demos)?));
+            max_weights.push(
+                inf.iter()
+                    .map(|r| r.weights.iter().copied().fold(0.0f32, f32::max) as f64)
+                    .sum::<f64>()
+                    / inf.len().max(1) as f64,
+            );
+            let tr = Instant::now();
+            let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(&model, &train, &scenes)?
+                .into_iter()
+                .map(|r| r.trajectory)
+                .collect();
+            retrieval_seconds += tr.elapsed().as_secs_f64();
+            retrieval_splits.push(split_result(split, errors(&retrieved, &split.demos)?));
             if si == 0 && k == 1 {
-                weights_fig = inf.iter().map(|r| r.weights.clone()).collect();
-                // Reconstructions of four unseen scenes (the diagonal of the grid) beside ground truth.
-                let e = model.embeddings().as_tensor().detach();
-                let pick: Vec<usize> = (0..split.demos.len())
-                    .step_by((split.demos.len() / 4).max(1))
-                    .take(4)
-                    .collect();
-                let mut rec = Vec::new();
-                for &i in &pick {
-                    let w =
-                        Tensor::from_vec(inf[i].weights.clone(), (1, inf[i].weights.len()), dev)?;
-                    rec.push(nfmp::render_scene(&model, &w.matmul(&e)?)?);
-                }
-                let gt: Vec<&nfmp::SceneImage> =
-                    pick.iter().map(|&i| &split.demos[i].scene).collect();
-                let scale = (256 / cfg.image_size).max(1);
-                figs.scenes.push((
-                    format!("{}_scenes.png", task.name()),
-                    plot::scene_grid(&[gt, rec.iter().collect()], scale)?,
-                ));
-                figs.scenes.push((
-                    format!("{}_weights.png", task.name()),
-                    plot::heatmap(&weights_fig, 12)?,
-                ));
+                weights_fig = scene_figures(&model, split, &inf, name_of, figs, dev)?;
             }
             nfmp_preds.push(preds);
         }
         methods.push(MethodResult {
             method: "NFMP".into(),
             train_seconds,
-            eval_seconds: t.elapsed().as_secs_f64(),
+            eval_seconds: t.elapsed().as_secs_f64() - retrieval_seconds,
             splits: nfmp_splits,
+        });
+        methods.push(MethodResult {
+            method: RETRIEVAL.into(),
+            train_seconds: 0.0,
+            eval_seconds: retrieval_seconds,
+            splits: retrieval_splits,
         });
         // Baselines.
         let (baselines, baseline_preds) =
-            run_baselines(task, name, cfg, &train, &splits, &mut rng, dev, progress)?;
+            run_baselines(name_of, name, cfg, &train, splits, &mut rng, dev, progress)?;
         methods.extend(baselines);
         if si == 0 {
             // Predicted vs true joints on one unseen scene (index 5 of the first unseen split, or its last).
@@ -331,17 +398,18 @@ fn run_task(
                 series.push(b[1][i].q());
             }
             figs.scenes.push((
-                format!("{}_trajectories.png", task.name()),
+                format!("{name_of}_trajectories.png"),
                 plot::joint_panels(&series, split.demos[i].trajectory.dof())?,
             ));
             // Errors per scene of the last (largest) test split, all methods.
             let last = splits.len() - 1;
             let bars: Vec<Vec<f64>> = methods
                 .iter()
+                .filter(|m| m.method != RETRIEVAL)
                 .map(|m| m.splits[last].per_scene_deg.clone())
                 .collect();
             figs.scenes.push((
-                format!("{}_errors.png", task.name()),
+                format!("{name_of}_errors.png"),
                 plot::grouped_bars(&bars)?,
             ));
         }
@@ -353,12 +421,18 @@ fn run_task(
             nfmp_validations: report.validations.clone(),
             nfmp_best_epoch: report.best_epoch,
             nfmp_final_losses: report.epochs.last().cloned(),
+            nfmp_mean_max_weight: max_weights,
+            model_dir: model_dir
+                .strip_prefix(models_dir.parent().unwrap_or(models_dir))
+                .unwrap_or(&model_dir)
+                .display()
+                .to_string(),
         });
     }
     Ok(TaskResult {
-        task: task.name().into(),
-        parameters: task.param_names().iter().map(|s| s.to_string()).collect(),
-        ranges_m: task.ranges().to_vec(),
+        task: bench.name.clone(),
+        parameters: bench.parameters.clone(),
+        ranges_m: bench.ranges.clone(),
         generation_seconds,
         subsets: results,
         nfmp_weights_first_unseen_split: weights_fig,
@@ -369,11 +443,87 @@ fn run_task(
     })
 }
 
+/// Trains NFMP on `train` and saves it as a model folder `model_dir` (issue 15 item 7: every
+/// trained model is kept, as `train nfmp` writes it; an earlier run's model there is moved
+/// aside to `<folder>.old-<UTC time>`, never deleted). Returns the model, its training report
+/// and the training time (s).
+#[allow(clippy::too_many_arguments)]
+fn train_and_keep(
+    train: &[Demonstration],
+    cfg: &ModeConfig,
+    seed: u64,
+    rng: &mut ChaCha8Rng,
+    dev: &Device,
+    model_dir: &std::path::Path,
+    label: &str,
+    progress: Progress,
+) -> crate::Result<(nfmp::NfmpModel, nfmp::TrainReport, f64)> {
+    if let nfmp::NfmpStart::Fresh {
+        moved_aside: Some(aside),
+    } = nfmp::open_for_training(model_dir, &cfg.nfmp, seed, true, dev)?
+    {
+        progress(&format!(
+            "  moved the earlier model aside to {}",
+            aside.display()
+        ));
+    }
+    let t = Instant::now();
+    let (mut model, report) = nfmp::train(train, &cfg.nfmp, rng, dev, &mut |_| {})
+        .with_context(|| format!("training nfmp on {label}"))?;
+    let train_seconds = t.elapsed().as_secs_f64();
+    progress(&format!(
+        "  {label}: nfmp trained in {train_seconds:.1} s (kept epoch {})",
+        report.best_epoch
+    ));
+    model.set_training(nfmp::TrainingRecord {
+        config: cfg.nfmp.clone(),
+        seed,
+    });
+    model
+        .save(model_dir)
+        .with_context(|| format!("saving {}", model_dir.display()))?;
+    Ok((model, report, train_seconds))
+}
+
+/// The scene figures of the first unseen split: reconstructions of four scenes (the diagonal
+/// of the grid) beside their ground truth, and the blending weights; returns the weights.
+fn scene_figures(
+    model: &nfmp::NfmpModel,
+    split: &Split,
+    inf: &[nfmp::Inference],
+    name: &str,
+    figs: &mut Figures,
+    dev: &Device,
+) -> crate::Result<Vec<Vec<f32>>> {
+    let weights: Vec<Vec<f32>> = inf.iter().map(|r| r.weights.clone()).collect();
+    let e = model.embeddings().as_tensor().detach();
+    let pick: Vec<usize> = (0..split.demos.len())
+        .step_by((split.demos.len() / 4).max(1))
+        .take(4)
+        .collect();
+    let mut rec = Vec::new();
+    for &i in &pick {
+        let w = Tensor::from_vec(inf[i].weights.clone(), (1, inf[i].weights.len()), dev)?;
+        rec.push(nfmp::render_scene(model, &w.matmul(&e)?)?);
+    }
+    let gt: Vec<&nfmp::SceneImage> = pick.iter().map(|&i| &split.demos[i].scene).collect();
+    let scale = (256 / split.demos[0].scene.width.max(1)).max(1);
+    figs.scenes.push((
+        format!("{name}_scenes.png"),
+        plot::scene_grid(&[gt, rec.iter().collect()], scale)?,
+    ));
+    figs.scenes.push((
+        format!("{name}_weights.png"),
+        plot::heatmap(&weights, 12)?,
+    ));
+    Ok(weights)
+}
+
 /// Trains and evaluates the three baselines on `train`: their results, and their predictions
 /// for every scene of every split.
 #[allow(clippy::too_many_arguments)]
 fn run_baselines(
-    task: Task,
+    task: &str,
     name: &str,
     cfg: &ModeConfig,
     train: &[Demonstration],
@@ -430,8 +580,7 @@ fn run_baselines(
             all_preds.push(preds);
         }
         progress(&format!(
-            "  {} / {name}: {label} in {train_seconds:.1} s",
-            task.name()
+            "  {task} / {name}: {label} in {train_seconds:.1} s"
         ));
         methods.push(MethodResult {
             method: label.into(),
@@ -453,11 +602,29 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
     let generator = Generator::new()?;
     let mut figs = Figures { scenes: Vec::new() };
     let mut tasks = Vec::new();
-    for task in [Task::ReachIntoHole, Task::BetweenWalls] {
+    let models_dir = out.join("models");
+    for task in Task::ALL {
+        let bench = Bench::task(task, &cfg, &generator)?;
         tasks.push(run_task(
-            task, &cfg, &generator, ctx.seed, &dev, &mut figs, progress,
+            &bench,
+            &cfg,
+            ctx.seed,
+            &dev,
+            &models_dir,
+            &mut figs,
+            progress,
         )?);
     }
+    let bench = Bench::user_folder(&out.join("user_folder"))?;
+    tasks.push(run_task(
+        &bench,
+        &cfg,
+        ctx.seed,
+        &dev,
+        &models_dir,
+        &mut figs,
+        progress,
+    )?);
     let seconds = start.elapsed().as_secs_f64();
     let commit = ctx.commit.clone();
     for (name, bytes) in &figs.scenes {
@@ -537,9 +704,15 @@ fn header_and_configuration(
     );
     let _ = writeln!(
         s,
-        "- Deviations from the official code (crate README): the motion field adds the training set's mean joint values ({}); inference starts each scene's logits at {} on the training code whose rendering is closest to the scene (0 would be the official uniform start); validation (inference on the training scenes, the best kept) every {} epochs after epoch {}.",
+        "- Deviations from the official code (crate README): the motion field adds the training set's mean joint values ({}); motion loss on blended codes (w·z_i + (1 − w)·z_j fitted to w·q_i + (1 − w)·q_j) with weight {} × the motion weight (0 = official); inference starts each scene's logits at {} on the training code{} whose rendering is closest to the scene (0 would be the official uniform start); validation (inference on the training scenes, the best kept) every {} epochs after epoch {}.",
         if cfg.nfmp.joint_offset { "on" } else { "off" },
+        cfg.nfmp.blend_motion,
         cfg.infer.start_logit,
+        if cfg.infer.start_pairs {
+            " or pair of training codes"
+        } else {
+            ""
+        },
         cfg.nfmp.validate_every,
         cfg.nfmp.validate_after
     );
@@ -560,6 +733,64 @@ fn header_and_configuration(
     let _ = writeln!(s);
 }
 
+/// NFMP's blending weights and model folder of one subset, and its rows of the retrieval table.
+fn subset_notes(s: &mut String, task: &str, sub: &SubsetResult, retrieval_rows: &mut Vec<String>) {
+    let _ = writeln!(
+        s,
+        "\nNFMP's largest blending weight, mean over the scenes of each split: {} (1 = one demonstration only; above {} a scene counts as a fall-back to one demonstration). Model kept in `{}`.",
+        sub.nfmp_mean_max_weight
+            .iter()
+            .zip(&sub.methods[0].splits)
+            .map(|(w, x)| format!("{} {w:.2}", x.split))
+            .collect::<Vec<_>>()
+            .join(", "),
+        nfmp::ONE_HOT_WEIGHT,
+        sub.model_dir
+    );
+    let _ = writeln!(s);
+    // Issue 20: NFMP against nearest-demonstration retrieval on the unseen splits.
+    if let Some(r) = sub.methods.iter().find(|m| m.method == RETRIEVAL) {
+        for k in 1..sub.methods[0].splits.len() {
+            let nf = sub.methods[0].splits[k].mean_deg;
+            let rt = r.splits[k].mean_deg;
+            retrieval_rows.push(format!(
+                "| {} | {} | {} | {nf:.2} | {rt:.2} | {} |",
+                task,
+                sub.subset,
+                sub.methods[0].splits[k].split,
+                if nf < rt { "yes" } else { "no" }
+            ));
+        }
+    }
+}
+
+/// The report's section comparing NFMP with retrieval; returns how many rows NFMP wins.
+fn retrieval_section(s: &mut String, retrieval_rows: &[String]) -> usize {
+    let _ = writeln!(
+        s,
+        "## Generalisation: NFMP against nearest-demonstration retrieval (issue 20)\n"
+    );
+    let _ = writeln!(
+        s,
+        "Retrieval returns the training trajectory of the training code with the smallest scene loss (3e4·MSE over every pixel, all bands on), i.e. what NFMP's inference would give with a one-hot blend. NFMP generalises only where it is below it.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| task | trained on | split | NFMP mean ° | retrieval mean ° | NFMP better |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    for r in retrieval_rows {
+        let _ = writeln!(s, "{r}");
+    }
+    let beats = retrieval_rows.iter().filter(|r| r.ends_with("yes |")).count();
+    let _ = writeln!(
+        s,
+        "\nIn this run NFMP is below retrieval in {beats} of {} unseen-split comparisons.\n",
+        retrieval_rows.len()
+    );
+    beats
+}
+
 /// The report in Markdown, and its one-line summary.
 fn markdown(
     ctx: &Reproduction,
@@ -571,6 +802,7 @@ fn markdown(
     let mut s = String::new();
     header_and_configuration(&mut s, ctx, cfg, commit, seconds);
     let mut claim_rows = Vec::new();
+    let mut retrieval_rows = Vec::new();
     for t in tasks {
         let _ = writeln!(
             s,
@@ -623,7 +855,7 @@ fn markdown(
                         .join(", ")
                 );
             }
-            let _ = writeln!(s);
+            subset_notes(&mut s, &t.task, sub, &mut retrieval_rows);
             // Claim: NFMP better than every baseline on the unseen splits.
             for k in 1..sub.methods[0].splits.len() {
                 let nf = sub.methods[0].splits[k].mean_deg;
@@ -659,7 +891,7 @@ fn markdown(
         );
         let _ = writeln!(
             s,
-            "Figures: `{0}_scenes.png` (top: ground truth of four scenes of the first unseen split; bottom: NFMP's reconstruction from the fitted convex code), `{0}_trajectories.png` (one panel per joint for scene 5 of that split: black truth, blue NFMP, orange CNMP, green CNN-CNMP, purple TP-ProMP), `{0}_errors.png` (per-scene error on the largest split, same colours, grid line every 5°), `{0}_weights.png` (NFMP blending weights, one row per scene of the first unseen split, one column per training demonstration; dark = large).\n",
+            "Figures: `{0}_scenes.png` (top: ground truth of four scenes of the first unseen split; bottom: NFMP's reconstruction from the fitted convex code), `{0}_trajectories.png` (one panel per joint for scene 5 of that split: black truth, blue NFMP, orange CNMP, green CNN-CNMP, purple TP-ProMP), `{0}_errors.png` (per-scene error on the largest split, same colours, retrieval not drawn, grid line every 5°), `{0}_weights.png` (NFMP blending weights, one row per scene of the first unseen split, one column per training demonstration; dark = large).\n",
             t.task
         );
     }
@@ -681,14 +913,16 @@ fn markdown(
         "\nIn this run NFMP is better than every baseline in {holds} of {} unseen-split comparisons.\n",
         claim_rows.len()
     );
+    let beats = retrieval_section(&mut s, &retrieval_rows);
     let _ = writeln!(s, "## Reference points\n");
     let _ = writeln!(
         s,
         "The official pretrained NFMP reported 0.88° / 2.42° / 2.37° (Sim 1: 3×3 / 4×4 / 5×5) and 0.99° / 2.26° / 2.39° (Sim 2: 3×3×3 / 4×4×4 / 5×5×5) on its own simulator's data (UR10, 6 joints, 256×256 images, full training). Our data (Franka Panda, 7 joints, our renderer) differ, so these are indicative only."
     );
     let summary = format!(
-        "{holds}/{} unseen-split comparisons NFMP < best baseline",
-        claim_rows.len()
+        "{holds}/{} unseen-split comparisons NFMP < best baseline; {beats}/{} NFMP < retrieval",
+        claim_rows.len(),
+        retrieval_rows.len()
     );
     (s, summary)
 }
@@ -707,6 +941,7 @@ mod tests {
             batch: 40,
             out_steps: 0,
             start_logit: 0.0,
+            start_pairs: false,
         };
         let official = TrainConfig {
             hidden: 256,
@@ -729,6 +964,7 @@ mod tests {
             validate_after: 1000,
             validation: official_infer.clone(),
             joint_offset: true,
+            blend_motion: 0.0,
         };
         let quick_infer = InferConfig {
             pixels_per_scene: 1024,
@@ -907,6 +1143,26 @@ mod tests {
         .unwrap();
         assert!((l.r2 - 1.0).abs() < 1e-12, "{l:?}");
         assert!(l.fit_error_deg < 1e-9, "{l:?}");
+    }
+
+    #[test]
+    fn the_new_benchmarks_are_less_affine_than_reach_into_hole() {
+        // Issue 15 item 6: R² of the affine fit on the training grids (scenes at 8×8: only
+        // the trajectories matter here). Printed, so the report's values can be compared.
+        let g = Generator::new().unwrap();
+        let r2 = |t: Task| linearity(&g.task(t, 8).unwrap()[0]).unwrap().r2;
+        let (rih, obs) = (r2(Task::ReachIntoHole), r2(Task::AroundObstacle));
+        let user = linearity(&Split {
+            name: "train_3x3".into(),
+            n: 3,
+            demos: crate::nfmp::user_folder::demos(3),
+        })
+        .unwrap()
+        .r2;
+        eprintln!("R²: reach-into-hole {rih:.4}, around-obstacle {obs:.4}, user folder {user:.4}");
+        assert!(rih > 0.95, "{rih}");
+        assert!(obs < 0.9, "{obs}");
+        assert!(user < 0.9, "{user}");
     }
 
     #[test]

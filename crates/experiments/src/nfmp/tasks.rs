@@ -14,6 +14,14 @@
 //!    and y = −0.10 (orange, h2); a red container `0.12 × 0.12 × 0.08` at (x_c, −0.30); a yellow cube at (0.45, 0.25).
 //!    Path: start → above the cube (0.45, 0.25, 0.10) → over wall 1 (0.45, 0.10, h1 + 0.06)
 //!    → over wall 2 ((0.45 + x_c)/2, −0.10, h2 + 0.06) → above the container (x_c, −0.30, 0.14).
+//! 3. **Around-obstacle** (issue 15 item 6: not affine in its parameters): 2 hidden parameters, the
+//!    position (x_o, y_o) of a purple pillar `0.07 × 0.07 × 0.18` m; a fixed green goal pad
+//!    `0.08 × 0.08 × 0.01` at (0.42, −0.36). Path: start → a via point on a circle of radius 0.13 m
+//!    around the pillar, (x_o + 0.13·cos φ, y_o + 0.13·sin φ, z_v), → above the pad (0.42, −0.36, 0.10),
+//!    where the angle φ = π/2 + 1.3·y_o/0.15 + 0.6·(x_o − 0.5)/0.1 turns the passing side with the
+//!    pillar's position and the height z_v = 0.14 + 0.12·((x_o − 0.5)/0.1)² rises towards both
+//!    ends of the x range; so the via point is a trigonometric (and the height a quadratic)
+//!    function of the parameters.
 //!
 //! Timing: each segment between consecutive via points follows the minimum-jerk profile
 //! s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ (Flash & Hogan 1985), with a duration proportional to its length;
@@ -30,17 +38,23 @@ pub enum Task {
     ReachIntoHole,
     /// 3 parameters: wall heights h1, h2 and container x.
     BetweenWalls,
+    /// 2 parameters: pillar (x, y); the via point around it is non-linear in them.
+    AroundObstacle,
 }
 
 /// Number of trajectory steps.
 pub const STEPS: usize = 100;
 
 impl Task {
+    /// Every benchmark, in report order.
+    pub const ALL: [Task; 3] = [Task::ReachIntoHole, Task::BetweenWalls, Task::AroundObstacle];
+
     /// Folder name of the task.
     pub fn name(self) -> &'static str {
         match self {
             Task::ReachIntoHole => "reach_into_hole",
             Task::BetweenWalls => "between_walls",
+            Task::AroundObstacle => "around_obstacle",
         }
     }
 
@@ -49,6 +63,7 @@ impl Task {
         match self {
             Task::ReachIntoHole => &["hole_x", "hole_y"],
             Task::BetweenWalls => &["wall1_height", "wall2_height", "container_x"],
+            Task::AroundObstacle => &["pillar_x", "pillar_y"],
         }
     }
 
@@ -57,6 +72,7 @@ impl Task {
         match self {
             Task::ReachIntoHole => &[(0.40, 0.60), (-0.20, 0.20)],
             Task::BetweenWalls => &[(0.10, 0.25), (0.10, 0.25), (0.35, 0.60)],
+            Task::AroundObstacle => &[(0.40, 0.60), (-0.15, 0.15)],
         }
     }
 
@@ -165,6 +181,19 @@ impl Task {
                     rgb: [0.85, 0.80, 0.30],
                 });
             }
+            Task::AroundObstacle => {
+                let (x, y) = (p[0], p[1]);
+                boxes.push(AaBox {
+                    min: [x - 0.035, y - 0.035, 0.0],
+                    max: [x + 0.035, y + 0.035, 0.18],
+                    rgb: [0.55, 0.30, 0.70],
+                });
+                boxes.push(AaBox {
+                    min: [0.38, -0.40, 0.0],
+                    max: [0.46, -0.32, 0.01],
+                    rgb: [0.30, 0.70, 0.35],
+                });
+            }
         }
         boxes
     }
@@ -182,6 +211,15 @@ impl Task {
                 Vector3::new((0.45 + p[2]) / 2.0, -0.10, p[1] + 0.06),
                 Vector3::new(p[2], -0.30, 0.14),
             ],
+            Task::AroundObstacle => {
+                let (x, y) = (p[0], p[1]);
+                let u = (x - 0.5) / 0.1;
+                let phi = std::f64::consts::FRAC_PI_2 + 1.3 * y / 0.15 + 0.6 * u;
+                vec![
+                    Vector3::new(x + 0.13 * phi.cos(), y + 0.13 * phi.sin(), 0.14 + 0.12 * u * u),
+                    Vector3::new(0.42, -0.36, 0.10),
+                ]
+            }
         }
     }
 }

@@ -1,0 +1,269 @@
+//! Where NFMP's interpolation breaks (issue 20), measured on one task: trains NFMP with the
+//! quick reproduction settings (overridable), then prints
+//!
+//! - `direct`: the training codes used directly on their own trajectories (the motion fit);
+//! - `train-infer`: scene-only inference on the training scenes;
+//! - on the first unseen split: NFMP inference, nearest-demonstration retrieval, the oracle
+//!   blend (softmax weights fitted on the true trajectory through the motion field: the best any
+//!   scene fit could reach), the demonstrations' blend with NFMP's fitted weights and with the
+//!   oracle's, and the scene loss of the fitted and of the oracle blend;
+//! - (a) for every pair of training scenes adjacent on the grid and w ∈ {0.25, 0.5, 0.75}: the
+//!   motion of the code blend w·z_i + (1 − w)·z_j against the demonstrations' blend and against the
+//!   true trajectory of the in-between scene (parameters blended the same way).
+//!
+//! `cargo run --release -p experiments --example nfmp_generalise -- <user|reach_into_hole|between_walls|around_obstacle>`
+//! Variables: `EPOCHS` (preset 600), `HIDDEN` (64), `CODE` (code weight, 1e6), `BLEND`
+//! (blended-code motion weight, preset), `START` (start logit, preset), `PAIRS` (1: also start
+//! from pairs of codes), `SEED` (0).
+
+use candle_core::{D, Device, Tensor, Var};
+use experiments::Size;
+use experiments::nfmp::generate::Generator;
+use experiments::nfmp::{Task, mode_config, user_folder};
+use nf_core::{FusedAdam, ParamGroup, fused::mse};
+use nfmp::{Demonstration, NfmpModel, Trajectory, mean_joint_error_deg};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn env_f(name: &str) -> Option<f64> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Σ w_i q_i over the training trajectories.
+fn demo_blend(train: &[Demonstration], w: &[f32]) -> Trajectory {
+    let t = train[0].trajectory.t().to_vec();
+    let mut q = vec![0.0; train[0].trajectory.q().len()];
+    for (d, &wi) in train.iter().zip(w) {
+        for (a, b) in q.iter_mut().zip(d.trajectory.q()) {
+            *a += wi as f64 * b;
+        }
+    }
+    Trajectory::new(t, q, train[0].trajectory.dof()).expect("same shape")
+}
+
+/// Softmax weights fitted by Adam (lr 0.1, 300 steps) on the motion MSE to `truth`.
+fn oracle(model: &NfmpModel, truth: &Trajectory) -> Result<Vec<f32>, Box<dyn std::error::Error>> {
+    let dev = model.device();
+    let n = model.config().n_train;
+    let dof = truth.dof();
+    let steps = truth.steps();
+    let logits = Var::zeros((1, n), candle_core::DType::F32, dev)?;
+    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], 0.1)])?;
+    let e = model.embeddings().as_tensor().detach();
+    let t = Tensor::from_vec(nfmp::uniform_times(steps), (1, steps, 1), dev)?;
+    let q = Tensor::from_vec(
+        truth.q().iter().map(|&v| v as f32).collect::<Vec<_>>(),
+        (1, steps, dof),
+        dev,
+    )?;
+    let (_, _, a_m) = model.full_alphas();
+    for _ in 0..300 {
+        let w = candle_nn::ops::softmax(logits.as_tensor(), D::Minus1)?;
+        let z = w.matmul(&e)?;
+        let loss = (mse(&model.motion(&z, &t, a_m)?, &q)? * 1e5)?;
+        opt.backward_step(&loss)?;
+    }
+    let w = candle_nn::ops::softmax(logits.as_tensor(), D::Minus1)?;
+    Ok(w.to_vec2::<f32>()?.remove(0))
+}
+
+fn gen_traj(model: &NfmpModel, z: &Tensor) -> Result<Trajectory, Box<dyn std::error::Error>> {
+    Ok(nfmp::generate(model, z, 0)?.remove(0))
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let which = std::env::args().nth(1).unwrap_or_else(|| "user".into());
+    let g = Generator::new()?;
+    let task = Task::ALL.iter().copied().find(|t| t.name() == which);
+    let (train, test): (Vec<Demonstration>, Vec<Demonstration>) = match task {
+        None => (user_folder::demos(3), user_folder::demos(4)),
+        Some(t) => {
+            let mut s = g.task(t, 64)?;
+            let test = s.remove(1).demos;
+            (s.remove(0).demos, test)
+        }
+    };
+    let truth = |p: &[f64]| -> Result<Trajectory, Box<dyn std::error::Error>> {
+        Ok(match task {
+            None => user_folder::trajectory([p[0], p[1]]),
+            Some(t) => g.trajectory(t, p)?,
+        })
+    };
+    let mode = mode_config(Size::Quick);
+    let mut cfg = mode.nfmp.clone();
+    let mut icfg = mode.infer.clone();
+    if let Some(e) = env_f("EPOCHS") {
+        let e = e as usize;
+        cfg.c2f_scale = 1500.0 / e as f64;
+        cfg.validate_every = (e / 6).max(1);
+        cfg.validate_after = e / 2;
+        cfg.epochs = e;
+    }
+    if let Some(h) = env_f("HIDDEN") {
+        cfg.hidden = h as usize;
+    }
+    if let Some(c) = env_f("CODE") {
+        cfg.loss.code = c;
+    }
+    if let Some(b) = env_f("BLEND") {
+        cfg.blend_motion = b;
+    }
+    if let Some(s) = env_f("START") {
+        icfg.start_logit = s;
+        cfg.validation.start_logit = s;
+    }
+    if let Some(p) = env_f("PAIRS") {
+        icfg.start_pairs = p > 0.0;
+        cfg.validation.start_pairs = p > 0.0;
+    }
+    let seed = env_f("SEED").unwrap_or(0.0) as u64;
+    let dev = Device::Cpu;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let t0 = std::time::Instant::now();
+    let (model, report) = nfmp::train(&train, &cfg, &mut rng, &dev, &mut |_| {})?;
+    println!(
+        "task {which}: trained {} epochs (hidden {}, code {:e}, blend {}) in {:.1} s, kept epoch {} (validation {:.2}°)",
+        cfg.epochs,
+        cfg.hidden,
+        cfg.loss.code,
+        cfg.blend_motion,
+        t0.elapsed().as_secs_f64(),
+        report.best_epoch,
+        report.best_validation_deg
+    );
+    let e = model.embeddings().as_tensor().detach();
+    let direct: Vec<f64> = (0..train.len())
+        .map(|i| -> Result<f64, Box<dyn std::error::Error>> {
+            Ok(mean_joint_error_deg(
+                &gen_traj(&model, &e.narrow(0, i, 1)?)?,
+                &train[i].trajectory,
+            )?)
+        })
+        .collect::<Result<_, _>>()?;
+    let rows = model.embedding_rows()?;
+    let norm = mean(
+        &rows
+            .iter()
+            .map(|r| r.iter().map(|v| (v * v) as f64).sum::<f64>().sqrt())
+            .collect::<Vec<_>>(),
+    );
+    println!(
+        "direct (training codes, own trajectories): mean {:.2}°, worst {:.2}°; mean code norm {norm:.4}",
+        mean(&direct),
+        direct.iter().copied().fold(0.0, f64::max)
+    );
+    let mut pairs_cfg = icfg.clone();
+    pairs_cfg.start_pairs = !icfg.start_pairs;
+    for (label, split, icfg) in [
+        ("train", &train, &icfg),
+        ("test", &test, &icfg),
+        ("test (start pairs toggled)", &test, &pairs_cfg),
+    ] {
+        let scenes: Vec<nfmp::SceneImage> = split.iter().map(|d| d.scene.clone()).collect();
+        let t = std::time::Instant::now();
+        let inf = nfmp::infer_many(&model, &scenes, icfg, false, &mut rng)?;
+        let secs = t.elapsed().as_secs_f64();
+        let ret = nfmp::retrieve_nearest(&model, &train, &scenes)?;
+        let mut nf = Vec::new();
+        let mut rt = Vec::new();
+        let mut maxw = Vec::new();
+        let mut or = Vec::new();
+        let mut db_fit = Vec::new();
+        let mut db_or = Vec::new();
+        for (k, d) in split.iter().enumerate() {
+            nf.push(mean_joint_error_deg(&inf[k].trajectory, &d.trajectory)?);
+            rt.push(mean_joint_error_deg(&ret[k].trajectory, &d.trajectory)?);
+            maxw.push(inf[k].weights.iter().copied().fold(0.0f32, f32::max) as f64);
+            db_fit.push(mean_joint_error_deg(
+                &demo_blend(&train, &inf[k].weights),
+                &d.trajectory,
+            )?);
+            if label == "test" {
+                let w = oracle(&model, &d.trajectory)?;
+                let z = Tensor::from_vec(w.clone(), (1, w.len()), &dev)?.matmul(&e)?;
+                or.push(mean_joint_error_deg(&gen_traj(&model, &z)?, &d.trajectory)?);
+                db_or.push(mean_joint_error_deg(&demo_blend(&train, &w), &d.trajectory)?);
+            }
+        }
+        println!(
+            "{label}: NFMP {:.2}° (inference {secs:.1} s, mean max weight {:.2}), retrieval {:.2}°, demos blended with NFMP's weights {:.2}°",
+            mean(&nf),
+            mean(&maxw),
+            mean(&rt),
+            mean(&db_fit)
+        );
+        if label == "test" {
+            println!(
+                "test oracle: code blend fitted on the true trajectory {:.2}°, demos blended with the oracle weights {:.2}°",
+                mean(&or),
+                mean(&db_or)
+            );
+            println!(
+                "test per scene (nfmp/retrieval/oracle): {}",
+                (0..split.len())
+                    .map(|k| format!("{:.1}/{:.1}/{:.1}", nf[k], rt[k], or[k]))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+        }
+    }
+    // (a) Adjacent training pairs.
+    let params: Vec<Vec<f64>> = train
+        .iter()
+        .map(|d| d.task_params.clone().unwrap_or_default())
+        .collect();
+    let dims = params[0].len();
+    let step: Vec<f64> = (0..dims)
+        .map(|k| {
+            let mut v: Vec<f64> = params.iter().map(|p| p[k]).collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
+            v.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    let mut code_vs_demo = Vec::new();
+    let mut code_vs_truth = Vec::new();
+    let mut demo_vs_truth = Vec::new();
+    let mut near_vs_truth = Vec::new();
+    for i in 0..train.len() {
+        for j in i + 1..train.len() {
+            let dist: f64 = (0..dims)
+                .map(|k| ((params[i][k] - params[j][k]) / step[k]).abs())
+                .sum();
+            if (dist - 1.0).abs() > 1e-6 {
+                continue;
+            }
+            for w in [0.25f32, 0.5, 0.75] {
+                let mut wv = vec![0f32; train.len()];
+                wv[i] = w;
+                wv[j] = 1.0 - w;
+                let z = Tensor::from_vec(wv.clone(), (1, wv.len()), &dev)?.matmul(&e)?;
+                let blended = gen_traj(&model, &z)?;
+                let db = demo_blend(&train, &wv);
+                let p: Vec<f64> = (0..dims)
+                    .map(|k| w as f64 * params[i][k] + (1.0 - w as f64) * params[j][k])
+                    .collect();
+                let tr = truth(&p)?;
+                code_vs_demo.push(mean_joint_error_deg(&blended, &db)?);
+                code_vs_truth.push(mean_joint_error_deg(&blended, &tr)?);
+                demo_vs_truth.push(mean_joint_error_deg(&db, &tr)?);
+                let near = if w >= 0.5 { i } else { j };
+                near_vs_truth.push(mean_joint_error_deg(&train[near].trajectory, &tr)?);
+            }
+        }
+    }
+    println!(
+        "(a) {} adjacent-pair blends: code blend vs demos' blend {:.2}°, code blend vs truth {:.2}°, demos' blend vs truth {:.2}°, nearest demo vs truth {:.2}°",
+        code_vs_demo.len(),
+        mean(&code_vs_demo),
+        mean(&code_vs_truth),
+        mean(&demo_vs_truth),
+        mean(&near_vs_truth)
+    );
+    println!("total {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}

@@ -1,0 +1,71 @@
+//! The nearest-demonstration baseline (issue 20): for a scene, the training trajectory of the
+//! training code whose scene loss against it is smallest, i.e. what NFMP inference would return
+//! with a one-hot blend chosen by the scene alone. NFMP generalises only where it beats this.
+
+use crate::data::{SceneData, centred_rgb};
+use crate::demo::{Demonstration, SceneImage, Trajectory};
+use crate::error::{Error, Result};
+use crate::infer::scene_losses;
+use crate::model::NfmpModel;
+
+/// What retrieval returns for one scene.
+#[derive(Clone, Debug)]
+pub struct Retrieved {
+    /// Index of the chosen training demonstration.
+    pub index: usize,
+    /// Its trajectory (a copy of the training demonstration's).
+    pub trajectory: Trajectory,
+    /// The chosen code's scene loss 3e4·MSE over every pixel, all bands on.
+    pub scene_loss: f64,
+}
+
+/// For each of `scenes`, the training demonstration (of `train`, the model's training set in
+/// its order) whose code renders closest to the scene (smallest 3e4·MSE over every pixel).
+/// Errors if `train` does not have one demonstration per code or a scene has another size.
+pub fn retrieve_nearest(
+    model: &NfmpModel,
+    train: &[Demonstration],
+    scenes: &[SceneImage],
+) -> Result<Vec<Retrieved>> {
+    let c = model.config();
+    if train.len() != c.n_train {
+        return Err(Error::Config(format!(
+            "retrieval: {} training demonstrations for a model of {} codes",
+            train.len(),
+            c.n_train
+        )));
+    }
+    for (i, s) in scenes.iter().enumerate() {
+        s.check_size(
+            c.width,
+            c.height,
+            std::path::Path::new(&format!(
+                "scene {i} (the model's images are {}x{})",
+                c.width, c.height
+            )),
+        )?;
+    }
+    let data: Vec<SceneData> = scenes
+        .iter()
+        .map(|s| SceneData {
+            rgb: centred_rgb(s),
+        })
+        .collect();
+    let refs: Vec<&SceneData> = data.iter().collect();
+    let losses = scene_losses(model, &refs)?;
+    Ok(losses
+        .iter()
+        .map(|row| {
+            let (index, &scene_loss) = row
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .unwrap_or((0, &f64::NAN));
+            Retrieved {
+                index,
+                trajectory: train[index].trajectory.clone(),
+                scene_loss,
+            }
+        })
+        .collect())
+}
