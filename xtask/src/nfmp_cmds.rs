@@ -343,10 +343,16 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             let (rmean, rworst, _) = nfmp::summarise(&rerrs).context("no demonstrations")?;
             eprintln!(
                 "retrieval (nearest training demonstration by scene loss): mean {rmean:.3} deg, worst {rworst:.3} deg; NFMP {} it",
-                if mean < rmean { "beats" } else { "does not beat" }
+                if mean < rmean {
+                    "beats"
+                } else {
+                    "does not beat"
+                }
             );
-            Some(serde_json::json!({"mean_deg": rmean, "worst_deg": rworst, "per_scene_deg": rerrs,
-                "chosen": r.iter().map(|x| x.index).collect::<Vec<_>>()}))
+            Some(
+                serde_json::json!({"mean_deg": rmean, "worst_deg": rworst, "per_scene_deg": rerrs,
+                "chosen": r.iter().map(|x| x.index).collect::<Vec<_>>()}),
+            )
         }
         None => None,
     };

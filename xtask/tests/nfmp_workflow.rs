@@ -33,8 +33,17 @@ fn train_infer_and_eval_on_a_user_folder() {
     let (code, err) = xtask(
         d,
         &[
-            "train", "nfmp", "--data", "data/train_3x3", "--out", "model", "--quick", "--epochs",
-            "3", "--config", "tiny.toml",
+            "train",
+            "nfmp",
+            "--data",
+            "data/train_3x3",
+            "--out",
+            "model",
+            "--quick",
+            "--epochs",
+            "3",
+            "--config",
+            "tiny.toml",
         ],
     );
     assert_eq!(code, 0, "{err}");
@@ -56,7 +65,14 @@ fn train_infer_and_eval_on_a_user_folder() {
     let (code, err) = xtask(
         d,
         &[
-            "nfmp-infer", "--model", "model", "--scene", scene, "--out", "a.csv", "--config",
+            "nfmp-infer",
+            "--model",
+            "model",
+            "--scene",
+            scene,
+            "--out",
+            "a.csv",
+            "--config",
             "one_hot.toml",
         ],
     );
@@ -75,19 +91,37 @@ fn train_infer_and_eval_on_a_user_folder() {
     let (code, err) = xtask(
         d,
         &[
-            "nfmp-infer", "--model", "model", "--scene", scene, "--out", "b.csv", "--config",
+            "nfmp-infer",
+            "--model",
+            "model",
+            "--scene",
+            scene,
+            "--out",
+            "b.csv",
+            "--config",
             "uniform.toml",
         ],
     );
     assert_eq!(code, 0, "{err}");
-    assert!(err.contains("demo 0: 0.111") || err.contains(": 0.111"), "{err}");
+    assert!(
+        err.contains("demo 0: 0.111") || err.contains(": 0.111"),
+        "{err}"
+    );
     assert!(!err.contains("warning"), "{err}");
 
     let (code, err) = xtask(
         d,
         &[
-            "eval", "nfmp", "--model", "model", "--data", "data/test_4x4", "--train",
-            "data/train_3x3", "--out", "eval.json",
+            "eval",
+            "nfmp",
+            "--model",
+            "model",
+            "--data",
+            "data/test_4x4",
+            "--train",
+            "data/train_3x3",
+            "--out",
+            "eval.json",
         ],
     );
     assert_eq!(code, 0, "{err}");

@@ -186,7 +186,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let w = oracle(&model, &d.trajectory)?;
                 let z = Tensor::from_vec(w.clone(), (1, w.len()), &dev)?.matmul(&e)?;
                 or.push(mean_joint_error_deg(&gen_traj(&model, &z)?, &d.trajectory)?);
-                db_or.push(mean_joint_error_deg(&demo_blend(&train, &w), &d.trajectory)?);
+                db_or.push(mean_joint_error_deg(
+                    &demo_blend(&train, &w),
+                    &d.trajectory,
+                )?);
             }
         }
         println!(
@@ -222,7 +225,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut v: Vec<f64> = params.iter().map(|p| p[k]).collect();
             v.sort_by(f64::total_cmp);
             v.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
-            v.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min)
+            v.windows(2)
+                .map(|w| w[1] - w[0])
+                .fold(f64::INFINITY, f64::min)
         })
         .collect();
     let mut code_vs_demo = Vec::new();

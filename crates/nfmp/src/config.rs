@@ -371,6 +371,9 @@ mod tests {
         );
         refused_train(|c| c.loss.code = f64::INFINITY, "code loss weight");
         refused_train(|c| c.validation.steps = 0, "validation settings: ");
-        refused_train(|c| c.blend_motion = -1.0, "blended-code motion weight is -1");
+        refused_train(
+            |c| c.blend_motion = -1.0,
+            "blended-code motion weight is -1",
+        );
     }
 }

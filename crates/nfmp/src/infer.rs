@@ -332,4 +332,40 @@ mod tests {
         let refs: Vec<&SceneData> = scenes.iter().collect();
         assert_eq!(nearest_training_codes(&model, &refs).unwrap(), order);
     }
+
+    #[test]
+    fn a_scene_rendered_from_a_pair_blend_starts_at_that_pair() {
+        let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
+        cfg.hidden = 8;
+        cfg.latent_dim = 4;
+        cfg.hyper_hidden = 8;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let dev = candle_core::Device::Cpu;
+        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
+        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-10.0..10.0)).collect();
+        model
+            .embeddings()
+            .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
+            .unwrap();
+        let e = model.embeddings().as_tensor().detach();
+        // The scene of softmax((0, 3, 3, 0))ᵀE: the start with logit 3 on codes 1 and 2.
+        let s = 3f32;
+        let w = Tensor::from_vec(vec![0.0, s, s, 0.0], (1, 4), &dev).unwrap();
+        let w = candle_nn::ops::softmax(&w, candle_core::D::Minus1).unwrap();
+        let v = render_rgb(&model, &w.matmul(&e).unwrap()).unwrap();
+        let scene = SceneData {
+            rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+        };
+        let starts = best_starts(&model, &[&scene], s).unwrap();
+        assert_eq!(starts, vec![vec![0.0, s, s, 0.0]]);
+        // A scene rendered from code 3 alone starts there (the pair (3, 3)).
+        let v = render_rgb(&model, &e.narrow(0, 3, 1).unwrap()).unwrap();
+        let scene = SceneData {
+            rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+        };
+        assert_eq!(
+            best_starts(&model, &[&scene], s).unwrap(),
+            vec![vec![0.0, 0.0, 0.0, s]]
+        );
+    }
 }

@@ -31,9 +31,7 @@ pub use demo::{
     write_demos,
 };
 pub use error::{Error, Result};
-pub use infer::{
-    Inference, ONE_HOT_WEIGHT, alphas_at, generate, infer, infer_many, render_scene,
-};
+pub use infer::{Inference, ONE_HOT_WEIGHT, alphas_at, generate, infer, infer_many, render_scene};
 pub use metric::{mean_joint_error_deg, summarise};
 pub use model::{
     MAX_BANDS, MAX_COUNT, MAX_DIM, MAX_WIDTH, MODEL_KIND, NfmpModel, NfmpStart, TrainingRecord,

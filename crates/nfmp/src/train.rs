@@ -280,3 +280,46 @@ fn validate(
     }
     Ok(errs.iter().sum::<f64>() / errs.len() as f64)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn blended_targets_are_the_same_blend_as_the_codes() {
+        // Two demonstrations with constant joints 0 and 1 (two joints each), codes (1, 0) and
+        // (0, 1): a blend w·z_0 + (1 − w)·z_1 = (w, 1 − w) must have target joints w·0 + (1 − w)·1
+        // for the first code and w′·1 + (1 − w′)·0 for the second (its partner is the first).
+        let dev = Device::Cpu;
+        let mk = |v: f32| DemoData {
+            scene: SceneData { rgb: vec![] },
+            t: vec![-0.5, 0.0, 0.5],
+            q: vec![v; 6],
+        };
+        let (a, b) = (mk(0.0), mk(1.0));
+        let z = Tensor::from_vec(vec![1f32, 0.0, 0.0, 1.0], (2, 2), &dev).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let (zb, t, q) = blended(&[&a, &b], &z, 2, 4, &mut rng, &dev).unwrap();
+        let zb = zb.to_vec2::<f32>().unwrap();
+        let q = q.to_vec3::<f32>().unwrap();
+        assert_eq!(t.dims(), &[2, 4, 1]);
+        for step in &q[0] {
+            for v in step {
+                assert!((v - zb[0][1]).abs() < 1e-6, "{v} vs {:?}", zb[0]);
+            }
+        }
+        for step in &q[1] {
+            for v in step {
+                assert!((v - zb[1][0]).abs() < 1e-6, "{v} vs {:?}", zb[1]);
+            }
+        }
+        // The blend is convex: both weights in [0, 1], summing to 1.
+        for row in &zb {
+            assert!(
+                (row[0] + row[1] - 1.0).abs() < 1e-6
+                    && row.iter().all(|&w| (0.0..=1.0).contains(&w))
+            );
+        }
+    }
+}

@@ -408,10 +408,8 @@ fn run_task(
                 .filter(|m| m.method != RETRIEVAL)
                 .map(|m| m.splits[last].per_scene_deg.clone())
                 .collect();
-            figs.scenes.push((
-                format!("{name_of}_errors.png"),
-                plot::grouped_bars(&bars)?,
-            ));
+            figs.scenes
+                .push((format!("{name_of}_errors.png"), plot::grouped_bars(&bars)?));
         }
         results.push(SubsetResult {
             subset: name.clone(),
@@ -512,10 +510,8 @@ fn scene_figures(
         format!("{name}_scenes.png"),
         plot::scene_grid(&[gt, rec.iter().collect()], scale)?,
     ));
-    figs.scenes.push((
-        format!("{name}_weights.png"),
-        plot::heatmap(&weights, 12)?,
-    ));
+    figs.scenes
+        .push((format!("{name}_weights.png"), plot::heatmap(&weights, 12)?));
     Ok(weights)
 }
 
@@ -782,7 +778,10 @@ fn retrieval_section(s: &mut String, retrieval_rows: &[String]) -> usize {
     for r in retrieval_rows {
         let _ = writeln!(s, "{r}");
     }
-    let beats = retrieval_rows.iter().filter(|r| r.ends_with("yes |")).count();
+    let beats = retrieval_rows
+        .iter()
+        .filter(|r| r.ends_with("yes |"))
+        .count();
     let _ = writeln!(
         s,
         "\nIn this run NFMP is below retrieval in {beats} of {} unseen-split comparisons.\n",

@@ -47,7 +47,11 @@ pub const STEPS: usize = 100;
 
 impl Task {
     /// Every benchmark, in report order.
-    pub const ALL: [Task; 3] = [Task::ReachIntoHole, Task::BetweenWalls, Task::AroundObstacle];
+    pub const ALL: [Task; 3] = [
+        Task::ReachIntoHole,
+        Task::BetweenWalls,
+        Task::AroundObstacle,
+    ];
 
     /// Folder name of the task.
     pub fn name(self) -> &'static str {
@@ -216,7 +220,11 @@ impl Task {
                 let u = (x - 0.5) / 0.1;
                 let phi = std::f64::consts::FRAC_PI_2 + 1.3 * y / 0.15 + 0.6 * u;
                 vec![
-                    Vector3::new(x + 0.13 * phi.cos(), y + 0.13 * phi.sin(), 0.14 + 0.12 * u * u),
+                    Vector3::new(
+                        x + 0.13 * phi.cos(),
+                        y + 0.13 * phi.sin(),
+                        0.14 + 0.12 * u * u,
+                    ),
                     Vector3::new(0.42, -0.36, 0.10),
                 ]
             }

@@ -69,3 +69,51 @@ pub fn retrieve_nearest(
         })
         .collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Tensor;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn a_scene_rendered_from_a_code_retrieves_that_demonstration() {
+        let mut cfg = crate::config::NfmpConfig::official(1, 8, 8, 3, 2);
+        cfg.hidden = 8;
+        cfg.latent_dim = 4;
+        cfg.hyper_hidden = 8;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let dev = candle_core::Device::Cpu;
+        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
+        let codes: Vec<f32> = (0..12).map(|_| rng.random_range(-100.0..100.0)).collect();
+        model
+            .embeddings()
+            .set(&Tensor::from_vec(codes, (3, 4), &dev).unwrap())
+            .unwrap();
+        let e = model.embeddings().as_tensor().detach();
+        let train: Vec<Demonstration> = (0..3)
+            .map(|i| Demonstration {
+                name: format!("d{i}"),
+                scene: crate::render_scene(&model, &e.narrow(0, i, 1).unwrap()).unwrap(),
+                trajectory: Trajectory::new(vec![0.0, 1.0], vec![i as f64, 10.0 + i as f64], 1)
+                    .unwrap(),
+                task_params: None,
+            })
+            .collect();
+        let scenes: Vec<SceneImage> = [2usize, 0, 1]
+            .iter()
+            .map(|&i| train[i].scene.clone())
+            .collect();
+        let got = retrieve_nearest(&model, &train, &scenes).unwrap();
+        assert_eq!(got.iter().map(|r| r.index).collect::<Vec<_>>(), [2, 0, 1]);
+        assert_eq!(got[0].trajectory.q(), &[2.0, 12.0]);
+        let e = retrieve_nearest(&model, &train[..2], &scenes)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("2 training demonstrations for a model of 3 codes"),
+            "{e}"
+        );
+    }
+}
