@@ -358,8 +358,10 @@ mod tests {
         };
         let starts = best_starts(&model, &[&scene], s).unwrap();
         assert_eq!(starts, vec![vec![0.0, s, s, 0.0]]);
-        // A scene rendered from code 3 alone starts there (the pair (3, 3)).
-        let v = render_rgb(&model, &e.narrow(0, 3, 1).unwrap()).unwrap();
+        // The scene of softmax((0, 0, 0, 3))ᵀE starts at the "pair" (3, 3).
+        let w = Tensor::from_vec(vec![0.0, 0.0, 0.0, s], (1, 4), &dev).unwrap();
+        let w = candle_nn::ops::softmax(&w, candle_core::D::Minus1).unwrap();
+        let v = render_rgb(&model, &w.matmul(&e).unwrap()).unwrap();
         let scene = SceneData {
             rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
         };

@@ -290,7 +290,7 @@ mod tests {
     fn blended_targets_are_the_same_blend_as_the_codes() {
         // Two demonstrations with constant joints 0 and 1 (two joints each), codes (1, 0) and
         // (0, 1): a blend w·z_0 + (1 − w)·z_1 = (w, 1 − w) must have target joints w·0 + (1 − w)·1
-        // for the first code and w′·1 + (1 − w′)·0 for the second (its partner is the first).
+        // for the first code, and the second (partner: the first) w′·1 + (1 − w′)·0.
         let dev = Device::Cpu;
         let mk = |v: f32| DemoData {
             scene: SceneData { rgb: vec![] },
@@ -309,9 +309,10 @@ mod tests {
                 assert!((v - zb[0][1]).abs() < 1e-6, "{v} vs {:?}", zb[0]);
             }
         }
+        // The second code's blend is w′·z_1 + (1 − w′)·z_0 = (1 − w′, w′), its target w′·1.
         for step in &q[1] {
             for v in step {
-                assert!((v - zb[1][0]).abs() < 1e-6, "{v} vs {:?}", zb[1]);
+                assert!((v - zb[1][1]).abs() < 1e-6, "{v} vs {:?}", zb[1]);
             }
         }
         // The blend is convex: both weights in [0, 1], summing to 1.

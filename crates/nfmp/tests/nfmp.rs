@@ -370,6 +370,12 @@ fn tiny_model_round_trip(seed: u64) {
         assert!(err < 3.0, "scene {i}: {err} deg");
         assert_eq!(best, i, "scene {i}: weights {:?}", r.weights);
     }
+    // Retrieval (issue 20) on the training scenes returns each scene's own demonstration.
+    let got = nfmp::retrieve_nearest(&model, &demos, &scenes).unwrap();
+    for (i, r) in got.iter().enumerate() {
+        assert_eq!(r.index, i, "scene {i}: scene loss {}", r.scene_loss);
+        assert_eq!(r.trajectory.q(), demos[i].trajectory.q());
+    }
 }
 
 // Before the motion field had its joint offset, this budget (500 epochs × 2 steps) converged

@@ -73,12 +73,13 @@ pub fn retrieve_nearest(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::Tensor;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    // That each scene retrieves its own demonstration is checked on a trained tiny model
+    // (`tests/nfmp.rs`, the tiny-model round trips): a fresh model renders every code alike.
     #[test]
-    fn a_scene_rendered_from_a_code_retrieves_that_demonstration() {
+    fn one_demonstration_per_code_is_required() {
         let mut cfg = crate::config::NfmpConfig::official(1, 8, 8, 3, 2);
         cfg.hidden = 8;
         cfg.latent_dim = 4;
@@ -86,34 +87,31 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let dev = candle_core::Device::Cpu;
         let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
-        let codes: Vec<f32> = (0..12).map(|_| rng.random_range(-100.0..100.0)).collect();
-        model
-            .embeddings()
-            .set(&Tensor::from_vec(codes, (3, 4), &dev).unwrap())
-            .unwrap();
         let e = model.embeddings().as_tensor().detach();
-        let train: Vec<Demonstration> = (0..3)
+        let scene = crate::render_scene(&model, &e.narrow(0, 0, 1).unwrap()).unwrap();
+        let train: Vec<Demonstration> = (0..2)
             .map(|i| Demonstration {
                 name: format!("d{i}"),
-                scene: crate::render_scene(&model, &e.narrow(0, i, 1).unwrap()).unwrap(),
-                trajectory: Trajectory::new(vec![0.0, 1.0], vec![i as f64, 10.0 + i as f64], 1)
-                    .unwrap(),
+                scene: scene.clone(),
+                trajectory: Trajectory::new(vec![0.0, 1.0], vec![i as f64, 1.0], 1).unwrap(),
                 task_params: None,
             })
             .collect();
-        let scenes: Vec<SceneImage> = [2usize, 0, 1]
-            .iter()
-            .map(|&i| train[i].scene.clone())
-            .collect();
-        let got = retrieve_nearest(&model, &train, &scenes).unwrap();
-        assert_eq!(got.iter().map(|r| r.index).collect::<Vec<_>>(), [2, 0, 1]);
-        assert_eq!(got[0].trajectory.q(), &[2.0, 12.0]);
-        let e = retrieve_nearest(&model, &train[..2], &scenes)
+        let e = retrieve_nearest(&model, &train, &[scene.clone()])
             .unwrap_err()
             .to_string();
         assert!(
             e.contains("2 training demonstrations for a model of 3 codes"),
             "{e}"
         );
+        let small = SceneImage::new(4, 4, vec![0; 48]).unwrap();
+        let e = retrieve_nearest(
+            &model,
+            &[train[0].clone(), train[1].clone(), train[0].clone()],
+            &[small],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("8x8"), "{e}");
     }
 }
