@@ -156,6 +156,14 @@ pub enum Error {
         /// What is in the way.
         problem: String,
     },
+    /// Retrieval was given another number of training demonstrations than the model has codes.
+    #[error("retrieval: {demos} training demonstrations for a model of {codes} codes")]
+    RetrievalTrainingCount {
+        /// Training demonstrations given.
+        demos: usize,
+        /// Codes of the model.
+        codes: usize,
+    },
     /// A tensor operation failed.
     #[error("tensor: {0}")]
     Candle(#[from] candle_core::Error),

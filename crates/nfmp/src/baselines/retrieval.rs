@@ -29,11 +29,10 @@ pub fn retrieve_nearest(
 ) -> Result<Vec<Retrieved>> {
     let c = model.config();
     if train.len() != c.n_train {
-        return Err(Error::Config(format!(
-            "retrieval: {} training demonstrations for a model of {} codes",
-            train.len(),
-            c.n_train
-        )));
+        return Err(Error::RetrievalTrainingCount {
+            demos: train.len(),
+            codes: c.n_train,
+        });
     }
     for (i, s) in scenes.iter().enumerate() {
         s.check_size(
@@ -97,11 +96,9 @@ mod tests {
                 task_params: None,
             })
             .collect();
-        let e = retrieve_nearest(&model, &train, &[scene.clone()])
-            .unwrap_err()
-            .to_string();
+        let e = retrieve_nearest(&model, &train, &[scene.clone()]).unwrap_err();
         assert!(
-            e.contains("2 training demonstrations for a model of 3 codes"),
+            matches!(e, Error::RetrievalTrainingCount { demos: 2, codes: 3 }),
             "{e}"
         );
         let small = SceneImage::new(4, 4, vec![0; 48]).unwrap();
