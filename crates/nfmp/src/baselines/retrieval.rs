@@ -96,7 +96,7 @@ mod tests {
                 task_params: None,
             })
             .collect();
-        let e = retrieve_nearest(&model, &train, &[scene.clone()]).unwrap_err();
+        let e = retrieve_nearest(&model, &train, std::slice::from_ref(&scene)).unwrap_err();
         assert!(
             matches!(e, Error::RetrievalTrainingCount { demos: 2, codes: 3 }),
             "{e}"
