@@ -54,8 +54,11 @@ enum Command {
     Fk(robot_cmds::FkArgs),
     /// Inverse kinematics of a URDF robot.
     Ik(robot_cmds::IkArgs),
-    /// Benchmarks (JSON lines to `target/bench/`).
-    Bench(bench::BenchArgs),
+    /// Benchmarks (JSON lines to `target/bench/`); no subcommand runs all of them.
+    Bench {
+        #[command(subcommand)]
+        which: Option<bench::BenchCmd>,
+    },
     /// Reproduce the thesis' and papers' experiments and write reports.
     ReproducePaper(reproduce::ReproduceArgs),
     /// Fuzz the readers of outside data (the `nf-fuzz` harness).
@@ -111,7 +114,7 @@ fn main() -> std::process::ExitCode {
         Command::Render(args) => sdf_cmds::render(args),
         Command::Fk(args) => robot_cmds::fk(args),
         Command::Ik(args) => robot_cmds::ik(args),
-        Command::Bench(args) => bench::run(args),
+        Command::Bench { which } => bench::run(which),
         Command::ReproducePaper(args) => reproduce::run(args),
         Command::Fuzz(args) => fuzz::run(args),
     };

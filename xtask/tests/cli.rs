@@ -336,6 +336,7 @@ fn numbers_that_size_work_are_bounded_at_parse_time() {
         &["eval", "grasp-alignment", "--epochs", "1000000"],
         &["bench", "steps", "--steps", "3"],
         &["bench", "tasks", "--runs", "0"],
+        &["bench", "steps", "--series", "0"],
     ] {
         let (code, err) = xtask(dir.path(), args);
         assert_eq!(code, 2, "{args:?}: {err}");
@@ -345,18 +346,21 @@ fn numbers_that_size_work_are_bounded_at_parse_time() {
 
 #[test]
 fn benchmark_flags_that_would_be_ignored_are_errors() {
-    // Issue 17: `bench fk --steps 3` was accepted and ignored.
+    // Issue 17: `bench fk --steps 3` was accepted and ignored; each benchmark is now a
+    // subcommand with its own flags, so another's flag is a usage error.
     let dir = tempfile::tempdir().unwrap();
     for (args, flag) in [
         (&["bench", "fk", "--steps", "20"][..], "--steps"),
         (&["bench", "sdf", "--runs", "2"], "--runs"),
         (&["bench", "steps", "--tasks", "nfmp-query"], "--tasks"),
         (&["bench", "tasks", "--path", "fused"], "--path"),
+        (&["bench", "tasks", "--series", "3"], "--series"),
+        (&["bench", "all", "--steps", "20"], "--steps"),
     ] {
         let (code, err) = xtask(dir.path(), args);
-        assert_eq!(code, 1, "{args:?}: {err}");
+        assert_eq!(code, 2, "{args:?}: {err}");
         assert!(
-            err.contains("does not use") && err.contains(flag),
+            err.contains("unexpected argument") && err.contains(flag),
             "{args:?}: {err}"
         );
     }

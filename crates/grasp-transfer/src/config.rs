@@ -218,6 +218,24 @@ pub struct TransferConfig {
     pub mesh_level: f32,
     /// Seed of every random choice in transfer.
     pub seed: u64,
+    /// Candidate frames (issue 16): hypotheses kept per candidate frame after successive
+    /// halving (by the selection score) during the first `prune_share` of the steps; 0
+    /// (official): every hypothesis is fitted to the end.
+    #[serde(default)]
+    pub candidate_keep: usize,
+    /// Observed and free-space points per hypothesis and step while hypotheses are still
+    /// being pruned (search or candidates), each; 0 (official): `surface_per_step` and
+    /// `free_per_step` throughout.
+    #[serde(default)]
+    pub pruning_per_step: usize,
+    /// Share of the steps over which successive halving prunes, evenly spaced (0.5 by default,
+    /// the automatic search's value).
+    #[serde(default = "half")]
+    pub prune_share: f64,
+}
+
+fn half() -> f64 {
+    0.5
 }
 
 impl TransferConfig {
@@ -263,6 +281,19 @@ impl TransferConfig {
             MAX_HYPOTHESES,
         )?;
         count("search keep", self.search_keep, 1, MAX_HYPOTHESES)?;
+        count("candidate keep", self.candidate_keep, 0, MAX_HYPOTHESES)?;
+        count(
+            "pruning samples per step",
+            self.pruning_per_step,
+            0,
+            MAX_POINTS_PER_STEP,
+        )?;
+        if !(self.prune_share > 0.0 && self.prune_share <= 1.0) {
+            return Err(Error::Invalid(format!(
+                "transfer prune share is {}, expected a share of the steps in (0, 1]",
+                self.prune_share
+            )));
+        }
         count("top k", self.top_k, 1, MAX_HYPOTHESES)?;
         count(
             "mesh resolution",
@@ -347,6 +378,14 @@ impl TransferConfig {
     pub fn smoke() -> Self {
         PresetName::Smoke.preset().transfer
     }
+
+    /// A fast query on a candidate frame (issue 16), from the embedded
+    /// `presets/fast-transfer.toml`: the official 32 hypotheses and model, pruned by successive
+    /// halving with few points per step while pruning, fewer steps at a larger rate. Chosen by
+    /// measurement (`cargo xtask bench tasks`, `docs/performance.md`).
+    pub fn fast() -> Self {
+        crate::presets::fast_transfer()
+    }
 }
 
 #[cfg(test)]
@@ -359,6 +398,7 @@ mod tests {
             TransferConfig::full(),
             TransferConfig::quick(),
             TransferConfig::smoke(),
+            TransferConfig::fast(),
         ] {
             c.validate().unwrap();
         }
@@ -401,5 +441,8 @@ mod tests {
         refused(|c| c.extent_range_m = (1.0, 1.0), "extent range");
         refused(|c| c.search_support = (0.5, 2.0), "search support");
         refused(|c| c.mesh_level = f32::NAN, "mesh level");
+        refused(|c| c.prune_share = 0.0, "prune share is 0");
+        refused(|c| c.prune_share = f64::NAN, "prune share is NaN");
+        refused(|c| c.candidate_keep = 100_000, "candidate keep is 100000");
     }
 }

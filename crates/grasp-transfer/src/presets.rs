@@ -54,6 +54,26 @@ impl PresetName {
     }
 }
 
+/// The TOML text of `presets/fast-transfer.toml` ([`TransferConfig::fast`]).
+pub const FAST_TRANSFER: &str = include_str!("../presets/fast-transfer.toml");
+
+/// [`TransferConfig::fast`]: the full preset's transfer with the fields of
+/// `presets/fast-transfer.toml` over it.
+pub(crate) fn fast_transfer() -> TransferConfig {
+    // The shipped files are checked by the tests of this module; a failure is a build error.
+    let mut base = toml::Value::try_from(PresetName::Full.preset().transfer)
+        .unwrap_or_else(|e| panic!("the full transfer preset does not serialise: {e}"));
+    let over: toml::Value = toml::from_str(FAST_TRANSFER)
+        .unwrap_or_else(|e| panic!("the shipped preset presets/fast-transfer.toml does not parse: {e}"));
+    if let (Some(b), Some(o)) = (base.as_table_mut(), over.as_table()) {
+        for (k, v) in o {
+            b.insert(k.clone(), v.clone());
+        }
+    }
+    base.try_into()
+        .unwrap_or_else(|e| panic!("presets/fast-transfer.toml over the full preset: {e}"))
+}
+
 /// Every configuration of one size (one preset file).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -164,6 +184,9 @@ mod tests {
             mesh_resolution: 32,
             mesh_level: 0.035,
             seed: 0,
+            candidate_keep: 0,
+            pruning_per_step: 0,
+            prune_share: 0.5,
         }
     }
 

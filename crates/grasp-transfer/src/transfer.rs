@@ -73,6 +73,9 @@ pub struct TransferResult {
     pub removed_for_collision: usize,
     /// Mean loss over the hypotheses alive at each step.
     pub loss_curve: Vec<f64>,
+    /// Hypotheses alive (fitted) at each step: successive halving shrinks it.
+    #[serde(default)]
+    pub alive_per_step: Vec<usize>,
     /// Wall-clock seconds.
     pub seconds: f64,
 }
@@ -312,19 +315,20 @@ fn learned(twists: &[f64], scales: &[f64], h: usize) -> (Isometry3<f64>, f64) {
     (se3_exp(&xi), scales[h])
 }
 
-/// Draws the step's samples of every alive hypothesis: `(coords (H·n·3), targets (H·n),
-/// observed points inside each ball (H))`. `twists` and `scales` hold the current values of
-/// all hypotheses (alive or not).
+/// Draws the step's samples of every alive hypothesis, `ns` observed and `nf` free-space points
+/// each: `(coords (H·n·3), targets (H·n), observed points inside each ball (H))`. `twists` and
+/// `scales` hold the current values of all hypotheses (alive or not).
+#[allow(clippy::too_many_arguments)]
 fn draw(
     hyps: &[Hypothesis],
     alive: &[usize],
     twists: &[f64],
     scales: &[f64],
     free_udf: &[f64],
+    (ns, nf): (usize, usize),
     config: &TransferConfig,
     rng: &mut ChaCha8Rng,
 ) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
-    let (ns, nf) = (config.surface_per_step, config.free_per_step);
     let mut support = Vec::with_capacity(alive.len());
     let mut coords = Vec::with_capacity(alive.len() * (ns + nf) * 3);
     let mut targets = Vec::with_capacity(alive.len() * (ns + nf));
@@ -586,18 +590,26 @@ pub fn transfer(
     let mut st = FitState::new(n_hyp, model.net.config.latent_dim, config.lr, &dev)?;
     // The hypernetwork is frozen at test time (spec §5): no gradient reaches it.
     let net = model.net.frozen()?;
-    // Successive halving in the automatic search: prune at evenly spaced steps of the first half.
+    // Successive halving: in the automatic search down to `search_keep`, on candidate frames
+    // down to `candidate_keep` per frame (0: off, the official procedure), at evenly spaced
+    // steps of the first `prune_share` of the fit.
+    let keep_target = if auto {
+        config.search_keep.max(1)
+    } else if config.candidate_keep > 0 {
+        config.candidate_keep.saturating_mul(candidates.len())
+    } else {
+        n_hyp
+    };
     let mut prune_at = Vec::new();
-    if auto && n_hyp > config.search_keep.max(1) {
-        let rounds = ((n_hyp as f64 / config.search_keep.max(1) as f64)
-            .log2()
-            .ceil() as usize)
-            .max(1);
+    if n_hyp > keep_target {
+        let rounds = ((n_hyp as f64 / keep_target as f64).log2().ceil() as usize).max(1);
         for r in 0..rounds {
-            prune_at.push(((r + 1) * config.steps / 2 / rounds).max(1));
+            let at = ((r + 1) as f64 * config.steps as f64 * config.prune_share / rounds as f64)
+                as usize;
+            prune_at.push(at.max(1));
         }
     }
-    let n = config.surface_per_step + config.free_per_step;
+    let full_per_step = (config.surface_per_step, config.free_per_step);
     // The automatic search ranks hypotheses whose ball holds an implausible share of the cloud
     // last (a ball that grazes the cloud fits two points perfectly; one blown up over the whole
     // object is no local surface); candidate frames keep the official ranking by loss alone.
@@ -609,10 +621,20 @@ pub fn transfer(
         (0, usize::MAX)
     };
     let mut loss_curve = Vec::with_capacity(config.steps);
+    let mut alive_per_step = Vec::with_capacity(config.steps);
     for step in 0..config.steps {
         let twists = f64_from_tensor(st.twists.as_tensor())?;
         let scales = f64_from_tensor(st.scales.as_tensor())?;
-        let (c, t, support) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
+        // Fewer points per step while hypotheses are still being pruned, if configured.
+        let per_step = if config.pruning_per_step > 0 && !prune_at.is_empty() {
+            (config.pruning_per_step, config.pruning_per_step)
+        } else {
+            full_per_step
+        };
+        let n = per_step.0 + per_step.1;
+        let (c, t, support) = draw(
+            &hyps, &alive, &twists, &scales, &free_udf, per_step, config, &mut rng,
+        );
         let h = alive.len();
         let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("fit coords")?;
         let targets = Tensor::from_vec(t, (h, n), &dev).ctx("fit targets")?;
@@ -626,6 +648,7 @@ pub fn transfer(
             )));
         }
         loss_curve.push(tv);
+        alive_per_step.push(alive.len());
         // Halve once per pruning point at this step (several may coincide).
         let mut halvings = 0;
         while prune_at.first() == Some(&(step + 1)) {
@@ -636,7 +659,7 @@ pub fn transfer(
             let s = f64_from_tensor(&score)?;
             let order = ranking(&s, &support, support_range);
             let keep_n = (alive.len() >> halvings.min(usize::BITS as usize - 1))
-                .max(config.search_keep.max(1))
+                .max(keep_target)
                 .min(alive.len());
             let mut keep: Vec<usize> = order[..keep_n].to_vec();
             keep.sort_unstable();
@@ -646,8 +669,18 @@ pub fn transfer(
     // Selection: fresh samples, no optimiser step.
     let twists = f64_from_tensor(st.twists.as_tensor())?;
     let scales = f64_from_tensor(st.scales.as_tensor())?;
-    let (c, t, support) = draw(&hyps, &alive, &twists, &scales, &free_udf, config, &mut rng);
+    let (c, t, support) = draw(
+        &hyps,
+        &alive,
+        &twists,
+        &scales,
+        &free_udf,
+        full_per_step,
+        config,
+        &mut rng,
+    );
     let h = alive.len();
+    let n = full_per_step.0 + full_per_step.1;
     let coords = Tensor::from_vec(c, (h, n, 3), &dev).ctx("sel coords")?;
     let targets = Tensor::from_vec(t, (h, n), &dev).ctx("sel targets")?;
     let (_, score) = losses(&net, &st, &alive, &coords, &targets, config)?;
@@ -737,6 +770,7 @@ pub fn transfer(
         hypotheses: n_hyp,
         removed_for_collision: removed,
         loss_curve,
+        alive_per_step,
         seconds: start_time.elapsed().as_secs_f64(),
     })
 }
@@ -907,6 +941,39 @@ mod tests {
         cfg.lr = f64::NAN;
         let err = transfer(&model, &cloud, &[], &cfg).unwrap_err().to_string();
         assert!(err.contains("learning rate is NaN"), "{err}");
+    }
+
+    #[test]
+    fn candidate_hypotheses_are_halved_on_the_documented_schedule() {
+        // Issue 16: successive halving on the candidate path. 4 restarts × 2 flips = 8
+        // hypotheses, kept 2: log2(8 / 2) = 2 rounds at steps 0.5 · 20 · {1, 2} / 2 = 5, 10, so 8
+        // are fitted in steps 0–4, 4 in steps 5–9 and 2 from step 10 on.
+        let cloud = ball_cloud();
+        let model =
+            PartModel::new("ball", &crate::TrainConfig::smoke(), &Device::Cpu).expect("model");
+        let mut cfg = TransferConfig::smoke();
+        cfg.restarts = 4;
+        cfg.steps = 20;
+        cfg.mesh_resolution = 0;
+        cfg.filter_collisions = false;
+        let cand = [frame_at(0.45, 0.0, 0.2)];
+        let official = transfer(&model, &cloud, &cand, &cfg).unwrap();
+        assert_eq!(official.alive_per_step, vec![8; 20]);
+        cfg.candidate_keep = 2;
+        cfg.prune_share = 0.5;
+        cfg.pruning_per_step = 16;
+        let fast = transfer(&model, &cloud, &cand, &cfg).unwrap();
+        let mut want = vec![8; 5];
+        want.extend([4; 5]);
+        want.extend([2; 10]);
+        assert_eq!(fast.alive_per_step, want);
+        assert_eq!(fast.hypotheses, 8);
+        assert!(!fast.grasps.is_empty());
+        // Two candidates keep 2 each: 16 hypotheses down to 4, again 2 rounds.
+        let two = [frame_at(0.45, 0.0, 0.2), frame_at(0.35, 0.0, 0.2)];
+        let r = transfer(&model, &cloud, &two, &cfg).unwrap();
+        assert_eq!(r.alive_per_step[0], 16);
+        assert_eq!(r.alive_per_step[19], 4);
     }
 
     #[test]

@@ -263,6 +263,19 @@ pub struct InferConfig {
     /// wrong blend (see the crate README).
     #[serde(default)]
     pub start_logit: f64,
+    /// Pixels of the nearest-code start (with `start_logit` > 0): 0 (official) compares every
+    /// training code's rendering with the scene on every pixel; n > 0 on one fixed random set
+    /// of n pixels (the same for every code and scene), which costs n / (width·height) of it.
+    #[serde(default)]
+    pub start_pixels: usize,
+    /// Adam steps after the `steps` ones, on `finish_pixels` pixels per scene, with every
+    /// coarse-to-fine band on (0, official: none). A fast fit takes many cheap steps on few
+    /// pixels and finishes with a few on many.
+    #[serde(default)]
+    pub finish_steps: usize,
+    /// Random pixels per scene in each finishing step (0: `pixels_per_scene`).
+    #[serde(default)]
+    pub finish_pixels: usize,
 }
 
 impl InferConfig {
@@ -286,6 +299,19 @@ impl InferConfig {
             MAX_POINTS_PER_STEP,
         )?;
         count("inference output steps", self.out_steps, 0, MAX_OUT_STEPS)?;
+        count(
+            "inference start pixels",
+            self.start_pixels,
+            0,
+            MAX_POINTS_PER_STEP,
+        )?;
+        count("inference finishing steps", self.finish_steps, 0, MAX_ITERATIONS)?;
+        count(
+            "inference finishing pixels per step (batch × finishing pixels)",
+            self.batch.saturating_mul(self.finish_pixels),
+            0,
+            MAX_POINTS_PER_STEP,
+        )?;
         real("inference learning rate", self.lr, true)?;
         real("inference coarse-to-fine scale", self.c2f_scale, false)?;
         real("inference start logit", self.start_logit, false)
@@ -294,6 +320,15 @@ impl InferConfig {
     /// The official settings.
     pub fn official() -> Self {
         crate::presets::Preset::official().infer
+    }
+
+    /// A fast query (issue 16), parsed from the embedded `presets/fast-infer.toml`: the
+    /// nearest training code on a fixed set of pixels as the start, many Adam steps on few
+    /// pixels with the coarse-to-fine schedule compressed into their first half, and a few
+    /// finishing steps on more pixels. Chosen by measurement (`cargo xtask bench tasks`,
+    /// `docs/performance.md`).
+    pub fn fast() -> Self {
+        crate::presets::fast_infer()
     }
 }
 
@@ -305,6 +340,7 @@ mod tests {
     fn the_official_and_reduced_settings_are_valid() {
         TrainConfig::official().validate().unwrap();
         InferConfig::official().validate().unwrap();
+        InferConfig::fast().validate().unwrap();
     }
 
     fn refused_infer(edit: impl Fn(&mut InferConfig), needle: &str) {
@@ -335,6 +371,8 @@ mod tests {
         refused_infer(|c| c.pixels_per_scene = 1 << 20, "batch × pixels");
         refused_infer(|c| c.start_logit = -1.0, "start logit is -1");
         refused_infer(|c| c.c2f_scale = f64::NAN, "coarse-to-fine");
+        refused_infer(|c| c.finish_pixels = 1 << 20, "finishing pixels");
+        refused_infer(|c| c.start_pixels = 1 << 22, "start pixels is 4194304");
     }
 
     #[test]

@@ -14,6 +14,8 @@ use crate::demo::{SceneImage, Trajectory};
 use crate::error::{Error, Result};
 use crate::model::NfmpModel;
 
+mod staged;
+
 /// What inference returns for one scene.
 #[derive(Clone, Debug)]
 pub struct Inference {
@@ -113,6 +115,10 @@ pub(crate) fn fit_weights(
     // Only the logits are fitted: a detached copy of the networks spares their gradients.
     let frozen = model.frozen()?;
     let model = &frozen;
+    if cfg.start_pixels > 0 || cfg.finish_steps > 0 {
+        // The fast preset's staged fit (issue 16); the official settings never take it.
+        return staged::fit_weights_staged(model, scenes, coords, cfg, rng);
+    }
     let dev = model.device();
     let n = model.config().n_train;
     let b = scenes.len();

@@ -8,6 +8,17 @@ use crate::config::{InferConfig, TrainConfig};
 /// The TOML text of `presets/official.toml`.
 pub const OFFICIAL: &str = include_str!("../presets/official.toml");
 
+/// The TOML text of `presets/fast-infer.toml` ([`InferConfig::fast`]).
+pub const FAST_INFER: &str = include_str!("../presets/fast-infer.toml");
+
+/// [`InferConfig::fast`], parsed from the embedded `presets/fast-infer.toml`.
+pub(crate) fn fast_infer() -> InferConfig {
+    // The shipped file is checked by the tests below; a failure is a build error.
+    toml::from_str(FAST_INFER).unwrap_or_else(|e| {
+        panic!("the shipped preset presets/fast-infer.toml does not parse: {e}")
+    })
+}
+
 /// Training and inference settings of one preset file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,6 +55,9 @@ mod tests {
             batch: 40,
             out_steps: 0,
             start_logit: 0.0,
+            start_pixels: 0,
+            finish_steps: 0,
+            finish_pixels: 0,
         }
     }
 

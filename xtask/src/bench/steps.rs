@@ -1,7 +1,7 @@
 //! `cargo xtask bench steps`: the four reference training/inference steps of
 //! `docs/performance.md` (`mlp-step`, `hyper-sdf-step`, `grasp-fit-step`, `nfmp-step`), built
 //! from `nf-core`'s public API with exactly the shapes of the peers' scripts
-//! (`torch_steps.py`, `jax_steps.py` in the folder `NF_PEERS_DIR` names): forward + backward + Adam.
+//! (`xtask/peers/torch_steps.py`, `xtask/peers/jax_steps.py`): forward + backward + Adam.
 //!
 //! Each case runs one warm-up step, then `--steps` timed steps (≥ 10); one JSON object per line
 //! goes to `target/bench/steps.json` with the peers' fields `case`, `median_ms`, `min_ms`,
@@ -20,10 +20,12 @@
 //! series near 0, the same map), and the small penalties (translation, codes, deformation)
 //! are candle expressions.
 //!
-//! `--vs-peers` runs the peer scripts (PyTorch and/or JAX, whichever imports in
-//! `$NF_PEER_PYTHON`, default `python3`) alternately with the project's cases and prints the
-//! ratio per case; without any peer it prints the ratio against the PyTorch figures recorded
-//! in the design materials' performance notes, labelled as figures measured earlier.
+//! `--vs-peers` runs the peer scripts of `xtask/peers/` (PyTorch and/or JAX, whichever imports
+//! in the peer python, see [`super::peers`]) alternately with the project's cases and prints the
+//! ratio per case; `--series N` repeats the alternation N times per case and prints each
+//! ratio's median with its range over the rounds. Without any peer it prints the ratio against
+//! the PyTorch figures recorded in the design materials' performance notes, labelled as
+//! figures measured earlier.
 
 use std::path::Path;
 use std::time::Instant;
@@ -39,6 +41,7 @@ use nf_core::{
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::peers::{self, PeerRecord};
 use crate::util::{git_commit, workspace_root, write_atomic};
 
 /// The case names, in the peers' order.
@@ -54,7 +57,7 @@ const TORCH_RECORDED_MS: [(&str, f64); 4] = [
 ];
 
 /// Options of `cargo xtask bench steps`.
-#[derive(Args, Clone, Debug)]
+#[derive(Args, Clone, Debug, Default)]
 pub struct StepsArgs {
     /// Timed steps per case after one warm-up step (10 to 10000; default 10).
     #[arg(long, value_parser = crate::util::bounded(10, 10_000))]
@@ -68,34 +71,21 @@ pub struct StepsArgs {
     /// Default `both`.
     #[arg(long)]
     pub path: Option<String>,
-    /// Also run the peers' scripts (PyTorch / JAX, from the folder `NF_PEERS_DIR` names)
+    /// Also run the peers' scripts (`xtask/peers/`: PyTorch / JAX, whichever imports)
     /// alternately and print the ratios.
     #[arg(long)]
     pub vs_peers: bool,
+    /// Rounds of the alternation ours / peer per case (1 to 1000; default 1): each round times
+    /// every path and then every peer, and each ratio is printed as the median over the rounds
+    /// with its range.
+    #[arg(long, value_parser = crate::util::bounded(1, 1000))]
+    pub series: Option<usize>,
 }
 
 impl StepsArgs {
     /// Timed steps per case (`--steps`, default 10).
     fn steps(&self) -> usize {
         self.steps.unwrap_or(10)
-    }
-
-    /// The flags given on the command line, for the benchmarks that do not use them.
-    pub fn given(&self) -> Vec<&'static str> {
-        let mut g = Vec::new();
-        if self.steps.is_some() {
-            g.push("--steps");
-        }
-        if !self.cases.is_empty() {
-            g.push("--cases");
-        }
-        if self.path.is_some() {
-            g.push("--path");
-        }
-        if self.vs_peers {
-            g.push("--vs-peers");
-        }
-        g
     }
 }
 
@@ -523,68 +513,6 @@ pub fn time_case(case: &str, path: StepPath, steps: usize, commit: &str) -> anyh
     })
 }
 
-/// A peer's JSON line.
-#[derive(Clone, Debug, serde::Deserialize)]
-struct PeerRecord {
-    case: String,
-    median_ms: f64,
-    min_ms: f64,
-}
-
-fn peer_python() -> String {
-    std::env::var("NF_PEER_PYTHON").unwrap_or_else(|_| "python3".to_string())
-}
-
-/// Which peers import in the peer python: `torch`, `jax`.
-fn available_peers() -> Vec<&'static str> {
-    ["torch", "jax"]
-        .into_iter()
-        .filter(|m| {
-            std::process::Command::new(peer_python())
-                .args(["-c", &format!("import {m}")])
-                .output()
-                .map(|o| o.status.success())
-                .unwrap_or(false)
-        })
-        .collect()
-}
-
-fn run_peer(peer: &str, case: &str, steps: usize, threads: usize) -> anyhow::Result<PeerRecord> {
-    // The peers' scripts are not part of this repository: their folder comes from the user.
-    let Some(dir) = std::env::var_os("NF_PEERS_DIR") else {
-        anyhow::bail!(
-            "--vs-peers needs NF_PEERS_DIR: the folder holding the peers' {peer}_steps.py"
-        );
-    };
-    let script = std::path::PathBuf::from(dir).join(format!("{peer}_steps.py"));
-    let out = std::process::Command::new(peer_python())
-        .arg(&script)
-        .arg(case)
-        .args([
-            "--steps",
-            &steps.to_string(),
-            "--threads",
-            &threads.to_string(),
-        ])
-        .output()
-        .with_context(|| format!("running {}", script.display()))?;
-    if !out.status.success() {
-        anyhow::bail!(
-            "{} {case} failed: {}",
-            script.display(),
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout
-        .lines()
-        .rev()
-        .find(|l| l.trim_start().starts_with('{'))
-        .with_context(|| format!("no JSON line from {} {case}", script.display()))?;
-    serde_json::from_str(line)
-        .with_context(|| format!("parsing `{line}` from {}", script.display()))
-}
-
 fn print_table(records: &[Record]) {
     println!(
         "{:<16} {:<6} {:>10} {:>10} {:>8} {:>9} {:>7}",
@@ -630,55 +558,74 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
     };
     let commit = git_commit();
     let threads = candle_core::utils::get_num_threads();
-    let peers = if args.vs_peers {
-        available_peers()
+    let series = args.series.unwrap_or(1);
+    let peer_names = if args.vs_peers {
+        peers::available()
     } else {
         vec![]
     };
     if args.vs_peers {
-        if peers.is_empty() {
+        if peer_names.is_empty() {
             println!(
-                "no peer installed (neither `import torch` nor `import jax` works in `{}`; set NF_PEER_PYTHON); \
-                 ratios below are against PyTorch figures MEASURED EARLIER (the design materials' performance notes), not in this run",
-                peer_python()
+                "no peer installed (neither `import torch` nor `import jax` works in `{}`; see \
+                 xtask/peers/README.md); ratios below are against PyTorch figures MEASURED \
+                 EARLIER (the design materials' performance notes), not in this run",
+                peers::python()
             );
         } else {
             println!(
-                "peers in this run: {} (via `{}`), alternating with ours",
-                peers.join(", "),
-                peer_python()
+                "peers in this run: {} (via `{}`), alternating with ours, {series} round(s) per case",
+                peer_names.join(", "),
+                peers::python()
             );
         }
     }
-    let mut records = Vec::new();
-    let mut peer_records: Vec<(String, PeerRecord)> = Vec::new();
+    // One entry per (case, path, round) and (case, peer, round).
+    let mut records: Vec<(usize, Record)> = Vec::new();
+    let mut peer_records: Vec<(usize, String, PeerRecord)> = Vec::new();
     for case in &cases {
-        // Alternate: ours (each path), then each peer, case by case.
-        for &p in &paths {
-            let r = time_case(case, p, steps, &commit)?;
-            eprintln!("{} {}: median {:.1} ms", r.case, r.path, r.median_ms);
-            records.push(r);
-        }
-        for peer in &peers {
-            match run_peer(peer, case, steps, threads) {
-                Ok(r) => {
-                    eprintln!("{peer} {}: median {:.1} ms", r.case, r.median_ms);
-                    peer_records.push((peer.to_string(), r));
+        // Alternate: ours (each path), then each peer, case by case, `series` times.
+        for round in 0..series {
+            for &p in &paths {
+                let r = time_case(case, p, steps, &commit)?;
+                eprintln!(
+                    "[{}/{series}] {} {}: median {:.1} ms",
+                    round + 1,
+                    r.case,
+                    r.path,
+                    r.median_ms
+                );
+                records.push((round, r));
+            }
+            for peer in &peer_names {
+                match peers::run(peer, case, steps, threads) {
+                    Ok(r) => {
+                        eprintln!(
+                            "[{}/{series}] {peer} {}: median {:.1} ms",
+                            round + 1,
+                            r.case,
+                            r.median_ms
+                        );
+                        peer_records.push((round, peer.to_string(), r));
+                    }
+                    Err(e) => eprintln!("peer {peer} {case}: {e:#}"),
                 }
-                Err(e) => eprintln!("peer {peer} {case}: {e:#}"),
             }
         }
     }
-    print_table(&records);
+    let ours: Vec<Record> = records.iter().map(|(_, r)| r.clone()).collect();
+    print_table(&ours);
     let mut lines = String::new();
-    for r in &records {
-        lines.push_str(&serde_json::to_string(r)?);
+    for (round, r) in &records {
+        let mut v = serde_json::to_value(r)?;
+        v["round"] = serde_json::json!(round);
+        lines.push_str(&serde_json::to_string(&v)?);
         lines.push('\n');
     }
-    for (peer, r) in &peer_records {
+    for (round, peer, r) in &peer_records {
         let v = serde_json::json!({
             "case": r.case, "median_ms": r.median_ms, "min_ms": r.min_ms,
-            "peer": peer, "threads": threads, "commit": commit,
+            "peer": peer, "threads": threads, "commit": commit, "round": round,
         });
         lines.push_str(&serde_json::to_string(&v)?);
         lines.push('\n');
@@ -688,38 +635,93 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<()> {
     write_atomic(&out, lines.as_bytes())?;
     println!("wrote {}", out.display());
     if args.vs_peers {
-        println!();
-        println!(
-            "{:<16} {:<6} {:>10} {:<28} {:>10} {:>7}",
-            "case", "path", "ours_ms", "peer", "peer_ms", "ratio"
-        );
-        for r in &records {
-            if peers.is_empty()
-                && let Some((_, t)) = TORCH_RECORDED_MS.iter().find(|(c, _)| *c == r.case)
+        print_ratios(&cases, &paths, &records, &peer_records, &peer_names, series);
+    }
+    Ok(())
+}
+
+/// Median of `v` (sorted in place; NaN when empty).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// Prints ours / peer per case, path and peer: the median over the rounds of the per-round
+/// ratio (ours and the peer timed one after the other), with its range.
+fn print_ratios(
+    cases: &[String],
+    paths: &[StepPath],
+    records: &[(usize, Record)],
+    peer_records: &[(usize, String, PeerRecord)],
+    peer_names: &[&str],
+    series: usize,
+) {
+    println!();
+    println!(
+        "{:<16} {:<10} {:>10} {:<26} {:>10} {:>7} {:>15} {:>6}",
+        "case", "path", "ours_ms", "peer", "peer_ms", "ratio", "ratio range", "rounds"
+    );
+    for case in cases {
+        for p in paths {
+            let ours: Vec<(usize, f64)> = records
+                .iter()
+                .filter(|(_, r)| &r.case == case && r.path == p.name())
+                .map(|(k, r)| (*k, r.median_ms))
+                .collect();
+            let mut ours_ms: Vec<f64> = ours.iter().map(|o| o.1).collect();
+            let ours_med = median(&mut ours_ms);
+            if peer_names.is_empty()
+                && let Some((_, t)) = TORCH_RECORDED_MS.iter().find(|(c, _)| c == case)
             {
                 println!(
-                    "{:<16} {:<6} {:>10.1} {:<28} {:>10.1} {:>7.2}",
-                    r.case,
-                    r.path,
-                    r.median_ms,
+                    "{:<16} {:<10} {:>10.1} {:<26} {:>10.1} {:>7.2} {:>15} {:>6}",
+                    case,
+                    p.name(),
+                    ours_med,
                     "torch (recorded earlier)",
                     t,
-                    r.median_ms / t
+                    ours_med / t,
+                    "-",
+                    ours.len()
                 );
             }
-            for (peer, p) in peer_records.iter().filter(|(_, p)| p.case == r.case) {
+            for peer in peer_names {
+                let theirs: Vec<(usize, f64)> = peer_records
+                    .iter()
+                    .filter(|(_, n, r)| n == peer && &r.case == case)
+                    .map(|(k, _, r)| (*k, r.median_ms))
+                    .collect();
+                let mut ratios: Vec<f64> = ours
+                    .iter()
+                    .filter_map(|(k, o)| theirs.iter().find(|(j, _)| j == k).map(|(_, t)| o / t))
+                    .collect();
+                if ratios.is_empty() {
+                    continue;
+                }
+                let mut theirs_ms: Vec<f64> = theirs.iter().map(|t| t.1).collect();
+                let lo = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = ratios.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let n = ratios.len();
                 println!(
-                    "{:<16} {:<6} {:>10.1} {:<28} {:>10.1} {:>7.2}",
-                    r.case,
-                    r.path,
-                    r.median_ms,
+                    "{:<16} {:<10} {:>10.1} {:<26} {:>10.1} {:>7.2} {:>15} {:>6}",
+                    case,
+                    p.name(),
+                    ours_med,
                     format!("{peer} (this run)"),
-                    p.median_ms,
-                    r.median_ms / p.median_ms
+                    median(&mut theirs_ms),
+                    median(&mut ratios),
+                    format!("{lo:.2}-{hi:.2}"),
+                    n
                 );
             }
         }
-        println!("ratio = ours / peer median step time (≤ 1.0: ours is as fast or faster)");
     }
-    Ok(())
+    println!(
+        "ratio = median over {series} round(s) of ours / peer median step time, each round timing \
+         ours and then the peer (<= 1.0: ours is as fast or faster)"
+    );
 }

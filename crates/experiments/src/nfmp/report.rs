@@ -707,6 +707,9 @@ mod tests {
             batch: 40,
             out_steps: 0,
             start_logit: 0.0,
+            start_pixels: 0,
+            finish_steps: 0,
+            finish_pixels: 0,
         };
         let official = TrainConfig {
             hidden: 256,

@@ -1,0 +1,221 @@
+//! The staged fit of the convex weights behind [`crate::InferConfig::fast`] (issue 16): the
+//! nearest training code compared on a fixed subset of pixels as the start, `steps` Adam steps
+//! on few random pixels per scene under the (compressed) coarse-to-fine schedule, then
+//! `finish_steps` steps on more pixels with every band on.
+//!
+//! The loss, the optimiser (Adam on the logits, torch's update) and the sampling are those of
+//! the official fit; only the number of pixels per step and the start's pixel set change, so
+//! with `start_pixels = 0` and `finish_steps = 0` this is the official fit.
+
+use candle_core::{Tensor, Var};
+use nf_core::{FusedAdam, ParamGroup, fused::mse};
+use rand::seq::index;
+use rand_chacha::ChaCha8Rng;
+
+use super::alphas_at;
+use crate::config::InferConfig;
+use crate::data::{SceneData, sample_pixels};
+use crate::error::{Error, Result};
+use crate::model::NfmpModel;
+
+/// Fits the convex weights of `scenes` (see the module documentation); `model` is frozen.
+/// Returns (weights `(B, n_train)`, last scaled loss).
+pub(crate) fn fit_weights_staged(
+    model: &NfmpModel,
+    scenes: &[&SceneData],
+    coords: &[[f32; 2]],
+    cfg: &InferConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Tensor, f64)> {
+    let dev = model.device();
+    let n = model.config().n_train;
+    let b = scenes.len();
+    let logits = if cfg.start_logit > 0.0 {
+        let start = nearest_codes_on_subset(model, scenes, coords, cfg.start_pixels, rng)?;
+        let mut v = vec![0f32; b * n];
+        for (k, &j) in start.iter().enumerate() {
+            v[k * n + j] = cfg.start_logit as f32;
+        }
+        Var::from_tensor(&Tensor::from_vec(v, (b, n), dev)?)?
+    } else {
+        Var::zeros((b, n), candle_core::DType::F32, dev)?
+    };
+    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
+    let e = model.embeddings().as_tensor().detach();
+    let finish_pixels = if cfg.finish_pixels == 0 {
+        cfg.pixels_per_scene
+    } else {
+        cfg.finish_pixels
+    };
+    let (full_s, full_d, _) = model.full_alphas();
+    let mut last = f64::NAN;
+    for it in 0..cfg.steps + cfg.finish_steps {
+        let (pixels, (a_s, a_d)) = if it < cfg.steps {
+            let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
+            (cfg.pixels_per_scene, (a_s, a_d))
+        } else {
+            (finish_pixels, (full_s, full_d))
+        };
+        let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
+        let z = w.matmul(&e)?;
+        let (x, y) = sample_pixels(scenes, coords, pixels, rng, dev)?;
+        let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
+        let loss = (mse(&rgb, &y)? * 3e4)?;
+        last = loss.to_scalar::<f32>()? as f64;
+        if !last.is_finite() {
+            return Err(Error::Config(format!(
+                "scene loss became {last} at inference step {it}"
+            )));
+        }
+        opt.backward_step(&loss)?;
+    }
+    let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
+    Ok((w, last))
+}
+
+/// For each scene, the training code whose rendering (all bands on) has the smallest squared
+/// colour error against it on one fixed random set of `pixels` pixels (every pixel when 0 or at
+/// least the image size), all codes rendered in one batched evaluation.
+pub(crate) fn nearest_codes_on_subset(
+    model: &NfmpModel,
+    scenes: &[&SceneData],
+    coords: &[[f32; 2]],
+    pixels: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<usize>> {
+    let picked: Vec<usize> = if pixels == 0 || pixels >= coords.len() {
+        (0..coords.len()).collect()
+    } else {
+        index::sample(rng, coords.len(), pixels).into_vec()
+    };
+    let e = model.embeddings().as_tensor().detach();
+    let n = model.config().n_train;
+    let p = picked.len();
+    let flat: Vec<f32> = picked.iter().flat_map(|&i| coords[i]).collect();
+    let x = Tensor::from_vec(flat, (1, p, 2), model.device())?.repeat((n, 1, 1))?;
+    let (a_s, a_d, _) = model.full_alphas();
+    let (rgb, _) = model.scene(&e, &x, a_s, a_d)?;
+    let renders = rgb.to_vec3::<f32>()?;
+    Ok(scenes
+        .iter()
+        .map(|s| {
+            let se = |r: &Vec<Vec<f32>>| -> f64 {
+                r.iter()
+                    .zip(&picked)
+                    .map(|(c, &i)| {
+                        (0..3)
+                            .map(|k| ((c[k] - s.rgb[i][k]) as f64).powi(2))
+                            .sum::<f64>()
+                    })
+                    .sum()
+            };
+            renders
+                .iter()
+                .map(se)
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(0, |(j, _)| j)
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A tiny random model with `n` random training codes, and the scenes rendered from codes
+    /// `order` (all bands, every pixel).
+    fn model_and_scenes(order: &[usize]) -> (NfmpModel, Vec<SceneData>, Vec<[f32; 2]>) {
+        let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
+        cfg.hidden = 8;
+        cfg.latent_dim = 4;
+        cfg.hyper_hidden = 8;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let dev = candle_core::Device::Cpu;
+        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
+        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
+        model
+            .embeddings()
+            .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
+            .unwrap();
+        let coords = crate::data::pixel_coords(8, 8);
+        let e = model.embeddings().as_tensor().detach();
+        let scenes = order
+            .iter()
+            .map(|&j| {
+                let v = super::super::render_rgb(&model, &e.narrow(0, j, 1).unwrap()).unwrap();
+                SceneData {
+                    rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+                }
+            })
+            .collect();
+        (model, scenes, coords)
+    }
+
+    #[test]
+    fn nearest_code_on_a_pixel_subset_of_a_rendered_code_is_that_code() {
+        let order = [2usize, 0, 3, 1];
+        let (model, scenes, coords) = model_and_scenes(&order);
+        let refs: Vec<&SceneData> = scenes.iter().collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for pixels in [0, 16, 64, 1000] {
+            let got = nearest_codes_on_subset(&model, &refs, &coords, pixels, &mut rng).unwrap();
+            assert_eq!(got, order, "{pixels} pixels");
+        }
+    }
+
+    #[test]
+    fn without_stages_the_staged_fit_is_the_official_fit() {
+        // start_logit 0, start_pixels 0, finish_steps 0: the same samples in the same order,
+        // so the same weights to the bit as `fit_weights` (the official code path).
+        let (model, scenes, coords) = model_and_scenes(&[1, 3]);
+        let refs: Vec<&SceneData> = scenes.iter().collect();
+        let mut cfg = InferConfig::official();
+        cfg.steps = 7;
+        cfg.pixels_per_scene = 32;
+        let frozen = model.frozen().unwrap();
+        let (w_official, l_official) = super::super::fit_weights(
+            &model,
+            &refs,
+            &coords,
+            &cfg,
+            &mut ChaCha8Rng::seed_from_u64(9),
+        )
+        .unwrap();
+        let (w_staged, l_staged) =
+            fit_weights_staged(&frozen, &refs, &coords, &cfg, &mut ChaCha8Rng::seed_from_u64(9))
+                .unwrap();
+        assert_eq!(
+            w_official.to_vec2::<f32>().unwrap(),
+            w_staged.to_vec2::<f32>().unwrap()
+        );
+        assert_eq!(l_official, l_staged);
+    }
+
+    #[test]
+    fn the_fast_fit_of_a_rendered_code_keeps_that_code() {
+        let order = [2usize, 0, 3, 1];
+        let (model, scenes, coords) = model_and_scenes(&order);
+        let refs: Vec<&SceneData> = scenes.iter().collect();
+        let mut cfg = InferConfig::fast();
+        cfg.start_pixels = 16;
+        cfg.pixels_per_scene = 16;
+        cfg.finish_pixels = 64;
+        let frozen = model.frozen().unwrap();
+        let (w, _) =
+            fit_weights_staged(&frozen, &refs, &coords, &cfg, &mut ChaCha8Rng::seed_from_u64(1))
+                .unwrap();
+        // The start alone gives e^4 / (e^4 + 3) = 0.948 to the nearest code.
+        let start = (4f64.exp() / (4f64.exp() + 3.0)) as f32;
+        for (row, &j) in w.to_vec2::<f32>().unwrap().iter().zip(&order) {
+            let best = row
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map(|(k, _)| k);
+            assert_eq!(best, Some(j), "{row:?}");
+            assert!(row[j] >= start - 1e-3, "{row:?}");
+        }
+    }
+}
