@@ -30,7 +30,8 @@
 //!   `--nfmp-scenes-per-split` evenly spaced ones of each split) of the mean joint error
 //!   (degrees).
 //!
-//! One JSON object per line in `target/bench/tasks.json`: `task, config, median_s, min_s, runs,
+//! One JSON object per line in `target/bench/tasks.json` (lines of the (task, configuration)
+//! pairs not run this time are kept from the previous file): `task, config, median_s, min_s, runs,
 //! threads, commit` and `success_rate, median_translation_mm, median_rotation_deg, eval_scenes`
 //! (grasp) or `mean_joint_error_deg, eval_scenes` (NFMP), plus `eval_models`.
 
@@ -70,8 +71,11 @@ pub struct TasksArgs {
     #[arg(long, value_delimiter = ',')]
     pub configs: Vec<String>,
     /// Time only: skip the accuracy on the evaluation set (its fields are then null).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_timing")]
     pub no_accuracy: bool,
+    /// Accuracy only: skip the timed queries (`median_s`, `min_s` are then null, `runs` 0).
+    #[arg(long)]
+    pub no_timing: bool,
     /// Grasp evaluation set: held-out scenes per part (1 to 1000; default 8, i.e. 24 over
     /// the three parts).
     #[arg(long, value_parser = crate::util::bounded(1, 1000))]
@@ -374,7 +378,9 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
     let mut table = Vec::new();
     for task in &tasks {
         let grasp = *task == "grasp-transfer-query";
-        let times = if grasp {
+        let times = if args.no_timing {
+            vec![Vec::new(); configs.len()]
+        } else if grasp {
             grasp_times(runs, &configs)?
         } else {
             nfmp_times(runs, &configs)?
@@ -398,9 +404,14 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
             let t = &times[k];
             let a = &acc[k];
             let min_s = t.iter().copied().fold(f64::INFINITY, f64::min);
+            let (med_json, min_json) = if t.is_empty() {
+                (serde_json::Value::Null, serde_json::Value::Null)
+            } else {
+                (serde_json::json!(median(t)), serde_json::json!(min_s))
+            };
             let mut v = serde_json::json!({
-                "task": task, "config": c, "median_s": median(t), "min_s": min_s,
-                "runs": runs, "threads": threads, "commit": commit,
+                "task": task, "config": c, "median_s": med_json, "min_s": min_json,
+                "runs": t.len(), "threads": threads, "commit": commit,
                 "eval_scenes": a.eval_scenes,
                 "eval_models": if args.no_accuracy { "none" } else { "quick presets, trained by bench tasks" },
             });
@@ -434,7 +445,7 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
                 c,
                 median(t),
                 min_s,
-                runs,
+                t.len(),
                 threads
             ));
         }
@@ -448,7 +459,23 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
     }
     let out = workspace_root().join("target/bench/tasks.json");
     std::fs::create_dir_all(out.parent().unwrap_or(Path::new(".")))?;
-    write_atomic(&out, lines.as_bytes())?;
+    // Lines of other (task, config) pairs from an earlier run stay, so that the tasks can be
+    // run one at a time; a line that does not parse is dropped.
+    let mut kept = String::new();
+    if let Ok(old) = std::fs::read_to_string(&out) {
+        for l in old.lines() {
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(l) else {
+                continue;
+            };
+            let ran = tasks.iter().any(|t| v["task"] == *t) && configs.iter().any(|c| v["config"] == *c);
+            if !ran && v.get("task").is_some() {
+                kept.push_str(l);
+                kept.push('\n');
+            }
+        }
+    }
+    kept.push_str(&lines);
+    write_atomic(&out, kept.as_bytes())?;
     println!("wrote {}", out.display());
     Ok(())
 }
