@@ -63,8 +63,9 @@ pub(crate) fn fast_transfer() -> TransferConfig {
     // The shipped files are checked by the tests of this module; a failure is a build error.
     let mut base = toml::Value::try_from(PresetName::Full.preset().transfer)
         .unwrap_or_else(|e| panic!("the full transfer preset does not serialise: {e}"));
-    let over: toml::Value = toml::from_str(FAST_TRANSFER)
-        .unwrap_or_else(|e| panic!("the shipped preset presets/fast-transfer.toml does not parse: {e}"));
+    let over: toml::Value = toml::from_str(FAST_TRANSFER).unwrap_or_else(|e| {
+        panic!("the shipped preset presets/fast-transfer.toml does not parse: {e}")
+    });
     if let (Some(b), Some(o)) = (base.as_table_mut(), over.as_table()) {
         for (k, v) in o {
             b.insert(k.clone(), v.clone());

@@ -214,18 +214,19 @@ fn grasp_models(root: &Path) -> anyhow::Result<Vec<(Part, PartModel)>> {
                 false,
                 false,
             )
-            .with_context(|| format!("training the quick {} model for the evaluation set", part.name()))?;
+            .with_context(|| {
+                format!(
+                    "training the quick {} model for the evaluation set",
+                    part.name()
+                )
+            })?;
             Ok((part, m))
         })
         .collect()
 }
 
 /// Grasp accuracy per configuration on the fixed evaluation set (see the module documentation).
-fn grasp_accuracy(
-    root: &Path,
-    configs: &[&str],
-    per_part: usize,
-) -> anyhow::Result<Vec<Accuracy>> {
+fn grasp_accuracy(root: &Path, configs: &[&str], per_part: usize) -> anyhow::Result<Vec<Accuracy>> {
     let models = grasp_models(root)?;
     let protocol = ViewProtocol::for_size(experiments::Size::Quick);
     // (translation mm, rotation deg) per configuration and scene.
@@ -245,15 +246,23 @@ fn grasp_accuracy(
                 cfg.mesh_resolution = 0;
                 // A failed transfer or no grasp counts as a miss at infinite error.
                 let (te, re) = match grasp_transfer::transfer(model, &obs.cloud, &cand, &cfg) {
-                    Ok(r) => r.grasps.first().map_or((f64::INFINITY, f64::INFINITY), |g| {
-                        (
-                            translation_error(&g.world_from_gripper, &obs.world_from_part) * 1e3,
-                            grasp_rotation_error(&g.world_from_gripper, &obs.world_from_part)
-                                .to_degrees(),
-                        )
-                    }),
+                    Ok(r) => r
+                        .grasps
+                        .first()
+                        .map_or((f64::INFINITY, f64::INFINITY), |g| {
+                            (
+                                translation_error(&g.world_from_gripper, &obs.world_from_part)
+                                    * 1e3,
+                                grasp_rotation_error(&g.world_from_gripper, &obs.world_from_part)
+                                    .to_degrees(),
+                            )
+                        }),
                     Err(e) => {
-                        eprintln!("  {} {} #{k} {c}: transfer failed: {e}", part.name(), cat.name());
+                        eprintln!(
+                            "  {} {} #{k} {c}: transfer failed: {e}",
+                            part.name(),
+                            cat.name()
+                        );
                         (f64::INFINITY, f64::INFINITY)
                     }
                 };
@@ -298,14 +307,20 @@ fn nfmp_accuracy(
     let generator = Generator::new()?;
     let dev = Device::Cpu;
     let mut errs: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
-    for (ti, task) in [Task::ReachIntoHole, Task::BetweenWalls].into_iter().enumerate() {
+    for (ti, task) in [Task::ReachIntoHole, Task::BetweenWalls]
+        .into_iter()
+        .enumerate()
+    {
         let splits = generator.task(task, mode.image_size)?;
         let dir = root.join(task.name());
         let model = if dir.is_dir() {
             NfmpModel::load(&dir, &dev)
                 .with_context(|| format!("loading the evaluation model {}", dir.display()))?
         } else {
-            eprintln!("nfmp-query: training the quick {} model for the evaluation set", task.name());
+            eprintln!(
+                "nfmp-query: training the quick {} model for the evaluation set",
+                task.name()
+            );
             let mut rng = ChaCha8Rng::seed_from_u64(ti as u64);
             let t = Instant::now();
             let (model, _) = nfmp::train(&splits[0].demos, &mode.nfmp, &mut rng, &dev, &mut |_| {})
@@ -354,7 +369,10 @@ fn nfmp_accuracy(
 pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
     // `--runs` is bounded to 1..=1000 by its parser.
     let runs = args.runs.unwrap_or(3);
-    let pick = |given: &[String], known: &[&'static str], what: &str| -> anyhow::Result<Vec<&'static str>> {
+    let pick = |given: &[String],
+                known: &[&'static str],
+                what: &str|
+     -> anyhow::Result<Vec<&'static str>> {
         if given.is_empty() {
             return Ok(known.to_vec());
         }
@@ -427,15 +445,19 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
             let accuracy = if grasp {
                 format!(
                     "success {} ({} scenes), median {} mm / {}°",
-                    a.success_rate.map_or("-".into(), |s| format!("{:.0} %", 100.0 * s)),
+                    a.success_rate
+                        .map_or("-".into(), |s| format!("{:.0} %", 100.0 * s)),
                     a.eval_scenes,
-                    a.median_translation_mm.map_or("-".into(), |x| format!("{x:.1}")),
-                    a.median_rotation_deg.map_or("-".into(), |x| format!("{x:.1}"))
+                    a.median_translation_mm
+                        .map_or("-".into(), |x| format!("{x:.1}")),
+                    a.median_rotation_deg
+                        .map_or("-".into(), |x| format!("{x:.1}"))
                 )
             } else {
                 format!(
                     "mean joint error {} ({} scenes)",
-                    a.mean_joint_error_deg.map_or("-".into(), |x| format!("{x:.3}°")),
+                    a.mean_joint_error_deg
+                        .map_or("-".into(), |x| format!("{x:.3}°")),
                     a.eval_scenes
                 )
             };
@@ -467,7 +489,8 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
             let Ok(v) = serde_json::from_str::<serde_json::Value>(l) else {
                 continue;
             };
-            let ran = tasks.iter().any(|t| v["task"] == *t) && configs.iter().any(|c| v["config"] == *c);
+            let ran =
+                tasks.iter().any(|t| v["task"] == *t) && configs.iter().any(|c| v["config"] == *c);
             if !ran && v.get("task").is_some() {
                 kept.push_str(l);
                 kept.push('\n');

@@ -63,9 +63,12 @@ pub(crate) fn fit_weights_staged(
         let loss = (mse(&rgb, &y)? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
         if !last.is_finite() {
-            return Err(Error::Config(format!(
-                "scene loss became {last} at inference step {it}"
-            )));
+            return Err(Error::Diverged {
+                stage: "scene",
+                unit: "inference step",
+                step: it,
+                loss: last,
+            });
         }
         opt.backward_step(&loss)?;
     }
@@ -183,9 +186,14 @@ mod tests {
             &mut ChaCha8Rng::seed_from_u64(9),
         )
         .unwrap();
-        let (w_staged, l_staged) =
-            fit_weights_staged(&frozen, &refs, &coords, &cfg, &mut ChaCha8Rng::seed_from_u64(9))
-                .unwrap();
+        let (w_staged, l_staged) = fit_weights_staged(
+            &frozen,
+            &refs,
+            &coords,
+            &cfg,
+            &mut ChaCha8Rng::seed_from_u64(9),
+        )
+        .unwrap();
         assert_eq!(
             w_official.to_vec2::<f32>().unwrap(),
             w_staged.to_vec2::<f32>().unwrap()
@@ -203,9 +211,14 @@ mod tests {
         cfg.pixels_per_scene = 16;
         cfg.finish_pixels = 64;
         let frozen = model.frozen().unwrap();
-        let (w, _) =
-            fit_weights_staged(&frozen, &refs, &coords, &cfg, &mut ChaCha8Rng::seed_from_u64(1))
-                .unwrap();
+        let (w, _) = fit_weights_staged(
+            &frozen,
+            &refs,
+            &coords,
+            &cfg,
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
         // The start alone gives e^4 / (e^4 + 3) = 0.948 to the nearest code.
         let start = (4f64.exp() / (4f64.exp() + 3.0)) as f32;
         for (row, &j) in w.to_vec2::<f32>().unwrap().iter().zip(&order) {
