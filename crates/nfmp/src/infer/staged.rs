@@ -219,8 +219,9 @@ mod tests {
             &mut ChaCha8Rng::seed_from_u64(1),
         )
         .unwrap();
-        // The start alone gives e^4 / (e^4 + 3) = 0.948 to the nearest code.
-        let start = (4f64.exp() / (4f64.exp() + 3.0)) as f32;
+        // The start gives e^4 / (e^4 + 3) = 0.948 to the nearest code; the coarse-to-fine
+        // steps may move some weight away (the coarse renderings differ from the all-band
+        // scene), but the scene's own code must stay the dominant one.
         for (row, &j) in w.to_vec2::<f32>().unwrap().iter().zip(&order) {
             let best = row
                 .iter()
@@ -228,7 +229,7 @@ mod tests {
                 .max_by(|a, b| a.1.total_cmp(b.1))
                 .map(|(k, _)| k);
             assert_eq!(best, Some(j), "{row:?}");
-            assert!(row[j] >= start - 1e-3, "{row:?}");
+            assert!(row[j] > 0.5, "{row:?}");
         }
     }
 }
