@@ -130,6 +130,12 @@ pub enum Error {
         /// What is wrong and what the pair must satisfy.
         rule: &'static str,
     },
+    /// The share of the steps over which successive halving prunes is above 1.
+    #[error("transfer prune share is {value}, expected a share of the steps in (0, 1]")]
+    PruneShare {
+        /// The value.
+        value: f64,
+    },
     /// The transfer mesh level is NaN or infinite.
     #[error("transfer mesh level is {value}, expected a finite number")]
     MeshLevelNotFinite {

@@ -73,6 +73,9 @@ pub struct TransferResult {
     pub removed_for_collision: usize,
     /// Mean loss over the hypotheses alive at each step.
     pub loss_curve: Vec<f64>,
+    /// Hypotheses alive (fitted) at each step: successive halving shrinks it.
+    #[serde(default)]
+    pub alive_per_step: Vec<usize>,
     /// Wall-clock seconds.
     pub seconds: f64,
 }
@@ -314,19 +317,20 @@ fn learned(twists: &[f64], scales: &[f64], h: usize) -> (Isometry3<f64>, f64) {
     (se3_exp(&xi), scales[h])
 }
 
-/// Draws the step's samples of every alive hypothesis: `(coords (H·n·3), targets (H·n),
-/// observed points inside each ball (H))`. `twists` and `scales` hold the current values of
-/// all hypotheses (alive or not).
+/// Draws the step's samples of every alive hypothesis, `ns` observed and `nf` free-space points
+/// each: `(coords (H·n·3), targets (H·n), observed points inside each ball (H))`. `twists` and
+/// `scales` hold the current values of all hypotheses (alive or not).
+#[allow(clippy::too_many_arguments)]
 fn draw(
     hyps: &[Hypothesis],
     alive: &[usize],
     twists: &[f64],
     scales: &[f64],
     free_udf: &[f64],
+    (ns, nf): (usize, usize),
     config: &TransferConfig,
     rng: &mut ChaCha8Rng,
 ) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
-    let (ns, nf) = (config.surface_per_step, config.free_per_step);
     let mut support = Vec::with_capacity(alive.len());
     let mut coords = Vec::with_capacity(alive.len() * (ns + nf) * 3);
     let mut targets = Vec::with_capacity(alive.len() * (ns + nf));
@@ -484,17 +488,14 @@ pub fn transfer(
         net: model.net.frozen()?,
         st: FitState::new(n_hyp, model.net.config.latent_dim, config.lr, &dev)?,
         alive: (0..n_hyp).collect(),
+        keep: keep_target(n_hyp, candidates.len(), config),
         hyps,
         free_udf: std::mem::take(&mut prepared.free_udf),
         support_range: support_range(auto, prepared.pn.len(), config),
         dev,
     };
-    let prune_at = if auto {
-        pruning_steps(n_hyp, config)
-    } else {
-        Vec::new()
-    };
-    let loss_curve = fit.run(prune_at, config, &mut rng)?;
+    let prune_at = pruning_steps(n_hyp, fit.keep, config);
+    let (loss_curve, alive_per_step) = fit.run(prune_at, config, &mut rng)?;
     let (mut grasps, removed) = fit.select(model, &prepared.norm, cloud, config, &mut rng)?;
     if config.mesh_resolution >= 2 {
         for g in &mut grasps {
@@ -514,6 +515,7 @@ pub fn transfer(
         hypotheses: n_hyp,
         removed_for_collision: removed,
         loss_curve,
+        alive_per_step,
         seconds: start_time.elapsed().as_secs_f64(),
     })
 }
@@ -688,17 +690,29 @@ fn start_hypotheses(
     hyps
 }
 
-/// Successive halving of the automatic search: prune at evenly spaced steps of the first half
-/// (1-based step numbers, ascending; several may coincide).
-fn pruning_steps(n_hyp: usize, config: &TransferConfig) -> Vec<usize> {
+/// Hypotheses kept by successive halving: `search_keep` in the automatic search,
+/// `candidate_keep` per candidate frame on candidates (issue 16), or all of them
+/// (`candidate_keep` = 0, the official procedure).
+fn keep_target(n_hyp: usize, candidates: usize, config: &TransferConfig) -> usize {
+    if candidates == 0 {
+        config.search_keep.max(1)
+    } else if config.candidate_keep > 0 {
+        config.candidate_keep.saturating_mul(candidates)
+    } else {
+        n_hyp
+    }
+}
+
+/// Successive halving from `n_hyp` down to `keep`: prune at evenly spaced steps of the first
+/// `prune_share` of the fit (1-based step numbers, ascending; several may coincide).
+fn pruning_steps(n_hyp: usize, keep: usize, config: &TransferConfig) -> Vec<usize> {
     let mut prune_at = Vec::new();
-    if n_hyp > config.search_keep.max(1) {
-        let rounds = ((n_hyp as f64 / config.search_keep.max(1) as f64)
-            .log2()
-            .ceil() as usize)
-            .max(1);
+    if n_hyp > keep.max(1) {
+        let rounds = ((n_hyp as f64 / keep.max(1) as f64).log2().ceil() as usize).max(1);
         for r in 0..rounds {
-            prune_at.push(((r + 1) * config.steps / 2 / rounds).max(1));
+            let at = ((r + 1) as f64 * config.steps as f64 * config.prune_share / rounds as f64)
+                as usize;
+            prune_at.push(at.max(1));
         }
     }
     prune_at
@@ -724,6 +738,8 @@ struct Fit {
     hyps: Vec<Hypothesis>,
     /// Indices of the hypotheses not pruned yet.
     alive: Vec<usize>,
+    /// Hypotheses kept by successive halving ([`keep_target`]).
+    keep: usize,
     free_udf: Vec<f64>,
     support_range: (usize, usize),
     dev: Device,
@@ -734,6 +750,7 @@ impl Fit {
     /// `(total, per-hypothesis score, support)`.
     fn evaluate(
         &self,
+        per_step: (usize, usize),
         config: &TransferConfig,
         rng: &mut ChaCha8Rng,
         what: &str,
@@ -746,30 +763,36 @@ impl Fit {
             &twists,
             &scales,
             &self.free_udf,
+            per_step,
             config,
             rng,
         );
-        let (h, n) = (
-            self.alive.len(),
-            config.surface_per_step + config.free_per_step,
-        );
+        let (h, n) = (self.alive.len(), per_step.0 + per_step.1);
         let coords = Tensor::from_vec(c, (h, n, 3), &self.dev).ctx(&format!("{what} coords"))?;
         let targets = Tensor::from_vec(t, (h, n), &self.dev).ctx(&format!("{what} targets"))?;
         let (total, score) = losses(&self.net, &self.st, &self.alive, &coords, &targets, config)?;
         Ok((total, score, support))
     }
 
-    /// `config.steps` Adam steps, halving the alive hypotheses at the steps `prune_at`; returns
-    /// the loss curve.
+    /// `config.steps` Adam steps, halving the alive hypotheses at the steps `prune_at`
+    /// (`pruning_per_step` points per hypothesis while pruning, if set); returns the loss curve
+    /// and the hypotheses alive at each step.
     fn run(
         &mut self,
         mut prune_at: Vec<usize>,
         config: &TransferConfig,
         rng: &mut ChaCha8Rng,
-    ) -> Result<Vec<f64>> {
+    ) -> Result<(Vec<f64>, Vec<usize>)> {
         let mut loss_curve = Vec::with_capacity(config.steps);
+        let mut alive_per_step = Vec::with_capacity(config.steps);
         for step in 0..config.steps {
-            let (total, score, support) = self.evaluate(config, rng, "fit")?;
+            let per_step = if config.pruning_per_step > 0 && !prune_at.is_empty() {
+                (config.pruning_per_step, config.pruning_per_step)
+            } else {
+                (config.surface_per_step, config.free_per_step)
+            };
+            alive_per_step.push(self.alive.len());
+            let (total, score, support) = self.evaluate(per_step, config, rng, "fit")?;
             let grads = total.backward().ctx("fit backward")?;
             self.st.adam.step(&grads).ctx("fit adam step")?;
             let tv = total.to_scalar::<f32>().ctx("fit loss")? as f64;
@@ -792,14 +815,14 @@ impl Fit {
                 let s = f64_from_tensor(&score)?;
                 let order = ranking(&s, &support, self.support_range);
                 let keep_n = (self.alive.len() >> halvings.min(usize::BITS as usize - 1))
-                    .max(config.search_keep.max(1))
+                    .max(self.keep)
                     .min(self.alive.len());
                 let mut keep: Vec<usize> = order[..keep_n].to_vec();
                 keep.sort_unstable();
                 self.alive = keep.iter().map(|&k| self.alive[k]).collect();
             }
         }
-        Ok(loss_curve)
+        Ok((loss_curve, alive_per_step))
     }
 
     /// Selection: fresh samples (no optimiser step), the alive hypotheses ranked, mapped to
@@ -815,7 +838,8 @@ impl Fit {
     ) -> Result<(Vec<Grasp>, usize)> {
         let twists = f64_from_tensor(self.st.twists.as_tensor())?;
         let scales = f64_from_tensor(self.st.scales.as_tensor())?;
-        let (_, score, support) = self.evaluate(config, rng, "sel")?;
+        let full = (config.surface_per_step, config.free_per_step);
+        let (_, score, support) = self.evaluate(full, config, rng, "sel")?;
         let score = f64_from_tensor(&score)?;
         let latents = f64_from_tensor(self.st.latents.as_tensor())?;
         let canonical_from_grasp = model.canonical_from_grasp()?;
@@ -1061,6 +1085,39 @@ mod tests {
         cfg.lr = f64::NAN;
         let err = transfer(&model, &cloud, &[], &cfg).unwrap_err().to_string();
         assert!(err.contains("learning rate is NaN"), "{err}");
+    }
+
+    #[test]
+    fn candidate_hypotheses_are_halved_on_the_documented_schedule() {
+        // Issue 16: successive halving on the candidate path. 4 restarts × 2 flips = 8
+        // hypotheses, kept 2: log2(8 / 2) = 2 rounds at steps 0.5 · 20 · {1, 2} / 2 = 5, 10, so 8
+        // are fitted in steps 0–4, 4 in steps 5–9 and 2 from step 10 on.
+        let cloud = ball_cloud();
+        let model =
+            PartModel::new("ball", &crate::TrainConfig::smoke(), &Device::Cpu).expect("model");
+        let mut cfg = TransferConfig::smoke();
+        cfg.restarts = 4;
+        cfg.steps = 20;
+        cfg.mesh_resolution = 0;
+        cfg.filter_collisions = false;
+        let cand = [frame_at(0.45, 0.0, 0.2)];
+        let official = transfer(&model, &cloud, &cand, &cfg).unwrap();
+        assert_eq!(official.alive_per_step, vec![8; 20]);
+        cfg.candidate_keep = 2;
+        cfg.prune_share = 0.5;
+        cfg.pruning_per_step = 16;
+        let fast = transfer(&model, &cloud, &cand, &cfg).unwrap();
+        let mut want = vec![8; 5];
+        want.extend([4; 5]);
+        want.extend([2; 10]);
+        assert_eq!(fast.alive_per_step, want);
+        assert_eq!(fast.hypotheses, 8);
+        assert!(!fast.grasps.is_empty());
+        // Two candidates keep 2 each: 16 hypotheses down to 4, again 2 rounds.
+        let two = [frame_at(0.45, 0.0, 0.2), frame_at(0.35, 0.0, 0.2)];
+        let r = transfer(&model, &cloud, &two, &cfg).unwrap();
+        assert_eq!(r.alive_per_step[0], 16);
+        assert_eq!(r.alive_per_step[19], 4);
     }
 
     #[test]

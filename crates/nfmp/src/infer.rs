@@ -17,6 +17,7 @@ use crate::model::NfmpModel;
 /// A blend whose largest weight exceeds this is, for the user-facing warnings, a fall-back to one
 /// demonstration (retrieval) rather than an interpolation between several.
 pub const ONE_HOT_WEIGHT: f32 = 0.9;
+mod staged;
 
 /// What inference returns for one scene.
 #[derive(Clone, Debug)]
@@ -134,6 +135,10 @@ pub(crate) fn fit_weights(
     // Only the logits are fitted: a detached copy of the networks spares their gradients.
     let frozen = model.frozen()?;
     let model = &frozen;
+    if cfg.start_pixels > 0 || cfg.finish_steps > 0 {
+        // The fast preset's staged fit (issue 16); the official settings never take it.
+        return staged::fit_weights_staged(model, scenes, coords, cfg, rng);
+    }
     let dev = model.device();
     let n = model.config().n_train;
     let b = scenes.len();

@@ -949,6 +949,9 @@ mod tests {
             out_steps: 0,
             start_logit: 0.0,
             start_pairs: false,
+            start_pixels: 0,
+            finish_steps: 0,
+            finish_pixels: 0,
         };
         let official = TrainConfig {
             hidden: 256,
