@@ -36,4 +36,4 @@ pub use model::{
     MAX_BANDS, MAX_COUNT, MAX_DIM, MAX_WIDTH, MODEL_KIND, NfmpModel, NfmpStart, TrainingRecord,
     open_for_training,
 };
-pub use train::{EpochLog, Progress, TrainReport, train};
+pub use train::{EpochLog, Progress, TrainReport, train, train_until};

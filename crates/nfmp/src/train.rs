@@ -69,6 +69,24 @@ pub fn train(
     device: &Device,
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<(NfmpModel, TrainReport)> {
+    let trained = train_until(demos, cfg, rng, device, &mut |p| {
+        progress(p);
+        true
+    })?;
+    Ok(trained.expect("train_until stops early only when its progress callback returns false"))
+}
+
+/// [`train`] that the caller can stop: `progress` returns whether to go on, and `false` stops
+/// the run at the end of that epoch (or validation) with `Ok(None)`; nothing is returned or
+/// written of the unfinished model (the caller's model folder, if any, is untouched).
+/// With a callback that always returns `true` it is [`train`], draw for draw.
+pub fn train_until(
+    demos: &[Demonstration],
+    cfg: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+    progress: &mut dyn FnMut(Progress<'_>) -> bool,
+) -> Result<Option<(NfmpModel, TrainReport)>> {
     let start = std::time::Instant::now();
     cfg.validate()?;
     check_consistent(demos, std::path::Path::new("<training set>"))?;
@@ -161,7 +179,9 @@ pub fn train(
             deformation: sums[3] / k,
             code: sums[4] / k,
         };
-        progress(Progress::Epoch(&log));
+        if !progress(Progress::Epoch(&log)) {
+            return Ok(None);
+        }
         report.epochs.push(log);
         let last = epoch + 1 == cfg.epochs;
         let due = cfg.validate_every > 0
@@ -169,7 +189,9 @@ pub fn train(
             && (epoch + 1 - cfg.validate_after).is_multiple_of(cfg.validate_every);
         if due || last {
             let err = validate(&model, demos, &data, &coords, cfg, rng)?;
-            progress(Progress::Validation(epoch, err));
+            if !progress(Progress::Validation(epoch, err)) {
+                return Ok(None);
+            }
             report.validations.push((epoch, err));
             if err < report.best_validation_deg {
                 report.best_validation_deg = err;
@@ -182,7 +204,7 @@ pub fn train(
         model.restore(&s)?;
     }
     report.seconds = start.elapsed().as_secs_f64();
-    Ok((model, report))
+    Ok(Some((model, report)))
 }
 
 /// Mean of every joint over all steps of all demonstrations (rad).

@@ -746,3 +746,48 @@ fn nfmp_training_never_overwrites_a_model() {
     let kept = nfmp::NfmpModel::load(&aside, &dev).unwrap();
     assert_eq!(kept.training().unwrap().seed, 0);
 }
+
+/// `train_until` stops at the end of the epoch whose progress call returned `false`: no further
+/// epoch or validation is reported and no model comes back; a callback that never stops gets
+/// one call per epoch plus one per validation and a model.
+#[test]
+fn train_until_stops_when_the_callback_says_so() {
+    let demos = toy_demos(&[0.0, 1.0]);
+    let mut cfg = tiny_train_config();
+    cfg.epochs = 6;
+    cfg.validate_every = 0;
+    cfg.validate_after = 6;
+    let dev = candle_core::Device::Cpu;
+    let mut epochs_seen = Vec::new();
+    let stopped = nfmp::train_until(
+        &demos,
+        &cfg,
+        &mut ChaCha8Rng::seed_from_u64(3),
+        &dev,
+        &mut |p| match p {
+            nfmp::Progress::Epoch(l) => {
+                epochs_seen.push(l.epoch);
+                l.epoch < 2
+            }
+            nfmp::Progress::Validation(..) => panic!("a validation after the stop"),
+        },
+    )
+    .unwrap();
+    assert!(stopped.is_none());
+    assert_eq!(epochs_seen, vec![0, 1, 2]);
+    let mut calls = 0;
+    let done = nfmp::train_until(
+        &demos,
+        &cfg,
+        &mut ChaCha8Rng::seed_from_u64(3),
+        &dev,
+        &mut |_| {
+            calls += 1;
+            true
+        },
+    )
+    .unwrap();
+    let (_, report) = done.expect("a run that is never stopped returns its model");
+    // Six epochs and the validation at the last epoch.
+    assert_eq!((calls, report.epochs.len()), (7, 6));
+}
