@@ -4,7 +4,9 @@
 
 use nalgebra::{Isometry3, Matrix4, Point3};
 use numpy::ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -78,6 +80,21 @@ pub(crate) fn vec3(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<[f64; 3]> {
     Ok([v[0], v[1], v[2]])
 }
 
+/// A `uint8` array (any other dtype is a `TypeError`: no silent rescaling) with its shape.
+pub(crate) fn u8_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<usize>, Vec<u8>)> {
+    let np = obj.py().import("numpy")?;
+    let raw = np.call_method1("asarray", (obj,))?;
+    let dtype: String = raw.getattr("dtype")?.str()?.extract()?;
+    if dtype != "uint8" {
+        return Err(PyTypeError::new_err(format!(
+            "`{what}` must be a uint8 array, got dtype {dtype}"
+        )));
+    }
+    let a = contiguous::<u8>(&raw, "uint8", what)?;
+    let ro = a.readonly();
+    Ok((ro.shape().to_vec(), ro.as_slice()?.to_vec()))
+}
+
 /// Triangles of shape `(m, 3)`: integer indices in `0..u32::MAX`.
 pub(crate) fn faces(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<[u32; 3]>> {
     let py = obj.py();
@@ -99,10 +116,7 @@ pub(crate) fn faces(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<[u32; 3]
         )));
     }
     let v = ro.as_slice()?;
-    if let Some(i) = v
-        .iter()
-        .position(|&x| x < 0 || x >= i64::from(u32::MAX))
-    {
+    if let Some(i) = v.iter().position(|&x| x < 0 || x >= i64::from(u32::MAX)) {
         return Err(PyValueError::new_err(format!(
             "`{what}` has the index {} at flat position {i}, outside 0..{}",
             v[i],
@@ -143,13 +157,15 @@ pub(crate) fn poses4(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<Isometr
 
 fn pose_from_flat(v: &[f64], what: &str) -> PyResult<Isometry3<f64>> {
     let m = Matrix4::from_row_slice(v);
-    lie::se3::from_matrix(&m).map_err(|e| {
-        PyValueError::new_err(format!("`{what}` is not a rigid pose: {e}"))
-    })
+    lie::se3::from_matrix(&m)
+        .map_err(|e| PyValueError::new_err(format!("`{what}` is not a rigid pose: {e}")))
 }
 
 /// `(n, 3)` `float64` array of points.
-pub(crate) fn points_out<'py>(py: Python<'py>, points: &[Point3<f64>]) -> Bound<'py, PyArray2<f64>> {
+pub(crate) fn points_out<'py>(
+    py: Python<'py>,
+    points: &[Point3<f64>],
+) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = points.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
     Array2::from_shape_vec((points.len(), 3), flat)
         .unwrap_or_else(|_| unreachable!("three values per point"))
@@ -157,7 +173,10 @@ pub(crate) fn points_out<'py>(py: Python<'py>, points: &[Point3<f64>]) -> Bound<
 }
 
 /// `(n,)` array.
-pub(crate) fn vec_out<'py, T: numpy::Element>(py: Python<'py>, v: Vec<T>) -> Bound<'py, PyArray1<T>> {
+pub(crate) fn vec_out<'py, T: numpy::Element>(
+    py: Python<'py>,
+    v: Vec<T>,
+) -> Bound<'py, PyArray1<T>> {
     Array1::from_vec(v).into_pyarray(py)
 }
 
@@ -174,7 +193,10 @@ pub(crate) fn matrix_out<'py, T: numpy::Element>(
 }
 
 /// The homogeneous `(4, 4)` matrix of a pose.
-pub(crate) fn pose_out<'py>(py: Python<'py>, a_from_b: &Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
+pub(crate) fn pose_out<'py>(
+    py: Python<'py>,
+    a_from_b: &Isometry3<f64>,
+) -> Bound<'py, PyArray2<f64>> {
     let m = a_from_b.to_homogeneous();
     let v: Vec<f64> = (0..16).map(|k| m[(k / 4, k % 4)]).collect();
     Array2::from_shape_vec((4, 4), v)
@@ -183,7 +205,10 @@ pub(crate) fn pose_out<'py>(py: Python<'py>, a_from_b: &Isometry3<f64>) -> Bound
 }
 
 /// `(k, 4, 4)` homogeneous matrices of poses.
-pub(crate) fn poses_out<'py>(py: Python<'py>, poses: &[Isometry3<f64>]) -> Bound<'py, PyArray3<f64>> {
+pub(crate) fn poses_out<'py>(
+    py: Python<'py>,
+    poses: &[Isometry3<f64>],
+) -> Bound<'py, PyArray3<f64>> {
     let v: Vec<f64> = poses
         .iter()
         .flat_map(|p| {

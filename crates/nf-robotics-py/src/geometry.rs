@@ -42,7 +42,7 @@ pub(crate) fn mesh_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<TriangleM
 fn warn(py: Python<'_>, text: String) -> PyResult<()> {
     let c = CString::new(text.replace('\0', " "))
         .unwrap_or_else(|_| unreachable!("NUL bytes were replaced"));
-    PyErr::warn(py, &py.get_type::<PyUserWarning>(), &c, 1)
+    PyErr::warn(py, py.get_type::<PyUserWarning>().as_any(), &c, 1)
 }
 
 /// Signed distance (m, negative inside) from each point to a mesh.
@@ -169,7 +169,10 @@ pub(crate) fn load_point_cloud<'py>(
         if dropped > 0 {
             warn(
                 py,
-                format!("dropped {dropped} non-finite points of `{}`", path.display()),
+                format!(
+                    "dropped {dropped} non-finite points of `{}`",
+                    path.display()
+                ),
             )?;
         }
         cloud

@@ -133,8 +133,10 @@ impl GraspTransferModel {
             .py()?;
         let list = PyList::empty(py);
         for (rank, g) in result.grasps.iter().enumerate() {
-            let mut file_grasp =
-                robot_io::Grasp::from_pose(&g.world_from_gripper, grasp_transfer::gripper::OPENING_M);
+            let mut file_grasp = robot_io::Grasp::from_pose(
+                &g.world_from_gripper,
+                grasp_transfer::gripper::OPENING_M,
+            );
             file_grasp.fit_loss = Some(g.fit_loss);
             file_grasp.support = Some(g.support as u64);
             file_grasp.collisions = g.colliding_points.map(|c| c as u64);

@@ -2,7 +2,7 @@
 //! kinematics. Joint vectors are in the order of [`joint_names`] (the URDF's independent joints,
 //! rad and m); poses are homogeneous `(4, 4)` `float64` matrices named `a_from_b`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use nalgebra::Isometry3;
 use numpy::PyArray1;
@@ -16,7 +16,7 @@ use robot_io::{Chain, IkConfig};
 use crate::arrays;
 use crate::errors::PyResultExt;
 
-fn load(py: Python<'_>, urdf_path: &PathBuf) -> PyResult<Chain> {
+fn load(py: Python<'_>, urdf_path: &Path) -> PyResult<Chain> {
     py.detach(|| robot_io::load_urdf(urdf_path, None)).py()
 }
 
@@ -51,7 +51,11 @@ pub(crate) fn forward_kinematics<'py>(
     let chain = load(py, &urdf_path)?;
     let (m, qs) = joint_rows(joints, chain.dof(), "joints")?;
     let n_links = chain.num_links();
-    let root_index = root.as_deref().map(|r| chain.link_index(r)).transpose().py()?;
+    let root_index = root
+        .as_deref()
+        .map(|r| chain.link_index(r))
+        .transpose()
+        .py()?;
     let poses = py
         .detach(|| {
             let mut out = vec![Isometry3::identity(); m * n_links];

@@ -4,8 +4,8 @@
 
 use std::path::PathBuf;
 
-use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::PyArray2;
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rand::SeedableRng;
@@ -149,20 +149,12 @@ impl NfmpModel {
 
 /// A `(h, w, 3)` `uint8` array as a scene image.
 fn scene_image(image: &Bound<'_, PyAny>) -> PyResult<nfmp::SceneImage> {
-    let a = image
-        .cast::<numpy::PyArrayDyn<u8>>()
-        .map_err(|_| {
-            PyTypeError::new_err(
-                "`image` must be a numpy uint8 array of shape (height, width, 3) (RGB)",
-            )
-        })?;
-    let shape = a.shape().to_vec();
+    let (shape, rgb) = arrays::u8_array(image, "image")?;
     if shape.len() != 3 || shape[2] != 3 {
         return Err(PyValueError::new_err(format!(
-            "`image` must have shape (height, width, 3), got {shape:?}"
+            "`image` must have shape (height, width, 3) (RGB), got {shape:?}"
         )));
     }
-    let rgb = a.to_vec()?;
     nfmp::SceneImage::new(shape[1], shape[0], rgb).py()
 }
 
@@ -230,23 +222,22 @@ pub(crate) fn train_nfmp<'py>(
     let trained = py
         .detach(|| {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let trained =
-                nfmp::train_until(&demos, &cfg, &mut rng, &dev, &mut |p| match p {
-                    nfmp::Progress::Epoch(l) => reporter.report(|d| {
-                        d.set_item("epoch", l.epoch)?;
-                        d.set_item("epochs", total)?;
-                        d.set_item("loss", l.total)?;
-                        d.set_item("scene", l.scene)?;
-                        d.set_item("motion", l.motion)?;
-                        d.set_item("deformation", l.deformation)?;
-                        d.set_item("code", l.code)
-                    }),
-                    nfmp::Progress::Validation(epoch, err) => reporter.report(|d| {
-                        d.set_item("epoch", epoch)?;
-                        d.set_item("epochs", total)?;
-                        d.set_item("validation_deg", err)
-                    }),
-                })?;
+            let trained = nfmp::train_until(&demos, &cfg, &mut rng, &dev, &mut |p| match p {
+                nfmp::Progress::Epoch(l) => reporter.report(|d| {
+                    d.set_item("epoch", l.epoch)?;
+                    d.set_item("epochs", total)?;
+                    d.set_item("loss", l.total)?;
+                    d.set_item("scene", l.scene)?;
+                    d.set_item("motion", l.motion)?;
+                    d.set_item("deformation", l.deformation)?;
+                    d.set_item("code", l.code)
+                }),
+                nfmp::Progress::Validation(epoch, err) => reporter.report(|d| {
+                    d.set_item("epoch", epoch)?;
+                    d.set_item("epochs", total)?;
+                    d.set_item("validation_deg", err)
+                }),
+            })?;
             match trained {
                 Some((mut model, report)) => {
                     model.set_training(nfmp::TrainingRecord {
@@ -264,9 +255,8 @@ pub(crate) fn train_nfmp<'py>(
     if let Some(e) = reporter.into_error() {
         return Err(e);
     }
-    let r = trained.ok_or_else(|| {
-        PyValueError::new_err("training stopped early without a Python error")
-    })?;
+    let r = trained
+        .ok_or_else(|| PyValueError::new_err("training stopped early without a Python error"))?;
     report.set_item("best_epoch", r.best_epoch)?;
     report.set_item("best_validation_deg", r.best_validation_deg)?;
     report.set_item("seconds", r.seconds)?;

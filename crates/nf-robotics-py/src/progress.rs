@@ -25,10 +25,7 @@ impl Reporter {
 
     /// Calls the callback with a dict filled by `fill`, then checks for signals; returns whether
     /// the run should go on. Called without the GIL.
-    pub(crate) fn report(
-        &mut self,
-        fill: impl FnOnce(&Bound<'_, PyDict>) -> PyResult<()>,
-    ) -> bool {
+    pub(crate) fn report(&mut self, fill: impl FnOnce(&Bound<'_, PyDict>) -> PyResult<()>) -> bool {
         if self.error.is_some() {
             return false;
         }
