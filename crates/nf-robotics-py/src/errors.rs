@@ -34,12 +34,16 @@ pub(crate) fn message(e: &(dyn std::error::Error + 'static)) -> String {
     text
 }
 
-/// The first `std::io::Error` in the chain of `e`, if any.
+/// The kind of the first `std::io::Error` in the chain of `e` (or of `sdf-data`'s own
+/// not-found error, which keeps the path and drops the `io::Error`), if any.
 fn io_kind(e: &(dyn std::error::Error + 'static)) -> Option<std::io::ErrorKind> {
     let mut cur: Option<&(dyn std::error::Error + 'static)> = Some(e);
     while let Some(c) = cur {
         if let Some(io) = c.downcast_ref::<std::io::Error>() {
             return Some(io.kind());
+        }
+        if let Some(sdf_data::Error::NotFound { .. }) = c.downcast_ref::<sdf_data::Error>() {
+            return Some(std::io::ErrorKind::NotFound);
         }
         cur = c.source();
     }

@@ -23,7 +23,11 @@ def xtask(*args: str) -> None:
 @pytest.fixture(scope="session")
 def grasp_data(tmp_path_factory):
     """`gen-data grasp-transfer --quick` (procedural training and held-out objects with their
-    ground-truth part frames) and a handle model trained on it with the quick preset."""
+    ground-truth part frames) and a handle model trained on it with the quick preset.
+
+    Minutes of training: run only with NF_ROBOTICS_GRASP_TESTS=1 (not yet in `.ci/run`)."""
+    if os.environ.get("NF_ROBOTICS_GRASP_TESTS") != "1":
+        pytest.skip("trains a grasp model with cargo xtask (minutes): set NF_ROBOTICS_GRASP_TESTS=1")
     root = tmp_path_factory.mktemp("grasp")
     xtask("gen-data", "grasp-transfer", "--quick", "--out", str(root / "data"))
     xtask("train", "grasp-transfer", "--part", "handle", "--preset", "quick",

@@ -85,7 +85,7 @@ def test_a_mesh_file_gives_the_distances_of_its_arrays(tmp_path):
     path = tmp_path / "sphere.obj"
     with open(path, "w") as f:
         for v in V:
-            f.write(f"v {v[0]!r} {v[1]!r} {v[2]!r}\n")
+            f.write("v " + " ".join(repr(float(x)) for x in v) + "\n")
         for a, b, c in F:
             f.write(f"f {a + 1} {b + 1} {c + 1}\n")
     p = random_points(300, 1, 2 * R)
