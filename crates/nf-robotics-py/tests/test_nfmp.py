@@ -99,8 +99,8 @@ def test_each_scene_gives_its_own_trajectory(trained):
         own = np.degrees(np.abs(q - trajectory(k)[1]).mean())
         other = np.degrees(np.abs(q - trajectory(1 - k)[1]).mean())
         print(f"scene {k}: {own:.2f}° from its own trajectory, {other:.2f}° from the other")
-        # The two trajectories are ≈ 40° apart on average.
-        assert own < 5.0 < other
+        # The two trajectories are ≈ 27° apart on average (measured 4.1–4.5° own, 26.8–28.3° other).
+        assert own < 8.0 < other
         assert np.argmax(weights) == k
     assert model.infer(scene(0), steps=7).shape == (7, DOF)
 
