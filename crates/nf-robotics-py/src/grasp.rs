@@ -81,7 +81,9 @@ impl GraspTransferModel {
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let model = py
-            .detach(|| grasp_transfer::load_model(&path, &candle_core::Device::Cpu))
+            .detach(|| {
+                grasp_transfer::load_model(&path, &candle_core::Device::Cpu).map_err(Box::new)
+            })
             .py()?;
         Ok(GraspTransferModel { model, path })
     }
@@ -129,7 +131,9 @@ impl GraspTransferModel {
             },
         };
         let result = py
-            .detach(|| grasp_transfer::transfer(&self.model, &cloud, &frames, &cfg))
+            .detach(|| {
+                grasp_transfer::transfer(&self.model, &cloud, &frames, &cfg).map_err(Box::new)
+            })
             .py()?;
         let list = PyList::empty(py);
         for (rank, g) in result.grasps.iter().enumerate() {
