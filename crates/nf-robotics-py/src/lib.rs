@@ -6,7 +6,7 @@
 //! means for `cargo xtask`): it checks the arrays' shapes and values, converts them (`f64` for
 //! geometry and kinematics, the crates' own types for the models), calls the crate with the
 //! GIL released for anything long, and converts the result back. A library error becomes a
-//! Python exception carrying the crate's message ([`errors`]).
+//! Python exception carrying the crate's message (module `errors`).
 //!
 //! The type stubs are `nf_robotics.pyi` beside this crate's `Cargo.toml`; the tests are the
 //! pytest files in `tests/`, run by `.ci/run` after `pip install ./crates/nf-robotics-py`.
