@@ -430,6 +430,54 @@ fn char_end(text: &str, i: usize) -> usize {
     }
 }
 
+/// Every `[dependencies]` entry of `cargo_toml` (names as written, e.g. `candle-core`), with
+/// `[dependencies.<name>]` tables; dev- and build-dependencies are not included.
+pub fn normal_dependencies(cargo_toml: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let mut in_deps = false;
+    for line in cargo_toml.lines() {
+        let line = line.trim();
+        if let Some(header) = line.strip_prefix('[') {
+            let header = header.trim_end_matches(']').trim();
+            in_deps = header == "dependencies";
+            if let Some(name) = header.strip_prefix("dependencies.") {
+                out.insert(name.trim_matches('"').to_string());
+            }
+            continue;
+        }
+        if !in_deps || line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let name = line
+            .split(['.', '=', ' '])
+            .next()
+            .unwrap_or("")
+            .trim_matches('"');
+        if !name.is_empty() {
+            out.insert(name.to_string());
+        }
+    }
+    out
+}
+
+/// The dependencies of `deps` that no source text in `sources` names (as `name_with_underscores`
+/// followed by `::` or in a `use`/`extern crate` line). A dependency enabled only for a feature
+/// of another crate still has to be named, or it is unused.
+pub fn unused_dependencies(deps: &BTreeSet<String>, sources: &[String]) -> Vec<String> {
+    deps.iter()
+        .filter(|dep| {
+            let ident = dep.replace('-', "_");
+            !sources.iter().any(|text| {
+                text.contains(&format!("{ident}::"))
+                    || text.contains(&format!("use {ident}"))
+                    || text.contains(&format!("extern crate {ident}"))
+                    || text.contains(&format!("{ident}!"))
+            })
+        })
+        .cloned()
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -566,52 +614,4 @@ mod tests {
         let empty_reason = format!("// long-function:\n{long}");
         assert_eq!(long_functions("b.rs", &empty_reason, 5).len(), 1);
     }
-}
-
-/// Every `[dependencies]` entry of `cargo_toml` (names as written, e.g. `candle-core`), with
-/// `[dependencies.<name>]` tables; dev- and build-dependencies are not included.
-pub fn normal_dependencies(cargo_toml: &str) -> BTreeSet<String> {
-    let mut out = BTreeSet::new();
-    let mut in_deps = false;
-    for line in cargo_toml.lines() {
-        let line = line.trim();
-        if let Some(header) = line.strip_prefix('[') {
-            let header = header.trim_end_matches(']').trim();
-            in_deps = header == "dependencies";
-            if let Some(name) = header.strip_prefix("dependencies.") {
-                out.insert(name.trim_matches('"').to_string());
-            }
-            continue;
-        }
-        if !in_deps || line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let name = line
-            .split(['.', '=', ' '])
-            .next()
-            .unwrap_or("")
-            .trim_matches('"');
-        if !name.is_empty() {
-            out.insert(name.to_string());
-        }
-    }
-    out
-}
-
-/// The dependencies of `deps` that no source text in `sources` names (as `name_with_underscores`
-/// followed by `::` or in a `use`/`extern crate` line). A dependency enabled only for a feature
-/// of another crate still has to be named, or it is unused.
-pub fn unused_dependencies(deps: &BTreeSet<String>, sources: &[String]) -> Vec<String> {
-    deps.iter()
-        .filter(|dep| {
-            let ident = dep.replace('-', "_");
-            !sources.iter().any(|text| {
-                text.contains(&format!("{ident}::"))
-                    || text.contains(&format!("use {ident}"))
-                    || text.contains(&format!("extern crate {ident}"))
-                    || text.contains(&format!("{ident}!"))
-            })
-        })
-        .cloned()
-        .collect()
 }
