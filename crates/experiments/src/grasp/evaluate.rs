@@ -125,6 +125,30 @@ fn nearest_rim_error(g: &Isometry3<f64>, obs: &Observation) -> (f64, f64) {
         .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a })
 }
 
+/// Draws the observed cloud, the fitted local surface and the transferred (and true) grasp of
+/// one object into `figures/name`, and lists it in `figure_names` with `caption`.
+fn write_grasp_figure(
+    model: &PartModel,
+    best: &grasp_transfer::Grasp,
+    obs: &Observation,
+    figures: &Path,
+    name: String,
+    caption: String,
+    figure_names: &mut Vec<(String, String)>,
+) -> crate::Result<()> {
+    let (v, _) = grasp_transfer::transfer_local_surface(model, best, 24, 0.035).unwrap_or_default();
+    let surf: Vec<Point3<f64>> = v.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
+    let png = scene_png(
+        &obs.cloud,
+        &surf,
+        &[best.world_from_gripper],
+        &[obs.world_from_part],
+    )?;
+    nf_io::write_atomic(&figures.join(&name), &png)?;
+    figure_names.push((name, caption));
+    Ok(())
+}
+
 /// Transfers `model`'s grasp onto held-out objects of each of its part's test categories,
 /// observed by `protocol`, writes the first object's figure of each category into `figures`
 /// (adding `(file, caption)` to `figure_names`) and returns the errors; the baselines of
@@ -217,26 +241,18 @@ pub fn evaluate(
                     _ => None,
                 };
                 if k == 0 {
+                    let caption = format!(
+                        "{} model on a {} ({setting}): {te:.1} mm, {re:.1}°",
+                        part.name(),
+                        cat.name()
+                    );
                     let name = format!(
                         "grasp_{}_{}_{}.png",
                         part.name(),
                         cat.name(),
                         if cands.is_empty() { "auto" } else { "cand" }
                     );
-                    let (v, _) = grasp_transfer::transfer_local_surface(model, best, 24, 0.035)
-                        .unwrap_or_default();
-                    let surf: Vec<Point3<f64>> =
-                        v.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
-                    let png = scene_png(&obs.cloud, &surf, &[g], &[obs.world_from_part])?;
-                    nf_io::write_atomic(&figures.join(&name), &png)?;
-                    figure_names.push((
-                        name,
-                        format!(
-                            "{} model on a {} ({setting}): {te:.1} mm, {re:.1}°",
-                            part.name(),
-                            cat.name()
-                        ),
-                    ));
+                    write_grasp_figure(model, best, &obs, figures, name, caption, figure_names)?;
                 }
                 progress(&format!(
                     "  {} {:<8} #{k} {setting:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s{}",
