@@ -339,27 +339,40 @@ pub(crate) fn train_part(
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let every = (cfg.epochs / 10).max(1);
     grasp_transfer::train(&mut model, &dataset, Some(dir), &mut |s| {
-        if !tty && ((s.epoch + 1) % every == 0 || s.epoch + 1 == cfg.epochs) {
-            eprintln!(
-                "train {name} epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
-                s.epoch + 1,
-                cfg.epochs,
-                s.loss,
-                s.sdf,
-                s.latent,
-                s.translation,
-                s.seconds
-            );
-        }
-        bar.set_position(s.epoch as u64 + 1);
-        bar.set_message(format!(
-            "loss {:.2} (sdf {:.2}, z {:.3}, t {:.3})",
-            s.loss, s.sdf, s.latent, s.translation
-        ));
+        report_epoch(&bar, tty, every, &format!("train {name}"), s, cfg.epochs);
         true
     })?;
     bar.finish();
     Ok(model)
+}
+
+/// One epoch of a part-model training on the progress bar, and (without a terminal, where
+/// indicatif hides the bar) a line every `every` epochs and at the last of `total`.
+fn report_epoch(
+    bar: &ProgressBar,
+    tty: bool,
+    every: usize,
+    label: &str,
+    s: &grasp_transfer::EpochStats,
+    total: usize,
+) {
+    if !tty && ((s.epoch + 1).is_multiple_of(every) || s.epoch + 1 == total) {
+        eprintln!(
+            "{label} epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
+            s.epoch + 1,
+            total,
+            s.loss,
+            s.sdf,
+            s.latent,
+            s.translation,
+            s.seconds
+        );
+    }
+    bar.set_position(s.epoch as u64 + 1);
+    bar.set_message(format!(
+        "loss {:.2} (sdf {:.2}, z {:.3}, t {:.3})",
+        s.loss, s.sdf, s.latent, s.translation
+    ));
 }
 
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
@@ -472,23 +485,7 @@ fn train_own(args: &TrainArgs, meshes: &Path, grasp: &Path, out: &Path) -> anyho
                 }
                 return true;
             }
-            if !tty && ((s.epoch + 1) % every == 0 || s.epoch + 1 == total) {
-                eprintln!(
-                    "train epoch {}/{}: loss {:.3} (sdf {:.3}, z {:.4}, t {:.4}), {:.2} s/epoch",
-                    s.epoch + 1,
-                    total,
-                    s.loss,
-                    s.sdf,
-                    s.latent,
-                    s.translation,
-                    s.seconds
-                );
-            }
-            bar.set_position(s.epoch as u64 + 1);
-            bar.set_message(format!(
-                "loss {:.2} (sdf {:.2}, z {:.3}, t {:.3})",
-                s.loss, s.sdf, s.latent, s.translation
-            ));
+            report_epoch(&bar, tty, every, "train", s, total);
             true
         },
     )?;
