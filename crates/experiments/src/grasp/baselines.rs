@@ -186,7 +186,8 @@ impl<'a> PartBaselines<'a> {
 impl PartBaselines<'_> {
     /// Runs every baseline of [`Self::methods`] on object `k` of `category` (observation `obs`)
     /// from `candidate`, reporting a progress line each; returns their results (a method that
-    /// returned no grasp has none).
+    /// returned no grasp has none). With a `physics` checker that covers object `k`, each
+    /// baseline's grasp is simulated as the local method's is.
     #[allow(clippy::too_many_arguments)]
     pub fn run_baselines(
         &self,
@@ -196,6 +197,7 @@ impl PartBaselines<'_> {
         obs: &Observation,
         candidate: &Isometry3<f64>,
         cfg: &TransferConfig,
+        mut physics: Option<&mut super::physics::PhysicsChecker>,
         progress: Progress,
     ) -> crate::Result<Vec<ObjectResult>> {
         let mut out = Vec::new();
@@ -214,11 +216,22 @@ impl PartBaselines<'_> {
             };
             let te = translation_error(&g, &obs.world_from_part) * 1e3;
             let re = grasp_rotation_error(&g, &obs.world_from_part).to_degrees();
+            let phys = match physics.as_deref_mut() {
+                Some(c) if c.covers(k) => {
+                    let label = format!("{} on a {category} (candidate)", m.label());
+                    Some(c.check(obs, &g, &label, false).with_context(|| {
+                        format!("physics trial of the {} on a {category}", m.label())
+                    })?)
+                }
+                _ => None,
+            };
             progress(&format!(
-                "  {} {category:<8} #{k} {:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s",
+                "  {} {category:<8} #{k} {:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s{}",
                 part.name(),
                 format!("{} (candidate)", m.name()),
-                obs.cloud.len()
+                obs.cloud.len(),
+                phys.as_ref()
+                    .map_or(String::new(), |p| format!("  physics: {}", p.outcome))
             ));
             out.push(ObjectResult {
                 category: category.to_string(),
@@ -231,8 +244,7 @@ impl PartBaselines<'_> {
                 seconds: secs,
                 points: obs.cloud.len(),
                 fit_loss: score,
-                // The physics check covers the local method only.
-                physics: None,
+                physics: phys,
             });
         }
         Ok(out)
@@ -255,17 +267,18 @@ pub fn methods_section(md: &mut String, all: &[(Part, Vec<ObjectResult>)], metho
     for m in methods {
         let _ = write!(
             md,
-            " {}: success | t mm (med / mean) | r ° (med / mean) | free | s |",
+            " {}: success | physics success | t mm (med / mean) | r ° (med / mean) | free | s |",
             m.label()
         );
     }
     let _ = writeln!(md);
     let _ = write!(md, "|---|---|---|");
     for _ in methods {
-        let _ = write!(md, "---|---|---|---|---|");
+        let _ = write!(md, "---|---|---|---|---|---|");
     }
     let _ = writeln!(md);
-    let mut totals = vec![(0usize, 0usize); methods.len()];
+    // (geometric successes, n, physics successes, simulated) per method.
+    let mut totals = vec![(0usize, 0usize, 0usize, 0usize); methods.len()];
     for (part, res) in all {
         let mut cats: Vec<&str> = Vec::new();
         for r in res {
@@ -292,13 +305,25 @@ pub fn methods_section(md: &mut String, all: &[(Part, Vec<ObjectResult>)], metho
                 let t: Vec<f64> = sel.iter().map(|r| r.translation_mm).collect();
                 let a: Vec<f64> = sel.iter().map(|r| r.rotation_deg).collect();
                 let succ = sel.iter().filter(|r| r.success).count();
+                let simulated: Vec<bool> = sel
+                    .iter()
+                    .filter_map(|r| r.physics.as_ref().map(|p| p.success))
+                    .collect();
+                let phys_cell = if simulated.is_empty() {
+                    "–".to_string()
+                } else {
+                    let ok = simulated.iter().filter(|s| **s).count();
+                    totals[mi].2 += ok;
+                    totals[mi].3 += simulated.len();
+                    rate_cell(ok, simulated.len())
+                };
                 let free = sel.iter().filter(|r| r.collision_free).count();
                 let secs = mean(&sel.iter().map(|r| r.seconds).collect::<Vec<_>>());
                 totals[mi].0 += succ;
                 totals[mi].1 += sel.len();
                 let _ = write!(
                     md,
-                    " {} | {:.1} / {:.1} | {:.1} / {:.1} | {free}/{} | {secs:.1} |",
+                    " {} | {phys_cell} | {:.1} / {:.1} | {:.1} / {:.1} | {free}/{} | {secs:.1} |",
                     rate_cell(succ, sel.len()),
                     median(&t),
                     mean(&t),
@@ -311,13 +336,18 @@ pub fn methods_section(md: &mut String, all: &[(Part, Vec<ObjectResult>)], metho
         }
     }
     let _ = write!(md, "| all | all | |");
-    for (s, n) in &totals {
-        let _ = write!(md, " {} | | | | |", rate_cell(*s, *n));
+    for (s, n, ps, pn) in &totals {
+        let phys = if *pn == 0 {
+            "–".to_string()
+        } else {
+            rate_cell(*ps, *pn)
+        };
+        let _ = write!(md, " {} | {phys} | | | | |", rate_cell(*s, *n));
     }
     let _ = writeln!(md);
     let _ = writeln!(
         md,
-        "\nA method that returned no grasp for an object (a failed fit) has no row for it, so its n can be smaller; the first n column is the local model's."
+        "\nA method that returned no grasp for an object (a failed fit) has no row for it, so its n can be smaller; the first n column is the local model's. *Physics success*: the grasps simulated in rapier3d (section below; `–` without `--physics`), with their 95 % Wilson interval."
     );
 }
 

@@ -202,6 +202,7 @@ pub fn evaluate(
                 &obs,
                 &candidate,
                 &cfg,
+                physics.as_deref_mut(),
                 progress,
             )?);
             for (setting, cands) in settings {

@@ -236,21 +236,21 @@ pub fn physics_section(
     );
     let _ = writeln!(
         md,
-        "| part | category | setting | simulated | physics success | flagged | missed | dropped | median slip mm | s/trial | ground truth success |"
+        "| part | category | method | setting | simulated | physics success [95 % CI] | flagged | missed | dropped | median slip mm | s/trial | ground truth success |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (part, res) in all {
-        let mut keys: Vec<(String, String)> = Vec::new();
+        let mut keys: Vec<(String, String, String)> = Vec::new();
         for r in res.iter().filter(|r| r.physics.is_some()) {
-            let k = (r.category.clone(), r.setting.clone());
+            let k = (r.category.clone(), r.method.clone(), r.setting.clone());
             if !keys.contains(&k) {
                 keys.push(k);
             }
         }
-        for (cat, setting) in keys {
+        for (cat, method, setting) in keys {
             let sel: Vec<&PhysicsResult> = res
                 .iter()
-                .filter(|r| r.category == cat && r.setting == setting)
+                .filter(|r| r.category == cat && r.method == method && r.setting == setting)
                 .filter_map(|r| r.physics.as_ref())
                 .collect();
             let count = |name: &str| sel.iter().filter(|p| p.outcome == name).count();
@@ -271,9 +271,10 @@ pub fn physics_section(
                 .collect();
             let _ = writeln!(
                 md,
-                "| {} | {cat} | {setting} | {n} | {}/{n} | {} | {} | {} | {slip} | {secs:.2} | {}/{} |",
+                "| {} | {cat} | {} | {setting} | {n} | {} | {} | {} | {} | {slip} | {secs:.2} | {}/{} |",
                 part.name(),
-                count("success"),
+                super::baselines::Method::from_name(&method).map_or(method.as_str(), |m| m.label()),
+                super::baselines::rate_cell(count("success"), n),
                 count("starts in collision"),
                 count("missed"),
                 count("dropped"),
