@@ -53,6 +53,32 @@ pub enum Error {
         /// Rows.
         height: u32,
     },
+    /// plotters could not draw a figure.
+    #[error("drawing the figure `{figure}`: {message}")]
+    Figure {
+        /// The figure's file stem.
+        figure: String,
+        /// plotters' message.
+        message: String,
+    },
+    /// A figure's data could not be written as CSV.
+    #[error("writing the data of the figure `{figure}` as csv: {message}")]
+    Csv {
+        /// The figure.
+        figure: String,
+        /// The csv crate's message.
+        message: String,
+    },
+    /// A picture's bytes do not match its size.
+    #[error("a {width}x{height} RGB picture needs {} bytes, got {bytes}", width * height * 3)]
+    PictureSize {
+        /// Columns.
+        width: usize,
+        /// Rows.
+        height: usize,
+        /// Bytes given.
+        bytes: usize,
+    },
     /// A figure was asked for with nothing to draw.
     #[error("no {what} to draw")]
     NothingToDraw {
@@ -68,12 +94,6 @@ pub enum Error {
         step: usize,
         /// The loss.
         loss: f64,
-    },
-    /// An image with a channel count PNG does not take.
-    #[error("cannot write a png with {channels} channels")]
-    PngChannels {
-        /// Channels of the image.
-        channels: usize,
     },
     /// The linear fit of the task parameters is singular.
     #[error("singular task-parameter design: pivot {pivot} of {k} is {value:e}")]

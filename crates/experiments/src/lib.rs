@@ -9,6 +9,8 @@
 //!   NFMP-versus-baselines report.
 //! - [`thesis`]: the thesis' figures for the shared parts (spectral bias, coarse-to-fine
 //!   alignment of an SE(2) auto-decoder).
+//! - [`figure`]: the reports' figures: plots (plotters, SVG, their data as CSV) and pictures
+//!   (PNG panels with captions in an SVG).
 //!
 //! The principal functions are [`grasp::run_and_report`] (evaluate trained part models, yours
 //! or the reproduction's, and write the report), [`nfmp::reproduce`] and [`thesis::reproduce`]:
@@ -19,6 +21,7 @@
 
 pub mod config;
 mod error;
+pub mod figure;
 pub mod grasp;
 pub mod nfmp;
 pub mod thesis;

@@ -2,8 +2,10 @@
 //! (spectral bias, Fig. 2.2; coarse-to-fine pose alignment, Fig. 2.3).
 //!
 //! Writes `<out>/thesis/REPORT.md`, `thesis.json` (config, seed, commit, timings, every measured
-//! number) and two PNGs. Both images are drawn procedurally (no download): a synthetic test image
-//! for Fig. 2.2 and a hand-drawn "6" glyph in place of the thesis' MNIST sixes for Fig. 2.3.
+//! number) and the figures (`crate::figure`): for each of the two, its pictures as an SVG of PNG
+//! panels, and its curves as SVG plots with their data as CSV. Both images are drawn
+//! procedurally (no download): a synthetic test image for Fig. 2.2 and a hand-drawn "6" glyph
+//! in place of the thesis' MNIST sixes for Fig. 2.3.
 
 pub mod align;
 pub mod image;
@@ -14,10 +16,12 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::figure::{
+    Axis, BarChart, LinePlot, Picture, PictureGrid, PictureRow, Series, write_files,
+};
 use crate::{Outcome, Progress, Reproduction, Result, Size};
 pub use align::{AlignBaseline, AlignConfig, AlignImages, AlignVariant};
 pub use image::Image;
-use image::{draw_text, text_width};
 pub use spectral::{SpectralConfig, SpectralVariant};
 
 /// Both experiments' settings for one size (one file `presets/thesis-<size>.toml`).
@@ -77,92 +81,123 @@ struct Timings {
     total: f64,
 }
 
-const BLACK: [f32; 3] = [0.0, 0.0, 0.0];
 /// A variant counts as aligned below these mean per-copy errors.
 const ALIGNED_ROT_DEG: f64 = 2.0;
 /// See [`ALIGNED_ROT_DEG`].
 const ALIGNED_TRANS_PX: f64 = 0.5;
-const CANONICAL_LABEL: &str = "  SAME CODES, POSES REMOVED (ALIGNED: ALL ONE UPRIGHT 6)";
 
-/// Side-by-side panels with a label and the PSNR under each.
-fn spectral_figure(images: &[Image], results: &[SpectralVariant]) -> Image {
+/// Fig. 2.2's pictures: the target and each variant's fit, captioned with its PSNR.
+fn spectral_figure(images: &[Image], results: &[SpectralVariant]) -> PictureGrid {
     let size = images[0].width;
-    let k = (128 / size).max(1);
-    let (cell, gap, text) = (size * k, 8, 2);
-    let labels: Vec<(String, String)> = std::iter::once(("TARGET".to_string(), String::new()))
-        .chain(results.iter().map(|r| {
-            let name = if r.n_bands == 0 {
-                "NO ENC".to_string()
-            } else {
-                r.name.to_uppercase()
-            };
-            (name, format!("{:.2} DB", r.psnr_db))
-        }))
-        .collect();
-    let width = images.len() * (cell + gap) + gap;
-    let height = gap + cell + 8 + 2 * (7 * text + 6) + gap;
-    let mut fig = Image::filled(width, height, 3, 1.0);
-    for (i, img) in images.iter().enumerate() {
-        let x = gap + i * (cell + gap);
-        fig.blit(&img.upscale(k), x, gap);
-        let (l1, l2) = &labels[i];
-        let y = gap + cell + 8;
-        draw_text(&mut fig, l1, x, y, text, BLACK);
-        draw_text(&mut fig, l2, x, y + 7 * text + 6, text, BLACK);
+    let captions = std::iter::once("target".to_string()).chain(
+        results
+            .iter()
+            .map(|r| format!("{}: {:.2} dB", r.name, r.psnr_db)),
+    );
+    PictureGrid {
+        title: "Spectral bias: one image fitted by the same ReLU MLP".into(),
+        scale: (128 / size).max(1),
+        rows: vec![PictureRow {
+            caption: String::new(),
+            pictures: captions
+                .zip(images)
+                .map(|(caption, img)| Picture {
+                    caption,
+                    image: img.to_rgb8(),
+                })
+                .collect(),
+        }],
     }
-    fig
 }
 
-/// Rows of copies: targets, then per variant its reconstructions and canonical renders.
-fn align_figure(images: &AlignImages, results: &[AlignVariant], max_cols: usize) -> Image {
+/// Fig. 2.2's training curves: PSNR of the fit against the Adam step, one curve per variant.
+fn spectral_curves(results: &[SpectralVariant]) -> LinePlot {
+    LinePlot {
+        title: "Spectral bias: PSNR during training".into(),
+        x: Axis::linear("Adam step (full batch)"),
+        y: Axis::linear("PSNR (dB)"),
+        series: results
+            .iter()
+            .map(|r| {
+                let pts = r.psnr_curve.iter().map(|&(k, db)| (k as f64, db)).collect();
+                Series::new(r.name.clone(), pts)
+            })
+            .collect(),
+    }
+}
+
+/// Fig. 2.3's pictures: the targets, then per variant its reconstructions and its codes
+/// rendered with the poses removed, at most `max_cols` copies per row.
+fn align_figure(images: &AlignImages, results: &[AlignVariant], max_cols: usize) -> PictureGrid {
     let size = images.targets[0].width;
-    let k = (64 / size).max(1);
-    let cols = images.targets.len().min(max_cols);
-    let (cell, gap, text) = (size * k, 2, 1);
-    let label_h = 7 * text + 6;
-    let heads: Vec<String> = results
-        .iter()
-        .map(|r| {
+    let row = |caption: String, imgs: &[Image]| PictureRow {
+        caption,
+        pictures: imgs
+            .iter()
+            .take(max_cols)
+            .map(|img| Picture {
+                caption: String::new(),
+                image: img.to_rgb8(),
+            })
+            .collect(),
+    };
+    let mut rows = vec![row("observed copies (targets)".into(), &images.targets)];
+    for (v, r) in results.iter().enumerate() {
+        rows.push(row(
             format!(
-                "{}: ROT ERR {:.1} DEG, TRANS ERR {:.2} PX, RECON {:.1} DB",
-                r.name.to_uppercase(),
-                r.rotation_error_deg,
-                r.translation_error_px,
-                r.reconstruction_psnr_db
-            )
-        })
-        .collect();
-    let widest = heads
+                "{}: reconstructions (rotation error {:.1}°, translation error {:.2} px, PSNR {:.1} dB)",
+                r.name, r.rotation_error_deg, r.translation_error_px, r.reconstruction_psnr_db
+            ),
+            &images.reconstructions[v],
+        ));
+        rows.push(row(
+            format!(
+                "{}: same codes, poses removed (aligned: all one upright 6)",
+                r.name
+            ),
+            &images.canonical[v],
+        ));
+    }
+    PictureGrid {
+        title: "Coarse-to-fine pose alignment".into(),
+        scale: (64 / size).max(1),
+        rows,
+    }
+}
+
+/// Fig. 2.3's training curves: the reconstruction loss against the Adam step.
+fn align_curves(results: &[AlignVariant]) -> LinePlot {
+    LinePlot {
+        title: "Pose alignment: reconstruction loss during training".into(),
+        x: Axis::linear("Adam step"),
+        y: Axis::log("reconstruction MSE (intensity², log scale)"),
+        series: results
+            .iter()
+            .map(|r| {
+                let pts = r.loss_curve.iter().map(|&(k, l)| (k as f64, l)).collect();
+                Series::new(r.name.clone(), pts)
+            })
+            .collect(),
+    }
+}
+
+/// Fig. 2.3's per-copy rotation errors, one bar per variant and copy.
+fn align_errors(results: &[AlignVariant]) -> BarChart {
+    let n = results
         .iter()
-        .map(|h| text_width(h, text))
-        .chain([text_width(CANONICAL_LABEL, text)])
+        .map(|r| r.per_copy_rotation_error_deg.len())
         .max()
         .unwrap_or(0);
-    let width = (cols * (cell + gap) + gap).max(widest + 2 * gap);
-    let n_rows = 1 + 2 * results.len();
-    let height = n_rows * (cell + gap) + (1 + 2 * results.len()) * label_h + gap;
-    let mut fig = Image::filled(width, height, 3, 1.0);
-    let mut y = 0;
-    let row = |fig: &mut Image, y: &mut usize, label: &str, imgs: &[Image]| {
-        draw_text(fig, label, gap, *y + 3, text, BLACK);
-        *y += label_h;
-        for (c, img) in imgs.iter().take(cols).enumerate() {
-            let x = gap + c * (cell + gap);
-            fig.blit(&img.to_rgb().upscale(k), x, *y);
-        }
-        *y += cell + gap;
-    };
-    row(
-        &mut fig,
-        &mut y,
-        "OBSERVED COPIES (TARGETS)",
-        &images.targets,
-    );
-    for (v, head) in heads.iter().enumerate() {
-        row(&mut fig, &mut y, head, &images.reconstructions[v]);
-        row(&mut fig, &mut y, CANONICAL_LABEL, &images.canonical[v]);
+    BarChart {
+        title: "Pose alignment: rotation error of each copy after training".into(),
+        x_label: "copy (index)".into(),
+        categories: (0..n).map(|i| i.to_string()).collect(),
+        y_label: "rotation error (°)".into(),
+        series: results
+            .iter()
+            .map(|r| (r.name.clone(), r.per_copy_rotation_error_deg.clone()))
+            .collect(),
     }
-    fig
 }
 
 /// Runs both figures and writes the report into `<out_root>/thesis/`.
@@ -174,14 +209,16 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
     let t = Instant::now();
     let (spectral, spectral_images) = spectral::run(&cfg.spectral, ctx.seed, progress)?;
     let spectral_s = t.elapsed().as_secs_f64();
-    let fig22 = spectral_figure(&spectral_images, &spectral);
-    nf_io::write_atomic(&dir.join("fig2_2_spectral_bias.png"), &fig22.to_png()?)?;
+    let mut files = spectral_figure(&spectral_images, &spectral).files("fig2_2_spectral_bias")?;
+    files.extend(spectral_curves(&spectral).files("fig2_2_psnr")?);
 
     let t = Instant::now();
     let (baseline, align, align_images) = align::run(&cfg.align, ctx.seed, progress)?;
     let align_s = t.elapsed().as_secs_f64();
-    let fig23 = align_figure(&align_images, &align, 8);
-    nf_io::write_atomic(&dir.join("fig2_3_coarse_to_fine.png"), &fig23.to_png()?)?;
+    files.extend(align_figure(&align_images, &align, 8).files("fig2_3_coarse_to_fine")?);
+    files.extend(align_curves(&align).files("fig2_3_loss")?);
+    files.extend(align_errors(&align).files("fig2_3_rotation_errors")?);
+    write_files(&dir, &files)?;
 
     let timings = Timings {
         spectral_bias: spectral_s,
@@ -241,7 +278,11 @@ fn spectral_section(s: &mut String, r: &Record) {
         "One procedurally drawn {0}×{0} RGB image (gradient, soft blob, sharp shapes, a chirped grating, a checkerboard) fitted by the same ReLU MLP (hidden {1:?}, {2} full-batch Adam steps, lr {3}) on raw coordinates and with positional encodings Γ(x) of L bands (`nf_core::Field`, all bands on).\n",
         sc.size, sc.hidden, sc.steps, sc.lr
     );
-    let _ = writeln!(s, "![spectral bias](fig2_2_spectral_bias.png)\n");
+    let _ = writeln!(s, "![spectral bias](fig2_2_spectral_bias.svg)\n");
+    let _ = writeln!(
+        s,
+        "![PSNR during training](fig2_2_psnr.svg) (data: [fig2_2_psnr.csv](fig2_2_psnr.csv))\n"
+    );
     let _ = writeln!(s, "| variant | L | parameters | PSNR (dB) | time (s) |");
     let _ = writeln!(s, "|---|---|---|---|---|");
     for v in r.spectral_bias {
@@ -387,7 +428,15 @@ fn report_markdown(r: &Record) -> String {
     );
     let _ = writeln!(
         s,
-        "![coarse-to-fine alignment](fig2_3_coarse_to_fine.png)\n"
+        "![coarse-to-fine alignment](fig2_3_coarse_to_fine.svg)\n"
+    );
+    let _ = writeln!(
+        s,
+        "![reconstruction loss](fig2_3_loss.svg) (data: [fig2_3_loss.csv](fig2_3_loss.csv))\n"
+    );
+    let _ = writeln!(
+        s,
+        "![rotation error per copy](fig2_3_rotation_errors.svg) (data: [fig2_3_rotation_errors.csv](fig2_3_rotation_errors.csv))\n"
     );
     let _ = writeln!(
         s,

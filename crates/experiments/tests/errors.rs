@@ -3,8 +3,8 @@
 //! variant and its fields, not the message).
 
 use experiments::Error;
+use experiments::figure::RgbImage;
 use experiments::grasp::{ViewProtocol, observe, render_views};
-use experiments::thesis::image::Image;
 use grasp_transfer::TransferConfig;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -74,10 +74,14 @@ fn bad_view_protocols_and_missing_parts_carry_their_data() {
 }
 
 #[test]
-fn an_image_png_cannot_take_refuses_with_its_channel_count() {
-    let image = Image::filled(4, 4, 2, 0.5);
+fn a_picture_whose_bytes_do_not_match_its_size_is_refused_with_both() {
+    let e = RgbImage::new(4, 3, vec![0; 35]).unwrap_err();
     assert!(matches!(
-        image.to_png(),
-        Err(Error::PngChannels { channels: 2 })
+        e,
+        Error::PictureSize {
+            width: 4,
+            height: 3,
+            bytes: 35
+        }
     ));
 }

@@ -523,16 +523,10 @@ fn draw_line(rgb: &mut [u8], w: u32, h: u32, a: (f64, f64), b: (f64, f64), color
     }
 }
 
+/// Writes an RGB8 buffer as a PNG (`crate::figure::RgbImage`, the `png` crate).
 fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> crate::Result<()> {
-    let mut buf = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut buf, w, h);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header()?;
-        writer.write_image_data(rgb)?;
-    }
-    write_atomic(path, &buf)
+    let image = crate::figure::RgbImage::new(w as usize, h as usize, rgb.to_vec())?;
+    write_atomic(path, &image.to_png()?)
 }
 
 #[cfg(test)]

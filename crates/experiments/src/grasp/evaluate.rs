@@ -406,15 +406,7 @@ pub fn run_and_report(
     let figures = out.join("figures");
     std::fs::create_dir_all(&figures).map_err(|e| crate::Error::io("creating", &figures, e))?;
     let mut fig_list: Vec<(String, String)> = Vec::new();
-    // Loss curves.
-    let curves: Vec<Vec<f64>> = models
-        .iter()
-        .map(|(_, m, _)| m.history.iter().map(|s| s.loss).collect())
-        .collect();
-    nf_io::write_atomic(
-        &figures.join("loss_curves.png"),
-        &plot::loss_plot(&curves, 640, 360)?,
-    )?;
+    crate::figure::write_files(&figures, &plot::loss_curves(models).files("loss_curves")?)?;
     let mut checker = match &settings.physics {
         Some(p) => Some(super::physics::PhysicsChecker::new(p.clone(), seed)?),
         None => None,
@@ -624,10 +616,9 @@ fn training_section(
         let runs = stretches.join("; ");
         let _ = writeln!(md, "- {}: {runs}", part.name());
     }
-    let _ = writeln!(md, "\n![loss curves](figures/loss_curves.png)\n");
     let _ = writeln!(
         md,
-        "Total training loss per epoch (log scale), blue handle, red rim, green cuboid. *Training s* is the sum of the recorded epoch times over every run that trained the model (a model resumed from a checkpoint counts its earlier segments; dataset building is not included); *this run s* is this command's time for the part (near 0 when a finished model was loaded).\n"
+        "\n![loss curves](figures/loss_curves.svg)\n\nTotal training loss per epoch (log scale; data: [figures/loss_curves.csv](figures/loss_curves.csv)). *Training s* is the sum of the recorded epoch times over every run that trained the model (a model resumed from a checkpoint counts its earlier segments; dataset building is not included); *this run s* is this command's time for the part (near 0 when a finished model was loaded).\n"
     );
 }
 

@@ -21,6 +21,7 @@ use nalgebra::Isometry3;
 use super::Observation;
 use super::evaluate::ObjectResult;
 use crate::Size;
+use crate::figure::{Picture, PictureGrid, PictureRow};
 
 /// What the physics check simulates, and how much of the evaluation.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -181,19 +182,43 @@ impl PhysicsChecker {
         Ok(())
     }
 
-    /// Writes each kept example's picture into `figures` as `physics_<i>.png`, adding
-    /// `(file, caption)` to `figure_names`.
+    /// Writes each kept example's pictures into `figures` as `physics_<i>.svg` (before and
+    /// after, captioned), adding `(file, caption)` to `figure_names`.
     pub fn write_figures(
         &self,
         figures: &Path,
         figure_names: &mut Vec<(String, String)>,
     ) -> crate::Result<()> {
         for (i, e) in self.examples.iter().enumerate() {
-            let png = super::physics_figure::trial_png(&self.hand, &e.shape, &e.trial, 320)?;
-            let name = format!("physics_{i}.png");
-            nf_io::write_atomic(&figures.join(&name), &png)?;
+            let [before, after] =
+                super::physics_figure::trial_pictures(&self.hand, &e.shape, &e.trial, 320)?;
+            let end = if e.trial.after.is_some() {
+                "the end of the hold"
+            } else {
+                "not simulated (the start pose is in collision)"
+            };
+            let grid = PictureGrid {
+                title: format!("Physics trial: {}", e.label),
+                scale: 1,
+                rows: vec![PictureRow {
+                    caption: "blue: the object's convex parts, red: the hand, grey: the table"
+                        .into(),
+                    pictures: vec![
+                        Picture {
+                            caption: "the open hand at the grasp".into(),
+                            image: before,
+                        },
+                        Picture {
+                            caption: end.into(),
+                            image: after,
+                        },
+                    ],
+                }],
+            };
+            let stem = format!("physics_{i}");
+            crate::figure::write_files(figures, &grid.files(&stem)?)?;
             figure_names.push((
-                name,
+                format!("{stem}.svg"),
                 format!(
                     "physics trial, {} (left: the open hand at the grasp, right: the end; blue: the object's convex parts, red: the hand)",
                     e.label
@@ -380,24 +405,20 @@ mod tests {
         let mut names = Vec::new();
         c.write_figures(dir.path(), &mut names).unwrap();
         assert_eq!(names.len(), 1);
-        let bytes = std::fs::read(dir.path().join(&names[0].0)).unwrap();
-        let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
-            .read_info()
-            .unwrap();
-        let mut buf = vec![0; reader.output_buffer_size()];
-        let info = reader.next_frame(&mut buf).unwrap();
-        assert_eq!((info.width, info.height), (640, 320));
-        let ch = info.line_size / info.width as usize;
-        // Count strongly red pixels (the hand) in each half: both panels draw it.
-        let red = |x0: usize| {
-            (0..320usize)
-                .flat_map(|y| (x0..x0 + 320).map(move |x| (x, y)))
-                .filter(|&(x, y)| {
-                    let p = &buf[y * info.line_size + x * ch..];
-                    p[0] > 200 && p[1] < 150 && p[2] < 150
-                })
+        assert_eq!(names[0].0, "physics_0.svg");
+        let svg = std::fs::read_to_string(dir.path().join(&names[0].0)).unwrap();
+        assert!(svg.contains("the open hand at the grasp") && svg.contains("the end of the hold"));
+        let panels = crate::figure::embedded(&svg);
+        assert_eq!(panels.len(), 2);
+        // Count strongly red pixels (the hand) in each panel: both draw it.
+        let red = |img: &crate::figure::RgbImage| {
+            assert_eq!((img.width, img.height), (320, 320));
+            img.rgb
+                .chunks(3)
+                .filter(|p| p[0] > 200 && p[1] < 150 && p[2] < 150)
                 .count()
         };
-        assert!(red(0) > 100 && red(320) > 100, "{} {}", red(0), red(320));
+        let (a, b) = (red(&panels[0].2), red(&panels[1].2));
+        assert!(a > 100 && b > 100, "{a} {b}");
     }
 }

@@ -1,10 +1,12 @@
-//! The picture of one physics trial: before (the open hand at the grasp, the object settled)
-//! and after (the end of the hold), as orthographic silhouettes side by side (tiny-skia; kept
-//! in its own file so the figure code can move to another plotting crate on its own).
+//! The pictures of one physics trial: before (the open hand at the grasp, the object settled)
+//! and after (the end of the hold), as orthographic silhouettes at one common scale
+//! (rasterised with tiny-skia; `crate::figure` lays them out with their captions).
 
 use grasp_sim::{Hand, ObjectShape, Snapshot, Trial, hand_points, object_points};
 use nalgebra::{Isometry3, Point3, Vector3};
 use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect, Transform};
+
+use crate::figure::RgbImage;
 
 fn paint(rgb: [u8; 3], alpha: u8) -> Paint<'static> {
     let mut p = Paint::default();
@@ -69,16 +71,15 @@ fn view_axes(world_from_grasp: &Isometry3<f64>) -> (Vector3<f64>, Vector3<f64>) 
     (right, Vector3::z())
 }
 
-/// PNG of `trial` of `hand` on `object`: the left panel before closing, the right panel at the
-/// end (the before panel twice when the trial was flagged and not simulated), each
-/// `size` × `size` pixels at one common scale; blue: the object's convex parts, red: the hand,
-/// grey: the table top.
-pub fn trial_png(
+/// The pictures of `trial` of `hand` on `object`: before closing and at the end (the before
+/// picture twice when the trial was flagged and not simulated), each `size` × `size` pixels at
+/// one common scale; blue: the object's convex parts, red: the hand, grey: the table top.
+pub fn trial_pictures(
     hand: &Hand,
     object: &ObjectShape,
     trial: &Trial,
     size: u32,
-) -> crate::Result<Vec<u8>> {
+) -> crate::Result<[RgbImage; 2]> {
     let after = trial.after.as_ref().unwrap_or(&trial.before);
     let (right, up) = view_axes(&trial.before.world_from_grasp);
     let project = |p: &Point3<f64>| (p.coords.dot(&right), p.coords.dot(&up));
@@ -107,13 +108,14 @@ pub fn trial_png(
     );
     let span = (hi.0 - lo.0).max(hi.1 - lo.1).max(1e-3);
     let s = size as f64 / span;
-    let mut pm = Pixmap::new(2 * size, size).ok_or(crate::Error::FigureSize {
-        width: 2 * size,
-        height: size,
-    })?;
-    pm.fill(Color::WHITE);
-    for (panel, (obj, hnd)) in moments.iter().enumerate() {
-        let x0 = panel as f64 * size as f64;
+    let mut pictures = Vec::with_capacity(2);
+    for (obj, hnd) in &moments {
+        let mut pm = Pixmap::new(size, size).ok_or(crate::Error::FigureSize {
+            width: size,
+            height: size,
+        })?;
+        pm.fill(Color::WHITE);
+        let x0 = 0.0;
         let to_px = |(u, v): (f64, f64)| {
             (
                 (x0 + (u - lo.0) * s) as f32,
@@ -149,14 +151,28 @@ pub fn trial_png(
                 }
             }
         }
-        // A divider between the panels.
-        if panel == 1
-            && let Some(r) = Rect::from_xywh(x0 as f32, 0.0, 1.5, size as f32)
-        {
-            pm.fill_rect(r, &paint([0, 0, 0], 255), Transform::identity(), None);
-        }
+        pictures.push(rgb(&pm)?);
     }
-    Ok(pm.encode_png()?)
+    let [before, after]: [RgbImage; 2] =
+        pictures
+            .try_into()
+            .map_err(|_| crate::Error::NothingToDraw {
+                what: "trial moments",
+            })?;
+    Ok([before, after])
+}
+
+/// The opaque pixmap as 8-bit RGB.
+fn rgb(pm: &Pixmap) -> crate::Result<RgbImage> {
+    let rgb = pm
+        .pixels()
+        .iter()
+        .flat_map(|p| {
+            let c = p.demultiply();
+            [c.red(), c.green(), c.blue()]
+        })
+        .collect();
+    RgbImage::new(pm.width() as usize, pm.height() as usize, rgb)
 }
 
 #[cfg(test)]

@@ -1,7 +1,12 @@
-//! Small raster figures for the grasp-transfer report (tiny-skia; no text, captions live in the
-//! report): loss curves and an orthographic view of a cloud with grasps.
+//! The grasp-transfer report's figures: the loss curves (a `crate::figure` plot) and an
+//! orthographic picture of a cloud with grasps (rasterised with tiny-skia, captioned in the
+//! report).
 
+use grasp_transfer::PartModel;
+use grasp_transfer::parts::Part;
 use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::figure::{Axis, LinePlot, Series};
 use tiny_skia::{Color, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 
 /// Colours used for series and grasps, in order.
@@ -21,83 +26,20 @@ fn paint(rgb: [u8; 3], alpha: u8) -> Paint<'static> {
     p
 }
 
-/// Line plot of several series on a log-y axis with light grid lines at each power of ten.
-/// Returns PNG bytes.
-pub fn loss_plot(series: &[Vec<f64>], width: u32, height: u32) -> crate::Result<Vec<u8>> {
-    let mut pm = Pixmap::new(width, height).ok_or(crate::Error::FigureSize { width, height })?;
-    pm.fill(Color::WHITE);
-    let vals: Vec<f64> = series
-        .iter()
-        .flatten()
-        .copied()
-        .filter(|v| *v > 0.0 && v.is_finite())
-        .collect();
-    if vals.is_empty() {
-        return Ok(pm.encode_png()?);
+/// The total training loss of each part model per epoch, on a logarithmic axis.
+pub fn loss_curves(models: &[(Part, PartModel, f64)]) -> LinePlot {
+    LinePlot {
+        title: "Part models: training loss".into(),
+        x: Axis::linear("epoch"),
+        y: Axis::log("total training loss (unitless, log scale)"),
+        series: models
+            .iter()
+            .map(|(part, m, _)| {
+                let pts = m.history.iter().map(|s| (s.epoch as f64, s.loss)).collect();
+                Series::new(format!("{} model", part.name()), pts)
+            })
+            .collect(),
     }
-    let lo = vals
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min)
-        .log10()
-        .floor();
-    let hi = vals
-        .iter()
-        .copied()
-        .fold(f64::NEG_INFINITY, f64::max)
-        .log10()
-        .ceil()
-        .max(lo + 1.0);
-    let n = series.iter().map(Vec::len).max().unwrap_or(1).max(2);
-    let (m, w, h) = (30.0f32, width as f32, height as f32);
-    let x = |i: usize| m + (w - 2.0 * m) * i as f32 / (n - 1) as f32;
-    let y = |v: f64| h - m - (h - 2.0 * m) * ((v.max(1e-30).log10() - lo) / (hi - lo)) as f32;
-    let grid = paint([220, 220, 220], 255);
-    let mut e = lo;
-    while e <= hi {
-        let yy = y(10f64.powf(e));
-        if let Some(r) = Rect::from_xywh(m, yy, w - 2.0 * m, 1.0) {
-            pm.fill_rect(r, &grid, Transform::identity(), None);
-        }
-        e += 1.0;
-    }
-    let axis = paint([0, 0, 0], 255);
-    for r in [
-        Rect::from_xywh(m, m, 1.5, h - 2.0 * m),
-        Rect::from_xywh(m, h - m, w - 2.0 * m, 1.5),
-    ]
-    .into_iter()
-    .flatten()
-    {
-        pm.fill_rect(r, &axis, Transform::identity(), None);
-    }
-    for (k, s) in series.iter().enumerate() {
-        let mut pb = PathBuilder::new();
-        for (i, v) in s.iter().enumerate() {
-            if !(v.is_finite() && *v > 0.0) {
-                continue;
-            }
-            if i == 0 {
-                pb.move_to(x(i), y(*v));
-            } else {
-                pb.line_to(x(i), y(*v));
-            }
-        }
-        if let Some(path) = pb.finish() {
-            let stroke = Stroke {
-                width: 1.5,
-                ..Stroke::default()
-            };
-            pm.stroke_path(
-                &path,
-                &paint(PALETTE[k % PALETTE.len()], 255),
-                &stroke,
-                Transform::identity(),
-                None,
-            );
-        }
-    }
-    Ok(pm.encode_png()?)
 }
 
 /// An orthographic view from `view_dir` (pointing from the scene to the viewer): `cloud` as grey

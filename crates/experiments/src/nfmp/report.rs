@@ -248,7 +248,7 @@ fn errors(preds: &[nfmp::Trajectory], truth: &[Demonstration]) -> crate::Result<
 
 /// Figures of one task: written next to the report.
 struct Figures {
-    scenes: Vec<(String, Vec<u8>)>,
+    files: Vec<crate::figure::FigureFile>,
 }
 
 /// One benchmark of the report: its splits (training grid first) and how it was made.
@@ -401,23 +401,33 @@ fn run_task(
             // Predicted vs true joints on one unseen scene (index 5 of the first unseen split, or its last).
             let split = &splits[1];
             let i = 5.min(split.demos.len() - 1);
-            let mut series: Vec<&[f64]> = vec![split.demos[i].trajectory.q(), nfmp_preds[1][i].q()];
-            for b in &baseline_preds {
-                series.push(b[1][i].q());
-            }
-            figs.scenes.push((
-                format!("{name_of}_trajectories.png"),
-                plot::joint_panels(&series, split.demos[i].trajectory.dof())?,
-            ));
+            let others = methods
+                .iter()
+                .filter(|m| m.method != "NFMP" && m.method != RETRIEVAL);
+            let mut series = vec![
+                ("truth", &split.demos[i].trajectory),
+                ("NFMP", &nfmp_preds[1][i]),
+            ];
+            series.extend(
+                others
+                    .map(|m| m.method.as_str())
+                    .zip(baseline_preds.iter().map(|b| &b[1][i])),
+            );
+            let title = format!("{name_of}: joints on unseen scene {}", split.demos[i].name);
+            figs.files.extend(
+                plot::joint_panels(&title, &series).files(&format!("{name_of}_trajectories"))?,
+            );
             // Errors per scene of the last (largest) test split, all methods.
             let last = splits.len() - 1;
-            let bars: Vec<Vec<f64>> = methods
+            let errors: Vec<(String, Vec<f64>)> = methods
                 .iter()
                 .filter(|m| m.method != RETRIEVAL)
-                .map(|m| m.splits[last].per_scene_deg.clone())
+                .map(|m| (m.method.clone(), m.splits[last].per_scene_deg.clone()))
                 .collect();
-            figs.scenes
-                .push((format!("{name_of}_errors.png"), plot::grouped_bars(&bars)?));
+            let scenes: Vec<String> = splits[last].demos.iter().map(|d| d.name.clone()).collect();
+            let title = format!("{name_of}: error per scene, split {}", splits[last].name);
+            let bars = plot::error_bars(&title, &scenes, &errors);
+            figs.files.extend(bars.files(&format!("{name_of}_errors"))?);
         }
         results.push(SubsetResult {
             subset: name.clone(),
@@ -513,13 +523,13 @@ fn scene_figures(
         rec.push(nfmp::render_scene(model, &w.matmul(&e)?)?);
     }
     let gt: Vec<&nfmp::SceneImage> = pick.iter().map(|&i| &split.demos[i].scene).collect();
-    let scale = (256 / split.demos[0].scene.width.max(1)).max(1);
-    figs.scenes.push((
-        format!("{name}_scenes.png"),
-        plot::scene_grid(&[gt, rec.iter().collect()], scale)?,
-    ));
-    figs.scenes
-        .push((format!("{name}_weights.png"), plot::heatmap(&weights, 12)?));
+    let names: Vec<&str> = pick.iter().map(|&i| split.demos[i].name.as_str()).collect();
+    let title = format!("{name}: scenes of split {}", split.name);
+    let grid = plot::scene_grid(&title, &names, &gt, &rec)?;
+    figs.files.extend(grid.files(&format!("{name}_scenes"))?);
+    let title = format!("{name}: NFMP blending weights, split {}", split.name);
+    let map = plot::weights_map(&title, &weights);
+    figs.files.extend(map.files(&format!("{name}_weights"))?);
     Ok(weights)
 }
 
@@ -604,7 +614,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
     let out = ctx.out_root.join("nfmp");
     let dev = Device::Cpu;
     let generator = Generator::new()?;
-    let mut figs = Figures { scenes: Vec::new() };
+    let mut figs = Figures { files: Vec::new() };
     let mut tasks = Vec::new();
     let models_dir = out.join("models");
     for task in Task::ALL {
@@ -631,9 +641,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
     )?);
     let seconds = start.elapsed().as_secs_f64();
     let commit = ctx.commit.clone();
-    for (name, bytes) in &figs.scenes {
-        write_atomic(&out.join(name), bytes)?;
-    }
+    crate::figure::write_files(&out, &figs.files)?;
     let json = serde_json::json!({
         "mode": format!("{:?}", ctx.size),
         "seed": ctx.seed,
@@ -898,7 +906,7 @@ fn markdown(
         );
         let _ = writeln!(
             s,
-            "Figures: `{0}_scenes.png` (top: ground truth of four scenes of the first unseen split; bottom: NFMP's reconstruction from the fitted convex code), `{0}_trajectories.png` (one panel per joint for scene 5 of that split: black truth, blue NFMP, orange CNMP, green CNN-CNMP, purple TP-ProMP), `{0}_errors.png` (per-scene error on the largest split, same colours, retrieval not drawn, grid line every 5°), `{0}_weights.png` (NFMP blending weights, one row per scene of the first unseen split, one column per training demonstration; dark = large).\n",
+            "Figures (each plot's data is the CSV of the same name):\n\n- scenes of the first unseen split, ground truth over NFMP's reconstruction from the fitted convex code: ![{0} scenes]({0}_scenes.svg)\n- one panel per joint for scene 5 of that split, truth and every method: ![{0} trajectories]({0}_trajectories.svg) ([data]({0}_trajectories.csv))\n- per-scene error on the largest split, every method but retrieval: ![{0} errors]({0}_errors.svg) ([data]({0}_errors.csv))\n- NFMP's blending weights, one row per scene of the first unseen split, one column per training demonstration: ![{0} weights]({0}_weights.svg) ([data]({0}_weights.csv))\n",
             t.task
         );
     }

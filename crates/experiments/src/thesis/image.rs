@@ -1,10 +1,10 @@
-//! Small raster helpers for the thesis figures: the procedural test image and glyph, PSNR, a
-//! 5×7 bitmap font for labels, panel compositing and PNG encoding.
+//! Small raster helpers for the thesis experiments: the procedural test image and glyph, PSNR,
+//! and the conversion to 8-bit RGB for the figures (`crate::figure` lays them out and labels them).
 //!
 //! Images are `f32` in [0, 1], row-major, `channels` values per pixel; pixel (col, row) has
 //! normalised coordinates x = −1 + 2·col/(size − 1) (right), y = −1 + 2·row/(size − 1) (down).
 
-use crate::error::Context;
+use crate::figure::RgbImage;
 
 /// A float image in [0, 1].
 #[derive(Clone, Debug)]
@@ -20,16 +20,6 @@ pub struct Image {
 }
 
 impl Image {
-    /// A constant image.
-    pub fn filled(width: usize, height: usize, channels: usize, value: f32) -> Self {
-        Self {
-            width,
-            height,
-            channels,
-            data: vec![value; width * height * channels],
-        }
-    }
-
     /// Normalised coordinates (x, y) in [−1, 1]² of every pixel, row-major: `(size², 2)` values.
     pub fn pixel_coords(size: usize) -> Vec<[f32; 2]> {
         let c = |i: usize| -1.0 + 2.0 * i as f32 / (size - 1) as f32;
@@ -38,75 +28,23 @@ impl Image {
             .collect()
     }
 
-    /// Converts to RGB (grey is replicated).
-    pub fn to_rgb(&self) -> Image {
-        if self.channels == 3 {
-            return self.clone();
-        }
-        Image {
-            width: self.width,
-            height: self.height,
-            channels: 3,
-            data: self.data.iter().flat_map(|&v| [v, v, v]).collect(),
-        }
-    }
-
-    /// Nearest-neighbour upscaling by an integer factor.
-    pub fn upscale(&self, k: usize) -> Image {
-        let (w, h, c) = (self.width * k, self.height * k, self.channels);
-        let mut data = Vec::with_capacity(w * h * c);
-        for row in 0..h {
-            for col in 0..w {
-                let src = ((row / k) * self.width + col / k) * c;
-                data.extend_from_slice(&self.data[src..src + c]);
-            }
-        }
-        Image {
-            width: w,
-            height: h,
-            channels: c,
-            data,
-        }
-    }
-
-    /// Copies `src` (same channel count) with its top-left corner at (x, y), clipped.
-    pub fn blit(&mut self, src: &Image, x: usize, y: usize) {
-        assert_eq!(
-            self.channels, src.channels,
-            "blit needs equal channel counts"
-        );
-        let c = self.channels;
-        for row in 0..src.height.min(self.height.saturating_sub(y)) {
-            for col in 0..src.width.min(self.width.saturating_sub(x)) {
-                let d = ((y + row) * self.width + x + col) * c;
-                let s = (row * src.width + col) * c;
-                self.data[d..d + c].copy_from_slice(&src.data[s..s + c]);
-            }
-        }
-    }
-
-    /// Encodes as an 8-bit PNG (values clamped to [0, 1]).
-    pub fn to_png(&self) -> crate::Result<Vec<u8>> {
-        let mut out = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
-            enc.set_color(match self.channels {
-                1 => png::ColorType::Grayscale,
-                3 => png::ColorType::Rgb,
-                channels => return Err(crate::Error::PngChannels { channels }),
-            });
-            enc.set_depth(png::BitDepth::Eight);
-            let mut writer = enc.write_header().context("writing PNG header")?;
-            let bytes: Vec<u8> = self
+    /// The image as 8-bit RGB (grey replicated, values clamped to [0, 1]), for a figure.
+    pub fn to_rgb8(&self) -> RgbImage {
+        let byte = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        let rgb = match self.channels {
+            3 => self.data.iter().map(|&v| byte(v)).collect(),
+            _ => self
                 .data
                 .iter()
-                .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-                .collect();
-            writer
-                .write_image_data(&bytes)
-                .context("writing PNG data")?;
+                .step_by(self.channels.max(1))
+                .flat_map(|&v| [byte(v); 3])
+                .collect(),
+        };
+        RgbImage {
+            width: self.width,
+            height: self.height,
+            rgb,
         }
-        Ok(out)
     }
 }
 
@@ -262,92 +200,27 @@ pub fn glyph_copy(size: usize, theta: f64, t: [f64; 2], half_width: f64) -> Imag
     })
 }
 
-/// 5×7 bitmaps, one row per byte (bit 4 = leftmost column).
-fn glyph_bits(ch: char) -> [u8; 7] {
-    match ch.to_ascii_uppercase() {
-        'A' => [14, 17, 17, 31, 17, 17, 17],
-        'B' => [30, 17, 17, 30, 17, 17, 30],
-        'C' => [14, 17, 16, 16, 16, 17, 14],
-        'D' => [30, 17, 17, 17, 17, 17, 30],
-        'E' => [31, 16, 16, 30, 16, 16, 31],
-        'F' => [31, 16, 16, 30, 16, 16, 16],
-        'G' => [14, 17, 16, 23, 17, 17, 15],
-        'H' => [17, 17, 17, 31, 17, 17, 17],
-        'I' => [14, 4, 4, 4, 4, 4, 14],
-        'J' => [7, 2, 2, 2, 2, 18, 12],
-        'K' => [17, 18, 20, 24, 20, 18, 17],
-        'L' => [16, 16, 16, 16, 16, 16, 31],
-        'M' => [17, 27, 21, 21, 17, 17, 17],
-        'N' => [17, 17, 25, 21, 19, 17, 17],
-        'O' => [14, 17, 17, 17, 17, 17, 14],
-        'P' => [30, 17, 17, 30, 16, 16, 16],
-        'Q' => [14, 17, 17, 17, 21, 18, 13],
-        'R' => [30, 17, 17, 30, 20, 18, 17],
-        'S' => [15, 16, 16, 14, 1, 1, 30],
-        'T' => [31, 4, 4, 4, 4, 4, 4],
-        'U' => [17, 17, 17, 17, 17, 17, 14],
-        'V' => [17, 17, 17, 17, 17, 10, 4],
-        'W' => [17, 17, 17, 21, 21, 21, 10],
-        'X' => [17, 17, 10, 4, 10, 17, 17],
-        'Y' => [17, 17, 17, 10, 4, 4, 4],
-        'Z' => [31, 1, 2, 4, 8, 16, 31],
-        '0' => [14, 17, 19, 21, 25, 17, 14],
-        '1' => [4, 12, 4, 4, 4, 4, 14],
-        '2' => [14, 17, 1, 2, 4, 8, 31],
-        '3' => [31, 2, 4, 2, 1, 17, 14],
-        '4' => [2, 6, 10, 18, 31, 2, 2],
-        '5' => [31, 16, 30, 1, 1, 17, 14],
-        '6' => [6, 8, 16, 30, 17, 17, 14],
-        '7' => [31, 1, 2, 4, 8, 8, 8],
-        '8' => [14, 17, 17, 14, 17, 17, 14],
-        '9' => [14, 17, 17, 15, 1, 2, 12],
-        '.' => [0, 0, 0, 0, 0, 12, 12],
-        ',' => [0, 0, 0, 0, 12, 4, 8],
-        ':' => [0, 12, 12, 0, 12, 12, 0],
-        '=' => [0, 0, 31, 0, 31, 0, 0],
-        '-' => [0, 0, 0, 31, 0, 0, 0],
-        '+' => [0, 4, 4, 31, 4, 4, 0],
-        '(' => [2, 4, 8, 8, 8, 4, 2],
-        ')' => [8, 4, 2, 2, 2, 4, 8],
-        '/' => [1, 2, 2, 4, 8, 8, 16],
-        '%' => [24, 25, 2, 4, 8, 19, 3],
-        _ => [0; 7],
-    }
-}
-
-/// Width in pixels of `text` drawn at `scale`.
-pub fn text_width(text: &str, scale: usize) -> usize {
-    text.chars().count() * 6 * scale
-}
-
-/// Draws `text` (upper-case 5×7 font, 1 px spacing) into an RGB image at (x, y).
-pub fn draw_text(img: &mut Image, text: &str, x: usize, y: usize, scale: usize, rgb: [f32; 3]) {
-    assert_eq!(img.channels, 3, "text is drawn on RGB images");
-    for (k, ch) in text.chars().enumerate() {
-        let bits = glyph_bits(ch);
-        for (r, row_bits) in bits.iter().enumerate() {
-            for c in 0..5 {
-                if row_bits >> (4 - c) & 1 == 0 {
-                    continue;
-                }
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let px = x + (k * 6 + c) * scale + dx;
-                        let py = y + r * scale + dy;
-                        if px < img.width && py < img.height {
-                            let i = (py * img.width + px) * 3;
-                            img.data[i..i + 3].copy_from_slice(&rgb);
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rgb8_clamps_rounds_and_replicates_grey() {
+        let grey = Image {
+            width: 3,
+            height: 1,
+            channels: 1,
+            data: vec![-0.5, 0.5, 2.0],
+        };
+        assert_eq!(grey.to_rgb8().rgb, [0, 0, 0, 128, 128, 128, 255, 255, 255]);
+        let rgb = Image {
+            width: 1,
+            height: 1,
+            channels: 3,
+            data: vec![0.0, 0.2, 1.0],
+        };
+        assert_eq!(rgb.to_rgb8().rgb, [0, 51, 255]);
+    }
 
     #[test]
     fn psnr_of_known_error() {
