@@ -218,3 +218,31 @@ fn drawing_error(figure: &str, e: impl std::fmt::Display) -> crate::Error {
         message: e.to_string(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plot_is_written_as_its_svg_and_the_csv_of_its_points() {
+        let plot = LinePlot {
+            title: "loss".into(),
+            x: Axis::linear("epoch"),
+            y: Axis::log("loss (1, log scale)"),
+            series: vec![Series::new("handle model", vec![(0.0, 2.0), (1.0, 1.0)])],
+        };
+        let files = plot.files("loss_curves").unwrap();
+        let names: Vec<&str> = files.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["loss_curves.svg", "loss_curves.csv"]);
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("figures");
+        write_files(&out, &files).unwrap();
+        let svg = std::fs::read_to_string(out.join("loss_curves.svg")).unwrap();
+        assert!(svg.contains("loss (1, log scale)") && svg.contains("epoch"));
+        let csv = std::fs::read_to_string(out.join("loss_curves.csv")).unwrap();
+        assert_eq!(
+            csv,
+            "series,epoch,\"loss (1, log scale)\"\nhandle model,0,2\nhandle model,1,1\n"
+        );
+    }
+}

@@ -15,6 +15,16 @@ const FONT: &str = "sans-serif";
 type Drawn<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 type SvgDrawn = Result<(), DrawingAreaErrorKind<std::io::Error>>;
 
+/// A tick label: the value rounded to 9 decimals in Rust's shortest form (`50`, not `50.0`).
+fn tick(v: &f64) -> String {
+    let r = (v * 1e9).round() / 1e9;
+    if r == 0.0 {
+        "0".to_string()
+    } else {
+        format!("{r}")
+    }
+}
+
 fn colour(k: usize) -> RGBColor {
     let [r, g, b] = PALETTE[k % PALETTE.len()];
     RGBColor(r, g, b)
@@ -90,6 +100,33 @@ fn lines_into<DB: DrawingBackend>(
     }
 }
 
+/// The right-hand corner with fewer points near it (upper right on a tie): of the points in the
+/// right third of the x range, those in the top and in the bottom third of the y range
+/// (logarithmic y measured in decades).
+fn legend_corner(series: &[Series], log_y: bool) -> SeriesLabelPosition {
+    let (x, y) = bounds(series, log_y);
+    let fy = |v: f64| if log_y { v.log10() } else { v };
+    let (y0, y1) = (fy(y.start), fy(y.end));
+    let (mut top, mut bottom) = (0, 0);
+    for q in series
+        .iter()
+        .flat_map(|s| &s.points)
+        .filter(|q| drawn(q, log_y))
+    {
+        let u = (q.0 - x.start) / (x.end - x.start).max(f64::MIN_POSITIVE);
+        let v = (fy(q.1) - y0) / (y1 - y0).max(f64::MIN_POSITIVE);
+        if u > 2.0 / 3.0 {
+            top += usize::from(v > 2.0 / 3.0);
+            bottom += usize::from(v < 1.0 / 3.0);
+        }
+    }
+    if bottom < top {
+        SeriesLabelPosition::LowerRight
+    } else {
+        SeriesLabelPosition::UpperRight
+    }
+}
+
 /// Axes, curves and legend of a line plot on a built chart (linear or logarithmic y).
 fn curves<'a, DB, Y>(
     mut chart: ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>,
@@ -102,6 +139,8 @@ where
 {
     chart
         .configure_mesh()
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .x_desc(p.x.label.as_str())
         .y_desc(p.y.label.as_str())
         .label_style((FONT, 11))
@@ -124,7 +163,7 @@ where
     if legend && p.series.len() > 1 {
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(legend_corner(&p.series, p.y.log))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font((FONT, 11))
@@ -159,24 +198,49 @@ pub(super) fn panels_svg(p: &Panels, figure: &str) -> crate::Result<String> {
     let cols = p.columns.clamp(1, p.plots.len().max(1));
     let rows = p.plots.len().div_ceil(cols).max(1);
     let size = (cols as u32 * 340, rows as u32 * 250 + 30);
+    // The legend goes into the first empty cell, or into the first panel when there is none.
+    let spare = p.plots.len() < rows * cols;
     svg(figure, size, |root| {
         let inner = root.titled(&p.title, (FONT, 18))?;
-        for (k, (area, plot)) in inner
-            .split_evenly((rows, cols))
-            .iter()
-            .zip(&p.plots)
-            .enumerate()
+        let areas = inner.split_evenly((rows, cols));
+        for (k, (area, plot)) in areas.iter().zip(&p.plots).enumerate() {
+            lines_into(area, plot, k == 0 && !spare)?;
+        }
+        if let (true, Some(area), Some(first)) = (spare, areas.get(p.plots.len()), p.plots.first())
         {
-            lines_into(area, plot, k == 0)?;
+            legend_cell(area, &first.series)?;
         }
         Ok(())
     })
 }
 
-/// The category under an integer tick (blank between ticks).
-fn category_at(categories: &[String], v: f64) -> String {
+/// A legend alone in `area`: a line sample and the name of each series.
+fn legend_cell<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, series: &[Series]) -> Drawn<DB> {
+    for (k, s) in series.iter().enumerate() {
+        let (x, y) = (30, 40 + 22 * k as i32);
+        let c = colour(k);
+        area.draw(&PathElement::new(
+            vec![(x, y), (x + 24, y)],
+            c.stroke_width(2),
+        ))?;
+        area.draw(&Text::new(
+            s.name.as_str(),
+            (x + 32, y - 7),
+            (FONT, 13).into_font().color(&BLACK),
+        ))?;
+    }
+    Ok(())
+}
+
+/// The category under an integer tick (blank between ticks and between labelled categories).
+/// Every `every`-th category is labelled, so that labels do not overlap.
+fn category_at(categories: &[String], every: usize, v: f64) -> String {
     let i = v.round();
-    if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < categories.len() {
+    if (v - i).abs() < 1e-6
+        && i >= 0.0
+        && (i as usize) < categories.len()
+        && (i as usize) % every.max(1) == 0
+    {
         categories[i as usize].clone()
     } else {
         String::new()
@@ -194,8 +258,24 @@ pub(super) fn bars_svg(b: &BarChart, figure: &str) -> crate::Result<String> {
         .filter(|v| v.is_finite());
     let (lo, hi) = vals.fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     let y = padded(lo, if hi > lo { hi } else { lo + 1.0 }, 0.06);
-    let y = (if lo >= 0.0 { 0.0 } else { y.start })..y.end;
+    // Headroom above the bars for the legend (about 17 px a series of the ~330 px plot).
+    let room = if b.series.len() > 1 {
+        (m as f64 * 17.0 + 16.0) / 330.0
+    } else {
+        0.0
+    };
+    let top = y.end.max(0.0) + (y.end - y.start) * room / (1.0 - room).max(0.2);
+    let y = (if lo >= 0.0 { 0.0 } else { y.start })..top;
     let width = (120 + n * (m * 6 + 8)).clamp(640, 1400) as u32;
+    // Label every `every`-th category: a label needs about 6.5 px a character plus a gap.
+    let widest = b
+        .categories
+        .iter()
+        .map(|c| c.chars().count())
+        .max()
+        .unwrap_or(1);
+    let per = (width as f64 - 90.0) / n as f64;
+    let every = ((widest as f64 * 6.5 + 8.0) / per).ceil().max(1.0) as usize;
     svg(figure, (width, 420), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(&b.title, (FONT, 16))
@@ -203,12 +283,13 @@ pub(super) fn bars_svg(b: &BarChart, figure: &str) -> crate::Result<String> {
             .x_label_area_size(44)
             .y_label_area_size(64)
             .build_cartesian_2d(-0.5..(n as f64 - 0.5), y)?;
-        let label = |v: &f64| category_at(&b.categories, *v);
+        let label = |v: &f64| category_at(&b.categories, every, *v);
         chart
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(n.min(40))
             .x_label_formatter(&label)
+            .y_label_formatter(&tick)
             .x_desc(b.x_label.as_str())
             .y_desc(b.y_label.as_str())
             .label_style((FONT, 11))
@@ -270,10 +351,10 @@ pub(super) fn heatmap_svg(h: &HeatMap, figure: &str) -> crate::Result<String> {
             String::new()
         }
     };
-    let width = (cols as u32 * 18 + 220).clamp(520, 1400);
+    let width = (cols as u32 * 18 + 250).clamp(560, 1400);
     let height = (rows as u32 * 18 + 130).clamp(320, 1200);
     svg(figure, (width, height), |root| {
-        let (map_area, scale_area) = root.split_horizontally(width - 120);
+        let (map_area, scale_area) = root.split_horizontally(width - 150);
         let mut chart = ChartBuilder::on(&map_area)
             .caption(&h.title, (FONT, 16))
             .margin(8)
@@ -307,13 +388,14 @@ pub(super) fn heatmap_svg(h: &HeatMap, figure: &str) -> crate::Result<String> {
         let mut scale = ChartBuilder::on(&scale_area)
             .margin_top(36)
             .margin_bottom(52)
-            .margin_right(8)
+            .margin_right(40)
             .y_label_area_size(64)
             .build_cartesian_2d(0.0..1.0, lo..(lo + span))?;
         scale
             .configure_mesh()
             .disable_mesh()
             .disable_x_axis()
+            .y_label_formatter(&tick)
             .y_desc(h.value_label.as_str())
             .label_style((FONT, 11))
             .axis_desc_style((FONT, 13))
@@ -374,6 +456,41 @@ mod tests {
         // One series: no legend box.
         let one = line_svg(&plot(false, series[..1].to_vec()), "t").unwrap();
         assert!(!one.contains("handle model"), "a legend for one series");
+    }
+
+    #[test]
+    fn the_legend_goes_to_the_emptier_right_corner() {
+        let rising = vec![Series::new(
+            "a",
+            (0..10).map(|i| (i as f64, i as f64)).collect(),
+        )];
+        let falling = vec![Series::new(
+            "a",
+            (0..10).map(|i| (i as f64, -(i as f64))).collect(),
+        )];
+        assert_eq!(
+            legend_corner(&rising, false),
+            SeriesLabelPosition::LowerRight
+        );
+        assert_eq!(
+            legend_corner(&falling, false),
+            SeriesLabelPosition::UpperRight
+        );
+        // A decaying loss on a log axis ends low: upper right.
+        let loss = vec![Series::new(
+            "a",
+            (0..10).map(|i| (i as f64, 10f64.powi(-i))).collect(),
+        )];
+        assert_eq!(legend_corner(&loss, true), SeriesLabelPosition::UpperRight);
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick(&50.0), "50");
+        assert_eq!(tick(&2.5), "2.5");
+        assert_eq!(tick(&0.001), "0.001");
+        assert_eq!(tick(&(0.1 + 0.2)), "0.3");
+        assert_eq!(tick(&-0.0), "0");
     }
 
     #[test]

@@ -125,6 +125,55 @@ mod tests {
     }
 
     #[test]
+    fn the_bars_csv_holds_every_bar_under_its_category_and_series() {
+        let b = BarChart {
+            title: "e".into(),
+            x_label: "test scene".into(),
+            categories: vec!["s0".into(), "s1".into()],
+            y_label: "error (°)".into(),
+            series: vec![
+                ("NFMP".into(), vec![1.5, 2.0]),
+                ("CNMP".into(), vec![f64::NAN, 4.0]),
+            ],
+        };
+        let (header, rows) = read(&bars_csv(&b).unwrap());
+        assert_eq!(header, ["test scene", "series", "error (°)"]);
+        assert_eq!(
+            rows,
+            [
+                ["s0", "NFMP", "1.5"],
+                ["s1", "NFMP", "2"],
+                ["s0", "CNMP", "NaN"],
+                ["s1", "CNMP", "4"]
+            ]
+        );
+    }
+
+    #[test]
+    fn the_panels_csv_names_the_panel_of_each_point() {
+        let plot = |title: &str, y: f64| super::super::LinePlot {
+            title: title.into(),
+            x: super::super::Axis::linear("t (s)"),
+            y: super::super::Axis::linear("q (rad)"),
+            series: vec![Series::new("truth", vec![(0.0, y)])],
+        };
+        let p = Panels {
+            title: "joints".into(),
+            columns: 2,
+            plots: vec![plot("joint 1", 0.5), plot("joint 2", -1.0)],
+        };
+        let (header, rows) = read(&panels_csv(&p).unwrap());
+        assert_eq!(header, ["panel", "series", "t (s)", "q (rad)"]);
+        assert_eq!(
+            rows,
+            [
+                ["joint 1", "truth", "0", "0.5"],
+                ["joint 2", "truth", "0", "-1"]
+            ]
+        );
+    }
+
+    #[test]
     fn the_heatmap_csv_lists_every_cell_by_row_and_column() {
         let h = HeatMap {
             title: "w".into(),
