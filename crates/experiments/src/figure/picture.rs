@@ -230,7 +230,11 @@ mod tests {
     fn checker(w: usize, h: usize) -> RgbImage {
         let rgb = (0..w * h)
             .flat_map(|i| {
-                let v = if (i % w + i / w) % 2 == 0 { 250 } else { 10 };
+                let v = if (i % w + i / w).is_multiple_of(2) {
+                    250
+                } else {
+                    10
+                };
                 [v, 100, 255 - v]
             })
             .collect();

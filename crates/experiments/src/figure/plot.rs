@@ -239,7 +239,7 @@ fn category_at(categories: &[String], every: usize, v: f64) -> String {
     if (v - i).abs() < 1e-6
         && i >= 0.0
         && (i as usize) < categories.len()
-        && (i as usize) % every.max(1) == 0
+        && (i as usize).is_multiple_of(every.max(1))
     {
         categories[i as usize].clone()
     } else {

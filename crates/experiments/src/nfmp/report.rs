@@ -398,36 +398,14 @@ fn run_task(
             run_baselines(name_of, name, cfg, &train, splits, &mut rng, dev, progress)?;
         methods.extend(baselines);
         if si == 0 {
-            // Predicted vs true joints on one unseen scene (index 5 of the first unseen split, or its last).
-            let split = &splits[1];
-            let i = 5.min(split.demos.len() - 1);
-            let others = methods
-                .iter()
-                .filter(|m| m.method != "NFMP" && m.method != RETRIEVAL);
-            let mut series = vec![
-                ("truth", &split.demos[i].trajectory),
-                ("NFMP", &nfmp_preds[1][i]),
-            ];
-            series.extend(
-                others
-                    .map(|m| m.method.as_str())
-                    .zip(baseline_preds.iter().map(|b| &b[1][i])),
-            );
-            let title = format!("{name_of}: joints on unseen scene {}", split.demos[i].name);
-            figs.files.extend(
-                plot::joint_panels(&title, &series).files(&format!("{name_of}_trajectories"))?,
-            );
-            // Errors per scene of the last (largest) test split, all methods.
-            let last = splits.len() - 1;
-            let errors: Vec<(String, Vec<f64>)> = methods
-                .iter()
-                .filter(|m| m.method != RETRIEVAL)
-                .map(|m| (m.method.clone(), m.splits[last].per_scene_deg.clone()))
-                .collect();
-            let scenes: Vec<String> = splits[last].demos.iter().map(|d| d.name.clone()).collect();
-            let title = format!("{name_of}: error per scene, split {}", splits[last].name);
-            let bars = plot::error_bars(&title, &scenes, &errors);
-            figs.files.extend(bars.files(&format!("{name_of}_errors"))?);
+            task_plots(
+                name_of,
+                splits,
+                &methods,
+                &nfmp_preds,
+                &baseline_preds,
+                figs,
+            )?;
         }
         results.push(SubsetResult {
             subset: name.clone(),
@@ -457,6 +435,49 @@ fn run_task(
             .map(linearity)
             .collect::<crate::Result<Vec<_>>>()?,
     })
+}
+
+/// The task's plots for the full training set: the joints on one unseen scene (index 5 of the
+/// first unseen split, or its last) against every method's, and every method's error per scene
+/// of the largest split (retrieval not drawn). `nfmp_preds[split][scene]`,
+/// `baseline_preds[baseline][split][scene]`, the baselines in the order of `methods`.
+fn task_plots(
+    name_of: &str,
+    splits: &[Split],
+    methods: &[MethodResult],
+    nfmp_preds: &[Vec<nfmp::Trajectory>],
+    baseline_preds: &[Vec<Vec<nfmp::Trajectory>>],
+    figs: &mut Figures,
+) -> crate::Result<()> {
+    let split = &splits[1];
+    let i = 5.min(split.demos.len() - 1);
+    let others = methods
+        .iter()
+        .filter(|m| m.method != "NFMP" && m.method != RETRIEVAL);
+    let mut series = vec![
+        ("truth", &split.demos[i].trajectory),
+        ("NFMP", &nfmp_preds[1][i]),
+    ];
+    series.extend(
+        others
+            .map(|m| m.method.as_str())
+            .zip(baseline_preds.iter().map(|b| &b[1][i])),
+    );
+    let title = format!("{name_of}: joints on unseen scene {}", split.demos[i].name);
+    let panels = plot::joint_panels(&title, &series);
+    figs.files
+        .extend(panels.files(&format!("{name_of}_trajectories"))?);
+    let last = splits.len() - 1;
+    let errors: Vec<(String, Vec<f64>)> = methods
+        .iter()
+        .filter(|m| m.method != RETRIEVAL)
+        .map(|m| (m.method.clone(), m.splits[last].per_scene_deg.clone()))
+        .collect();
+    let scenes: Vec<String> = splits[last].demos.iter().map(|d| d.name.clone()).collect();
+    let title = format!("{name_of}: error per scene, split {}", splits[last].name);
+    let bars = plot::error_bars(&title, &scenes, &errors);
+    figs.files.extend(bars.files(&format!("{name_of}_errors"))?);
+    Ok(())
 }
 
 /// Trains NFMP on `train` and saves it as a model folder `model_dir` (issue 15 item 7: every
