@@ -22,7 +22,7 @@ const TITLE_H: usize = 30;
 const ROW_CAPTION_H: usize = 20;
 const CAPTION_H: usize = 18;
 /// Rough width of a caption character at the captions' size, for the layout only.
-const CHAR_W: usize = 7;
+const CHAR_W: usize = 6;
 
 /// An 8-bit RGB image, row-major.
 #[derive(Clone, Debug, PartialEq)]
