@@ -152,6 +152,29 @@ class GraspTransferModel:
         ``candidates``: None (automatic search), (k, 4, 4) candidate frames, or a grasp file.
         """
 
+def train_grasp_model(
+    meshes_dir: _Path,
+    demo_grasp_file: _Path,
+    out: _Path,
+    preset: Literal["smoke", "quick", "full"] = "quick",
+    *,
+    config: _Path | None = None,
+    epochs: int | None = None,
+    part_radius: float | None = None,
+    align: bool = False,
+    seed: int = 0,
+    restart: bool = False,
+    progress: Callable[[dict[str, Any]], object] | None = None,
+) -> dict[str, Any]:
+    """Trains a part model from a folder of meshes and one demonstrated grasp into ``out``.
+
+    ``progress(dict)`` (``stage``, ``epoch``, ``epochs``, ``loss``, ``sdf``, ``latent``,
+    ``seconds``) is called after every epoch; Ctrl-C or an exception from ``progress`` stops
+    at the end of that epoch with it checkpointed (a later call resumes). Returns
+    ``epochs_done``, ``epochs``, ``loss``, ``start``, ``meshes``, ``warnings``,
+    ``moved_aside`` and, with ``align``, ``moves``.
+    """
+
 class NfmpModel:
     """A trained NFMP model (a model folder)."""
 

@@ -1,9 +1,13 @@
-"""From meshes and a trained part model to grasps on a rendered partial view, and a Panda
-joint vector for the best one: only nf_robotics and numpy.
+"""From a folder of meshes and one demonstrated grasp to grasps on a rendered partial view of
+an unseen object, and a Panda joint vector for the best one: only nf_robotics and numpy.
 
-    python crates/nf-robotics-py/examples/grasps_on_a_partial_view.py MODEL_DIR MESH [--out grasps.json]
+    python crates/nf-robotics-py/examples/grasps_on_a_partial_view.py MODEL_DIR MESH \
+        [--meshes DIR --grasp FILE] [--out grasps.json]
 
-MODEL_DIR: a grasp-transfer part model folder (for instance the handle model of
+MODEL_DIR: a grasp-transfer part model folder. With `--meshes DIR --grasp FILE` it is trained
+first with `train_grasp_model` (DIR: the category's meshes in metres, in one shared pose; FILE:
+a grasp file whose grasp names its mesh of DIR; a finished model there is reused, an unfinished
+one resumed); without them it must exist (for instance the handle model of
 `cargo xtask train grasp-transfer --part handle --preset quick --out MODEL_DIR`);
 MESH: an object of that category in metres, z up (for instance `test/mug_000/mesh.obj` of
 `cargo xtask gen-data grasp-transfer --quick --out DATA`). The object is placed 0.5 m in front of
@@ -28,10 +32,30 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("model", type=pathlib.Path)
     ap.add_argument("mesh", type=pathlib.Path)
+    ap.add_argument("--meshes", type=pathlib.Path, help="train MODEL_DIR on this mesh folder first")
+    ap.add_argument("--grasp", type=pathlib.Path, help="the demonstrated grasp (with --meshes)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("grasps.json"))
     ap.add_argument("--preset", default="quick", choices=["smoke", "quick", "full"])
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if (args.meshes is None) != (args.grasp is None):
+        ap.error("--meshes and --grasp go together")
+
+    # 0. The part model: trained from the mesh folder and the one demonstration if asked.
+    if args.meshes is not None:
+        t0 = time.time()
+
+        def progress(p):
+            if p["epoch"] == 0 or (p["epoch"] + 1) % max(1, p["epochs"] // 10) == 0:
+                print(f"  {p['stage']} epoch {p['epoch'] + 1}/{p['epochs']}: loss {p['loss']:.3f}")
+
+        r = nr.train_grasp_model(args.meshes, args.grasp, args.model, args.preset,
+                                 seed=args.seed, progress=progress)
+        for w in r["warnings"]:
+            print(f"warning: {w}")
+        print(f"part model `{args.model}` ({r['start']}): {r['epochs_done']} epochs on "
+              f"{len(r['meshes'])} meshes, demonstration on `{r['meshes'][0]}`, "
+              f"final loss {r['loss']:.3f}, {time.time() - t0:.1f} s")
 
     # 1. The object in the robot's base frame: 0.5 m in front of it, turned 30° about z.
     vertices, faces = nr.load_mesh(args.mesh)

@@ -11,6 +11,7 @@ use pyo3::types::{PyDict, PyList};
 
 use crate::arrays;
 use crate::errors::PyResultExt;
+use crate::progress::Reporter;
 
 /// The size of a preset, by name (`smoke`, `quick`, `full`, as for `cargo xtask`).
 pub(crate) fn size(preset: &str) -> PyResult<experiments::Size> {
@@ -162,4 +163,162 @@ impl GraspTransferModel {
             self.path.display().to_string()
         )
     }
+}
+
+/// Trains a part model from a folder of the user's meshes and one demonstrated grasp, as
+/// `cargo xtask train grasp-transfer --meshes DIR --grasp FILE --out DIR` does
+/// (`grasp_transfer::train_from_folder`).
+///
+/// `meshes_dir` holds the category's meshes (OBJ, STL, PLY; metres; one shared canonical pose,
+/// or pass `align=True` to self-align them first); `demo_grasp_file` is a grasp file whose
+/// `mesh` field names the demonstration mesh of the folder. `preset` (`smoke`, `quick`, `full`)
+/// sizes the training, `config` (a TOML file in the layout of
+/// `crates/grasp-transfer/presets/*.toml`) is read over it and `epochs` over both;
+/// `part_radius` (metres on the demonstration mesh) overrides the local ball's radius.
+/// `out` is a model folder: an unfinished run of the same configuration resumes, a finished
+/// one is returned as it is, a different one is refused unless `restart=True`, which moves it
+/// aside (never deleted). `progress(dict)` is called after every epoch (`stage` `"align"` or
+/// `"part"`, `epoch`, `epochs`, `loss`, `sdf`, `latent`, `seconds`); Ctrl-C, or an exception
+/// raised by `progress`, stops the run at the end of that epoch with that epoch checkpointed
+/// (a later call resumes from it) and is raised here. Returns a dict: `epochs_done`, `epochs`,
+/// `loss` (the last epoch's), `start` (`"fresh"`, `"resume"`, `"finished"`, `"extend"`),
+/// `meshes` (file names, the demonstration's first), `warnings`, `moved_aside` (a path or
+/// `None`) and, with `align`, `moves` (per mesh: `file`, `angle_deg`, `shift_m`).
+#[pyfunction]
+#[pyo3(signature = (meshes_dir, demo_grasp_file, out, preset = "quick", *, config = None, epochs = None, part_radius = None, align = false, seed = 0, restart = false, progress = None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn train_grasp_model<'py>(
+    py: Python<'py>,
+    meshes_dir: PathBuf,
+    demo_grasp_file: PathBuf,
+    out: PathBuf,
+    preset: &str,
+    config: Option<PathBuf>,
+    epochs: Option<usize>,
+    part_radius: Option<f64>,
+    align: bool,
+    seed: u64,
+    restart: bool,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use grasp_transfer::user_data::Stage;
+    if let Some(r) = part_radius
+        && !(r.is_finite() && r > 0.0)
+    {
+        return Err(PyValueError::new_err(format!(
+            "part_radius must be a positive number of metres, got {r}"
+        )));
+    }
+    let size = size(preset)?;
+    let part = grasp_transfer::parts::Part::Handle;
+    let base = grasp_transfer::presets::Preset {
+        train: experiments::grasp::train_config(size, part, seed),
+        transfer: experiments::grasp::transfer_config(size, seed),
+        pools: experiments::grasp::pools(size),
+        alignment: experiments::grasp::evaluate::alignment_plan(size, seed).0,
+    };
+    let resolved = match &config {
+        None => base,
+        Some(path) => experiments::config::over(&base, path).py()?,
+    };
+    let mut train = resolved.train;
+    if let Some(e) = epochs {
+        train.epochs = e;
+    }
+    let name = demo_grasp_file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "part".into());
+    let options = grasp_transfer::UserTraining {
+        train,
+        pools: resolved.pools,
+        part_radius_m: part_radius,
+        restart,
+        name,
+        align: align.then_some(resolved.alignment),
+    };
+    let mut inputs = vec![meshes_dir.as_path(), demo_grasp_file.as_path()];
+    inputs.extend(config.as_deref());
+    nf_io::check_outputs(&inputs, &[nf_io::Output::Folder(&out)]).py()?;
+    // The folder is read (and refused, naming the file) before anything is written; the part
+    // stage's epoch count is known only then.
+    let (part_epochs, align_epochs) = py
+        .detach(|| {
+            let folder = grasp_transfer::read_mesh_folder(&meshes_dir, &demo_grasp_file)?;
+            let cfg = grasp_transfer::user_data::user_train_config(&folder, &options)?;
+            Ok::<_, grasp_transfer::Error>((
+                cfg.epochs,
+                options.align.as_ref().map_or(0, |a| a.train.epochs),
+            ))
+        })
+        .py()?;
+    let lock = if restart {
+        nf_io::lock_folder_breaking_stale(&out, "nf_robotics.train_grasp_model")
+    } else {
+        nf_io::lock_folder(&out, "nf_robotics.train_grasp_model")
+    }
+    .py()?;
+    let mut reporter = Reporter::new(progress);
+    let result = py.detach(|| {
+        grasp_transfer::train_from_folder(
+            &meshes_dir,
+            &demo_grasp_file,
+            &out,
+            &options,
+            &candle_core::Device::Cpu,
+            &mut |stage, s| {
+                let (name, total) = match stage {
+                    Stage::Align => ("align", align_epochs),
+                    Stage::Part => ("part", part_epochs),
+                };
+                reporter.report(|d| {
+                    d.set_item("stage", name)?;
+                    d.set_item("epoch", s.epoch)?;
+                    d.set_item("epochs", total)?;
+                    d.set_item("loss", s.loss)?;
+                    d.set_item("sdf", s.sdf)?;
+                    d.set_item("latent", s.latent)?;
+                    d.set_item("seconds", s.seconds)
+                })
+            },
+        )
+    });
+    drop(lock);
+    if let Some(e) = reporter.into_error() {
+        return Err(e);
+    }
+    let report = result.py()?;
+    let d = PyDict::new(py);
+    d.set_item("epochs_done", report.model.epochs_done)?;
+    d.set_item("epochs", report.config.epochs)?;
+    d.set_item(
+        "loss",
+        report.model.history.last().map_or(f64::NAN, |s| s.loss),
+    )?;
+    let start = match report.start {
+        grasp_transfer::Start::Fresh => "fresh",
+        grasp_transfer::Start::Resume { .. } => "resume",
+        grasp_transfer::Start::Finished => "finished",
+        grasp_transfer::Start::Extend { .. } => "extend",
+    };
+    d.set_item("start", start)?;
+    let meshes: Vec<String> = report.folder.meshes.iter().map(|m| m.file_name()).collect();
+    d.set_item("meshes", meshes)?;
+    d.set_item("warnings", report.folder.warnings())?;
+    d.set_item(
+        "moved_aside",
+        report.moved_aside.map(|p| p.display().to_string()),
+    )?;
+    if let Some(moves) = &report.moves {
+        let list = PyList::empty(py);
+        for m in moves {
+            let e = PyDict::new(py);
+            e.set_item("file", &m.file)?;
+            e.set_item("angle_deg", m.angle_deg)?;
+            e.set_item("shift_m", m.shift_m)?;
+            list.append(e)?;
+        }
+        d.set_item("moves", list)?;
+    }
+    Ok(d)
 }

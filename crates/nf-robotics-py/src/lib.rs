@@ -38,6 +38,7 @@ fn nf_robotics(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kinematics::inverse_kinematics, m)?)?;
     m.add_class::<grasp::GraspTransferModel>()?;
     m.add_function(wrap_pyfunction!(grasp::read_grasps, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp::train_grasp_model, m)?)?;
     m.add_class::<motion::NfmpModel>()?;
     m.add_function(wrap_pyfunction!(motion::train_nfmp, m)?)?;
     Ok(())
