@@ -62,10 +62,40 @@ pub enum Error {
         /// What is there.
         found: &'static str,
     },
+
+    /// A CSV file is malformed or has the wrong shape.
+    #[error("`{path}`{}: {message}", line_text(*.line))]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number (0 when the problem is not on one line).
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A file is larger than its reader's documented limit.
+    #[error("`{path}` is {bytes} bytes, over the limit of {limit} bytes for this file")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size (or the bytes read before the reader stopped).
+        bytes: u64,
+        /// The limit.
+        limit: u64,
+    },
 }
 
 /// Result of this crate's operations.
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// ` line N` for a 1-based line, nothing for 0 (a problem of the whole file).
+fn line_text(line: usize) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(" line {line}")
+    }
+}
 
 /// `map_err` helper: an [`Error::Io`] for `path`.
 pub(crate) fn io<'a>(

@@ -88,6 +88,11 @@ pub struct NfmpConfig {
     /// the crate README). Empty (the default, and older checkpoints) means no offset.
     #[serde(default)]
     pub joint_offset: Vec<f64>,
+    /// Names of the joints, one per output of the motion field (training copies them from the
+    /// demonstrations' trajectory headers; inferred trajectories carry them). Empty (older
+    /// checkpoints) means `q1`, …, `q<dof>`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub joint_names: Vec<String>,
 }
 
 impl NfmpConfig {
@@ -108,6 +113,16 @@ impl NfmpConfig {
             t_start: 0.0,
             t_end: 1.0,
             joint_offset: Vec::new(),
+            joint_names: Vec::new(),
+        }
+    }
+
+    /// The joint names ([`NfmpConfig::joint_names`], or `q1`, …, `q<dof>` when empty).
+    pub fn joint_names(&self) -> Vec<String> {
+        if self.joint_names.is_empty() {
+            crate::demo::default_joint_names(self.dof)
+        } else {
+            self.joint_names.clone()
         }
     }
 }

@@ -4,9 +4,13 @@
 //!
 //! ```text
 //! <dir>/<name>/scene.png        8-bit RGB, every demonstration the same size
-//! <dir>/<name>/trajectory.csv   header `t,q1,...,qn` (optional), then one row per step
+//! <dir>/<name>/trajectory.csv   header `time_s,<joint names>`, then one row per step
 //! <dir>/<name>/params.csv       optional: one row of task parameters (baselines only)
 //! ```
+//!
+//! `trajectory.csv` is the workspace's one joint-trajectory CSV (`nf_io::table`, also read by
+//! `robot-io` and `cargo xtask fk`); files of earlier versions (header `t,q1,...,qn`) read as
+//! they are. Every CSV goes through the `csv` crate.
 //!
 //! Demonstrations are read in the byte order of their folder names.
 
@@ -141,28 +145,53 @@ impl SceneImage {
     }
 }
 
-/// A joint trajectory: `steps` time stamps and a `steps × dof` row-major matrix of joint values (rad).
+/// A joint trajectory: `steps` time stamps, a `steps × dof` row-major matrix of joint values
+/// (rad) and the name of each joint (`q1`, …, `qn` unless given).
+///
+/// On disk it is the workspace's one joint-trajectory CSV (`nf_io::table`, the format that
+/// `robot-io` and `cargo xtask fk` read): a header `time_s,<joint names>`, then one row per
+/// step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trajectory {
     t: Vec<f64>,
     q: Vec<f64>,
     dof: usize,
+    names: Vec<String>,
+}
+
+/// The default joint names `q1`, …, `q<dof>`.
+pub fn default_joint_names(dof: usize) -> Vec<String> {
+    (1..=dof).map(|j| format!("q{j}")).collect()
 }
 
 impl Trajectory {
-    /// Builds a trajectory; `q` is row-major `t.len() × dof`.
+    /// Builds a trajectory with the joints named `q1`, …, `qn`; `q` is row-major `t.len() × dof`.
     /// Fails on fewer than 2 steps, zero joints, a length mismatch, a non-finite value or time that does not increase.
     pub fn new(t: Vec<f64>, q: Vec<f64>, dof: usize) -> Result<Self> {
-        Self::checked(t, q, dof, Path::new("<memory>"))
+        Self::checked(t, q, dof, default_joint_names(dof), Path::new("<memory>"))
     }
 
-    fn checked(t: Vec<f64>, q: Vec<f64>, dof: usize, path: &Path) -> Result<Self> {
+    /// The same trajectory with its joints named `names` (one per joint, distinct, non-empty).
+    pub fn with_joint_names(self, names: Vec<String>) -> Result<Self> {
+        let (t, q, dof) = (self.t, self.q, self.dof);
+        Self::checked(t, q, dof, names, Path::new("<memory>"))
+    }
+
+    fn checked(
+        t: Vec<f64>,
+        q: Vec<f64>,
+        dof: usize,
+        names: Vec<String>,
+        path: &Path,
+    ) -> Result<Self> {
         let bad = |message: String| Error::Trajectory {
             path: path.to_path_buf(),
             message,
         };
         if dof == 0 {
-            return Err(bad("no joint columns (need t and at least q1)".into()));
+            return Err(bad(
+                "no joint columns (need time_s and at least one joint)".into()
+            ));
         }
         if t.len() < 2 {
             return Err(bad(format!("{} steps; need at least 2", t.len())));
@@ -172,6 +201,18 @@ impl Trajectory {
                 "{} joint values for {} steps of {dof} joints",
                 q.len(),
                 t.len()
+            )));
+        }
+        if names.len() != dof {
+            return Err(bad(format!("{} joint names for {dof} joints", names.len())));
+        }
+        if let Some(c) =
+            (0..dof).find(|&c| names[c].trim().is_empty() || names[..c].contains(&names[c]))
+        {
+            return Err(bad(format!(
+                "joint name {} `{}` is empty or repeated",
+                c + 1,
+                names[c]
             )));
         }
         if let Some(i) = t.iter().chain(q.iter()).position(|v| !v.is_finite()) {
@@ -185,7 +226,7 @@ impl Trajectory {
                 t[i]
             )));
         }
-        Ok(Self { t, q, dof })
+        Ok(Self { t, q, dof, names })
     }
 
     /// Number of time steps.
@@ -213,99 +254,81 @@ impl Trajectory {
         &self.q[i * self.dof..(i + 1) * self.dof]
     }
 
-    /// Parses CSV text; `path` names the source in errors.
+    /// The joint vectors, one per step.
+    pub fn rows(&self) -> Vec<Vec<f64>> {
+        self.q.chunks(self.dof).map(<[f64]>::to_vec).collect()
+    }
+
+    /// The joint names, one per column.
+    pub fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Parses the joint-trajectory CSV `text` (see [`Trajectory::read_csv`]); `path` names the
+    /// source in errors.
     pub fn parse_csv(text: &str, path: &Path) -> Result<Self> {
-        let rows = parse_numeric_csv(text, path)?;
-        let cols = rows.first().map(|r| r.len()).unwrap_or(0);
-        if cols < 2 {
-            return Err(Error::Trajectory {
-                path: path.to_path_buf(),
-                message: format!("{cols} columns; need t and at least one joint"),
-            });
-        }
-        let t = rows.iter().map(|r| r[0]).collect();
-        let q = rows.iter().flat_map(|r| r[1..].iter().copied()).collect();
-        Self::checked(t, q, cols - 1, path)
+        Self::from_joint_csv(nf_io::parse_joint_csv(text.as_bytes(), path, None)?, path)
     }
 
-    /// Reads a trajectory CSV (`t,q1,...,qn`).
+    /// Reads a trajectory file: the workspace's joint-trajectory CSV with a header naming the
+    /// time column (`time_s`, `time` or `t`) and the joints. Files written by earlier versions
+    /// (header `t,q1,...,qn`) read as they are; a file without a header, or without a time
+    /// column, is refused with a message saying which header to add.
     pub fn read_csv(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(io("reading", path))?;
-        Self::parse_csv(&text, path)
+        Self::from_joint_csv(nf_io::read_joint_csv(path, None)?, path)
     }
 
-    /// The CSV text: a header `t,q1,...,qn` and one row per step, values printed so they parse back exactly.
-    pub fn to_csv(&self) -> String {
-        let mut s = String::from("t");
-        for j in 0..self.dof {
-            s.push_str(&format!(",q{}", j + 1));
-        }
-        s.push('\n');
-        for i in 0..self.steps() {
-            s.push_str(&format!("{:?}", self.t[i]));
-            for v in self.row(i) {
-                s.push_str(&format!(",{v:?}"));
-            }
-            s.push('\n');
-        }
-        s
+    fn from_joint_csv(csv: nf_io::JointCsv, path: &Path) -> Result<Self> {
+        let bad = |message: String| Error::Trajectory {
+            path: path.to_path_buf(),
+            message,
+        };
+        let cols = csv.rows.first().map_or(0, Vec::len);
+        let Some(names) = csv.joint_names else {
+            return Err(bad(format!(
+                "no header: a trajectory starts with the line `time_s,<joint names>`; for a file whose first column is the time (the old header-less layout), add the line `t,{}` at the top",
+                default_joint_names(cols.saturating_sub(1)).join(",")
+            )));
+        };
+        let Some(t) = csv.times_s else {
+            return Err(bad(format!(
+                "no time column: the header `{}` must start with `time_s` (or `time`, `t`)",
+                names.join(",")
+            )));
+        };
+        let dof = names.len();
+        let q = csv.rows.concat();
+        Self::checked(t, q, dof, names, path)
+    }
+
+    /// The CSV text ([`nf_io::table::joint_csv_bytes`]): the header `time_s,<joint names>` and
+    /// one row per step, values printed so they parse back exactly.
+    pub fn to_csv(&self) -> Result<String> {
+        let bytes = self.csv_bytes(Path::new("<memory>"))?;
+        // Utf-8 names and ascii numbers: the lossy conversion never replaces anything.
+        Ok(String::from_utf8_lossy(&bytes).into_owned())
+    }
+
+    fn csv_bytes(&self, path: &Path) -> Result<Vec<u8>> {
+        let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
+        Ok(nf_io::table::joint_csv_bytes(
+            path,
+            &names,
+            Some(&self.t),
+            &self.rows(),
+        )?)
     }
 
     /// Writes the trajectory CSV atomically.
     pub fn write_csv(&self, path: &Path) -> Result<()> {
-        write_atomic(path, self.to_csv().as_bytes())
+        write_atomic(path, &self.csv_bytes(path)?)
     }
 }
 
-/// Parses comma-separated numbers; an optional first line that is not numeric is a header.
-/// Blank lines and lines starting with `#` are skipped. Every row must have as many cells as the first.
+/// Parses a table of numbers (an optional header line of names, then rows as wide as the
+/// first), through `nf_io::table`; `path` names the source in errors.
 pub fn parse_numeric_csv(text: &str, path: &Path) -> Result<Vec<Vec<f64>>> {
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    let mut seen_first = false;
-    for (k, line) in text.lines().enumerate() {
-        let line_no = k + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        let first_line = !seen_first;
-        seen_first = true;
-        if first_line && cells.iter().any(|c| c.parse::<f64>().is_err()) {
-            // A header: all cells must be non-numeric labels.
-            continue;
-        }
-        let mut row = Vec::with_capacity(cells.len());
-        for (c, cell) in cells.iter().enumerate() {
-            let v: f64 = cell.parse().map_err(|_| Error::CsvNumber {
-                path: path.to_path_buf(),
-                line: line_no,
-                column: c + 1,
-                cell: cell.to_string(),
-            })?;
-            if !v.is_finite() {
-                return Err(Error::CsvNotFinite {
-                    path: path.to_path_buf(),
-                    line: line_no,
-                    column: c + 1,
-                    cell: cell.to_string(),
-                });
-            }
-            row.push(v);
-        }
-        if let Some(first) = rows.first()
-            && first.len() != row.len()
-        {
-            return Err(Error::CsvRagged {
-                path: path.to_path_buf(),
-                line: line_no,
-                found: row.len(),
-                expected: first.len(),
-            });
-        }
-        rows.push(row);
-    }
-    Ok(rows)
+    Ok(nf_io::table::parse_table(text.as_bytes(), path)?.rows)
 }
 
 /// One demonstration: a scene observation and the trajectory shown in it.
@@ -351,8 +374,7 @@ pub fn read_demo(dir: &Path) -> Result<Demonstration> {
     let trajectory = Trajectory::read_csv(&traj_path)?;
     let params_path = dir.join(PARAMS_FILE);
     let task_params = if params_path.is_file() {
-        let text = std::fs::read_to_string(&params_path).map_err(io("reading", &params_path))?;
-        let rows = parse_numeric_csv(&text, &params_path)?;
+        let rows = nf_io::read_table(&params_path)?.rows;
         if rows.len() != 1 {
             return Err(Error::Demo {
                 path: dir.to_path_buf(),
@@ -425,6 +447,17 @@ pub fn check_consistent(demos: &[Demonstration], dir: &Path) -> Result<()> {
                 ),
             });
         }
+        if d.trajectory.joint_names() != first.trajectory.joint_names() {
+            return Err(Error::Demo {
+                path,
+                message: format!(
+                    "trajectory names joints {:?}; `{}` names {:?}",
+                    d.trajectory.joint_names(),
+                    first.name,
+                    first.trajectory.joint_names()
+                ),
+            });
+        }
         if d.task_params.as_ref().map(Vec::len) != first.task_params.as_ref().map(Vec::len) {
             return Err(Error::Demo {
                 path,
@@ -447,11 +480,7 @@ pub fn write_demos(dir: &Path, demos: &[Demonstration]) -> Result<()> {
         d.scene.write_png(&sub.join(SCENE_FILE))?;
         d.trajectory.write_csv(&sub.join(TRAJECTORY_FILE))?;
         if let Some(p) = &d.task_params {
-            let line: Vec<String> = p.iter().map(|v| format!("{v:?}")).collect();
-            write_atomic(
-                &sub.join(PARAMS_FILE),
-                format!("{}\n", line.join(",")).as_bytes(),
-            )?;
+            nf_io::write_table(&sub.join(PARAMS_FILE), None, std::slice::from_ref(p))?;
         }
     }
     Ok(())
@@ -468,9 +497,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn header_is_optional_and_comments_skip() {
+    fn comments_and_blank_lines_skip_and_the_time_header_may_be_spelled_t() {
         let a = Trajectory::parse_csv("t,q1\n0,1\n1,2\n", Path::new("a")).unwrap();
-        let b = Trajectory::parse_csv("# c\n0,1\n\n1,2\n", Path::new("b")).unwrap();
+        let b = Trajectory::parse_csv("# c\ntime_s,q1\n0,1\n\n1,2\n", Path::new("b")).unwrap();
         assert_eq!(a, b);
         assert_eq!(a.q(), &[1.0, 2.0]);
     }

@@ -80,42 +80,10 @@ pub enum Error {
         /// Bytes needed.
         expected: usize,
     },
-    /// A CSV cell is not a number.
-    #[error("`{path}` line {line}, column {column}: `{cell}` is not a number")]
-    CsvNumber {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// The cell text.
-        cell: String,
-    },
-    /// A CSV cell is NaN or infinite.
-    #[error("`{path}` line {line}, column {column}: value `{cell}` is not finite")]
-    CsvNotFinite {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// The cell text.
-        cell: String,
-    },
-    /// A CSV row has another number of columns than the first row.
-    #[error("`{path}` line {line} has {found} columns; the first row has {expected}")]
-    CsvRagged {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// Columns found.
-        found: usize,
-        /// Columns expected.
-        expected: usize,
-    },
+    /// A CSV file (trajectory, task parameters) is malformed, too large or unreadable: the
+    /// workspace's file layer's error, naming the file and the line.
+    #[error(transparent)]
+    File(#[from] nf_io::Error),
     /// A trajectory file is unusable as a whole (too few rows or columns, time not increasing).
     #[error("`{path}`: {message}")]
     Trajectory {
@@ -163,6 +131,14 @@ pub enum Error {
         demos: usize,
         /// Codes of the model.
         codes: usize,
+    },
+    /// A model's joint names do not match its number of joints.
+    #[error("{} joint names {names:?} for a model of {dof} joints", names.len())]
+    JointNames {
+        /// The names.
+        names: Vec<String>,
+        /// The model's joints.
+        dof: usize,
     },
     /// A tensor operation failed.
     #[error("tensor: {0}")]

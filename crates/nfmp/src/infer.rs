@@ -294,8 +294,11 @@ pub fn generate(model: &NfmpModel, z: &Tensor, steps: usize) -> Result<Vec<Traje
         .iter()
         .map(|&v| c.t_start + (v as f64 + 0.5) * (c.t_end - c.t_start))
         .collect();
+    let names = c.joint_names();
     q.into_iter()
-        .map(|rows| Trajectory::new(times.clone(), rows.concat(), c.dof))
+        .map(|rows| {
+            Trajectory::new(times.clone(), rows.concat(), c.dof)?.with_joint_names(names.clone())
+        })
         .collect()
 }
 

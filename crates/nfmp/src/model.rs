@@ -149,6 +149,12 @@ impl NfmpModel {
                 dof: config.dof,
             });
         }
+        if !config.joint_names.is_empty() && config.joint_names.len() != config.dof {
+            return Err(Error::JointNames {
+                names: config.joint_names.clone(),
+                dof: config.dof,
+            });
+        }
         if config.joint_offset.iter().any(|v| !v.is_finite()) {
             return Err(Error::JointOffsetNotFinite {
                 offset: config.joint_offset.clone(),

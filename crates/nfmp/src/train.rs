@@ -115,6 +115,10 @@ pub fn train_until(
     if cfg.joint_offset {
         mcfg.joint_offset = joint_means(demos);
     }
+    // Names other than the defaults `q1`, … are kept, so that inferred trajectories carry them.
+    if first.trajectory.joint_names() != crate::demo::default_joint_names(mcfg.dof).as_slice() {
+        mcfg.joint_names = first.trajectory.joint_names().to_vec();
+    }
     let model = NfmpModel::new(&mcfg, rng, device)?;
     let data: Vec<DemoData> = demos
         .iter()

@@ -100,7 +100,11 @@ fn csv_round_trip_is_bit_exact() {
     let back = Trajectory::read_csv(&p).unwrap();
     assert_eq!(back, tr);
     assert_eq!(back.dof(), 7);
-    assert!(std::fs::read_to_string(&p).unwrap().starts_with("t,q1,q2,"));
+    assert!(
+        std::fs::read_to_string(&p)
+            .unwrap()
+            .starts_with("time_s,q1,q2,")
+    );
 }
 
 #[test]
@@ -123,61 +127,104 @@ fn err_text(e: Error) -> String {
     e.to_string()
 }
 
+/// The CSV error of parsing `text` as the trajectory `f.csv`: (line, message).
+fn csv_err(text: &str) -> (usize, String) {
+    match Trajectory::parse_csv(text, Path::new("f.csv")).unwrap_err() {
+        Error::File(e @ nf_io::Error::Csv { line, .. }) => {
+            let msg = e.to_string();
+            assert!(msg.contains("f.csv"), "{msg}");
+            (line, msg)
+        }
+        other => panic!("{text:?}: expected a csv error, got {other}"),
+    }
+}
+
 #[test]
 fn ragged_rows_are_rejected_with_line() {
-    let e = Trajectory::parse_csv("t,q1,q2\n0,1,2\n1,2\n", Path::new("f.csv")).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            Error::CsvRagged {
-                line: 3,
-                found: 2,
-                expected: 3,
-                ..
-            }
-        ),
-        "{e}"
-    );
-    assert!(err_text(e).contains("f.csv"));
+    let (line, msg) = csv_err("t,q1,q2\n0,1,2\n1,2\n");
+    assert_eq!(line, 3, "{msg}");
+    assert!(msg.contains("2 fields, expected 3"), "{msg}");
 }
 
 #[test]
 fn nan_and_garbage_are_rejected() {
-    let e = Trajectory::parse_csv("0,1\n1,NaN\n", Path::new("n.csv")).unwrap_err();
+    let (line, msg) = csv_err("t,q1\n0,1\n1,NaN\n");
+    assert_eq!(line, 3, "{msg}");
     assert!(
-        matches!(
-            e,
-            Error::CsvNotFinite {
-                line: 2,
-                column: 2,
-                ..
-            }
-        ),
-        "{e}"
+        msg.contains("field 2 `NaN` is not a finite number"),
+        "{msg}"
     );
-    let e = Trajectory::parse_csv("0,1\n1,inf\n", Path::new("n.csv")).unwrap_err();
-    assert!(matches!(e, Error::CsvNotFinite { .. }), "{e}");
-    let e = Trajectory::parse_csv("0,1\n1,x2\n", Path::new("n.csv")).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            Error::CsvNumber {
-                line: 2,
-                column: 2,
-                ..
-            }
-        ),
-        "{e}"
-    );
-    assert!(err_text(e).contains("`x2`"));
+    let (_, msg) = csv_err("t,q1\n0,1\n1,inf\n");
+    assert!(msg.contains("`inf`"), "{msg}");
+    let (line, msg) = csv_err("t,q1\n0,1\n1,x2\n");
+    assert_eq!(line, 3, "{msg}");
+    assert!(msg.contains("`x2`"), "{msg}");
 }
 
 #[test]
 fn degenerate_trajectories_are_rejected() {
-    for text in ["t\n0\n1\n", "0,1\n", "0,1\n0,2\n", "1,1\n0,2\n", ""] {
+    for text in [
+        "t\n0\n1\n",
+        "t,q1\n0,1\n",
+        "q1,q2\n1,1\n0,2\n",
+        "0,1\n1,2\n",
+        "",
+    ] {
         let e = Trajectory::parse_csv(text, Path::new("d.csv")).unwrap_err();
         assert!(matches!(e, Error::Trajectory { .. }), "{text:?}: {e}");
     }
+    // Time that does not increase is the CSV reader's error, on its line.
+    let (line, msg) = csv_err("t,q1\n1,1\n0,2\n");
+    assert_eq!(line, 3, "{msg}");
+}
+
+/// A trajectory file as earlier versions of this crate wrote it (`Trajectory::to_csv` before
+/// the one joint-trajectory format): header `t,q1,...,qn`, values in Rust's `{:?}` form.
+const OLD_NFMP_CSV: &str = "t,q1,q2\n0.0,0.1,-0.2\n0.5,0.30000000000000004,1e-7\n1.0,-3.0,2.5\n";
+
+#[test]
+fn old_nfmp_trajectory_files_still_read() {
+    let tr = Trajectory::parse_csv(OLD_NFMP_CSV, Path::new("old.csv")).unwrap();
+    assert_eq!(tr.t(), &[0.0, 0.5, 1.0]);
+    assert_eq!(tr.q(), &[0.1, -0.2, 0.1 + 0.2, 1e-7, -3.0, 2.5]);
+    assert_eq!(tr.joint_names(), &["q1".to_string(), "q2".to_string()]);
+    // Written back in the one format: `time_s` and the same names.
+    assert!(tr.to_csv().unwrap().starts_with("time_s,q1,q2\n"));
+    // A header-less file (which the old reader took as `t,q1,...`) is refused, saying which
+    // header line to add.
+    let e = Trajectory::parse_csv("0,1,2\n1,3,4\n", Path::new("bare.csv")).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("bare.csv") && msg.contains("no header") && msg.contains("`t,q1,q2`"),
+        "{msg}"
+    );
+    // And a header without a time column names the fix too.
+    let e = Trajectory::parse_csv("a,b\n1,3\n2,4\n", Path::new("nt.csv")).unwrap_err();
+    assert!(e.to_string().contains("must start with `time_s`"), "{e}");
+}
+
+#[test]
+fn joint_names_are_kept_and_checked() {
+    let tr = trajectory(4, 2)
+        .with_joint_names(vec!["shoulder".into(), "elbow".into()])
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("t.csv");
+    tr.write_csv(&p).unwrap();
+    assert!(
+        std::fs::read_to_string(&p)
+            .unwrap()
+            .starts_with("time_s,shoulder,elbow\n")
+    );
+    assert_eq!(Trajectory::read_csv(&p).unwrap(), tr);
+    let e = trajectory(4, 2)
+        .with_joint_names(vec!["a".into(), "a".into()])
+        .unwrap_err();
+    assert!(e.to_string().contains("repeated"), "{e}");
+    let e = trajectory(4, 2)
+        .with_joint_names(vec!["a".into()])
+        .unwrap_err();
+    assert!(e.to_string().contains("1 joint names for 2 joints"), "{e}");
 }
 
 #[test]

@@ -332,7 +332,7 @@ pub const MAX_JSON_BYTES: u64 = 256 << 20;
 /// Largest grasp file [`read_grasp_file`] reads (64 MiB, about 200 000 grasps).
 pub const MAX_GRASP_FILE_BYTES: u64 = 64 << 20;
 /// Largest joint-trajectory CSV [`read_joint_csv`] reads (256 MiB).
-pub const MAX_JOINT_CSV_BYTES: u64 = 256 << 20;
+pub const MAX_JOINT_CSV_BYTES: u64 = nf_io::MAX_CSV_BYTES;
 
 /// Reads a whole file of at most `limit` bytes, refusing a larger one with its size before
 /// anything is allocated (and a file that grows past the limit while being read).
@@ -411,20 +411,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-/// A joint trajectory read from CSV.
-#[derive(Clone, Debug, PartialEq)]
-pub struct JointCsv {
-    /// Joint names from the header line, if the file has one.
-    pub joint_names: Option<Vec<String>>,
-    /// Times (s) when the first column is headed `time_s`.
-    pub times_s: Option<Vec<f64>>,
-    /// Joint vectors: `(n_rows, n_joints)`, rad or m.
-    pub rows: Vec<Vec<f64>>,
-}
+/// A joint trajectory read from CSV (the workspace's one joint-trajectory format, `nf-io`'s).
+pub use nf_io::JointCsv;
 
-/// Reads a joint-trajectory CSV (at most [`MAX_JOINT_CSV_BYTES`], parsed with the `csv`
-/// crate): comma-separated numbers, one joint vector per line; blank lines and lines starting
-/// with `#` are skipped.
+/// Reads a joint-trajectory CSV (at most [`MAX_JOINT_CSV_BYTES`]), the workspace's one
+/// format (`nf_io::table`, parsed with the `csv` crate; NFMP's demonstrations and inferred
+/// trajectories are the same files): comma-separated numbers, one joint vector per line; blank
+/// lines and lines starting with `#` are skipped.
 ///
 /// The first row is a header only if it names joints: every field a joint name (one of
 /// `expected_joints` when given, otherwise a name that starts with a letter or `_` and is not
@@ -436,155 +429,7 @@ pub struct JointCsv {
 /// With `expected_joints`, a header must list exactly those names in that order, and rows must
 /// have that many joint values.
 pub fn read_joint_csv(path: &Path, expected_joints: Option<&[&str]>) -> Result<JointCsv> {
-    let bytes = read_limited(path, MAX_JOINT_CSV_BYTES)?;
-    parse_joint_csv(&bytes, path, expected_joints)
-}
-
-/// Names a header may give the time column.
-const TIME_COLUMN_NAMES: [&str; 3] = ["time_s", "time", "t"];
-
-/// A plausible joint name for a header without a list of expected names.
-fn looks_like_name(field: &str) -> bool {
-    field
-        .chars()
-        .next()
-        .is_some_and(|c| c.is_alphabetic() || c == '_')
-        && field.parse::<f64>().is_err()
-}
-
-/// The header of a joint CSV, if `fields` (the first row) is one: `Some((has_time, names))`.
-fn parse_header(
-    fields: &csv::StringRecord,
-    line: usize,
-    path: &Path,
-    expected_joints: Option<&[&str]>,
-) -> Result<Option<(bool, Vec<String>)>> {
-    let err = |message: String| Error::Csv {
-        path: path.to_path_buf(),
-        line,
-        message,
-    };
-    let is_name = |f: &str| expected_joints.is_some_and(|e| e.contains(&f)) || looks_like_name(f);
-    let has_time = TIME_COLUMN_NAMES.contains(&&fields[0]);
-    let first_joint = usize::from(has_time);
-    let joint_fields: Vec<&str> = fields.iter().skip(first_joint).collect();
-    if !has_time && !joint_fields.iter().all(|f| is_name(f)) {
-        return Ok(None);
-    }
-    if let Some(c) = joint_fields.iter().position(|f| !is_name(f)) {
-        return Err(err(format!(
-            "header field {} `{}` is not a joint name",
-            c + first_joint + 1,
-            joint_fields[c]
-        )));
-    }
-    if let Some(expected) = expected_joints {
-        if joint_fields.as_slice() != expected {
-            return Err(err(format!(
-                "header names joints {joint_fields:?}, expected {expected:?} (the URDF's joint order)"
-            )));
-        }
-    } else if let Some(c) =
-        (1..joint_fields.len()).find(|&c| joint_fields[..c].contains(&joint_fields[c]))
-    {
-        return Err(err(format!(
-            "header field {} names joint `{}` a second time",
-            c + first_joint + 1,
-            joint_fields[c]
-        )));
-    }
-    Ok(Some((
-        has_time,
-        joint_fields.iter().map(|s| s.to_string()).collect(),
-    )))
-}
-
-fn csv_error(e: csv::Error, path: &Path) -> Error {
-    Error::Csv {
-        path: path.to_path_buf(),
-        line: e.position().map_or(0, |p| p.line() as usize),
-        message: e.to_string(),
-    }
-}
-
-fn parse_joint_csv(
-    bytes: &[u8],
-    path: &Path,
-    expected_joints: Option<&[&str]>,
-) -> Result<JointCsv> {
-    let err = |line: usize, message: String| Error::Csv {
-        path: path.to_path_buf(),
-        line,
-        message,
-    };
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .comment(Some(b'#'))
-        .from_reader(bytes);
-    let mut record = csv::StringRecord::new();
-    let mut names: Option<Vec<String>> = None;
-    let mut has_time = false;
-    let mut width: Option<usize> = None;
-    let mut first_row = true;
-    let mut rows = Vec::new();
-    let mut times = Vec::new();
-    while reader
-        .read_record(&mut record)
-        .map_err(|e| csv_error(e, path))?
-    {
-        let line_no = record.position().map_or(0, |p| p.line() as usize);
-        // Whitespace-only lines, and comments after leading whitespace.
-        if record.iter().all(str::is_empty) || record[0].starts_with('#') {
-            continue;
-        }
-        if std::mem::take(&mut first_row)
-            && let Some((time, header)) = parse_header(&record, line_no, path, expected_joints)?
-        {
-            has_time = time;
-            width = Some(record.len());
-            names = Some(header);
-            continue;
-        }
-        let mut values = Vec::with_capacity(record.len());
-        for (c, f) in record.iter().enumerate() {
-            match f.parse::<f64>() {
-                Ok(v) if v.is_finite() => values.push(v),
-                _ => {
-                    return Err(err(
-                        line_no,
-                        format!("field {} `{f}` is not a finite number", c + 1),
-                    ));
-                }
-            }
-        }
-        let want = width.or_else(|| expected_joints.map(<[&str]>::len));
-        if let Some(want) = want
-            && values.len() != want
-        {
-            return Err(err(
-                line_no,
-                format!("{} fields, expected {want}", values.len()),
-            ));
-        }
-        width = Some(values.len());
-        if has_time {
-            let t = values.remove(0);
-            if let Some(&prev) = times.last()
-                && t <= prev
-            {
-                return Err(err(line_no, format!("time {t} s is not after {prev} s")));
-            }
-            times.push(t);
-        }
-        rows.push(values);
-    }
-    Ok(JointCsv {
-        joint_names: names,
-        times_s: has_time.then_some(times),
-        rows,
-    })
+    nf_io::read_joint_csv(path, expected_joints).map_err(from_nf_io(path))
 }
 
 /// Writes a joint-trajectory CSV with a header (`time_s` first when `times_s` is given),
@@ -604,82 +449,42 @@ pub fn write_joint_csv(
             expected: rows.len(),
         });
     }
-    let csv_err = |e: csv::Error| Error::Csv {
-        path: path.to_path_buf(),
-        line: e.position().map_or(0, |p| p.line() as usize),
-        message: e.to_string(),
-    };
-    let mut writer = csv::Writer::from_writer(Vec::new());
-    let mut header: Vec<&str> = Vec::with_capacity(joint_names.len() + 1);
-    if times_s.is_some() {
-        header.push("time_s");
+    if let Some(row) = rows.iter().find(|r| r.len() != joint_names.len()) {
+        return Err(Error::Length {
+            what: "csv row",
+            got: row.len(),
+            expected: joint_names.len(),
+        });
     }
-    header.extend_from_slice(joint_names);
-    writer.write_record(&header).map_err(csv_err)?;
-    let mut fields: Vec<String> = Vec::with_capacity(joint_names.len() + 1);
-    for (i, row) in rows.iter().enumerate() {
-        if row.len() != joint_names.len() {
-            return Err(Error::Length {
-                what: "csv row",
-                got: row.len(),
-                expected: joint_names.len(),
-            });
-        }
-        fields.clear();
-        if let Some(t) = times_s {
-            fields.push(format!("{}", t[i]));
-        }
-        fields.extend(row.iter().map(|v| format!("{v}")));
-        writer.write_record(&fields).map_err(csv_err)?;
-    }
-    let bytes = writer.into_inner().map_err(|e| Error::Csv {
-        path: path.to_path_buf(),
-        line: 0,
-        message: e.to_string(),
-    })?;
+    let bytes = nf_io::table::joint_csv_bytes(path, joint_names, times_s, rows)
+        .map_err(from_nf_io(path))?;
     write_atomic(path, &bytes)
+}
+
+/// This crate's error for one of `nf-io`'s (CSV, size limit, OS) about `path`.
+fn from_nf_io(path: &Path) -> impl FnOnce(nf_io::Error) -> Error + '_ {
+    move |e| match e {
+        nf_io::Error::Csv {
+            path,
+            line,
+            message,
+        } => Error::Csv {
+            path,
+            line,
+            message,
+        },
+        nf_io::Error::TooLarge { path, bytes, limit } => Error::TooLarge { path, bytes, limit },
+        nf_io::Error::Io { path, source, .. } => Error::Io { path, source },
+        other => Error::Io {
+            path: path.to_path_buf(),
+            source: other.into(),
+        },
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn check_err(text: &str, expected: Option<&[&str]>, line: usize, needle: &str) {
-        match parse_joint_csv(text.as_bytes(), Path::new("q.csv"), expected) {
-            Err(e @ Error::Csv { line: l, .. }) => {
-                let msg = e.to_string();
-                assert_eq!(l, line, "{msg}");
-                assert!(msg.contains(needle) && msg.contains("q.csv"), "{msg}");
-            }
-            other => panic!("expected a csv error, got {other:?}"),
-        }
-    }
-
-    #[test]
-    fn csv_parses_and_reports_lines() {
-        let ok = parse_joint_csv(
-            b"# comment\ntime_s,a,b\n0,1,2\n\n0.5,3,4\n",
-            Path::new("q.csv"),
-            Some(&["a", "b"]),
-        )
-        .unwrap();
-        assert_eq!(ok.rows, vec![vec![1.0, 2.0], vec![3.0, 4.0]]);
-        assert_eq!(ok.times_s, Some(vec![0.0, 0.5]));
-        let bare = parse_joint_csv(b"1,2\n3,4\n", Path::new("q.csv"), None).unwrap();
-        assert_eq!(bare.joint_names, None);
-        assert_eq!(bare.rows.len(), 2);
-        check_err("1,2\n3,x\n", None, 2, "`x`");
-        check_err("1,2\n3,4,5\n", None, 2, "3 fields, expected 2");
-        check_err(
-            "a,c\n1,2\n",
-            Some(&["a", "b"]),
-            1,
-            "expected [\"a\", \"b\"]",
-        );
-        check_err("1,2,3\n", Some(&["a", "b"]), 1, "expected 2");
-        check_err("time_s,a\n1,0\n0.5,0\n", None, 3, "not after");
-        check_err("1,nan\n", None, 1, "not a finite number");
-    }
 
     #[test]
     fn json_round_trip_and_validation() {

@@ -78,7 +78,14 @@ impl Generator {
             .with_context(|| format!("ik for {} scene {p:?}", task.name()))?;
         let t: Vec<f64> = (0..STEPS).map(|i| i as f64 / (STEPS - 1) as f64).collect();
         let q: Vec<f64> = qs.iter().flat_map(|q| q.iter().copied()).collect();
-        Ok(Trajectory::new(t, q, 7)?)
+        // The arm's joint names in the header, so that `cargo xtask fk` reads the file as is.
+        let names = self
+            .chain
+            .joint_names()
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        Ok(Trajectory::new(t, q, 7)?.with_joint_names(names)?)
     }
 
     /// One demonstration: rendered scene, joint trajectory, task parameters.

@@ -221,7 +221,7 @@ impl Cnmp {
         let t = Tensor::from_vec(ts, (1, tr.steps(), 1), &self.device)?;
         let (mean, _) = self.forward(&cond, &obs, &t)?;
         let q: Vec<f64> = mean.flatten_all()?.to_dtype(DType::F64)?.to_vec1()?;
-        Trajectory::new(tr.t().to_vec(), q, self.dof)
+        Trajectory::new(tr.t().to_vec(), q, self.dof)?.with_joint_names(tr.joint_names().to_vec())
     }
 }
 
