@@ -1,9 +1,10 @@
 //! `cargo xtask sdf`: signed distances of the user's points to the user's mesh.
 //!
-//! Points in: CSV (`x,y,z` per line; a non-numeric first line is taken as a header; `#` comments)
+//! Points in: CSV (`x,y,z` per line, through `nf_io::table` and the `csv` crate; an optional
+//! header line of names; `#` comments), `.txt` (sdf-data's XYZ text: `x y z` or `x,y,z` per line)
 //! or `.npy` (`float32`/`float64`, shape `(n, 3)`, C order; read by `sdf_data::read_npy_points`).
 //! A closed mesh whose faces point inward is flipped (and the command says so).
-//! Out: CSV `x,y,z,sdf` with a header line, or `.npy` `float64` shape `(n, 4)` (columns x, y, z, sdf).
+//! Out: CSV `x,y,z,sdf` with a header line (`.csv` or `.txt`, through the `csv` crate), or `.npy` `float64` shape `(n, 4)` (columns x, y, z, sdf).
 //! Distances are in the mesh's units, negative inside.
 
 use std::path::Path;
@@ -22,9 +23,17 @@ fn is_npy(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("npy"))
 }
 
-fn is_csv(path: &Path) -> bool {
+fn is_txt(path: &Path) -> bool {
     path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv") || e.eq_ignore_ascii_case("txt"))
+        .is_some_and(|e| e.eq_ignore_ascii_case("txt"))
+}
+
+/// `.csv`, or `.txt` (read as XYZ text, written as CSV).
+fn is_csv(path: &Path) -> bool {
+    is_txt(path)
+        || path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
 /// Reads `(n, 3)` points from CSV or `.npy`.
@@ -35,39 +44,34 @@ fn read_points(path: &Path) -> anyhow::Result<Vec<Point3<f64>>> {
         // The bounded reader of sdf-data: shape, dtype and order checked against the file's
         // length before anything is allocated.
         sdf_data::read_npy_points(&bytes, path)?
+    } else if is_txt(path) {
+        // Whitespace- or comma-separated `x y z` (or `x y z nx ny nz`): sdf-data's XYZ reader.
+        sdf_data::read_cloud(path)?.points
     } else if is_csv(path) {
-        let text = std::str::from_utf8(&bytes)
-            .with_context(|| format!("`{}` is not utf-8 text", path.display()))?;
-        let mut pts = Vec::new();
-        let mut first_data_line = true;
-        for (l, line) in text.lines().enumerate() {
-            let line = line.split('#').next().unwrap_or("").trim();
-            if line.is_empty() {
-                continue;
-            }
-            let fields: Vec<&str> = line
-                .split([',', ';', ' ', '\t'])
-                .filter(|s| !s.is_empty())
-                .collect();
-            let parsed: Result<Vec<f64>, _> = fields.iter().map(|s| s.parse::<f64>()).collect();
-            match parsed {
-                Ok(v) if v.len() == 3 => pts.push(Point3::new(v[0], v[1], v[2])),
-                Ok(v) => bail!(
-                    "`{}` line {}: {} values, expected 3 (x,y,z)",
-                    path.display(),
-                    l + 1,
-                    v.len()
-                ),
-                Err(_) if first_data_line => {} // header
-                Err(e) => bail!(
-                    "`{}` line {}: malformed number ({e}): `{line}`",
-                    path.display(),
-                    l + 1
-                ),
-            }
-            first_data_line = false;
+        let table = nf_io::table::parse_table(&bytes, path)?;
+        if let Some(names) = &table.names
+            && names.len() != 3
+        {
+            bail!(
+                "`{}`: header {names:?} has {} columns, expected 3 (x,y,z)",
+                path.display(),
+                names.len()
+            );
         }
-        pts
+        if let Some(row) = table.rows.first()
+            && row.len() != 3
+        {
+            bail!(
+                "`{}`: {} values per row, expected 3 (x,y,z)",
+                path.display(),
+                row.len()
+            );
+        }
+        table
+            .rows
+            .iter()
+            .map(|r| Point3::new(r[0], r[1], r[2]))
+            .collect()
     } else {
         bail!(
             "points file `{}`: unknown extension (expected .csv, .txt or .npy)",
@@ -105,12 +109,12 @@ fn write_output(path: &Path, points: &[Point3<f64>], sdf: &[f64]) -> anyhow::Res
         }
         buf
     } else if is_csv(path) {
-        let mut s = String::with_capacity(points.len() * 80);
-        s.push_str("x,y,z,sdf\n");
-        for (p, d) in points.iter().zip(sdf) {
-            s.push_str(&format!("{:?},{:?},{:?},{:?}\n", p.x, p.y, p.z, d));
-        }
-        s.into_bytes()
+        let rows: Vec<Vec<f64>> = points
+            .iter()
+            .zip(sdf)
+            .map(|(p, d)| vec![p.x, p.y, p.z, *d])
+            .collect();
+        nf_io::table::table_bytes(path, Some(&["x", "y", "z", "sdf"]), &rows)?
     } else {
         bail!(
             "output `{}`: unknown extension (expected .csv, .txt or .npy)",
