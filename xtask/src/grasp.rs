@@ -43,6 +43,28 @@ impl Preset {
     }
 }
 
+/// The user's `--config` of an evaluation: its fit configuration over `preset`'s and the
+/// file's record for the report.
+fn user_config(
+    preset: Preset,
+    seed: u64,
+    config: Option<&Path>,
+) -> anyhow::Result<Option<experiment::UserConfig>> {
+    let Some(path) = config else {
+        return Ok(None);
+    };
+    let transfer = preset.resolve(Part::Handle, seed, Some(path))?.transfer;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the configuration `{}`", path.display()))?;
+    let file = path.display().to_string();
+    let record = experiments::config::record(&file, &text);
+    Ok(Some(experiment::UserConfig {
+        transfer,
+        record,
+        file,
+    }))
+}
+
 /// candle's element-wise thread pool (`CANDLE_NUM_THREADS`) spin-waits on its workers; on a
 /// loaded 2-core machine that made every fit step 2–3× slower than one thread (measured:
 /// 82 → 210 ms). Unless the user chose, run candle's element-wise ops on one thread; matmuls
@@ -181,6 +203,11 @@ pub struct EvalArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// A TOML file over the preset: its `[transfer]` keys (as in
+    /// `crates/grasp-transfer/presets/*.toml`) replace the preset's fit configuration and
+    /// `--seed`'s; the report embeds the file.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Size of the whole-object self-alignment experiment (default: `--preset`).
     #[arg(long, value_enum)]
     alignment: Option<Preset>,
@@ -812,6 +839,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             .physics
             .then(|| experiments::grasp::physics::PhysicsSettings::for_size(args.preset.into())),
         methods,
+        user_config: user_config(args.preset, args.seed, args.config.as_deref())?,
     };
     let o = experiment::run_and_report(&models, &whole, &settings, &out, &mut util::progress_line)?;
     println!("report: {}", o.report.display());
@@ -877,7 +905,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
             &dir,
             None,
             ctx.seed,
-            None,
+            ctx.config.as_deref(),
             ctx.restart,
             ctx.break_lock,
             false,
@@ -895,7 +923,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
             &dir,
             None,
             ctx.seed,
-            None,
+            ctx.config.as_deref(),
             ctx.restart,
             ctx.break_lock,
             true,
@@ -912,6 +940,7 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
             preset.into(),
         )),
         methods: Method::ALL.to_vec(),
+        user_config: user_config(preset, ctx.seed, ctx.config.as_deref())?,
     };
     let o = experiment::run_and_report(&models, &whole, &settings, &out, &mut util::progress_line)?;
     Ok(Outcome::Ran {

@@ -114,6 +114,11 @@ pub struct EvalArgs {
     /// Seed of the random pixel subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// A TOML file over the inference preset: its `[infer]` keys (as in
+    /// `crates/experiments/presets/nfmp-train-quick.toml`) replace the preset's; `--out`'s JSON
+    /// embeds the file, the preset and the inference settings that ran.
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 pub fn gen_data(args: GenDataArgs) -> anyhow::Result<()> {
@@ -320,7 +325,14 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     let scenes: Vec<nfmp::SceneImage> = demos.iter().map(|d| d.scene.clone()).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let t0 = std::time::Instant::now();
-    let inf = nfmp::infer_many(&model, &scenes, &quick_infer_config(), false, &mut rng)?;
+    let run: experiments::config::RunConfig<nfmp::presets::Preset> =
+        experiments::config::run_config(
+            "crates/experiments/presets/nfmp-train-quick.toml",
+            experiments::nfmp::TRAIN_QUICK,
+            args.config.as_deref(),
+        )?;
+    let infer_cfg = run.value.infer;
+    let inf = nfmp::infer_many(&model, &scenes, &infer_cfg, false, &mut rng)?;
     let mut errs = Vec::new();
     for (r, d) in inf.iter().zip(&demos) {
         let e = nfmp::mean_joint_error_deg(&r.trajectory, &d.trajectory)
@@ -371,7 +383,8 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             .collect();
         write_atomic(
             out,
-            serde_json::to_string_pretty(&serde_json::json!({"mean_deg": mean, "worst_deg": worst, "scenes": rows, "retrieval": retrieval, "seed": args.seed, "commit": crate::util::git_commit()}))?
+            serde_json::to_string_pretty(&serde_json::json!({"mean_deg": mean, "worst_deg": worst, "scenes": rows, "retrieval": retrieval, "seed": args.seed, "commit": crate::util::git_commit(),
+                "infer": infer_cfg, "preset_file": run.record}))?
                 .as_bytes(),
         )?;
     }

@@ -43,6 +43,14 @@ pub struct ReproduceArgs {
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// A TOML file read over the size's preset: any subset of the keys of the reproduction's
+    /// preset file (`crates/experiments/presets/thesis-<size>.toml` for `thesis`,
+    /// `crates/experiments/presets/nfmp-<size>.toml` for `nfmp`,
+    /// `crates/grasp-transfer/presets/<size>.toml` for `grasp-transfer`: `[train]`,
+    /// `[train.model]`, `[pools]` for the trainings, `[transfer]` for the evaluation); the
+    /// report embeds it. One reproduction at a time: their preset files differ.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Size of grasp transfer's whole-object self-alignment experiment (default: the run's).
     /// At the paper's size it is 20 trainings of 2000 epochs; `docs/experiments.md` has its
     /// measured cost on 2 cores.
@@ -81,6 +89,8 @@ pub struct Ctx {
     pub restart: bool,
     /// Break stale locks of model folders (`--break-lock`).
     pub break_lock: bool,
+    /// A user's TOML over the reproduction's preset (`--config`).
+    pub config: Option<PathBuf>,
 }
 
 impl Ctx {
@@ -92,6 +102,7 @@ impl Ctx {
             seed: self.seed,
             alignment: self.alignment.into(),
             commit: util::git_commit(),
+            config: self.config.clone(),
         }
     }
 }
@@ -135,6 +146,15 @@ fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
 }
 
 pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
+    if let Some(path) = &args.config {
+        match args.target {
+            Target::Thesis | Target::Nfmp | Target::GraspTransfer => {}
+            Target::All => anyhow::bail!(
+                "--config `{}` needs one reproduction (`thesis`, `grasp-transfer` or `nfmp`): their preset files differ",
+                path.display()
+            ),
+        }
+    }
     let mode = match args.size.given() {
         Some(mode) => mode,
         None => {
@@ -156,6 +176,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         alignment,
         restart: args.restart,
         break_lock: args.break_lock,
+        config: args.config.clone(),
     };
     util::check_outputs(&[], &[util::Output::Folder(&ctx.out_root)])?;
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;

@@ -131,6 +131,125 @@ fn train_infer_and_eval_on_a_user_folder() {
     );
     let eval = std::fs::read_to_string(d.join("eval.json")).unwrap();
     assert!(eval.contains("\"retrieval\""), "{eval}");
+
+    // `eval nfmp --config`: the user's `[infer]` keys over the preset run, and the JSON records
+    // them with the file and the preset it was read over.
+    let few = "[infer]\nsteps = 3\npixels_per_scene = 64\n";
+    std::fs::write(d.join("few.toml"), few).unwrap();
+    let (code, err) = xtask(
+        d,
+        &[
+            "eval",
+            "nfmp",
+            "--model",
+            "model",
+            "--data",
+            "data/test_4x4",
+            "--out",
+            "few.json",
+            "--config",
+            "few.toml",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("few.json")).unwrap()).unwrap();
+    assert_eq!(eval["infer"]["steps"], 3);
+    assert_eq!(eval["infer"]["pixels_per_scene"], 64);
+    let preset = experiments::nfmp::quick_infer_config();
+    assert_ne!(preset.steps, 3, "the test must change a number");
+    assert_eq!(eval["infer"]["lr"], preset.lr);
+    assert_eq!(eval["preset_file"]["file"], "few.toml");
+    assert_eq!(eval["preset_file"]["toml"], few);
+    assert_eq!(
+        eval["preset_file"]["over"]["file"],
+        "crates/experiments/presets/nfmp-train-quick.toml"
+    );
+
+    inferred_trajectories_are_what_fk_reads(d, scene);
+}
+
+/// A serial robot of seven revolute joints named `q1`…`q7` (the user folder's joint names),
+/// with alternating axes and 0.1 m links, limits wide enough for any trajectory.
+fn seven_joint_urdf() -> String {
+    let mut s =
+        String::from("<?xml version=\"1.0\"?>\n<robot name=\"seven\">\n  <link name=\"l0\"/>\n");
+    let axes = ["0 0 1", "0 1 0", "1 0 0"];
+    for j in 1..=7 {
+        s.push_str(&format!(
+            "  <link name=\"l{j}\"/>\n  <joint name=\"q{j}\" type=\"revolute\">\n    <parent link=\"l{}\"/><child link=\"l{j}\"/>\n    <origin xyz=\"0.1 0.02 0.05\" rpy=\"0 0 0\"/>\n    <axis xyz=\"{}\"/>\n    <limit lower=\"-100\" upper=\"100\" effort=\"1\" velocity=\"1\"/>\n  </joint>\n",
+            j - 1,
+            axes[j % 3]
+        ));
+    }
+    s.push_str("</robot>\n");
+    s
+}
+
+/// One joint-trajectory format: the CSV `nfmp-infer` writes is what `fk` reads, and the fk of
+/// each row equals robot-io's FK of the trajectory the library's `nfmp::infer` returns for the
+/// same model, scene, settings and seed (< 1e-9 in every matrix entry).
+fn inferred_trajectories_are_what_fk_reads(d: &Path, scene: &str) {
+    std::fs::write(d.join("seven.urdf"), seven_joint_urdf()).unwrap();
+    let (code, err) = xtask(
+        d,
+        &[
+            "nfmp-infer",
+            "--model",
+            "model",
+            "--scene",
+            scene,
+            "--out",
+            "traj.csv",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let text = std::fs::read_to_string(d.join("traj.csv")).unwrap();
+    assert!(text.starts_with("time_s,q1,q2,q3,q4,q5,q6,q7\n"), "{text}");
+    let (code, err) = xtask(
+        d,
+        &[
+            "fk",
+            "--urdf",
+            "seven.urdf",
+            "--joints",
+            "traj.csv",
+            "--out",
+            "fk.json",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let fk: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("fk.json")).unwrap()).unwrap();
+
+    let dev = candle_core::Device::Cpu;
+    let model = nfmp::NfmpModel::load(&d.join("model"), &dev).unwrap();
+    let image = nfmp::SceneImage::read_png(&d.join(scene)).unwrap();
+    let cfg = experiments::nfmp::quick_infer_config();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let traj = nfmp::infer(&model, &image, &cfg, &mut rng)
+        .unwrap()
+        .trajectory;
+    let chain = robot_io::load_urdf(&d.join("seven.urdf"), None).unwrap();
+    let rows = fk["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), traj.steps());
+    let mut frames = vec![nalgebra::Isometry3::identity(); chain.num_links()];
+    let mut worst = 0.0f64;
+    for (i, row) in rows.iter().enumerate() {
+        chain.forward_kinematics(traj.row(i), &mut frames).unwrap();
+        let links = row["base_from_link"].as_array().unwrap();
+        assert_eq!(links.len(), frames.len());
+        for (m, f) in links.iter().zip(&frames) {
+            let h = f.to_homogeneous();
+            for r in 0..4 {
+                for c in 0..4 {
+                    let v = m[r][c].as_f64().unwrap();
+                    worst = worst.max((v - h[(r, c)]).abs());
+                }
+            }
+        }
+    }
+    assert!(worst < 1e-9, "largest fk difference {worst:e}");
 }
 
 #[test]

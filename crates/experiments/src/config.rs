@@ -77,6 +77,57 @@ fn merge<'a>(user: &mut DeTable<'a>, base: DeTable<'a>) {
     }
 }
 
+/// The configuration a run used, with what its report embeds: the shipped preset of its size,
+/// or a user's file (`--config`) read over that preset.
+#[derive(Clone, Debug)]
+pub struct RunConfig<T> {
+    /// The configuration.
+    pub value: T,
+    /// The record the report's JSON embeds ([`record`]; for a user's file, the file's record
+    /// with the preset's under `"over"`).
+    pub record: serde_json::Value,
+    /// One Markdown phrase naming the file(s) and their hashes, for the report's text.
+    pub label: String,
+}
+
+/// The configuration of a run: the preset `file` (repository path) with text `text`, or with
+/// `user`, that file read over it ([`load_over`]); errors name the user's file, the line and
+/// the key.
+pub fn run_config<T: DeserializeOwned>(
+    file: &str,
+    text: &str,
+    user: Option<&Path>,
+) -> Result<RunConfig<T>> {
+    let preset_label = format!("`{file}` (FNV-1a `{:016x}`)", fnv1a64(text));
+    let Some(path) = user else {
+        let value = toml::from_str(text).map_err(|e| Error::PresetParse {
+            message: format!("{file}: {}", e.message()),
+        })?;
+        return Ok(RunConfig {
+            value,
+            record: record(file, text),
+            label: preset_label,
+        });
+    };
+    let user_text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        action: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let origin = path.display().to_string();
+    let value = parse_over(text, &user_text, &origin)?;
+    let mut rec = record(&origin, &user_text);
+    rec["over"] = record(file, text);
+    Ok(RunConfig {
+        value,
+        record: rec,
+        label: format!(
+            "`{origin}` (FNV-1a `{:016x}`, the user's file) over {preset_label}",
+            fnv1a64(&user_text)
+        ),
+    })
+}
+
 /// The record of a preset file that a report embeds: its path in the repository (or the user's
 /// file), the FNV-1a 64-bit hash of its text, and the text itself.
 pub fn record(file: &str, text: &str) -> serde_json::Value {
@@ -114,6 +165,23 @@ mod tests {
         assert_eq!(fnv1a64(""), 0xcbf2_9ce4_8422_2325);
         assert_eq!(fnv1a64("a"), 0xaf63_dc4c_8601_ec8c);
         assert_eq!(fnv1a64("foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn a_run_config_records_the_users_file_over_the_preset() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("mine.toml");
+        std::fs::write(&p, "[inner]\nb = 5.0\n").unwrap();
+        let run: RunConfig<Outer> = run_config("presets/p.toml", PRESET, Some(&p)).unwrap();
+        assert_eq!(run.value.inner, Inner { a: 1, b: 5.0 });
+        assert_eq!(run.record["toml"], "[inner]\nb = 5.0\n");
+        assert_eq!(run.record["over"]["file"], "presets/p.toml");
+        assert_eq!(run.record["over"]["toml"], PRESET);
+        assert!(run.label.contains("mine.toml") && run.label.contains("presets/p.toml"));
+        let plain: RunConfig<Outer> = run_config("presets/p.toml", PRESET, None).unwrap();
+        assert_eq!(plain.value.inner, Inner { a: 1, b: 2.0 });
+        assert_eq!(plain.record["file"], "presets/p.toml");
+        assert!(plain.record.get("over").is_none());
     }
 
     #[test]

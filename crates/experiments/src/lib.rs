@@ -52,6 +52,11 @@ pub struct Reproduction {
     pub alignment: Size,
     /// The code version recorded in the reports (e.g. a git commit); the caller finds it.
     pub commit: String,
+    /// A user's TOML file read over the size's preset (`--config`), in the layout of the
+    /// reproduction's preset file (`presets/thesis-<size>.toml`, `presets/nfmp-<size>.toml`,
+    /// grasp-transfer's `presets/<size>.toml`); the report embeds it with the preset. `None`
+    /// runs the preset.
+    pub config: Option<PathBuf>,
 }
 
 /// What a reproduction reports when it finishes.

@@ -64,6 +64,8 @@ struct Record<'a> {
     git_commit: String,
     config: &'a ThesisConfig,
     preset_file: serde_json::Value,
+    #[serde(skip)]
+    config_label: String,
     timings_s: Timings,
     spectral_bias: &'a [SpectralVariant],
     alignment_baseline: &'a AlignBaseline,
@@ -168,7 +170,12 @@ fn align_figure(images: &AlignImages, results: &[AlignVariant], max_cols: usize)
 /// Runs both figures and writes the report into `<out_root>/thesis/`.
 pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
     let total = Instant::now();
-    let cfg = config(ctx.size);
+    let run: crate::config::RunConfig<ThesisConfig> = crate::config::run_config(
+        &config_file(ctx.size),
+        config_text(ctx.size),
+        ctx.config.as_deref(),
+    )?;
+    let cfg = run.value.clone();
     let dir = ctx.out_root.join("thesis");
 
     let t = Instant::now();
@@ -193,7 +200,8 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> Result<Outcome> {
         seed: ctx.seed,
         git_commit: ctx.commit.clone(),
         config: &cfg,
-        preset_file: crate::config::record(&config_file(ctx.size), config_text(ctx.size)),
+        preset_file: run.record.clone(),
+        config_label: run.label.clone(),
         timings_s: timings,
         spectral_bias: &spectral,
         alignment_baseline: &baseline,
@@ -349,6 +357,11 @@ fn report_markdown(r: &Record) -> String {
         r.timings_s.total,
         r.timings_s.spectral_bias,
         r.timings_s.alignment
+    );
+    let _ = writeln!(
+        s,
+        "Configuration {}; its text is in `thesis.json`.",
+        r.config_label
     );
     let _ = writeln!(
         s,

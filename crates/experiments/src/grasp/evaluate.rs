@@ -161,6 +161,7 @@ pub fn evaluate(
     baselines: &PartBaselines,
     size: Size,
     protocol: &ViewProtocol,
+    transfer: &grasp_transfer::TransferConfig,
     seed: u64,
     figures: &Path,
     figure_names: &mut Vec<(String, String)>,
@@ -168,7 +169,7 @@ pub fn evaluate(
     progress: Progress,
 ) -> crate::Result<Vec<ObjectResult>> {
     let n_obj = objects_per_category(size);
-    let mut cfg = transfer_config(size, seed);
+    let mut cfg = transfer.clone();
     cfg.filter_collisions = false;
     cfg.mesh_resolution = 0;
     let mut out = Vec::new();
@@ -388,6 +389,31 @@ pub struct EvalSettings {
     pub physics: Option<super::physics::PhysicsSettings>,
     /// The methods to run ([`Method::ALL`] in the reproduction).
     pub methods: Vec<Method>,
+    /// A user's configuration (`--config`): the fit configuration it gives (its `[transfer]`
+    /// keys over the size's preset) and the record of the file that the report embeds.
+    /// `None`: the size's preset ([`transfer_config`]).
+    pub user_config: Option<UserConfig>,
+}
+
+/// A user's configuration file read over the grasp-transfer preset (`--config`).
+#[derive(Clone, Debug)]
+pub struct UserConfig {
+    /// The fit configuration it gives.
+    pub transfer: grasp_transfer::TransferConfig,
+    /// The file's record ([`crate::config::record`]), embedded in `results.json`.
+    pub record: serde_json::Value,
+    /// The file's name as given, for the report's text.
+    pub file: String,
+}
+
+impl EvalSettings {
+    /// The fit configuration of the evaluation: the user's, or the size's preset with `seed`.
+    pub fn transfer_config(&self) -> grasp_transfer::TransferConfig {
+        match &self.user_config {
+            Some(u) => u.transfer.clone(),
+            None => transfer_config(self.size, self.seed),
+        }
+    }
 }
 
 /// Runs the evaluation for every `(part, model, seconds this run spent training it)` and writes
@@ -430,6 +456,7 @@ pub fn run_and_report(
             &baselines,
             preset,
             &protocol,
+            &settings.transfer_config(),
             seed,
             &figures,
             &mut fig_list,
@@ -443,6 +470,15 @@ pub fn run_and_report(
     let commit = &settings.commit;
     let mut md = String::new();
     training_section(&mut md, preset, seed, commit, models);
+    if let Some(u) = &settings.user_config {
+        let text = u.record["toml"].as_str().unwrap_or_default();
+        let _ = writeln!(
+            md,
+            "The fit configuration is the preset's with the user's file `{}` (FNV-1a `{:016x}`; its text is in `results.json`, `config_file`) read over it.\n",
+            u.file,
+            crate::config::fnv1a64(text)
+        );
+    }
     let totals = transfer_section(&mut md, preset, &protocol, &all);
     if let Some(c) = &checker {
         super::physics::physics_section(&mut md, c, &all);
@@ -492,7 +528,8 @@ pub fn run_and_report(
             "runs": m.runs,
             "canonical_from_grasp": rows(&m.canonical_from_grasp().map(|g| g.to_homogeneous()).unwrap_or_else(|_| nalgebra::Matrix4::identity())),
         })).collect::<Vec<_>>(),
-        "transfer_config": transfer_config(preset, seed),
+        "transfer_config": settings.transfer_config(),
+        "config_file": settings.user_config.as_ref().map(|u| &u.record),
         "physics": settings.physics,
         "view_protocol": protocol,
         "alignment_preset": alignment_preset,

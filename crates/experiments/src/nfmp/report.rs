@@ -600,7 +600,12 @@ fn run_baselines(
 /// Runs the reproduction and writes `<out_root>/nfmp/REPORT.md`, `results.json` and the figures.
 pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcome> {
     let start = Instant::now();
-    let cfg = mode_config(ctx.size);
+    let run: crate::config::RunConfig<ModeConfig> = crate::config::run_config(
+        &mode_file(ctx.size),
+        mode_text(ctx.size),
+        ctx.config.as_deref(),
+    )?;
+    let cfg = run.value.clone();
     let out = ctx.out_root.join("nfmp");
     let dev = Device::Cpu;
     let generator = Generator::new()?;
@@ -639,7 +644,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
         "seed": ctx.seed,
         "commit": commit,
         "seconds": seconds,
-        "preset_file": crate::config::record(&mode_file(ctx.size), mode_text(ctx.size)),
+        "preset_file": run.record,
         "config": cfg,
         "tasks": tasks,
     });
@@ -647,7 +652,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
         &out.join("results.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
-    let (md, summary) = markdown(ctx, &cfg, &tasks, &commit, seconds);
+    let (md, summary) = markdown(ctx, &cfg, &run.label, &tasks, &commit, seconds);
     let report = out.join("REPORT.md");
     write_atomic(&report, md.as_bytes())?;
     Ok(Outcome {
@@ -662,15 +667,14 @@ fn header_and_configuration(
     s: &mut String,
     ctx: &Reproduction,
     cfg: &ModeConfig,
+    config_label: &str,
     commit: &str,
     seconds: f64,
 ) {
     let _ = writeln!(s, "# NFMP reproduction ({:?} mode)\n", ctx.size);
     let _ = writeln!(
         s,
-        "Configuration `{}` (FNV-1a `{:016x}`; its text is in `results.json`).\n",
-        mode_file(ctx.size),
-        crate::config::fnv1a64(mode_text(ctx.size))
+        "Configuration {config_label}; its text is in `results.json`.\n"
     );
     let _ = writeln!(
         s,
@@ -802,12 +806,13 @@ fn retrieval_section(s: &mut String, retrieval_rows: &[String]) -> usize {
 fn markdown(
     ctx: &Reproduction,
     cfg: &ModeConfig,
+    config_label: &str,
     tasks: &[TaskResult],
     commit: &str,
     seconds: f64,
 ) -> (String, String) {
     let mut s = String::new();
-    header_and_configuration(&mut s, ctx, cfg, commit, seconds);
+    header_and_configuration(&mut s, ctx, cfg, config_label, commit, seconds);
     let mut claim_rows = Vec::new();
     let mut retrieval_rows = Vec::new();
     for t in tasks {
