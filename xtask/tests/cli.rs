@@ -1,8 +1,11 @@
 //! Process-level tests of `cargo xtask`: the output guard refuses before any work (issue 18's
-//! reproductions), and out-of-range or ignored command-line numbers are errors.
+//! reproductions), out-of-range or ignored command-line numbers are errors, every "no result"
+//! (no grasp, an unreachable IK target) exits non-zero with a message, and `--config` is read
+//! over the preset and embedded in the report.
 //!
-//! Each test runs the built binary in a fresh temporary folder; every refusal happens before
-//! the command reads or computes anything, so the tests take milliseconds each.
+//! Each test runs the built binary in a fresh temporary folder; the refusals happen before the
+//! command reads or computes anything (milliseconds each), the "no result" runs and the smoke
+//! thesis reproduction take seconds.
 
 use std::path::Path;
 use std::process::Command;
@@ -419,4 +422,185 @@ fn sizes_are_spelled_preset_and_the_old_flags_are_deprecated_aliases() {
     assert_eq!(code, 2, "{err}");
     let (code, err) = run(&["gen-data", "nfmp", "--quick", "--smoke", "--out", "x"]);
     assert_eq!(code, 2, "{err}");
+}
+
+/// Asserts a run that found no result: exit 1 (an error, not a usage error) and a message
+/// containing each of `needles`.
+fn assert_no_result(dir: &Path, args: &[&str], needles: &[&str]) {
+    let (code, out, err) = xtask_out(dir, args);
+    assert_eq!(code, 1, "{args:?}\nstdout: {out}\nstderr: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: `{n}` not in\n{err}");
+    }
+}
+
+#[test]
+fn an_unreachable_ik_target_exits_non_zero_naming_it() {
+    // The one-joint robot's `arm` link sits at the base origin: a target 5 m away is out of
+    // reach of every joint value.
+    let target = r#"{"frame": "base", "base_from_target": [[[1,0,0,5],[0,1,0,0],[0,0,1,0],[0,0,0,1]]],
+        "config": {"position_only": true, "restarts": 2}}"#;
+    let dir = folder_with(&[("one.urdf", URDF), ("target.json", target)]);
+    let args = [
+        "ik",
+        "--urdf",
+        "one.urdf",
+        "--link",
+        "arm",
+        "--target",
+        "target.json",
+        "--out",
+        "ik.json",
+    ];
+    assert_no_result(
+        dir.path(),
+        &args,
+        &["1 of 1 targets not reached", "target 0"],
+    );
+    // A reachable target (the link's own pose at j = 0) exits 0 through the same path.
+    let reachable = r#"{"frame": "base", "base_from_target": [[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]],
+        "config": {"position_only": true, "restarts": 2}}"#;
+    std::fs::write(dir.path().join("target.json"), reachable).unwrap();
+    let (code, err) = xtask(dir.path(), &args);
+    assert_eq!(code, 0, "{err}");
+}
+
+/// A part model folder with fresh (untrained) weights at the smoke size.
+fn untrained_part_model(dir: &Path) {
+    let cfg = grasp_transfer::presets::PresetName::Smoke.preset().train;
+    let model = grasp_transfer::PartModel::new("handle", &cfg, &candle_core::Device::Cpu).unwrap();
+    grasp_transfer::save_model(&model, dir).unwrap();
+}
+
+#[test]
+fn transfer_with_no_grasp_exits_non_zero_with_a_message() {
+    let dir = folder_with(&[("cloud.xyz", "0 0 0\n0.01 0 0\n0 0.01 0\n0 0 0.01\n")]);
+    untrained_part_model(&dir.path().join("m"));
+    // A crop box that keeps none of the cloud's points: nothing to fit, no grasp.
+    let args = [
+        "transfer",
+        "--model",
+        "m",
+        "--cloud",
+        "cloud.xyz",
+        "--crop",
+        "5,5,5,6,6,6",
+        "--out",
+        "g.json",
+    ];
+    assert_no_result(dir.path(), &args, &["cloud.xyz", "0 points"]);
+    assert!(!dir.path().join("g.json").exists());
+
+    // A solid block of points 30 cm wide, the candidate at its centre: every hypothesis puts
+    // the open hand inside the cloud, the collision filter removes them all, and the command
+    // says so (the empty grasp file is written for inspection).
+    let mut block = String::new();
+    for i in 0..21 {
+        for j in 0..21 {
+            for k in 0..21 {
+                let c = |n: i32| -0.15 + 0.015 * n as f64;
+                block.push_str(&format!("{} {} {}\n", c(i), c(j), c(k)));
+            }
+        }
+    }
+    std::fs::write(dir.path().join("block.xyz"), block).unwrap();
+    let centre = r#"{"frame": "world", "grasps": [{"position": [0, 0, 0], "orientation_xyzw": [0, 0, 0, 1], "width": 0.08}]}"#;
+    std::fs::write(dir.path().join("centre.json"), centre).unwrap();
+    let args = [
+        "transfer",
+        "--model",
+        "m",
+        "--cloud",
+        "block.xyz",
+        "--candidates",
+        "centre.json",
+        "--preset",
+        "smoke",
+        "--out",
+        "g.json",
+    ];
+    assert_no_result(
+        dir.path(),
+        &args,
+        &["no collision-free grasp found", "removed for collision"],
+    );
+    let written = std::fs::read_to_string(dir.path().join("g.json")).unwrap();
+    assert!(written.contains("\"grasps\": []"), "{written}");
+}
+
+#[test]
+fn reproduce_paper_config_is_read_over_the_preset_and_embedded_in_the_report() {
+    // Fewer optimisation steps than the smoke preset's 300 and 400: the run must use them
+    // and the record must carry the user's file and the preset it was read over.
+    let mine = "# mine\n[spectral]\nsteps = 37\n\n[align]\nsteps = 23\n";
+    let dir = folder_with(&[("mine.toml", mine)]);
+    let args = [
+        "reproduce-paper",
+        "thesis",
+        "--preset",
+        "smoke",
+        "--config",
+        "mine.toml",
+        "--out",
+        "r",
+    ];
+    let (code, err) = xtask(dir.path(), &args);
+    assert_eq!(code, 0, "{err}");
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("r/thesis/thesis.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["config"]["spectral"]["steps"], 37);
+    assert_eq!(record["config"]["align"]["steps"], 23);
+    // Untouched keys keep the preset's values.
+    assert_eq!(record["config"]["spectral"]["size"], 24);
+    assert_eq!(record["preset_file"]["file"], "mine.toml");
+    assert_eq!(record["preset_file"]["toml"], mine);
+    assert_eq!(
+        record["preset_file"]["over"]["file"],
+        "crates/experiments/presets/thesis-smoke.toml"
+    );
+    let report = std::fs::read_to_string(dir.path().join("r/thesis/REPORT.md")).unwrap();
+    assert!(
+        report.contains("`mine.toml`") && report.contains("thesis-smoke.toml"),
+        "{report}"
+    );
+
+    // A key the preset does not have is refused naming the file, the line and the key.
+    std::fs::write(dir.path().join("bad.toml"), "[spectral]\nstepz = 3\n").unwrap();
+    let args = [
+        "reproduce-paper",
+        "thesis",
+        "--preset",
+        "smoke",
+        "--config",
+        "bad.toml",
+        "--out",
+        "r2",
+    ];
+    let (code, out, err) = xtask_out(dir.path(), &args);
+    assert_eq!(code, 1, "{err}");
+    // The summary row on stdout carries the reproduction's error.
+    assert!(
+        out.contains("FAILED")
+            && out.contains("bad.toml")
+            && out.contains("line 2")
+            && out.contains("stepz"),
+        "{out}\n{err}"
+    );
+    // One file cannot hold every reproduction's preset.
+    let (code, err) = xtask(
+        dir.path(),
+        &[
+            "reproduce-paper",
+            "all",
+            "--preset",
+            "smoke",
+            "--config",
+            "mine.toml",
+            "--out",
+            "r3",
+        ],
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("needs one reproduction"), "{err}");
 }
