@@ -233,9 +233,8 @@ pub(crate) fn seeds(reader: Reader, dir: &Path) -> Result<Vec<Vec<u8>>, String> 
                 .map_err(|e| e.to_string())?;
             vec![
                 t.to_csv().map_err(|e| e.to_string())?.into_bytes(),
-                // The layout earlier versions wrote, and a header-less file (refused).
+                // The layout earlier versions wrote (still read).
                 b"t,q1,q2\n0.0,0.1,0.2\n0.5,0.3,0.4\n".to_vec(),
-                b"0,1\n1,2\n".to_vec(),
             ]
         }
         Reader::Checkpoint => {
