@@ -15,6 +15,13 @@
 //! tag; what `cargo xtask transfer` wrote) and
 //! prints, per scene, the best grasp's distance and angle (modulo the gripper's 180° symmetry)
 //! from the true handle frame; success is ≤ 10 mm and ≤ 15°.
+//!
+//! `… -- probe DIR [TOML…]` (a diagnostic of the automatic search) loads `DIR/model`, runs the
+//! automatic search of the quick preset (with the `[transfer]` keys given as TOML lines over it,
+//! e.g. `'search_centres = 32'`) on every scene and prints per scene: how far the nearest search
+//! centre lies from the true handle frame and the smallest approach-axis angle among the base
+//! frames within 15 mm of it (coverage), the best grasp's errors and fit loss, and the returned
+//! grasp nearest the truth with its rank (selection), and the query's wall time.
 
 #[path = "../tests/support/cad_mug.rs"]
 mod cad_mug;
@@ -41,7 +48,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some("score") if (2..=3).contains(&args.len()) => {
             score(Path::new(&args[1]), args.get(2).map(String::as_str))
         }
-        _ => Err("usage: own_mugs make DIR [--rotate] | own_mugs score DIR [TAG]".into()),
+        Some("probe") if args.len() >= 2 => probe(Path::new(&args[1]), &args[2..]),
+        _ => Err(
+            "usage: own_mugs make DIR [--rotate] | own_mugs score DIR [TAG] | own_mugs probe DIR [TOML…]"
+                .into(),
+        ),
     }
 }
 
@@ -164,6 +175,74 @@ fn score(dir: &Path, tag: Option<&str>) -> Result<(), Box<dyn std::error::Error>
         "handle grasped (≤ 10 mm, ≤ 15°) in {ok} of {} scenes",
         truth.grasps.len()
     );
+    Ok(())
+}
+
+fn probe(dir: &Path, overrides: &[String]) -> Result<(), Box<dyn std::error::Error>> {
+    use grasp_transfer::{TransferConfig, load_model, search_frames, transfer};
+    let model = load_model(&dir.join("model"), &candle_core::Device::Cpu)?;
+    let mut value = toml::Value::try_from(TransferConfig::quick())?;
+    let extra: toml::Table = overrides.join("\n").parse()?;
+    if let Some(table) = value.as_table_mut() {
+        table.extend(extra);
+    }
+    let mut cfg: TransferConfig = value.try_into()?;
+    cfg.radius = model.train_config.radius;
+    println!("overrides: {overrides:?}");
+    let truth = robot_io::read_grasp_file(&dir.join("scenes/truth.json"))?;
+    let mut ok = 0;
+    for (k, t) in truth.grasps.iter().enumerate() {
+        let t = t.pose();
+        let cloud = sdf_data::read_cloud(&dir.join(format!("scenes/scene_{k}.pcd")))?.points;
+        let frames = search_frames(&cloud, &cfg)?;
+        let nearest = frames
+            .iter()
+            .map(|f| translation_error(f, &t))
+            .fold(f64::INFINITY, f64::min);
+        let axis = frames
+            .iter()
+            .filter(|f| translation_error(f, &t) < 0.015)
+            .map(|f| (f.rotation * Vector3::x()).angle(&(t.rotation * Vector3::x())))
+            .fold(f64::INFINITY, f64::min);
+        let start = std::time::Instant::now();
+        let r = transfer(&model, &cloud, &[], &cfg)?;
+        let secs = start.elapsed().as_secs_f64();
+        let err = |g: &grasp_transfer::Grasp| {
+            (
+                translation_error(&g.world_from_gripper, &t) * 1e3,
+                grasp_rotation_error(&g.world_from_gripper, &t).to_degrees(),
+            )
+        };
+        let near = r
+            .grasps
+            .iter()
+            .enumerate()
+            .min_by(|a, b| err(a.1).0.total_cmp(&err(b.1).0));
+        let best = r.grasps.first().map(|g| (err(g), g.fit_loss));
+        if let Some(((mm, deg), _)) = best {
+            ok += usize::from(mm <= 10.0 && deg <= 15.0);
+        }
+        println!(
+            "scene {k}: {} pts, {} frames, nearest centre {:.1} mm, axis within 15 mm {:.1}°; \
+             best {}; nearest returned {}; {} hyps, {:.1} s",
+            cloud.len(),
+            frames.len(),
+            nearest * 1e3,
+            axis.to_degrees(),
+            best.map_or("none".into(), |((mm, deg), l)| format!(
+                "{mm:.1} mm {deg:.1}° loss {l:.2}"
+            )),
+            near.map_or("none".into(), |(i, g)| format!(
+                "#{i} {:.1} mm {:.1}° loss {:.2}",
+                err(g).0,
+                err(g).1,
+                g.fit_loss
+            )),
+            r.hypotheses,
+            secs
+        );
+    }
+    println!("handle grasped (≤ 10 mm, ≤ 15°) in {ok} of {}", truth.grasps.len());
     Ok(())
 }
 

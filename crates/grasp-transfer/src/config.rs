@@ -155,6 +155,25 @@ fn yes() -> bool {
     true
 }
 
+fn normal_only() -> Vec<SearchApproach> {
+    vec![SearchApproach::Normal]
+}
+
+/// An approach axis of the automatic search at a centre `c` of the cloud (the gripper
+/// approaches along +x of its frame).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SearchApproach {
+    /// Along the inward surface normal: the least-variance direction of the 24 nearest points,
+    /// signed towards the cloud's centroid.
+    Normal,
+    /// Towards the cloud's centroid from `c`: the approach of a part that sticks out of the
+    /// object (a handle's outermost point), where a thin part's local normal is unreliable.
+    Centroid,
+    /// Along the two other principal directions of the 24 nearest points, both signs each.
+    Tangents,
+}
+
 fn support_range() -> (f64, f64) {
     (0.02, 0.5)
 }
@@ -206,6 +225,11 @@ pub struct TransferConfig {
     /// random rotations.
     #[serde(default = "yes")]
     pub search_normal_aligned: bool,
+    /// Automatic candidate search, normal-aligned: the approach axes tried at each centre, each
+    /// with `search_orientations` rolls about it ([`SearchApproach`]; duplicates within 15° of
+    /// an earlier one are dropped). Empty or absent: the inward normal alone.
+    #[serde(default = "normal_only")]
+    pub search_approach: Vec<SearchApproach>,
     /// Automatic candidate search: the plausible share of the (subsampled) cloud inside a
     /// hypothesis' local ball, `(min, max)`. Hypotheses outside are ranked after all others, in
     /// pruning and selection: a ball that grazes the cloud fits a few points perfectly, and one

@@ -53,13 +53,13 @@ pub use crate::checkpoint::{
     load as load_model, open_for_training, save as save_model,
     save_with_faults as save_model_with_faults,
 };
-pub use crate::config::{ModelConfig, TrainConfig, TransferConfig};
+pub use crate::config::{ModelConfig, SearchApproach, TrainConfig, TransferConfig};
 pub use crate::dataset::{Batch, InstancePose, PartDataset, PartInstance, to_f32_points};
 pub use crate::error::{Error, Result};
 pub use crate::part_model::{EpochStats, PartModel, TrainingRun};
 pub use crate::train::{pose_spread, train, train_with_faults};
 pub use crate::transfer::{
-    Grasp, TransferResult, local_surface, transfer, transfer_local_surface, validate_cloud,
+    Grasp, TransferResult, local_surface, search_frames, transfer, transfer_local_surface, validate_cloud,
 };
 
 // The limits of a transfer's configuration, and the checks of its candidate frames.

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::alignment::AlignmentConfig;
-use crate::config::{TrainConfig, TransferConfig};
+use crate::config::{SearchApproach, TrainConfig, TransferConfig};
 use crate::parts::PoolConfig;
 
 /// The name of a preset.
@@ -179,6 +179,7 @@ mod tests {
             search_orientations: 8,
             search_keep: 16,
             search_normal_aligned: true,
+            search_approach: vec![SearchApproach::Normal],
             search_support: (0.02, 0.5),
             top_k: 5,
             filter_collisions: true,

@@ -25,7 +25,7 @@ use rayon::prelude::*;
 use nf_core::FusedAdam;
 use nf_core::ParamGroup;
 
-use crate::config::TransferConfig;
+use crate::config::{SearchApproach, TransferConfig};
 use crate::error::{Error, Result, TensorContext};
 use crate::frames::{
     UnitSphere, bbox, flip_x, grasp_rotation_error, se3_exp, strip_scale, translation_error,
@@ -209,15 +209,15 @@ fn farthest_point_sampling(
     out
 }
 
-/// Outward unit normal of the cloud at `c`: the least-variance direction of its `k` nearest
-/// points (PCA), signed to point away from the cloud's centroid `centroid`. `None` when the
-/// neighbourhood is degenerate.
-fn outward_normal(
+/// The principal directions of the `k` nearest points of `points` to `c` (PCA), least
+/// variance first: the first is the outward unit normal, signed to point away from the cloud's
+/// centroid `centroid`. `None` when the neighbourhood is degenerate.
+fn local_axes(
     points: &[Point3<f64>],
     c: &Point3<f64>,
     centroid: &Point3<f64>,
     k: usize,
-) -> Option<nalgebra::Vector3<f64>> {
+) -> Option<[nalgebra::Vector3<f64>; 3]> {
     let mut d: Vec<(f64, usize)> = points
         .iter()
         .enumerate()
@@ -235,20 +235,12 @@ fn outward_normal(
         m + v * v.transpose()
     });
     let eig = nalgebra::SymmetricEigen::new(cov);
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |a, (i, &v)| if v < a.1 { (i, v) } else { a },
-        );
-    let n = eig
-        .eigenvectors
-        .column(imin)
-        .into_owned()
-        .try_normalize(1e-12)?;
-    Some(if n.dot(&(c - centroid)) < 0.0 { -n } else { n })
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let axis = |i: usize| eig.eigenvectors.column(order[i]).into_owned().try_normalize(1e-12);
+    let n = axis(0)?;
+    let n = if n.dot(&(c - centroid)) < 0.0 { -n } else { n };
+    Some([n, axis(1)?, axis(2)?])
 }
 
 /// The frame at `c` whose approach axis `x` is `−normal` (into the surface, the convention of
@@ -619,34 +611,82 @@ fn base_frames(
     let centroid = Point3::origin(); // the normalisation centres the cloud on its mean
     let k = config.search_orientations.max(1);
     for c in &centres {
-        let normal = if config.search_normal_aligned {
-            outward_normal(pn, c, &centroid, 24)
+        let axes = if config.search_normal_aligned {
+            approach_axes(pn, c, &centroid, &config.search_approach)
         } else {
-            None
+            Vec::new()
         };
-        match normal {
-            // Approach along the inward normal, rolls evenly spaced over [0, π) from a
-            // random offset (the flips cover [π, 2π)).
-            Some(n) => {
-                let offset = rng.random_range(0.0..std::f64::consts::PI / k as f64);
-                for j in 0..k {
-                    let roll = offset + std::f64::consts::PI * j as f64 / k as f64;
-                    let b = approach_frame(c, &n, roll);
-                    bases.push((b, false, None));
-                    bases.push((b * flip_x(), true, None));
-                }
+        if axes.is_empty() {
+            for _ in 0..k {
+                let b = Isometry3::from_parts(Translation3::from(c.coords), random_rotation(rng));
+                bases.push((b, false, None));
+                bases.push((b * flip_x(), true, None));
             }
-            None => {
-                for _ in 0..k {
-                    let b =
-                        Isometry3::from_parts(Translation3::from(c.coords), random_rotation(rng));
-                    bases.push((b, false, None));
-                    bases.push((b * flip_x(), true, None));
-                }
+        }
+        for n in &axes {
+            // Approach along −n, rolls evenly spaced over [0, π) from a random offset (the
+            // flips cover [π, 2π)).
+            let offset = rng.random_range(0.0..std::f64::consts::PI / k as f64);
+            for j in 0..k {
+                let roll = offset + std::f64::consts::PI * j as f64 / k as f64;
+                let b = approach_frame(c, n, roll);
+                bases.push((b, false, None));
+                bases.push((b * flip_x(), true, None));
             }
         }
     }
     bases
+}
+
+/// The outward directions `n` (the approach is `−n`) of the automatic search at centre `c`,
+/// one per [`SearchApproach`] in `which` (two for each sign of the tangents), those within 15°
+/// of an earlier one dropped; empty when the neighbourhood is degenerate.
+fn approach_axes(
+    pn: &[Point3<f64>],
+    c: &Point3<f64>,
+    centroid: &Point3<f64>,
+    which: &[SearchApproach],
+) -> Vec<nalgebra::Vector3<f64>> {
+    let Some(local) = local_axes(pn, c, centroid, 24) else {
+        return Vec::new();
+    };
+    let which = if which.is_empty() {
+        &[SearchApproach::Normal][..]
+    } else {
+        which
+    };
+    let mut out: Vec<nalgebra::Vector3<f64>> = Vec::new();
+    for w in which {
+        let dirs = match w {
+            SearchApproach::Normal => vec![local[0]],
+            SearchApproach::Centroid => (c - centroid).try_normalize(1e-9).into_iter().collect(),
+            SearchApproach::Tangents => vec![local[1], -local[1], local[2], -local[2]],
+        };
+        for d in dirs {
+            if out.iter().all(|o| o.angle(&d) > 15f64.to_radians()) {
+                out.push(d);
+            }
+        }
+    }
+    out
+}
+
+/// The base frames the automatic search starts from (the unflipped ones; each is also tried
+/// flipped), in the world frame: what [`transfer`] with no candidate fits, drawn from the same
+/// seeded stream, so a caller can check whether they cover a known part frame.
+pub fn search_frames(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<Vec<Isometry3<f64>>> {
+    check_inputs(cloud, &[], config)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let prepared = Prepared::new(cloud, config, &mut rng)?;
+    let world_from_normalised = prepared.norm.inverse_matrix();
+    Ok(base_frames(&prepared, &[], config, &mut rng)
+        .into_iter()
+        .filter(|(_, flipped, _)| !flipped)
+        .map(|(b, _, _)| {
+            let o = world_from_normalised * b.translation.vector.push(1.0);
+            Isometry3::from_parts(Translation3::new(o.x, o.y, o.z), b.rotation)
+        })
+        .collect())
 }
 
 /// `restarts` hypotheses per base frame, each with a random start similarity, holding the
@@ -1128,9 +1168,14 @@ mod tests {
             .map(|_| Point3::from(random_rotation(&mut rng) * Vector3::new(0.0, 0.0, 0.8)))
             .collect();
         for c in &pts[..20] {
-            let n = outward_normal(&pts, c, &Point3::origin(), 24).unwrap();
+            let [n, t1, t2] = local_axes(&pts, c, &Point3::origin(), 24).unwrap();
             let radial = c.coords.normalize();
             assert!(n.dot(&radial) > 0.99, "{n:?} vs {radial:?}");
+            // The other two axes are tangent and orthogonal.
+            for t in [t1, t2] {
+                assert!(t.dot(&radial).abs() < 0.15, "{t:?} not tangent");
+            }
+            assert!(t1.dot(&t2).abs() < 1e-9);
         }
     }
 
