@@ -14,6 +14,8 @@
 //! the official settings). `REPEATS` > 1
 //! repeats the perturbed-candidate query and prints the median time (thread-setting checks:
 //! run it with `CANDLE_NUM_THREADS=1` and `=2`); `ONLY` keeps the settings whose name contains it.
+//! `PROBE_TRANSFER` holds `[transfer]` keys as TOML lines over the preset (e.g.
+//! `PROBE_TRANSFER='search_centres = 16'`).
 
 use std::time::Instant;
 
@@ -60,6 +62,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Ok("full") => TransferConfig::full(),
         _ => TransferConfig::quick(),
     };
+    if let Ok(text) = std::env::var("PROBE_TRANSFER") {
+        // `[transfer]` keys as TOML over the preset, e.g. `search_centres = 16`.
+        let mut value = toml::Value::try_from(&cfg)?;
+        let extra: toml::Table = text.parse()?;
+        if let Some(table) = value.as_table_mut() {
+            table.extend(extra);
+        }
+        cfg = value.try_into()?;
+    }
     cfg.seed = seed;
     cfg.filter_collisions = false;
     cfg.mesh_resolution = 0;

@@ -182,6 +182,12 @@ fn probe(dir: &Path, overrides: &[String]) -> Result<(), Box<dyn std::error::Err
     use grasp_transfer::{TransferConfig, load_model, search_frames, transfer};
     let model = load_model(&dir.join("model"), &candle_core::Device::Cpu)?;
     let mut value = toml::Value::try_from(TransferConfig::quick())?;
+    let candidate = overrides.iter().any(|o| o == "--candidate");
+    let overrides: Vec<String> = overrides
+        .iter()
+        .filter(|o| *o != "--candidate")
+        .cloned()
+        .collect();
     let extra: toml::Table = overrides.join("\n").parse()?;
     if let Some(table) = value.as_table_mut() {
         table.extend(extra);
@@ -205,7 +211,13 @@ fn probe(dir: &Path, overrides: &[String]) -> Result<(), Box<dyn std::error::Err
             .map(|f| (f.rotation * Vector3::x()).angle(&(t.rotation * Vector3::x())))
             .fold(f64::INFINITY, f64::min);
         let start = std::time::Instant::now();
-        let r = transfer(&model, &cloud, &[], &cfg)?;
+        let cands = if candidate {
+            let mut rng = ChaCha8Rng::seed_from_u64(k as u64);
+            vec![grasp_transfer::frames::perturb(&t, &mut rng, 10.0, 0.01)]
+        } else {
+            Vec::new()
+        };
+        let r = transfer(&model, &cloud, &cands, &cfg)?;
         let secs = start.elapsed().as_secs_f64();
         let err = |g: &grasp_transfer::Grasp| {
             (
@@ -242,7 +254,10 @@ fn probe(dir: &Path, overrides: &[String]) -> Result<(), Box<dyn std::error::Err
             secs
         );
     }
-    println!("handle grasped (≤ 10 mm, ≤ 15°) in {ok} of {}", truth.grasps.len());
+    println!(
+        "handle grasped (≤ 10 mm, ≤ 15°) in {ok} of {}",
+        truth.grasps.len()
+    );
     Ok(())
 }
 

@@ -260,6 +260,15 @@ pub struct TransferConfig {
     /// the automatic search's value).
     #[serde(default = "half")]
     pub prune_share: f64,
+    /// Automatic candidate search: fresh draws of `surface_per_step` + `free_per_step` points
+    /// whose scores are averaged in the final selection (1 by default; candidate frames always
+    /// get the official single pass).
+    #[serde(default = "one")]
+    pub search_selection_draws: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 fn half() -> f64 {
@@ -323,6 +332,7 @@ impl TransferConfig {
             });
         }
         count("top k", self.top_k, 1, MAX_HYPOTHESES)?;
+        count("search selection draws", self.search_selection_draws, 1, 64)?;
         count(
             "mesh resolution",
             self.mesh_resolution,

@@ -59,7 +59,8 @@ pub use crate::error::{Error, Result};
 pub use crate::part_model::{EpochStats, PartModel, TrainingRun};
 pub use crate::train::{pose_spread, train, train_with_faults};
 pub use crate::transfer::{
-    Grasp, TransferResult, local_surface, search_frames, transfer, transfer_local_surface, validate_cloud,
+    Grasp, TransferResult, local_surface, search_frames, transfer, transfer_local_surface,
+    validate_cloud,
 };
 
 // The limits of a transfer's configuration, and the checks of its candidate frames.

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::alignment::AlignmentConfig;
-use crate::config::{SearchApproach, TrainConfig, TransferConfig};
+use crate::config::{TrainConfig, TransferConfig};
 use crate::parts::PoolConfig;
 
 /// The name of a preset.
@@ -94,7 +94,7 @@ mod tests {
     //! The previous constructors' values, written out once as an independent record (method spec
     //! §9 cheat-sheet for `full`), against the files.
     use super::*;
-    use crate::config::ModelConfig;
+    use crate::config::{ModelConfig, SearchApproach};
 
     fn model(latent_dim: usize, hidden: usize, hidden_layers: usize) -> ModelConfig {
         ModelConfig {
@@ -179,7 +179,7 @@ mod tests {
             search_orientations: 8,
             search_keep: 16,
             search_normal_aligned: true,
-            search_approach: vec![SearchApproach::Normal],
+            search_approach: vec![SearchApproach::Normal, SearchApproach::Centroid],
             search_support: (0.02, 0.5),
             top_k: 5,
             filter_collisions: true,
@@ -189,6 +189,7 @@ mod tests {
             candidate_keep: 0,
             pruning_per_step: 0,
             prune_share: 0.5,
+            search_selection_draws: 8,
         }
     }
 
@@ -200,9 +201,10 @@ mod tests {
             free_per_step: 200,
             free_space_samples: 1000,
             max_points: 2000,
-            search_centres: 8,
+            search_centres: 16,
             search_orientations: 4,
             search_keep: 8,
+            pruning_per_step: 100,
             ..full_transfer()
         }
     }

@@ -237,7 +237,12 @@ fn local_axes(
     let eig = nalgebra::SymmetricEigen::new(cov);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let axis = |i: usize| eig.eigenvectors.column(order[i]).into_owned().try_normalize(1e-12);
+    let axis = |i: usize| {
+        eig.eigenvectors
+            .column(order[i])
+            .into_owned()
+            .try_normalize(1e-12)
+    };
     let n = axis(0)?;
     let n = if n.dot(&(c - centroid)) < 0.0 { -n } else { n };
     Some([n, axis(1)?, axis(2)?])
@@ -484,6 +489,11 @@ pub fn transfer(
         hyps,
         free_udf: std::mem::take(&mut prepared.free_udf),
         support_range: support_range(auto, prepared.pn.len(), config),
+        selection_draws: if auto {
+            config.search_selection_draws
+        } else {
+            1
+        },
         dev,
     };
     let prune_at = pruning_steps(n_hyp, fit.keep, config);
@@ -674,7 +684,10 @@ fn approach_axes(
 /// The base frames the automatic search starts from (the unflipped ones; each is also tried
 /// flipped), in the world frame: what [`transfer`] with no candidate fits, drawn from the same
 /// seeded stream, so a caller can check whether they cover a known part frame.
-pub fn search_frames(cloud: &[Point3<f64>], config: &TransferConfig) -> Result<Vec<Isometry3<f64>>> {
+pub fn search_frames(
+    cloud: &[Point3<f64>],
+    config: &TransferConfig,
+) -> Result<Vec<Isometry3<f64>>> {
     check_inputs(cloud, &[], config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let prepared = Prepared::new(cloud, config, &mut rng)?;
@@ -782,6 +795,9 @@ struct Fit {
     keep: usize,
     free_udf: Vec<f64>,
     support_range: (usize, usize),
+    /// Fresh draws averaged in the selection (`search_selection_draws` in the automatic
+    /// search, 1 on candidates).
+    selection_draws: usize,
     dev: Device,
 }
 
@@ -880,7 +896,16 @@ impl Fit {
         let scales = f64_from_tensor(self.st.scales.as_tensor())?;
         let full = (config.surface_per_step, config.free_per_step);
         let (_, score, support) = self.evaluate(full, config, rng, "sel")?;
-        let score = f64_from_tensor(&score)?;
+        let mut score = f64_from_tensor(&score)?;
+        // More fresh draws average the Monte-Carlo noise of the score (one: the official pass).
+        let draws = self.selection_draws.max(1);
+        for _ in 1..draws {
+            let (_, more, _) = self.evaluate(full, config, rng, "sel")?;
+            for (s, m) in score.iter_mut().zip(f64_from_tensor(&more)?) {
+                *s += m;
+            }
+        }
+        score.iter_mut().for_each(|s| *s /= draws as f64);
         let latents = f64_from_tensor(self.st.latents.as_tensor())?;
         let canonical_from_grasp = model.canonical_from_grasp()?;
         let world_from_normalised = norm.inverse_matrix();

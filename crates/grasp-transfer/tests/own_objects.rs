@@ -317,3 +317,55 @@ fn bad_input_is_refused_naming_the_file_and_the_field() {
     assert!(e.to_string().contains("inside the mesh folder"), "{e}");
     assert_eq!(snapshot(&meshes), before);
 }
+
+/// The smallest approach-axis angle (degrees) among the automatic search's base frames within
+/// 15 mm of `truth`, and the distance (mm) of the nearest one.
+fn search_coverage(
+    cloud: &[Point3<f64>],
+    truth: &Isometry3<f64>,
+    cfg: &TransferConfig,
+) -> (f64, f64) {
+    let frames = grasp_transfer::search_frames(cloud, cfg).unwrap();
+    let nearest = frames
+        .iter()
+        .map(|f| translation_error(f, truth))
+        .fold(f64::INFINITY, f64::min);
+    let axis = frames
+        .iter()
+        .filter(|f| translation_error(f, truth) < 0.015)
+        .map(|f| (f.rotation * Vector3::x()).angle(&(truth.rotation * Vector3::x())))
+        .fold(f64::INFINITY, f64::min);
+    (axis.to_degrees(), nearest * 1e3)
+}
+
+#[test]
+fn the_automatic_search_starts_near_the_handle_of_a_thin_handled_mug() {
+    // Independent truth: the construction's handle frame (approach towards the body, along the
+    // handle's outward normal at its outermost point). On a ~900-point three-view cloud the
+    // handle tube is a few points across, so the local PCA normal there is unreliable (measured
+    // 76–85° off on the issue-13 scenes); the approach towards the centroid covers it.
+    let mug = CadMug::sample(100);
+    let mesh = sdf_data::read_mesh_bytes(
+        mug.obj("unseen").as_bytes(),
+        sdf_data::MeshFormat::Obj,
+        Path::new("unseen.obj"),
+    )
+    .unwrap();
+    let world_from_object = Isometry3::new(Vector3::new(0.02, -0.01, 0.0), Vector3::z() * 1.1);
+    let cloud = three_views(&mesh, &world_from_object, 5);
+    let truth = world_from_object * mug.handle_frame();
+    let cfg = TransferConfig::quick();
+    let (axis_deg, nearest_mm) = search_coverage(&cloud, &truth, &cfg);
+    assert!(
+        axis_deg < 15.0 && nearest_mm < 15.0,
+        "nearest search centre {nearest_mm:.1} mm, best approach axis {axis_deg:.1}°"
+    );
+    // The normal alone misses it: the check can fail.
+    let mut normal_only = cfg.clone();
+    normal_only.search_approach = vec![grasp_transfer::SearchApproach::Normal];
+    let (normal_deg, _) = search_coverage(&cloud, &truth, &normal_only);
+    assert!(
+        normal_deg > axis_deg,
+        "normal alone {normal_deg:.1}° vs {axis_deg:.1}°"
+    );
+}
