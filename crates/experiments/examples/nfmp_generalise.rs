@@ -14,7 +14,10 @@
 //! `cargo run --release -p experiments --example nfmp_generalise -- <user|reach_into_hole|between_walls|around_obstacle>`
 //! Variables: `EPOCHS` (preset 600), `HIDDEN` (64), `CODE` (code weight, 1e6), `BLEND`
 //! (blended-code motion weight, preset), `START` (start logit, preset), `PAIRS` (1: also start
-//! from pairs of codes), `SEED` (0).
+//! from pairs of codes), `SEED` (0), `VARS` (variance sampling share of training, validation
+//! and inference, preset), `UNBIASED` (1: importance-weighted, unbiased scene loss), `PIXELS`
+//! (training pixels per scene), `IPIXELS` (inference and validation pixels per scene), `ISTEPS`
+//! (inference and validation steps, schedule compressed to them).
 
 use candle_core::{D, Device, Tensor, Var};
 use experiments::Size;
@@ -120,17 +123,47 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.start_pairs = p > 0.0;
         cfg.validation.start_pairs = p > 0.0;
     }
+    if let Some(v) = env_f("VARS") {
+        cfg.variance_sampling = v;
+        cfg.validation.variance_sampling = v;
+        icfg.variance_sampling = v;
+    }
+    if let Some(u) = env_f("UNBIASED") {
+        cfg.variance_unbiased = u > 0.0;
+        cfg.validation.variance_unbiased = u > 0.0;
+        icfg.variance_unbiased = u > 0.0;
+    }
+    if let Some(p) = env_f("PIXELS") {
+        cfg.pixels_per_scene = p as usize;
+    }
+    if let Some(p) = env_f("IPIXELS") {
+        icfg.pixels_per_scene = p as usize;
+        cfg.validation.pixels_per_scene = p as usize;
+    }
+    if let Some(k) = env_f("ISTEPS") {
+        let k = k as usize;
+        icfg.steps = k;
+        icfg.c2f_scale = 1000.0 / k as f64;
+        cfg.validation.steps = k;
+        cfg.validation.c2f_scale = 1000.0 / k as f64;
+    }
     let seed = env_f("SEED").unwrap_or(0.0) as u64;
     let dev = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     let (model, report) = nfmp::train(&train, &cfg, &mut rng, &dev, &mut |_| {})?;
     println!(
-        "task {which}: trained {} epochs (hidden {}, code {:e}, blend {}) in {:.1} s, kept epoch {} (validation {:.2}°)",
+        "task {which}: trained {} epochs (hidden {}, code {:e}, blend {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}) in {:.1} s, kept epoch {} (validation {:.2}°)",
         cfg.epochs,
         cfg.hidden,
         cfg.loss.code,
         cfg.blend_motion,
+        cfg.pixels_per_scene,
+        cfg.variance_sampling,
+        if cfg.variance_unbiased { "unbiased" } else { "weighted" },
+        icfg.steps,
+        icfg.pixels_per_scene,
+        icfg.variance_sampling,
         t0.elapsed().as_secs_f64(),
         report.best_epoch,
         report.best_validation_deg
@@ -199,6 +232,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             mean(&rt),
             mean(&db_fit)
         );
+        if label == "train" {
+            let own = ret.iter().enumerate().filter(|(k, r)| r.index == *k).count();
+            println!(
+                "train: retrieval picks the scene's own code for {own}/{} training scenes",
+                split.len()
+            );
+        }
         if label == "test" {
             println!(
                 "test oracle: code blend fitted on the true trajectory {:.2}°, demos blended with the oracle weights {:.2}°",

@@ -52,6 +52,15 @@ fn real(field: &'static str, value: f64, strict: bool) -> Result<()> {
     }
 }
 
+/// `value` must be a share: finite and in [0, 1].
+fn share(field: &'static str, value: f64) -> Result<()> {
+    if (0.0..=1.0).contains(&value) {
+        Ok(())
+    } else {
+        Err(Error::NotAShare { field, value })
+    }
+}
+
 /// The model's architecture and the data shape it was trained on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NfmpConfig {
@@ -178,6 +187,21 @@ pub struct TrainConfig {
     /// (issue 20: without it the motion field between codes is untrained).
     #[serde(default)]
     pub blend_motion: f64,
+    /// Share λ ∈ [0, 1] of the scene pixels drawn in proportion to their colour variance
+    /// across the training scenes (pixel i with p_i = (1 − λ)/N + λ·v_i/Σv), the rest
+    /// uniformly. 0, the default, is the official uniform sampling. A deviation (issue 20):
+    /// with a small object that moves between the scenes, uniform sampling spends almost every
+    /// pixel on the background every scene shares, and the model learns slowly what tells the
+    /// scenes apart.
+    #[serde(default)]
+    pub variance_sampling: f64,
+    /// With [`TrainConfig::variance_sampling`] > 0, weight each drawn pixel's squared error by
+    /// 1/(N·p_i), so that the scene loss stays an unbiased estimate of the official full-image
+    /// MSE (only the variance of its estimate changes). False (the default): the plain mean
+    /// over the draws, whose expectation is the MSE reweighted by N·p_i (a documented change of
+    /// the loss: the pixels that differ between the scenes weigh more).
+    #[serde(default)]
+    pub variance_unbiased: bool,
 }
 
 fn yes() -> bool {
@@ -238,6 +262,7 @@ impl TrainConfig {
         real("code loss weight", self.loss.code, false)?;
         real("training coarse-to-fine scale", self.c2f_scale, false)?;
         real("blended-code motion weight", self.blend_motion, false)?;
+        share("training variance sampling share", self.variance_sampling)?;
         self.validation
             .validate()
             .map_err(|e| Error::ValidationSettings {
@@ -298,6 +323,17 @@ pub struct InferConfig {
     /// Random pixels per scene in each finishing step (0: `pixels_per_scene`).
     #[serde(default)]
     pub finish_pixels: usize,
+    /// Share λ ∈ [0, 1] of the pixels of each fitting step drawn in proportion to their colour
+    /// variance across the renderings of the training codes (all bands on), the rest uniformly
+    /// (as [`TrainConfig::variance_sampling`], which uses the training images; inference has
+    /// only the model). 0, the default, is the official uniform sampling.
+    #[serde(default)]
+    pub variance_sampling: f64,
+    /// With [`InferConfig::variance_sampling`] > 0, weight each drawn pixel's squared error by
+    /// 1/(N·p_i) (an unbiased estimate of the full-image MSE); false (the default) the plain
+    /// mean over the draws (the MSE reweighted by N·p_i).
+    #[serde(default)]
+    pub variance_unbiased: bool,
 }
 
 impl InferConfig {
@@ -341,7 +377,8 @@ impl InferConfig {
         )?;
         real("inference learning rate", self.lr, true)?;
         real("inference coarse-to-fine scale", self.c2f_scale, false)?;
-        real("inference start logit", self.start_logit, false)
+        real("inference start logit", self.start_logit, false)?;
+        share("inference variance sampling share", self.variance_sampling)
     }
 
     /// The official settings.
@@ -400,6 +437,11 @@ mod tests {
         refused_infer(|c| c.c2f_scale = f64::NAN, "coarse-to-fine");
         refused_infer(|c| c.finish_pixels = 1 << 20, "finishing pixels");
         refused_infer(|c| c.start_pixels = 1 << 22, "start pixels is 4194304");
+        refused_infer(
+            |c| c.variance_sampling = 1.5,
+            "inference variance sampling share is 1.5",
+        );
+        refused_infer(|c| c.variance_sampling = f64::NAN, "share is NaN");
     }
 
     #[test]
@@ -423,6 +465,10 @@ mod tests {
         refused_train(
             |c| c.blend_motion = -1.0,
             "blended-code motion weight is -1",
+        );
+        refused_train(
+            |c| c.variance_sampling = -0.1,
+            "training variance sampling share is -0.1",
         );
     }
 }

@@ -189,6 +189,14 @@ pub enum Error {
         /// The bound it must meet (`> 0` or `>= 0`).
         bound: &'static str,
     },
+    /// A share setting is NaN or outside [0, 1].
+    #[error("{field} is {value}, expected a share in [0, 1]")]
+    NotAShare {
+        /// The setting, in words ("inference variance sampling share").
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// The inference settings used by validation are refused.
     #[error("validation settings: {source}")]
     ValidationSettings {

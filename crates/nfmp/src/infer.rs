@@ -4,12 +4,15 @@
 //! coarse-to-fine schedule replayed at epoch = 5·step. The motion field then gives q(t) at any resolution.
 
 use candle_core::{Tensor, Var};
-use nf_core::{FusedAdam, fused::mse};
+use nf_core::FusedAdam;
 use nf_core::{ParamGroup, RateSchedule};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::InferConfig;
-use crate::data::{SceneData, centred_rgb, pixel_coords, sample_pixels, to_byte, uniform_times};
+use crate::data::{
+    PixelSampler, SceneData, centred_rgb, draw_pixels, pixel_coords, scene_mse, to_byte,
+    uniform_times,
+};
 use crate::demo::{SceneImage, Trajectory};
 use crate::error::{Error, Result};
 use crate::model::NfmpModel;
@@ -135,9 +138,14 @@ pub(crate) fn fit_weights(
     // Only the logits are fitted: a detached copy of the networks spares their gradients.
     let frozen = model.frozen()?;
     let model = &frozen;
+    let sampler = if cfg.variance_sampling > 0.0 {
+        Some(render_sampler(model, cfg)?)
+    } else {
+        None
+    };
     if cfg.start_pixels > 0 || cfg.finish_steps > 0 {
         // The fast preset's staged fit (issue 16); the official settings never take it.
-        return staged::fit_weights_staged(model, scenes, coords, cfg, rng);
+        return staged::fit_weights_staged(model, scenes, coords, cfg, sampler.as_ref(), rng);
     }
     let dev = model.device();
     let n = model.config().n_train;
@@ -164,9 +172,16 @@ pub(crate) fn fit_weights(
         let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
         let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
         let z = w.matmul(&e)?;
-        let (x, y) = sample_pixels(scenes, coords, cfg.pixels_per_scene, rng, dev)?;
+        let (x, y, pw) = draw_pixels(
+            scenes,
+            coords,
+            cfg.pixels_per_scene,
+            sampler.as_ref(),
+            rng,
+            dev,
+        )?;
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
-        let loss = (mse(&rgb, &y)? * 3e4)?;
+        let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
         if !last.is_finite() {
             return Err(Error::Diverged {
@@ -180,6 +195,24 @@ pub(crate) fn fit_weights(
     }
     let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
     Ok((w, last))
+}
+
+/// The pixel sampler of [`InferConfig::variance_sampling`]: the colour variance across the
+/// renderings of every training code (all bands on).
+fn render_sampler(model: &NfmpModel, cfg: &InferConfig) -> Result<PixelSampler> {
+    let e = model.embeddings().as_tensor().detach();
+    let renders: Vec<Vec<[f32; 3]>> = (0..model.config().n_train)
+        .map(|j| -> Result<Vec<[f32; 3]>> {
+            let v = render_rgb(model, &e.narrow(0, j, 1)?)?;
+            Ok(v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
+        })
+        .collect::<Result<_>>()?;
+    let refs: Vec<&[[f32; 3]]> = renders.iter().map(|r| r.as_slice()).collect();
+    Ok(PixelSampler::from_variance(
+        &refs,
+        cfg.variance_sampling,
+        cfg.variance_unbiased,
+    ))
 }
 
 /// For each scene, the training code whose rendering (all bands on, every pixel) has the

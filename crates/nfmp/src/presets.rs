@@ -59,6 +59,8 @@ mod tests {
             start_pixels: 0,
             finish_steps: 0,
             finish_pixels: 0,
+            variance_sampling: 0.0,
+            variance_unbiased: false,
         }
     }
 
@@ -85,6 +87,8 @@ mod tests {
             validation: previous_infer(),
             joint_offset: true,
             blend_motion: 0.0,
+            variance_sampling: 0.0,
+            variance_unbiased: false,
         }
     }
 

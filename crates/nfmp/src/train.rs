@@ -13,7 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::config::{NfmpConfig, TrainConfig};
-use crate::data::{DemoData, SceneData, pixel_coords, sample_pixels, sample_steps};
+use crate::data::{
+    DemoData, PixelSampler, SceneData, draw_pixels, pixel_coords, sample_steps, scene_mse,
+};
 use crate::demo::{Demonstration, check_consistent};
 use crate::error::{Error, Result};
 use crate::infer::{alphas_at, fit_weights, generate};
@@ -121,6 +123,10 @@ pub fn train_until(
         .map(|d| DemoData::new(&d.scene, &d.trajectory))
         .collect();
     let coords = pixel_coords(mcfg.width, mcfg.height);
+    let sampler = (cfg.variance_sampling > 0.0).then(|| {
+        let images: Vec<&[[f32; 3]]> = data.iter().map(|d| d.scene.rgb.as_slice()).collect();
+        PixelSampler::from_variance(&images, cfg.variance_sampling, cfg.variance_unbiased)
+    });
     // torch Adam (β = (0.9, 0.999), ε = 1e-8, no weight decay), one group per learning rate.
     let mut opt = FusedAdam::new(vec![
         ParamGroup::new(model.network_vars(), cfg.lr_networks),
@@ -144,7 +150,14 @@ pub fn train_until(
         for idx in order.chunks_exact(batch) {
             let ds: Vec<&DemoData> = idx.iter().map(|&i| &data[i]).collect();
             let ss: Vec<&SceneData> = ds.iter().map(|d| &d.scene).collect();
-            let (x, y) = sample_pixels(&ss, &coords, cfg.pixels_per_scene, rng, device)?;
+            let (x, y, pw) = draw_pixels(
+                &ss,
+                &coords,
+                cfg.pixels_per_scene,
+                sampler.as_ref(),
+                rng,
+                device,
+            )?;
             let (t, q) = sample_steps(&ds, mcfg.dof, cfg.steps_per_demo, rng, device)?;
             let ids = Tensor::from_vec(
                 idx.iter().map(|&i| i as u32).collect::<Vec<_>>(),
@@ -154,7 +167,7 @@ pub fn train_until(
             let z = model.embeddings().as_tensor().index_select(&ids, 0)?;
             let (rgb, dx) = model.scene(&z, &x, a_s, a_d)?;
             let qh = model.motion(&z, &t, a_m)?;
-            let l_scene = (mse(&rgb, &y)? * w.scene)?;
+            let l_scene = (scene_mse(&rgb, &y, pw.as_ref())? * w.scene)?;
             let l_motion = (mse(&qh, &q)? * w.motion)?;
             let l_def = ((dx.sqr()?.sum(D::Minus1)? + 1e-12)?.sqrt()?.mean_all()? * w.deformation)?;
             let l_code = (z.sqr()?.mean_all()? * w.code)?;

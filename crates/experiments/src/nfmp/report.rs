@@ -952,6 +952,8 @@ mod tests {
             start_pixels: 0,
             finish_steps: 0,
             finish_pixels: 0,
+            variance_sampling: 0.0,
+            variance_unbiased: false,
         };
         let official = TrainConfig {
             hidden: 256,
@@ -975,6 +977,8 @@ mod tests {
             validation: official_infer.clone(),
             joint_offset: true,
             blend_motion: 0.0,
+            variance_sampling: 0.0,
+            variance_unbiased: false,
         };
         let quick_infer = InferConfig {
             pixels_per_scene: 1024,

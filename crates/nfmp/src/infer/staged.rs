@@ -8,13 +8,13 @@
 //! with `start_pixels = 0` and `finish_steps = 0` this is the official fit.
 
 use candle_core::{Tensor, Var};
-use nf_core::{FusedAdam, ParamGroup, fused::mse};
+use nf_core::{FusedAdam, ParamGroup};
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
 
 use super::alphas_at;
 use crate::config::InferConfig;
-use crate::data::{SceneData, sample_pixels};
+use crate::data::{PixelSampler, SceneData, draw_pixels, scene_mse};
 use crate::error::{Error, Result};
 use crate::model::NfmpModel;
 
@@ -25,6 +25,7 @@ pub(crate) fn fit_weights_staged(
     scenes: &[&SceneData],
     coords: &[[f32; 2]],
     cfg: &InferConfig,
+    sampler: Option<&PixelSampler>,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Tensor, f64)> {
     let dev = model.device();
@@ -58,9 +59,9 @@ pub(crate) fn fit_weights_staged(
         };
         let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
         let z = w.matmul(&e)?;
-        let (x, y) = sample_pixels(scenes, coords, pixels, rng, dev)?;
+        let (x, y, pw) = draw_pixels(scenes, coords, pixels, sampler, rng, dev)?;
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
-        let loss = (mse(&rgb, &y)? * 3e4)?;
+        let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
         if !last.is_finite() {
             return Err(Error::Diverged {
@@ -191,6 +192,7 @@ mod tests {
             &refs,
             &coords,
             &cfg,
+            None,
             &mut ChaCha8Rng::seed_from_u64(9),
         )
         .unwrap();
@@ -216,6 +218,7 @@ mod tests {
             &refs,
             &coords,
             &cfg,
+            None,
             &mut ChaCha8Rng::seed_from_u64(1),
         )
         .unwrap();
