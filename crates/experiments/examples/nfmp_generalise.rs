@@ -17,7 +17,10 @@
 //! from pairs of codes), `SEED` (0), `VARS` (variance sampling share of training, validation
 //! and inference, preset), `UNBIASED` (1: importance-weighted, unbiased scene loss), `PIXELS`
 //! (training pixels per scene), `IPIXELS` (inference and validation pixels per scene), `ISTEPS`
-//! (inference and validation steps, schedule compressed to them).
+//! (inference and validation steps, schedule compressed to them), `C2F` (inference and
+//! validation coarse-to-fine scale; 1000 turns every band on from the first step), `RESTARTS`
+//! (inference restarts ranked by the scene loss), `SAVE` (a folder: save the trained model),
+//! `LOAD` (a model folder: skip training, infer with it; the RNG then starts at inference).
 
 use candle_core::{D, Device, Tensor, Var};
 use experiments::Size;
@@ -72,6 +75,22 @@ fn oracle(model: &NfmpModel, truth: &Trajectory) -> Result<Vec<f32>, Box<dyn std
     }
     let w = candle_nn::ops::softmax(logits.as_tensor(), D::Minus1)?;
     Ok(w.to_vec2::<f32>()?.remove(0))
+}
+
+/// 3e4·MSE over every pixel between the (8-bit) rendering of code `z` and `scene`.
+fn full_loss(
+    model: &NfmpModel,
+    z: &Tensor,
+    scene: &nfmp::SceneImage,
+) -> Result<f64, Box<dyn std::error::Error>> {
+    let r = nfmp::centred_rgb(&nfmp::render_scene(model, z)?);
+    let s = nfmp::centred_rgb(scene);
+    let se: f64 = r
+        .iter()
+        .zip(&s)
+        .map(|(a, b)| (0..3).map(|c| ((a[c] - b[c]) as f64).powi(2)).sum::<f64>())
+        .sum();
+    Ok(3e4 * se / (3 * r.len()).max(1) as f64)
 }
 
 fn gen_traj(model: &NfmpModel, z: &Tensor) -> Result<Trajectory, Box<dyn std::error::Error>> {
@@ -147,27 +166,52 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         cfg.validation.steps = k;
         cfg.validation.c2f_scale = 1000.0 / k as f64;
     }
+    if let Some(c) = env_f("C2F") {
+        icfg.c2f_scale = c;
+        cfg.validation.c2f_scale = c;
+    }
+    if let Some(r) = env_f("RESTARTS") {
+        icfg.restarts = r as usize;
+    }
     let seed = env_f("SEED").unwrap_or(0.0) as u64;
     let dev = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
-    let (model, report) = nfmp::train(&train, &cfg, &mut rng, &dev, &mut |_| {})?;
-    println!(
-        "task {which}: trained {} epochs (hidden {}, code {:e}, blend {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}) in {:.1} s, kept epoch {} (validation {:.2}°)",
+    let summary = format!(
+        "trained {} epochs (hidden {}, code {:e}, blend {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {})",
         cfg.epochs,
         cfg.hidden,
         cfg.loss.code,
         cfg.blend_motion,
         cfg.pixels_per_scene,
         cfg.variance_sampling,
-        if cfg.variance_unbiased { "unbiased" } else { "weighted" },
+        if cfg.variance_unbiased {
+            "unbiased"
+        } else {
+            "weighted"
+        },
         icfg.steps,
         icfg.pixels_per_scene,
         icfg.variance_sampling,
-        t0.elapsed().as_secs_f64(),
-        report.best_epoch,
-        report.best_validation_deg
+        icfg.c2f_scale,
+        icfg.restarts,
     );
+    let model = if let Ok(dir) = std::env::var("LOAD") {
+        println!("task {which}: model loaded from {dir}; inference settings: {summary}");
+        NfmpModel::load(std::path::Path::new(&dir), &dev)?
+    } else {
+        let (model, report) = nfmp::train(&train, &cfg, &mut rng, &dev, &mut |_| {})?;
+        println!(
+            "task {which}: {summary} in {:.1} s, kept epoch {} (validation {:.2}°)",
+            t0.elapsed().as_secs_f64(),
+            report.best_epoch,
+            report.best_validation_deg
+        );
+        if let Ok(dir) = std::env::var("SAVE") {
+            model.save(std::path::Path::new(&dir))?;
+        }
+        model
+    };
     let e = model.embeddings().as_tensor().detach();
     let direct: Vec<f64> = (0..train.len())
         .map(|i| -> Result<f64, Box<dyn std::error::Error>> {
@@ -207,7 +251,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut or = Vec::new();
         let mut db_fit = Vec::new();
         let mut db_or = Vec::new();
+        let mut nf_loss = Vec::new();
         for (k, d) in split.iter().enumerate() {
+            let zk = Tensor::from_vec(inf[k].weights.clone(), (1, inf[k].weights.len()), &dev)?
+                .matmul(&e)?;
+            nf_loss.push(full_loss(&model, &zk, &d.scene)?);
             nf.push(mean_joint_error_deg(&inf[k].trajectory, &d.trajectory)?);
             rt.push(mean_joint_error_deg(&ret[k].trajectory, &d.trajectory)?);
             maxw.push(inf[k].weights.iter().copied().fold(0.0f32, f32::max) as f64);
@@ -232,8 +280,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             mean(&rt),
             mean(&db_fit)
         );
+        let lower = nf_loss
+            .iter()
+            .zip(&ret)
+            .filter(|(a, r)| **a < r.scene_loss)
+            .count();
+        println!(
+            "{label}: full-image scene loss (3e4·MSE, 8-bit renderings): NFMP's blend {:.1}, retrieval's code {:.1}; NFMP's lower in {lower}/{}",
+            mean(&nf_loss),
+            mean(&ret.iter().map(|r| r.scene_loss).collect::<Vec<_>>()),
+            split.len()
+        );
         if label == "train" {
-            let own = ret.iter().enumerate().filter(|(k, r)| r.index == *k).count();
+            let own = ret
+                .iter()
+                .enumerate()
+                .filter(|(k, r)| r.index == *k)
+                .count();
             println!(
                 "train: retrieval picks the scene's own code for {own}/{} training scenes",
                 split.len()

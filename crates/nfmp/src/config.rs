@@ -334,6 +334,14 @@ pub struct InferConfig {
     /// mean over the draws (the MSE reweighted by N·p_i).
     #[serde(default)]
     pub variance_unbiased: bool,
+    /// Restarts ranked by the scene loss (with a start logit > 0): 0 (the default) fits once
+    /// from the nearest training code; k > 0 fits from each of the k training codes whose
+    /// renderings are closest to the scene and keeps, of the k fitted blends and their k
+    /// starts, the one with the smallest full-image scene loss (every pixel, all bands on,
+    /// unweighted). A deviation (issue 20): the sampled, coarse-to-fine fit can end at a blend
+    /// that renders worse than its start; k fits cost k times one.
+    #[serde(default)]
+    pub restarts: usize,
 }
 
 impl InferConfig {
@@ -375,6 +383,7 @@ impl InferConfig {
             0,
             MAX_POINTS_PER_STEP,
         )?;
+        count("inference restarts", self.restarts, 0, MAX_ITERATIONS)?;
         real("inference learning rate", self.lr, true)?;
         real("inference coarse-to-fine scale", self.c2f_scale, false)?;
         real("inference start logit", self.start_logit, false)?;

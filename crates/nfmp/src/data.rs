@@ -154,12 +154,14 @@ impl PixelSampler {
             })
             .collect();
         let total: f64 = var.iter().sum();
-        let share = if total > 0.0 { share.clamp(0.0, 1.0) } else { 0.0 };
+        let share = if total > 0.0 {
+            share.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let prob: Vec<f64> = var
             .iter()
-            .map(|&v| {
-                (1.0 - share) / n as f64 + if share > 0.0 { share * v / total } else { 0.0 }
-            })
+            .map(|&v| (1.0 - share) / n as f64 + if share > 0.0 { share * v / total } else { 0.0 })
             .collect();
         let mut acc = 0.0;
         let mut cdf: Vec<f64> = prob
@@ -364,7 +366,10 @@ mod tests {
         let rgb = Tensor::from_vec(vec![0f32, 0.0, 0.0, 1.0, 1.0, 1.0], (1, 2, 3), &dev).unwrap();
         let y = Tensor::zeros((1, 2, 3), candle_core::DType::F32, &dev).unwrap();
         let w = Tensor::from_vec(vec![3f32, 0.5], (1, 2, 1), &dev).unwrap();
-        let v = scene_mse(&rgb, &y, Some(&w)).unwrap().to_scalar::<f32>().unwrap();
+        let v = scene_mse(&rgb, &y, Some(&w))
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!((v - 0.25).abs() < 1e-6, "{v}");
     }
 }

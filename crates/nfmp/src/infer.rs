@@ -20,6 +20,7 @@ use crate::model::NfmpModel;
 /// A blend whose largest weight exceeds this is, for the user-facing warnings, a fall-back to one
 /// demonstration (retrieval) rather than an interpolation between several.
 pub const ONE_HOT_WEIGHT: f32 = 0.9;
+mod ranked;
 mod staged;
 
 /// What inference returns for one scene.
@@ -147,11 +148,13 @@ pub(crate) fn fit_weights(
         // The fast preset's staged fit (issue 16); the official settings never take it.
         return staged::fit_weights_staged(model, scenes, coords, cfg, sampler.as_ref(), rng);
     }
-    let dev = model.device();
+    if cfg.restarts > 0 && cfg.start_logit > 0.0 {
+        return ranked::fit_weights_ranked(model, scenes, coords, cfg, sampler.as_ref(), rng);
+    }
     let n = model.config().n_train;
     let b = scenes.len();
-    let logits = if cfg.start_logit > 0.0 {
-        let v = if cfg.start_pairs {
+    let start = if cfg.start_logit > 0.0 {
+        if cfg.start_pairs {
             best_starts(model, scenes, cfg.start_logit as f32)?.concat()
         } else {
             let start = nearest_training_codes(model, scenes)?;
@@ -160,11 +163,27 @@ pub(crate) fn fit_weights(
                 v[k * n + j] = cfg.start_logit as f32;
             }
             v
-        };
-        Var::from_tensor(&Tensor::from_vec(v, (b, n), dev)?)?
+        }
     } else {
-        Var::zeros((b, n), candle_core::DType::F32, dev)?
+        vec![0f32; b * n]
     };
+    fit_from(model, scenes, coords, cfg, sampler.as_ref(), start, rng)
+}
+
+/// The Adam fit of the logits of `scenes` from `start` (`B·n_train` logits, row-major) on the
+/// `frozen` model; returns (weights `(B, n_train)`, last scaled loss).
+fn fit_from(
+    model: &NfmpModel,
+    scenes: &[&SceneData],
+    coords: &[[f32; 2]],
+    cfg: &InferConfig,
+    sampler: Option<&PixelSampler>,
+    start: Vec<f32>,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Tensor, f64)> {
+    let dev = model.device();
+    let n = model.config().n_train;
+    let logits = Var::from_tensor(&Tensor::from_vec(start, (scenes.len(), n), dev)?)?;
     let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
     let e = model.embeddings().as_tensor().detach();
     let mut last = f64::NAN;
@@ -172,14 +191,7 @@ pub(crate) fn fit_weights(
         let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
         let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
         let z = w.matmul(&e)?;
-        let (x, y, pw) = draw_pixels(
-            scenes,
-            coords,
-            cfg.pixels_per_scene,
-            sampler.as_ref(),
-            rng,
-            dev,
-        )?;
+        let (x, y, pw) = draw_pixels(scenes, coords, cfg.pixels_per_scene, sampler, rng, dev)?;
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
         let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;

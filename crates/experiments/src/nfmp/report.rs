@@ -954,6 +954,7 @@ mod tests {
             finish_pixels: 0,
             variance_sampling: 0.0,
             variance_unbiased: false,
+            restarts: 0,
         };
         let official = TrainConfig {
             hidden: 256,
