@@ -986,6 +986,9 @@ mod tests {
             start_pixels: 0,
             finish_steps: 0,
             finish_pixels: 0,
+            variance_sampling: 0.0,
+            variance_unbiased: false,
+            restarts: 0,
         };
         let official = TrainConfig {
             hidden: 256,
@@ -1009,6 +1012,8 @@ mod tests {
             validation: official_infer.clone(),
             joint_offset: true,
             blend_motion: 0.0,
+            variance_sampling: 0.0,
+            variance_unbiased: false,
         };
         let quick_infer = InferConfig {
             pixels_per_scene: 1024,
