@@ -37,6 +37,51 @@ pub struct FkArgs {
     /// Refuse joint values outside the URDF's limits (without it, they are warnings).
     #[arg(long)]
     strict: bool,
+    /// Hold a joint at a fixed value in every row, `NAME=VALUE` (rad or m; repeatable): the CSV
+    /// then holds the other joints, in the URDF's order. For instance NFMP's Panda
+    /// trajectories (the 7 arm joints) with the built-in Panda (8 joints):
+    /// `--hold panda_finger_joint1=0.04`.
+    #[arg(long, value_name = "NAME=VALUE")]
+    hold: Vec<String>,
+}
+
+/// The joints of `--hold`: `(index in the URDF's joint order, value)`, sorted by index.
+fn held_joints(hold: &[String], names: &[&str]) -> anyhow::Result<Vec<(usize, f64)>> {
+    let mut held: Vec<(usize, f64)> = Vec::new();
+    for h in hold {
+        let Some((name, value)) = h.split_once('=') else {
+            bail!("--hold `{h}`: expected NAME=VALUE, e.g. panda_finger_joint1=0.04");
+        };
+        let (name, value) = (name.trim(), value.trim());
+        let Some(i) = names.iter().position(|n| *n == name) else {
+            bail!(
+                "--hold `{h}`: the URDF has no independent joint `{name}` (its joints: {})",
+                names.join(", ")
+            );
+        };
+        let v: f64 = value
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+            .with_context(|| format!("--hold `{h}`: `{value}` is not a finite number"))?;
+        if held.iter().any(|(j, _)| *j == i) {
+            bail!("--hold names `{name}` twice");
+        }
+        held.push((i, v));
+    }
+    held.sort_by_key(|(i, _)| *i);
+    Ok(held)
+}
+
+/// The full joint vector of `row` (the joints not held, in order) with the held values put in.
+fn with_held(row: &[f64], held: &[(usize, f64)], dof: usize) -> Vec<f64> {
+    let mut free = row.iter();
+    (0..dof)
+        .map(|i| match held.iter().find(|(j, _)| *j == i) {
+            Some((_, v)) => *v,
+            None => *free.next().unwrap_or(&f64::NAN),
+        })
+        .collect()
 }
 
 /// Arguments of `cargo xtask ik`.
@@ -153,7 +198,18 @@ pub fn fk(args: FkArgs) -> anyhow::Result<()> {
         bail!("--joints and --out are required unless --list-joints is given");
     };
     let names = chain.joint_names();
-    let csv = robot_io::read_joint_csv(&joints, Some(&names))?;
+    let held = held_joints(&args.hold, &names)?;
+    let free: Vec<&str> = names
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !held.iter().any(|(j, _)| j == i))
+        .map(|(_, n)| *n)
+        .collect();
+    let mut csv = robot_io::read_joint_csv(&joints, Some(&free))?;
+    // The reader checked every row's length against `free`, so no held-out slot stays NaN.
+    for row in &mut csv.rows {
+        *row = with_held(row, &held, names.len());
+    }
     check_limits(&chain, &csv.rows, &joints, args.strict)?;
     let mut frames = vec![Isometry3::identity(); chain.num_links()];
     let mut rows = Vec::with_capacity(csv.rows.len());

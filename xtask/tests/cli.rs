@@ -604,3 +604,88 @@ fn reproduce_paper_config_is_read_over_the_preset_and_embedded_in_the_report() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("needs one reproduction"), "{err}");
 }
+
+/// The built-in Panda's 7 arm joints in the URDF's order (the finger joint is the 8th).
+const PANDA_ARM: [&str; 7] = [
+    "panda_joint1",
+    "panda_joint2",
+    "panda_joint3",
+    "panda_joint4",
+    "panda_joint5",
+    "panda_joint6",
+    "panda_joint7",
+];
+
+#[test]
+fn fk_hold_fills_the_held_joint_as_a_full_csv_would() {
+    // Two arm configurations; the second algorithm is the same FK on the full 8-joint CSV with
+    // the finger value written out.
+    let rows = [
+        [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],
+        [0.3, -0.5, 0.2, -2.0, 0.1, 1.8, 0.4],
+    ];
+    let arm_csv = format!(
+        "{}\n{}\n",
+        PANDA_ARM.join(","),
+        rows.iter()
+            .map(|r| r.map(|v| v.to_string()).join(","))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    let full_csv = format!(
+        "{},panda_finger_joint1\n{}\n",
+        PANDA_ARM.join(","),
+        rows.iter()
+            .map(|r| format!("{},0.03", r.map(|v| v.to_string()).join(",")))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    let dir = folder_with(&[("arm.csv", &arm_csv), ("full.csv", &full_csv)]);
+    // Without --hold the 7-joint file is refused, naming the file.
+    let (code, err) = xtask(
+        dir.path(),
+        &["fk", "--joints", "arm.csv", "--out", "a.json"],
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("arm.csv"), "{err}");
+    let (code, err) = xtask(
+        dir.path(),
+        &[
+            "fk",
+            "--joints",
+            "arm.csv",
+            "--hold",
+            "panda_finger_joint1=0.03",
+            "--out",
+            "held.json",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let (code, err) = xtask(
+        dir.path(),
+        &["fk", "--joints", "full.csv", "--out", "full.json"],
+    );
+    assert_eq!(code, 0, "{err}");
+    let held: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("held.json")).unwrap())
+            .unwrap();
+    let full: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("full.json")).unwrap())
+            .unwrap();
+    assert_eq!(held, full);
+    // A joint the URDF does not have, and a value that is not a number, are refused by name.
+    for (hold, what) in [
+        ("gripper=0.03", "gripper"),
+        ("panda_finger_joint1=wide", "wide"),
+        ("panda_finger_joint1", "NAME=VALUE"),
+    ] {
+        let (code, err) = xtask(
+            dir.path(),
+            &[
+                "fk", "--joints", "arm.csv", "--hold", hold, "--out", "x.json",
+            ],
+        );
+        assert_eq!(code, 1, "{hold}: {err}");
+        assert!(err.contains(what), "{hold}: {err}");
+    }
+}
