@@ -840,6 +840,7 @@ mod tests {
             out: Some(out.to_path_buf()),
             list_joints: false,
             strict,
+            hold: Vec::new(),
         }
     }
 
