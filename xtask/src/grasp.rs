@@ -268,6 +268,11 @@ pub struct AlignArgs {
     /// Also write the result as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// A TOML file in the layout of `crates/grasp-transfer/presets/<preset>.toml` read over the
+    /// preset (its `[alignment]` tables count here); `--epochs` is applied after it. The JSON
+    /// output embeds the file.
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 /// Trains (or resumes) one part model with a progress bar (with `whole`, the part's
@@ -850,7 +855,7 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
 /// (one category, one seed) with per-epoch progress.
 pub fn align(args: AlignArgs) -> anyhow::Result<()> {
     check_outputs(
-        &[],
+        &args.config.as_deref().into_iter().collect::<Vec<_>>(),
         &args
             .out
             .as_deref()
@@ -866,7 +871,10 @@ pub fn align(args: AlignArgs) -> anyhow::Result<()> {
             sdf_data::Category::ALL.map(|c| c.name()).join(", ")
         )
     })?;
-    let (mut cfg, _, _) = experiment::alignment_plan(args.preset.into(), 0);
+    let mut cfg = args
+        .preset
+        .resolve(Part::Handle, 0, args.config.as_deref())?
+        .alignment;
     if let Some(e) = args.epochs {
         cfg.train.epochs = e;
     }
@@ -881,8 +889,17 @@ pub fn align(args: AlignArgs) -> anyhow::Result<()> {
         r.seconds
     );
     if let Some(out) = &args.out {
+        let config_file = match &args.config {
+            Some(p) => serde_json::json!({
+                "path": p.display().to_string(),
+                "text": std::fs::read_to_string(p)
+                    .with_context(|| format!("reading `{}`", p.display()))?,
+            }),
+            None => serde_json::Value::Null,
+        };
         let json = serde_json::json!({
             "config": cfg,
+            "config_file": config_file,
             "commit": util::git_commit(),
             "result": r,
         });

@@ -689,3 +689,54 @@ fn fk_hold_fills_the_held_joint_as_a_full_csv_would() {
         assert!(err.contains(what), "{hold}: {err}");
     }
 }
+
+#[test]
+fn eval_grasp_alignment_reads_config_over_the_preset_and_embeds_it() {
+    let toml = "[alignment]\nmax_angle_deg = 12.5\n\n[alignment.train]\nbatch_size = 2\n";
+    let dir = folder_with(&[("align.toml", toml)]);
+    let (code, err) = xtask(
+        dir.path(),
+        &[
+            "eval",
+            "grasp-alignment",
+            "--preset",
+            "smoke",
+            "--config",
+            "align.toml",
+            "--epochs",
+            "2",
+            "--out",
+            "align.json",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("align.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["config"]["max_angle_deg"], 12.5);
+    assert_eq!(record["config"]["train"]["batch_size"], 2);
+    assert_eq!(record["config"]["train"]["epochs"], 2);
+    assert_eq!(record["config_file"]["text"], toml);
+    // A key the layout does not have is an error naming the file and the key.
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "[alignment]\nmax_angel_deg = 1.0\n",
+    )
+    .unwrap();
+    let (code, err) = xtask(
+        dir.path(),
+        &[
+            "eval",
+            "grasp-alignment",
+            "--preset",
+            "smoke",
+            "--config",
+            "bad.toml",
+        ],
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("max_angel_deg"),
+        "{err}"
+    );
+}
