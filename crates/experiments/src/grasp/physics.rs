@@ -392,7 +392,11 @@ mod tests {
         let mut md = String::new();
         physics_section(&mut md, &c, &all);
         assert!(
-            md.contains("| cuboid | box | candidate | 2 | 1/2 | 0 | 1 | 0 |"),
+            // 1/2 with its Wilson interval, by hand: centre (0.5 + 1.9208/2)/(1 + 1.9208) = 0.5,
+            // half-width 1.96/2.9208 · √(0.125 + 0.2401) = 0.4055 → [9 %, 91 %].
+            md.contains(
+                "| cuboid | box | local surface (part model) | candidate | 2 | 1/2 [9–91 %] | 0 | 1 | 0 |"
+            ),
             "{md}"
         );
     }
