@@ -80,33 +80,16 @@ pub fn train(
     Ok(trained.expect("train_until stops early only when its progress callback returns false"))
 }
 
-/// [`train`] that the caller can stop: `progress` returns whether to go on, and `false` stops
-/// the run at the end of that epoch (or validation) with `Ok(None)`; nothing is returned or
-/// written of the unfinished model (the caller's model folder, if any, is untouched).
-/// With a callback that always returns `true` it is [`train`], draw for draw.
-pub fn train_until(
-    demos: &[Demonstration],
-    cfg: &TrainConfig,
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-    progress: &mut dyn FnMut(Progress<'_>) -> bool,
-) -> Result<Option<(NfmpModel, TrainReport)>> {
-    let start = std::time::Instant::now();
-    cfg.validate()?;
-    check_consistent(demos, std::path::Path::new("<training set>"))?;
+/// The model's configuration for `demos` (checked consistent): the official one at their sizes,
+/// with `cfg`'s widths, their time span, joint offsets and joint names.
+fn model_config(demos: &[Demonstration], cfg: &TrainConfig) -> NfmpConfig {
     let first = &demos[0];
-    let n = demos.len();
-    let batch = if cfg.batch_size == 0 {
-        n.div_ceil(3)
-    } else {
-        cfg.batch_size.min(n)
-    };
     let t0 = first.trajectory.t();
     let mut mcfg = NfmpConfig::official(
         first.trajectory.dof(),
         first.scene.width,
         first.scene.height,
-        n,
+        demos.len(),
         first.trajectory.steps(),
     );
     mcfg.hidden = cfg.hidden;
@@ -121,6 +104,30 @@ pub fn train_until(
     if first.trajectory.joint_names() != crate::demo::default_joint_names(mcfg.dof).as_slice() {
         mcfg.joint_names = first.trajectory.joint_names().to_vec();
     }
+    mcfg
+}
+
+/// [`train`] that the caller can stop: `progress` returns whether to go on, and `false` stops
+/// the run at the end of that epoch (or validation) with `Ok(None)`; nothing is returned or
+/// written of the unfinished model (the caller's model folder, if any, is untouched).
+/// With a callback that always returns `true` it is [`train`], draw for draw.
+pub fn train_until(
+    demos: &[Demonstration],
+    cfg: &TrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+    progress: &mut dyn FnMut(Progress<'_>) -> bool,
+) -> Result<Option<(NfmpModel, TrainReport)>> {
+    let start = std::time::Instant::now();
+    cfg.validate()?;
+    check_consistent(demos, std::path::Path::new("<training set>"))?;
+    let n = demos.len();
+    let batch = if cfg.batch_size == 0 {
+        n.div_ceil(3)
+    } else {
+        cfg.batch_size.min(n)
+    };
+    let mcfg = model_config(demos, cfg);
     let model = NfmpModel::new(&mcfg, rng, device)?;
     let data: Vec<DemoData> = demos
         .iter()

@@ -216,15 +216,15 @@ impl PartBaselines<'_> {
             };
             let te = translation_error(&g, &obs.world_from_part) * 1e3;
             let re = grasp_rotation_error(&g, &obs.world_from_part).to_degrees();
-            let phys = match physics.as_deref_mut() {
-                Some(c) if c.covers(k) => {
-                    let label = format!("{} on a {category} (candidate)", m.label());
-                    Some(c.check(obs, &g, &label, false).with_context(|| {
-                        format!("physics trial of the {} on a {category}", m.label())
-                    })?)
-                }
-                _ => None,
-            };
+            let label = format!("{} on a {category} (candidate)", m.label());
+            let phys = super::physics::simulate_covered(
+                physics.as_deref_mut(),
+                k,
+                obs,
+                &g,
+                &label,
+                false,
+            )?;
             progress(&format!(
                 "  {} {category:<8} #{k} {:<22} {te:7.1} mm {re:6.1}°  {} pts  {secs:.1} s{}",
                 part.name(),

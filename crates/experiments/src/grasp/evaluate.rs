@@ -227,21 +227,16 @@ pub fn evaluate(
                 let te = translation_error(&g, &obs.world_from_part) * 1e3;
                 let re = grasp_rotation_error(&g, &obs.world_from_part).to_degrees();
                 let collision_free = best.colliding_points == Some(0);
-                let phys = match physics.as_deref_mut() {
-                    Some(c) if c.covers(k) => {
-                        let label =
-                            format!("{} model on a {} ({setting})", part.name(), cat.name());
-                        let keep = ci == 0 && k == 0 && !cands.is_empty();
-                        Some(c.check(&obs, &g, &label, keep).with_context(|| {
-                            format!(
-                                "physics trial of the {} model on a {}",
-                                part.name(),
-                                cat.name()
-                            )
-                        })?)
-                    }
-                    _ => None,
-                };
+                let label = format!("{} model on a {} ({setting})", part.name(), cat.name());
+                let keep = ci == 0 && k == 0 && !cands.is_empty();
+                let phys = super::physics::simulate_covered(
+                    physics.as_deref_mut(),
+                    k,
+                    &obs,
+                    &g,
+                    &label,
+                    keep,
+                )?;
                 if k == 0 {
                     let caption = format!(
                         "{} model on a {} ({setting}): {te:.1} mm, {re:.1}°",

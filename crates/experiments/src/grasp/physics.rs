@@ -21,6 +21,7 @@ use nalgebra::Isometry3;
 use super::Observation;
 use super::evaluate::ObjectResult;
 use crate::Size;
+use crate::error::Context;
 use crate::figure::{Picture, PictureGrid, PictureRow};
 
 /// What the physics check simulates, and how much of the evaluation.
@@ -48,6 +49,25 @@ impl PhysicsSettings {
                 Size::Full => 1000,
             },
         }
+    }
+}
+
+/// `checker`'s trial of `world_from_grasp` on object `k` (see [`PhysicsChecker::check`]) when
+/// there is a checker and it covers that object; `None` otherwise.
+pub fn simulate_covered(
+    checker: Option<&mut PhysicsChecker>,
+    k: usize,
+    obs: &Observation,
+    world_from_grasp: &Isometry3<f64>,
+    label: &str,
+    keep: bool,
+) -> crate::Result<Option<PhysicsResult>> {
+    match checker {
+        Some(c) if c.covers(k) => c
+            .check(obs, world_from_grasp, label, keep)
+            .with_context(|| format!("physics trial of the {label}"))
+            .map(Some),
+        _ => Ok(None),
     }
 }
 
