@@ -8,7 +8,8 @@
 //! placed with a random yaw and shift on the table plane, seen by three depth cameras 120° apart
 //! (±0.3 rad, 0.45 m out, 0.35 m up, 96 × 96 pixels, 50°, 1 mm noise; points at z ≤ 2 mm
 //! removed), merged into `DIR/scenes/scene_<k>.pcd`, with the true handle frames in
-//! `DIR/scenes/truth.json`; `--rotate` instead turns each training mesh by a random rotation
+//! `DIR/scenes/truth.json` and a rough detection of each, the true frame moved 1 cm and turned
+//! 10° (seeded by the scene), in `DIR/scenes/cand_<k>.json` (`transfer --candidates`); `--rotate` instead turns each training mesh by a random rotation
 //! (the `--align` measurement).
 //!
 //! `… -- score DIR [TAG]` reads `DIR/scenes/grasps_<k>.json` (`grasps_<TAG>_<k>.json` with a
@@ -128,6 +129,18 @@ fn make(dir: &Path, rotate: bool) -> Result<(), Box<dyn std::error::Error>> {
         )?;
         let truth = world_from_object * unseen.handle_frame();
         truths.push(robot_io::Grasp::from_pose(&truth, 0.02));
+        // A rough detection to start from: the true frame moved 1 cm and turned 10° (seeded by
+        // the scene, the candidate of `probe --candidate`).
+        let cand = grasp_transfer::frames::perturb(
+            &truth,
+            &mut ChaCha8Rng::seed_from_u64(k as u64),
+            10.0,
+            0.01,
+        );
+        robot_io::write_grasp_file(
+            &dir.join(format!("scenes/cand_{k}.json")),
+            &robot_io::GraspFile::new("world", vec![robot_io::Grasp::from_pose(&cand, 0.02)]),
+        )?;
         println!(
             "scene {k}: {} points, yaw {:.1}°",
             points.len(),
