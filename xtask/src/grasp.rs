@@ -175,6 +175,11 @@ pub struct TransferArgs {
     /// Also draw the cloud, the local surface and the grasp.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Also write the best grasp's reconstructed local surface (the fitted field's zero level
+    /// inside its ball, in the cloud's frame) as a mesh, `.obj` or `.ply` by the extension. The
+    /// grasp file itself holds no mesh.
+    #[arg(long)]
+    surface: Option<PathBuf>,
     /// Size of the fit.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     preset: Preset,
@@ -641,6 +646,9 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
         "commit": util::git_commit(),
     }));
     robot_io::write_grasp_file(&args.out, &file)?;
+    if let (Some(path), Some(g)) = (&args.surface, result.grasps.first()) {
+        write_surface(path, g)?;
+    }
     if let Some(png) = &args.png {
         let surface: Vec<nalgebra::Point3<f64>> = result
             .grasps
@@ -685,6 +693,29 @@ pub fn transfer(args: TransferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The local surface of grasp `g` as a mesh file (`--surface`).
+fn write_surface(path: &std::path::Path, g: &grasp_transfer::Grasp) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !g.surface_vertices.is_empty(),
+        "--surface `{}`: the best fit has no local surface (its field has no zero level in \
+         the ball at the preset's `mesh_resolution`, or the resolution is below 2)",
+        path.display()
+    );
+    let vertices = g
+        .surface_vertices
+        .iter()
+        .map(|v| nalgebra::Point3::new(v[0], v[1], v[2]))
+        .collect();
+    let faces = g
+        .surface_triangles
+        .iter()
+        .map(|t| t.map(|i| i as u32))
+        .collect();
+    let mesh = sdf_data::TriangleMesh::new(vertices, faces)
+        .with_context(|| format!("the local surface for `{}`", path.display()))?;
+    sdf_data::write_mesh(path, &mesh).with_context(|| format!("writing `{}`", path.display()))
+}
+
 /// One transferred grasp as a grasp-file entry: the pose, the opening (the span across the
 /// fingers of the cloud points in the closing region of the fully open hand, plus 1 cm, at most
 /// the hand's 8 cm; 8 cm when the region is empty), score = −fit loss, the support (points in
@@ -719,7 +750,6 @@ fn own_grasp(
         "ball_support": g.support,
         "latent": g.latent,
         "world_from_canonical": rows(&g.world_from_canonical),
-        "local_surface": {"vertices": g.surface_vertices, "triangles": g.surface_triangles},
     }));
     Ok(out)
 }
@@ -964,4 +994,49 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         report: o.report,
         summary: o.summary,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_local_surface_is_written_as_the_mesh_it_is_and_an_empty_one_is_refused() {
+        let tmp = tempfile::tempdir().unwrap();
+        let tet = [
+            [0.0, 0.0, 0.0],
+            [0.1, 0.0, 0.0],
+            [0.0, 0.1, 0.0],
+            [0.0, 0.0, 0.1],
+        ];
+        let mut g = grasp_transfer::Grasp {
+            world_from_gripper: nalgebra::Isometry3::identity(),
+            fit_loss: 1.0,
+            latent: Vec::new(),
+            world_from_canonical: nalgebra::Matrix4::identity(),
+            flipped: false,
+            candidate: None,
+            colliding_points: None,
+            support: 0,
+            surface_vertices: tet.to_vec(),
+            surface_triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+        };
+        for name in ["s.ply", "s.obj"] {
+            let path = tmp.path().join(name);
+            write_surface(&path, &g).unwrap();
+            let back = sdf_data::read_mesh(&path).unwrap();
+            assert_eq!(back.faces, vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]);
+            for (a, b) in back.vertices.iter().zip(&tet) {
+                assert!(
+                    (a.coords - nalgebra::Vector3::from(*b)).norm() < 1e-6,
+                    "{name}"
+                );
+            }
+        }
+        g.surface_vertices.clear();
+        g.surface_triangles.clear();
+        let e = write_surface(&tmp.path().join("e.ply"), &g).unwrap_err();
+        assert!(e.to_string().contains("no local surface"), "{e}");
+        assert!(!tmp.path().join("e.ply").exists());
+    }
 }

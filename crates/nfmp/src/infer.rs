@@ -354,73 +354,80 @@ pub fn render_scene(model: &NfmpModel, z: &Tensor) -> Result<SceneImage> {
     SceneImage::new(c.width, c.height, bytes)
 }
 
+/// The tiny random models and rendered scenes of the inference unit tests.
 #[cfg(test)]
-mod tests {
+pub(crate) mod test_support {
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use rand::Rng;
 
-    #[test]
-    fn nearest_training_code_of_a_rendered_code_is_that_code() {
+    /// A tiny random model (2 joints, 8×8 images, 4 training codes of size 4, width 8) whose
+    /// codes are drawn uniformly from (−`range`, `range`), both from `rng`.
+    pub(crate) fn tiny_model(rng: &mut ChaCha8Rng, range: f32) -> NfmpModel {
         let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
         cfg.hidden = 8;
         cfg.latent_dim = 4;
         cfg.hyper_hidden = 8;
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
         let dev = candle_core::Device::Cpu;
-        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
-        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let model = NfmpModel::new(&cfg, rng, &dev).unwrap();
+        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-range..range)).collect();
         model
             .embeddings()
             .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
             .unwrap();
+        model
+    }
+
+    /// The scene rendered (all bands, every pixel) from code `z` `(1, latent)`.
+    pub(crate) fn rendered(model: &NfmpModel, z: &Tensor) -> SceneData {
+        let v = render_rgb(model, z).unwrap();
+        SceneData {
+            rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+        }
+    }
+
+    /// The scenes rendered from the training codes `order`.
+    pub(crate) fn rendered_codes(model: &NfmpModel, order: &[usize]) -> Vec<SceneData> {
         let e = model.embeddings().as_tensor().detach();
+        order
+            .iter()
+            .map(|&j| rendered(model, &e.narrow(0, j, 1).unwrap()))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_support::{rendered, rendered_codes, tiny_model};
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn nearest_training_code_of_a_rendered_code_is_that_code() {
+        let model = tiny_model(&mut ChaCha8Rng::seed_from_u64(3), 1.0);
         // Scenes rendered from codes 2, 0, 3, 1: each has a zero-error match, its own code.
         let order = [2usize, 0, 3, 1];
-        let scenes: Vec<SceneData> = order
-            .iter()
-            .map(|&j| {
-                let v = render_rgb(&model, &e.narrow(0, j, 1).unwrap()).unwrap();
-                SceneData {
-                    rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
-                }
-            })
-            .collect();
+        let scenes = rendered_codes(&model, &order);
         let refs: Vec<&SceneData> = scenes.iter().collect();
         assert_eq!(nearest_training_codes(&model, &refs).unwrap(), order);
     }
 
     #[test]
     fn a_scene_rendered_from_a_pair_blend_starts_at_that_pair() {
-        let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
-        cfg.hidden = 8;
-        cfg.latent_dim = 4;
-        cfg.hyper_hidden = 8;
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let model = tiny_model(&mut ChaCha8Rng::seed_from_u64(5), 10.0);
         let dev = candle_core::Device::Cpu;
-        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
-        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-10.0..10.0)).collect();
-        model
-            .embeddings()
-            .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
-            .unwrap();
         let e = model.embeddings().as_tensor().detach();
+        let blend = |logits: Vec<f32>| {
+            let w = Tensor::from_vec(logits, (1, 4), &dev).unwrap();
+            let w = candle_nn::ops::softmax(&w, candle_core::D::Minus1).unwrap();
+            rendered(&model, &w.matmul(&e).unwrap())
+        };
         // The scene of softmax((0, 3, 3, 0))ᵀE: the start with logit 3 on codes 1 and 2.
         let s = 3f32;
-        let w = Tensor::from_vec(vec![0.0, s, s, 0.0], (1, 4), &dev).unwrap();
-        let w = candle_nn::ops::softmax(&w, candle_core::D::Minus1).unwrap();
-        let v = render_rgb(&model, &w.matmul(&e).unwrap()).unwrap();
-        let scene = SceneData {
-            rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
-        };
+        let scene = blend(vec![0.0, s, s, 0.0]);
         let starts = best_starts(&model, &[&scene], s).unwrap();
         assert_eq!(starts, vec![vec![0.0, s, s, 0.0]]);
         // The scene of softmax((0, 0, 0, 3))ᵀE starts at the "pair" (3, 3).
-        let w = Tensor::from_vec(vec![0.0, 0.0, 0.0, s], (1, 4), &dev).unwrap();
-        let w = candle_nn::ops::softmax(&w, candle_core::D::Minus1).unwrap();
-        let v = render_rgb(&model, &w.matmul(&e).unwrap()).unwrap();
-        let scene = SceneData {
-            rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
-        };
+        let scene = blend(vec![0.0, 0.0, 0.0, s]);
         assert_eq!(
             best_starts(&model, &[&scene], s).unwrap(),
             vec![vec![0.0, 0.0, 0.0, s]]

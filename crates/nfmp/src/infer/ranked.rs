@@ -77,8 +77,9 @@ pub(crate) fn fit_weights_ranked(
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_support::{rendered_codes, tiny_model};
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
 
     #[test]
     fn a_rendered_training_code_is_kept_exactly() {
@@ -86,29 +87,10 @@ mod tests {
         // so its own code has zero full-image loss. With a start logit of 30 each start is
         // one-hot to float precision; the kept weights of every scene (in its own row, scenes
         // permuted against the codes) must be on its code.
-        let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
-        cfg.hidden = 8;
-        cfg.latent_dim = 4;
-        cfg.hyper_hidden = 8;
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let dev = candle_core::Device::Cpu;
-        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
-        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
-        model
-            .embeddings()
-            .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
-            .unwrap();
-        let e = model.embeddings().as_tensor().detach();
+        let model = tiny_model(&mut rng, 1.0);
         let order = [3usize, 1, 0, 2];
-        let scenes: Vec<SceneData> = order
-            .iter()
-            .map(|&j| {
-                let v = render_rgb(&model, &e.narrow(0, j, 1).unwrap()).unwrap();
-                SceneData {
-                    rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
-                }
-            })
-            .collect();
+        let scenes = rendered_codes(&model, &order);
         let refs: Vec<&SceneData> = scenes.iter().collect();
         let coords = crate::data::pixel_coords(8, 8);
         let mut icfg = InferConfig::official();

@@ -125,36 +125,15 @@ pub(crate) fn nearest_codes_on_subset(
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_support::{rendered_codes, tiny_model};
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
 
-    /// A tiny random model with `n` random training codes, and the scenes rendered from codes
-    /// `order` (all bands, every pixel).
+    /// The tiny model (seed 3), the scenes rendered from codes `order`, every pixel's coordinates.
     fn model_and_scenes(order: &[usize]) -> (NfmpModel, Vec<SceneData>, Vec<[f32; 2]>) {
-        let mut cfg = crate::config::NfmpConfig::official(2, 8, 8, 4, 10);
-        cfg.hidden = 8;
-        cfg.latent_dim = 4;
-        cfg.hyper_hidden = 8;
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let dev = candle_core::Device::Cpu;
-        let model = NfmpModel::new(&cfg, &mut rng, &dev).unwrap();
-        let codes: Vec<f32> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
-        model
-            .embeddings()
-            .set(&Tensor::from_vec(codes, (4, 4), &dev).unwrap())
-            .unwrap();
-        let coords = crate::data::pixel_coords(8, 8);
-        let e = model.embeddings().as_tensor().detach();
-        let scenes = order
-            .iter()
-            .map(|&j| {
-                let v = super::super::render_rgb(&model, &e.narrow(0, j, 1).unwrap()).unwrap();
-                SceneData {
-                    rgb: v.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
-                }
-            })
-            .collect();
-        (model, scenes, coords)
+        let model = tiny_model(&mut ChaCha8Rng::seed_from_u64(3), 1.0);
+        let scenes = rendered_codes(&model, order);
+        (model, scenes, crate::data::pixel_coords(8, 8))
     }
 
     #[test]
