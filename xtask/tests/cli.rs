@@ -7,31 +7,11 @@
 //! command reads or computes anything (milliseconds each), the "no result" runs and the smoke
 //! thesis reproduction take seconds.
 
+mod support;
+
 use std::path::Path;
-use std::process::Command;
 
-/// Runs `xtask args…` in `dir`; returns (exit code, stdout, stderr). `XTASK_BIN` runs another
-/// build of the binary instead (to check that these tests fail on an older commit).
-fn xtask_out(dir: &Path, args: &[&str]) -> (i32, String, String) {
-    let bin = std::env::var("XTASK_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_xtask").into());
-    let out = Command::new(bin)
-        .args(args)
-        .current_dir(dir)
-        .env("RUST_LOG", "error")
-        .output()
-        .expect("the xtask binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-/// Runs `xtask args…` in `dir`; returns (exit code, stderr).
-fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
-    let (code, _, err) = xtask_out(dir, args);
-    (code, err)
-}
+use support::{xtask, xtask_out};
 
 /// Asserts that the guard refused: exit 1, a message naming the output and the input.
 fn assert_refused(dir: &Path, args: &[&str], output: &str, input: &str) {

@@ -4,22 +4,11 @@
 //! `nfmp-infer` warns when the blend is nearly one-hot, `eval nfmp --train` scores retrieval,
 //! and the reproduction keeps every NFMP model where `nfmp-infer --model` runs on it.
 
-use std::path::Path;
-use std::process::Command;
+mod support;
 
-fn xtask(dir: &Path, args: &[&str]) -> (i32, String) {
-    let bin = std::env::var("XTASK_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_xtask").into());
-    let out = Command::new(bin)
-        .args(args)
-        .current_dir(dir)
-        .env("RUST_LOG", "error")
-        .output()
-        .expect("the xtask binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use std::path::Path;
+
+use support::xtask;
 
 /// A tiny training configuration (the test checks the workflow, not the accuracy).
 const TINY_TRAIN: &str = "[train]\nhidden = 16\nlatent_dim = 16\nhyper_hidden = 16\npixels_per_scene = 64\nsteps_per_demo = 20\nvalidate_every = 0\nvalidate_after = 3\n\n[train.validation]\nsteps = 3\npixels_per_scene = 64\n";

@@ -3,34 +3,14 @@
 //! → `ik --approach` (a joint trajectory CSV) → `fk`: the tool centre point of the last
 //! trajectory row is where the transferred grasp says, to < 1 mm.
 
-use std::path::Path;
-use std::process::Command;
+mod support;
+
+use support::ok;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sdf_data::{Category, DepthCamera, DepthNoise, Intrinsics, PartKind, Scene};
-
-fn xtask(dir: &Path, args: &[&str]) -> (i32, String, String) {
-    let bin = std::env::var("XTASK_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_xtask").into());
-    let out = Command::new(bin)
-        .args(args)
-        .current_dir(dir)
-        .env("RUST_LOG", "error")
-        .output()
-        .expect("the xtask binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn ok(dir: &Path, args: &[&str]) -> String {
-    let (code, out, err) = xtask(dir, args);
-    assert_eq!(code, 0, "{args:?}\nstdout: {out}\nstderr: {err}");
-    out
-}
 
 #[test]
 fn grasp_file_round_trips_through_transfer_ik_and_fk() {
