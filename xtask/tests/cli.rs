@@ -7,6 +7,7 @@
 //! command reads or computes anything (milliseconds each), the "no result" runs and the smoke
 //! thesis reproduction take seconds.
 
+#[path = "support/xtask_bin.rs"]
 mod support;
 
 use std::path::Path;

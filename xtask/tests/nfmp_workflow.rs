@@ -4,6 +4,7 @@
 //! `nfmp-infer` warns when the blend is nearly one-hot, `eval nfmp --train` scores retrieval,
 //! and the reproduction keeps every NFMP model where `nfmp-infer --model` runs on it.
 
+#[path = "support/xtask_bin.rs"]
 mod support;
 
 use std::path::Path;

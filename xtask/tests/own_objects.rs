@@ -3,6 +3,7 @@
 //! → `ik --approach` (a joint trajectory CSV) → `fk`: the tool centre point of the last
 //! trajectory row is where the transferred grasp says, to < 1 mm.
 
+#[path = "support/xtask_bin.rs"]
 mod support;
 
 use support::ok;
