@@ -170,8 +170,10 @@ pub(crate) fn fit_weights(
     fit_from(model, scenes, coords, cfg, sampler.as_ref(), start, rng)
 }
 
-/// The Adam fit of the logits of `scenes` from `start` (`B·n_train` logits, row-major) on the
-/// `frozen` model; returns (weights `(B, n_train)`, last scaled loss).
+/// The official fit of the logits of `scenes` from `start` (`B·n_train` logits, row-major) on
+/// the `frozen` model: `cfg.steps` Adam steps on `cfg.pixels_per_scene` random pixels per scene,
+/// the coarse-to-fine schedule replayed at epoch = `cfg.c2f_scale` · step; returns (weights
+/// `(B, n_train)`, last scaled loss).
 fn fit_from(
     model: &NfmpModel,
     scenes: &[&SceneData],
@@ -181,17 +183,49 @@ fn fit_from(
     start: Vec<f32>,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Tensor, f64)> {
+    let step = |it: usize| {
+        let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
+        (cfg.pixels_per_scene, a_s, a_d)
+    };
+    let plan = Plan {
+        lr: cfg.lr,
+        steps: cfg.steps,
+        step: &step,
+    };
+    fit_planned(model, scenes, coords, sampler, start, &plan, rng)
+}
+
+/// The steps of one fit of the logits: Adam's learning rate, the number of steps, and for each
+/// step its random pixels per scene and the (scene, deformation) coarse-to-fine α.
+pub(crate) struct Plan<'a> {
+    pub(crate) lr: f64,
+    pub(crate) steps: usize,
+    pub(crate) step: &'a dyn Fn(usize) -> (usize, f64, f64),
+}
+
+/// The Adam fit of the logits of `scenes` from `start` (`B·n_train` logits, row-major) on the
+/// `frozen` model, step by step as `plan` says; the loss is 3e4·MSE of the random pixels (the
+/// official scene loss). Returns (weights `(B, n_train)`, last scaled loss).
+pub(crate) fn fit_planned(
+    model: &NfmpModel,
+    scenes: &[&SceneData],
+    coords: &[[f32; 2]],
+    sampler: Option<&PixelSampler>,
+    start: Vec<f32>,
+    plan: &Plan<'_>,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Tensor, f64)> {
     let dev = model.device();
     let n = model.config().n_train;
     let logits = Var::from_tensor(&Tensor::from_vec(start, (scenes.len(), n), dev)?)?;
-    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
+    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], plan.lr)])?;
     let e = model.embeddings().as_tensor().detach();
     let mut last = f64::NAN;
-    for it in 0..cfg.steps {
-        let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
+    for it in 0..plan.steps {
+        let (pixels, a_s, a_d) = (plan.step)(it);
         let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
         let z = w.matmul(&e)?;
-        let (x, y, pw) = draw_pixels(scenes, coords, cfg.pixels_per_scene, sampler, rng, dev)?;
+        let (x, y, pw) = draw_pixels(scenes, coords, pixels, sampler, rng, dev)?;
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
         let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;

@@ -7,15 +7,14 @@
 //! the official fit; only the number of pixels per step and the start's pixel set change, so
 //! with `start_pixels = 0` and `finish_steps = 0` this is the official fit.
 
-use candle_core::{Tensor, Var};
-use nf_core::{FusedAdam, ParamGroup};
+use candle_core::Tensor;
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
 
-use super::alphas_at;
+use super::{Plan, alphas_at, fit_planned};
 use crate::config::InferConfig;
-use crate::data::{PixelSampler, SceneData, draw_pixels, scene_mse};
-use crate::error::{Error, Result};
+use crate::data::{PixelSampler, SceneData};
+use crate::error::Result;
 use crate::model::NfmpModel;
 
 /// Fits the convex weights of `scenes` (see the module documentation); `model` is frozen.
@@ -28,53 +27,35 @@ pub(crate) fn fit_weights_staged(
     sampler: Option<&PixelSampler>,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Tensor, f64)> {
-    let dev = model.device();
     let n = model.config().n_train;
     let b = scenes.len();
-    let logits = if cfg.start_logit > 0.0 {
-        let start = nearest_codes_on_subset(model, scenes, coords, cfg.start_pixels, rng)?;
-        let mut v = vec![0f32; b * n];
-        for (k, &j) in start.iter().enumerate() {
-            v[k * n + j] = cfg.start_logit as f32;
+    let mut start = vec![0f32; b * n];
+    if cfg.start_logit > 0.0 {
+        let nearest = nearest_codes_on_subset(model, scenes, coords, cfg.start_pixels, rng)?;
+        for (k, &j) in nearest.iter().enumerate() {
+            start[k * n + j] = cfg.start_logit as f32;
         }
-        Var::from_tensor(&Tensor::from_vec(v, (b, n), dev)?)?
-    } else {
-        Var::zeros((b, n), candle_core::DType::F32, dev)?
-    };
-    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
-    let e = model.embeddings().as_tensor().detach();
+    }
     let finish_pixels = if cfg.finish_pixels == 0 {
         cfg.pixels_per_scene
     } else {
         cfg.finish_pixels
     };
     let (full_s, full_d, _) = model.full_alphas();
-    let mut last = f64::NAN;
-    for it in 0..cfg.steps + cfg.finish_steps {
-        let (pixels, (a_s, a_d)) = if it < cfg.steps {
+    let step = |it: usize| {
+        if it < cfg.steps {
             let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
-            (cfg.pixels_per_scene, (a_s, a_d))
+            (cfg.pixels_per_scene, a_s, a_d)
         } else {
-            (finish_pixels, (full_s, full_d))
-        };
-        let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
-        let z = w.matmul(&e)?;
-        let (x, y, pw) = draw_pixels(scenes, coords, pixels, sampler, rng, dev)?;
-        let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
-        let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
-        last = loss.to_scalar::<f32>()? as f64;
-        if !last.is_finite() {
-            return Err(Error::Diverged {
-                stage: "scene",
-                unit: "inference step",
-                step: it,
-                loss: last,
-            });
+            (finish_pixels, full_s, full_d)
         }
-        opt.backward_step(&loss)?;
-    }
-    let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
-    Ok((w, last))
+    };
+    let plan = Plan {
+        lr: cfg.lr,
+        steps: cfg.steps + cfg.finish_steps,
+        step: &step,
+    };
+    fit_planned(model, scenes, coords, sampler, start, &plan, rng)
 }
 
 /// For each scene, the training code whose rendering (all bands on) has the smallest squared
