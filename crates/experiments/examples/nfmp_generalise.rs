@@ -19,7 +19,8 @@
 //! (training pixels per scene), `IPIXELS` (inference and validation pixels per scene), `ISTEPS`
 //! (inference and validation steps, schedule compressed to them), `C2F` (inference and
 //! validation coarse-to-fine scale; 1000 turns every band on from the first step), `RESTARTS`
-//! (inference restarts ranked by the scene loss), `SAVE` (a folder: save the trained model),
+//! (inference restarts ranked by the scene loss), `FREE` (a learning rate: fit free codes at
+//! inference instead of convex weights, thesis Fig. 4.3), `SAVE` (a folder: save the trained model),
 //! `LOAD` (a model folder: skip training, infer with it; the RNG then starts at inference).
 
 use candle_core::{D, Device, Tensor, Var};
@@ -173,12 +174,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(r) = env_f("RESTARTS") {
         icfg.restarts = r as usize;
     }
+    if let Some(lr) = env_f("FREE") {
+        // Free codes at inference (thesis Fig. 4.3), Adam at this learning rate.
+        icfg.free_code = lr > 0.0;
+        icfg.free_code_lr = lr;
+    }
     let seed = env_f("SEED").unwrap_or(0.0) as u64;
     let dev = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     let summary = format!(
-        "trained {} epochs (hidden {}, code {:e}, blend {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {})",
+        "trained {} epochs (hidden {}, code {:e}, blend {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {})",
         cfg.epochs,
         cfg.hidden,
         cfg.loss.code,
@@ -195,6 +201,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.variance_sampling,
         icfg.c2f_scale,
         icfg.restarts,
+        icfg.free_code,
+        icfg.free_code_lr,
     );
     let model = if let Ok(dir) = std::env::var("LOAD") {
         println!("task {which}: model loaded from {dir}; inference settings: {summary}");
@@ -253,16 +261,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut db_or = Vec::new();
         let mut nf_loss = Vec::new();
         for (k, d) in split.iter().enumerate() {
-            let zk = Tensor::from_vec(inf[k].weights.clone(), (1, inf[k].weights.len()), &dev)?
-                .matmul(&e)?;
+            let zk = Tensor::from_vec(inf[k].code.clone(), (1, inf[k].code.len()), &dev)?;
             nf_loss.push(full_loss(&model, &zk, &d.scene)?);
             nf.push(mean_joint_error_deg(&inf[k].trajectory, &d.trajectory)?);
             rt.push(mean_joint_error_deg(&ret[k].trajectory, &d.trajectory)?);
             maxw.push(inf[k].weights.iter().copied().fold(0.0f32, f32::max) as f64);
-            db_fit.push(mean_joint_error_deg(
-                &demo_blend(&train, &inf[k].weights),
-                &d.trajectory,
-            )?);
+            if !inf[k].weights.is_empty() {
+                db_fit.push(mean_joint_error_deg(
+                    &demo_blend(&train, &inf[k].weights),
+                    &d.trajectory,
+                )?);
+            }
             if label == "test" {
                 let w = oracle(&model, &d.trajectory)?;
                 let z = Tensor::from_vec(w.clone(), (1, w.len()), &dev)?.matmul(&e)?;
@@ -273,12 +282,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 )?);
             }
         }
+        let db = if db_fit.is_empty() {
+            "n/a (free codes)".to_string()
+        } else {
+            format!("{:.2}°", mean(&db_fit))
+        };
         println!(
-            "{label}: NFMP {:.2}° (inference {secs:.1} s, mean max weight {:.2}), retrieval {:.2}°, demos blended with NFMP's weights {:.2}°",
+            "{label}: NFMP {:.2}° (inference {secs:.1} s, mean max weight {:.2}), retrieval {:.2}°, demos blended with NFMP's weights {db}",
             mean(&nf),
             mean(&maxw),
             mean(&rt),
-            mean(&db_fit)
         );
         let lower = nf_loss
             .iter()

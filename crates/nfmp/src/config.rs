@@ -357,6 +357,21 @@ pub struct InferConfig {
     /// that renders worse than its start; k fits cost k times one.
     #[serde(default)]
     pub restarts: usize,
+    /// Free codes (the ablation of thesis Fig. 4.3; issue 15 item 4): false (official) fits
+    /// convex weights of the training codes; true fits each scene's code itself, unconstrained,
+    /// from the convex fit's start (the nearest training code with `start_logit` > 0, else the
+    /// mean code), with `steps`, `pixels_per_scene` and `c2f_scale` as the convex fit and Adam
+    /// at [`InferConfig::free_code_lr`]; the convex fit's other options (pairs, restarts,
+    /// variance sampling, stages) do not apply, and [`crate::Inference::weights`] is empty.
+    #[serde(default)]
+    pub free_code: bool,
+    /// Adam learning rate of a free code (1e-3; the training codes learn at 1e-4).
+    #[serde(default = "default_free_code_lr")]
+    pub free_code_lr: f64,
+}
+
+fn default_free_code_lr() -> f64 {
+    1e-3
 }
 
 impl InferConfig {
@@ -402,6 +417,7 @@ impl InferConfig {
         real("inference learning rate", self.lr, true)?;
         real("inference coarse-to-fine scale", self.c2f_scale, false)?;
         real("inference start logit", self.start_logit, false)?;
+        real("inference free-code learning rate", self.free_code_lr, true)?;
         share("inference variance sampling share", self.variance_sampling)
     }
 

@@ -20,6 +20,7 @@ use crate::model::NfmpModel;
 /// A blend whose largest weight exceeds this is, for the user-facing warnings, a fall-back to one
 /// demonstration (retrieval) rather than an interpolation between several.
 pub const ONE_HOT_WEIGHT: f32 = 0.9;
+mod free;
 mod ranked;
 mod staged;
 
@@ -28,8 +29,11 @@ mod staged;
 pub struct Inference {
     /// The generated trajectory (time axis of the training data).
     pub trajectory: Trajectory,
-    /// The convex weights softmax(a) over the training demonstrations (sum 1).
+    /// The convex weights softmax(a) over the training demonstrations (sum 1); empty for a
+    /// free code ([`InferConfig::free_code`]).
     pub weights: Vec<f32>,
+    /// The fitted code z (latent size): softmax(a)ᵀE, or the free code.
+    pub code: Vec<f32>,
     /// The scene rendered from the fitted code (when asked for).
     pub scene: Option<SceneImage>,
     /// The scaled scene loss 3e4·MSE of the last fitting step (random pixels).
@@ -107,11 +111,17 @@ pub fn infer_many(
             })
             .collect();
         let refs: Vec<&SceneData> = data.iter().collect();
-        let (w, loss) = fit_weights(model, &refs, &coords, cfg, rng)?;
-        let wv = w.to_vec2::<f32>()?;
-        let z = w.matmul(&model.embeddings().as_tensor().detach())?;
+        let (z, wv, loss) = if cfg.free_code {
+            let (z, loss) = free::fit_free_codes(&model.frozen()?, &refs, &coords, cfg, rng)?;
+            (z, vec![Vec::new(); refs.len()], loss)
+        } else {
+            let (w, loss) = fit_weights(model, &refs, &coords, cfg, rng)?;
+            let z = w.matmul(&model.embeddings().as_tensor().detach())?;
+            (z, w.to_vec2::<f32>()?, loss)
+        };
         let trajs = generate(model, &z, cfg.out_steps)?;
-        for (k, traj) in trajs.into_iter().enumerate() {
+        let codes = z.to_vec2::<f32>()?;
+        for (k, (traj, code)) in trajs.into_iter().zip(codes).enumerate() {
             let scene = if reconstruct {
                 Some(render_scene(model, &z.narrow(0, k, 1)?)?)
             } else {
@@ -120,6 +130,7 @@ pub fn infer_many(
             out.push(Inference {
                 trajectory: traj,
                 weights: wv[k].clone(),
+                code,
                 scene,
                 final_loss: loss,
             });

@@ -989,6 +989,8 @@ mod tests {
             variance_sampling: 0.0,
             variance_unbiased: false,
             restarts: 0,
+            free_code: false,
+            free_code_lr: 1e-3,
         };
         let official = TrainConfig {
             hidden: 256,
