@@ -194,49 +194,79 @@ fn fit_from(
     start: Vec<f32>,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Tensor, f64)> {
-    let step = |it: usize| {
-        let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
-        (cfg.pixels_per_scene, a_s, a_d)
-    };
+    let step = official_step(model, cfg);
     let plan = Plan {
         lr: cfg.lr,
         steps: cfg.steps,
         step: &step,
+        sampler,
     };
-    fit_planned(model, scenes, coords, sampler, start, &plan, rng)
+    fit_planned(model, scenes, coords, start, &plan, rng)
 }
 
-/// The steps of one fit of the logits: Adam's learning rate, the number of steps, and for each
-/// step its random pixels per scene and the (scene, deformation) coarse-to-fine α.
+/// The official fit's step `it`: `cfg.pixels_per_scene` random pixels per scene, the
+/// coarse-to-fine α of the scene and deformation fields at epoch = `cfg.c2f_scale` · `it`.
+pub(crate) fn official_step<'a>(
+    model: &'a NfmpModel,
+    cfg: &'a InferConfig,
+) -> impl Fn(usize) -> (usize, f64, f64) + 'a {
+    move |it| {
+        let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
+        (cfg.pixels_per_scene, a_s, a_d)
+    }
+}
+
+/// The steps of one fit on the scene loss: Adam's learning rate, the number of steps, for each
+/// step its random pixels per scene and the (scene, deformation) coarse-to-fine α, and the
+/// pixel sampler (uniform when `None`).
 pub(crate) struct Plan<'a> {
     pub(crate) lr: f64,
     pub(crate) steps: usize,
     pub(crate) step: &'a dyn Fn(usize) -> (usize, f64, f64),
+    pub(crate) sampler: Option<&'a PixelSampler>,
 }
 
 /// The Adam fit of the logits of `scenes` from `start` (`B·n_train` logits, row-major) on the
-/// `frozen` model, step by step as `plan` says; the loss is 3e4·MSE of the random pixels (the
-/// official scene loss). Returns (weights `(B, n_train)`, last scaled loss).
+/// `frozen` model, step by step as `plan` says ([`run_plan`] on z = softmax(a)ᵀE). Returns
+/// (weights `(B, n_train)`, last scaled loss).
 pub(crate) fn fit_planned(
     model: &NfmpModel,
     scenes: &[&SceneData],
     coords: &[[f32; 2]],
-    sampler: Option<&PixelSampler>,
     start: Vec<f32>,
     plan: &Plan<'_>,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Tensor, f64)> {
-    let dev = model.device();
     let n = model.config().n_train;
-    let logits = Var::from_tensor(&Tensor::from_vec(start, (scenes.len(), n), dev)?)?;
-    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], plan.lr)])?;
+    let logits = Var::from_tensor(&Tensor::from_vec(start, (scenes.len(), n), model.device())?)?;
     let e = model.embeddings().as_tensor().detach();
+    let blend = |a: &Tensor| -> Result<Tensor> {
+        Ok(candle_nn::ops::softmax(a, candle_core::D::Minus1)?.matmul(&e)?)
+    };
+    let last = run_plan(model, scenes, coords, &logits, &blend, plan, rng)?;
+    let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
+    Ok((w, last))
+}
+
+/// Adam on `param` (learning rate `plan.lr`) for `plan.steps` steps on the scene loss of the
+/// codes `code(param)` `(B, latent)`: 3e4·MSE of the random pixels (the official scene loss).
+/// Returns the last scaled loss; a non-finite one is an error.
+pub(crate) fn run_plan(
+    model: &NfmpModel,
+    scenes: &[&SceneData],
+    coords: &[[f32; 2]],
+    param: &Var,
+    code: &dyn Fn(&Tensor) -> Result<Tensor>,
+    plan: &Plan<'_>,
+    rng: &mut ChaCha8Rng,
+) -> Result<f64> {
+    let dev = model.device();
+    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![param.clone()], plan.lr)])?;
     let mut last = f64::NAN;
     for it in 0..plan.steps {
         let (pixels, a_s, a_d) = (plan.step)(it);
-        let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?;
-        let z = w.matmul(&e)?;
-        let (x, y, pw) = draw_pixels(scenes, coords, pixels, sampler, rng, dev)?;
+        let z = code(param.as_tensor())?;
+        let (x, y, pw) = draw_pixels(scenes, coords, pixels, plan.sampler, rng, dev)?;
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
         let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
@@ -250,8 +280,7 @@ pub(crate) fn fit_planned(
         }
         opt.backward_step(&loss)?;
     }
-    let w = candle_nn::ops::softmax(logits.as_tensor(), candle_core::D::Minus1)?.detach();
-    Ok((w, last))
+    Ok(last)
 }
 
 /// The pixel sampler of [`InferConfig::variance_sampling`]: the colour variance across the

@@ -11,7 +11,7 @@
 //! named `parent_from_child` after the frames they connect and validated on reading
 //! (finite, orthonormal rotation, last row `[0, 0, 0, 1]`).
 
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Matrix4};
@@ -334,29 +334,11 @@ pub const MAX_GRASP_FILE_BYTES: u64 = 64 << 20;
 /// Largest joint-trajectory CSV [`read_joint_csv`] reads (256 MiB).
 pub const MAX_JOINT_CSV_BYTES: u64 = nf_io::MAX_CSV_BYTES;
 
-/// Reads a whole file of at most `limit` bytes, refusing a larger one with its size before
-/// anything is allocated (and a file that grows past the limit while being read).
+/// Reads a whole file of at most `limit` bytes ([`nf_io::table::read_limited`]: a larger one is
+/// refused with its size before anything is allocated, as is a file that grows past the limit
+/// while being read).
 pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let size = file.metadata().map_err(io)?.len();
-    let too_large = |bytes| Error::TooLarge {
-        path: path.to_path_buf(),
-        bytes,
-        limit,
-    };
-    if size > limit {
-        return Err(too_large(size));
-    }
-    let mut bytes = Vec::with_capacity(size as usize);
-    file.take(limit + 1).read_to_end(&mut bytes).map_err(io)?;
-    if bytes.len() as u64 > limit {
-        return Err(too_large(bytes.len() as u64));
-    }
-    Ok(bytes)
+    nf_io::table::read_limited(path, limit).map_err(from_nf_io(path))
 }
 
 fn parse_json<T: for<'de> Deserialize<'de>>(bytes: &[u8], path: &Path) -> Result<T> {

@@ -6,13 +6,12 @@
 //! to a scene that fits and a motion that does not.
 
 use candle_core::{Tensor, Var};
-use nf_core::{FusedAdam, ParamGroup};
 use rand_chacha::ChaCha8Rng;
 
-use super::{alphas_at, nearest_training_codes};
+use super::{Plan, nearest_training_codes, official_step, run_plan};
 use crate::config::InferConfig;
-use crate::data::{SceneData, draw_pixels, scene_mse};
-use crate::error::{Error, Result};
+use crate::data::SceneData;
+use crate::error::Result;
 use crate::model::NfmpModel;
 
 /// Fits one free code per scene on the `frozen` model: `cfg.steps` Adam steps at
@@ -42,24 +41,14 @@ pub(crate) fn fit_free_codes(
         candle_core::D::Minus1,
     )?;
     let z = Var::from_tensor(&w.matmul(&model.embeddings().as_tensor().detach())?)?;
-    let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![z.clone()], cfg.free_code_lr)])?;
-    let mut last = f64::NAN;
-    for it in 0..cfg.steps {
-        let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
-        let (x, y, _) = draw_pixels(scenes, coords, cfg.pixels_per_scene, None, rng, dev)?;
-        let (rgb, _) = model.scene(z.as_tensor(), &x, a_s, a_d)?;
-        let loss = (scene_mse(&rgb, &y, None)? * 3e4)?;
-        last = loss.to_scalar::<f32>()? as f64;
-        if !last.is_finite() {
-            return Err(Error::Diverged {
-                stage: "scene",
-                unit: "free-code inference step",
-                step: it,
-                loss: last,
-            });
-        }
-        opt.backward_step(&loss)?;
-    }
+    let step = official_step(model, cfg);
+    let plan = Plan {
+        lr: cfg.free_code_lr,
+        steps: cfg.steps,
+        step: &step,
+        sampler: None,
+    };
+    let last = run_plan(model, scenes, coords, &z, &|z| Ok(z.clone()), &plan, rng)?;
     Ok((z.as_tensor().detach(), last))
 }
 

@@ -11,7 +11,7 @@ use candle_core::Tensor;
 use rand::seq::index;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Plan, alphas_at, fit_planned};
+use super::{Plan, fit_planned, official_step};
 use crate::config::InferConfig;
 use crate::data::{PixelSampler, SceneData};
 use crate::error::Result;
@@ -42,10 +42,10 @@ pub(crate) fn fit_weights_staged(
         cfg.finish_pixels
     };
     let (full_s, full_d, _) = model.full_alphas();
+    let official = official_step(model, cfg);
     let step = |it: usize| {
         if it < cfg.steps {
-            let (a_s, a_d, _) = alphas_at(model, cfg.c2f_scale * it as f64);
-            (cfg.pixels_per_scene, a_s, a_d)
+            official(it)
         } else {
             (finish_pixels, full_s, full_d)
         }
@@ -54,8 +54,9 @@ pub(crate) fn fit_weights_staged(
         lr: cfg.lr,
         steps: cfg.steps + cfg.finish_steps,
         step: &step,
+        sampler,
     };
-    fit_planned(model, scenes, coords, sampler, start, &plan, rng)
+    fit_planned(model, scenes, coords, start, &plan, rng)
 }
 
 /// For each scene, the training code whose rendering (all bands on) has the smallest squared
