@@ -20,7 +20,9 @@
 //! (inference and validation steps, schedule compressed to them), `C2F` (inference and
 //! validation coarse-to-fine scale; 1000 turns every band on from the first step), `RESTARTS`
 //! (inference restarts ranked by the scene loss), `FREE` (a learning rate: fit free codes at
-//! inference instead of convex weights, thesis Fig. 4.3), `SAVE` (a folder: save the trained model),
+//! inference instead of convex weights, thesis Fig. 4.3), `ANCHOR` (the template's anchor weight
+//! in training, `TrainConfig::deform_anchor`), `DUMP` (a folder: the user folder's pair-blend
+//! renderings and true scenes as PNG), `SAVE` (a folder: save the trained model),
 //! `LOAD` (a model folder: skip training, infer with it; the RNG then starts at inference).
 
 use candle_core::{D, Device, Tensor, Var};
@@ -34,6 +36,28 @@ use rand_chacha::ChaCha8Rng;
 
 fn env_f(name: &str) -> Option<f64> {
     std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
+/// 3e4·MSE of two 8-bit RGB images in [0, 1] units (the scale of the scene loss).
+fn image_loss(a: &[u8], b: &[u8]) -> f64 {
+    let sum: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(&x, &y)| ((x as f64 - y as f64) / 255.0).powi(2))
+        .sum();
+    3e4 * sum / a.len().max(1) as f64
+}
+
+/// Pixels within 0.15 (per channel, [0, 1] units) of the user folder's disc colour.
+fn disc_pixels(rgb: &[u8]) -> usize {
+    let disc = [0.85f64, 0.20, 0.15];
+    rgb.chunks_exact(3)
+        .filter(|p| {
+            p.iter()
+                .zip(disc)
+                .all(|(&v, d)| (v as f64 / 255.0 - d).abs() < 0.15)
+        })
+        .count()
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -179,16 +203,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.free_code = lr > 0.0;
         icfg.free_code_lr = lr;
     }
+    if let Some(a) = env_f("ANCHOR") {
+        // The template's anchor on the first demonstration (TrainConfig::deform_anchor).
+        cfg.deform_anchor = a;
+    }
     let seed = env_f("SEED").unwrap_or(0.0) as u64;
     let dev = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     let summary = format!(
-        "trained {} epochs (hidden {}, code {:e}, blend {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {})",
+        "trained {} epochs (hidden {}, code {:e}, blend {}, anchor {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {})",
         cfg.epochs,
         cfg.hidden,
         cfg.loss.code,
         cfg.blend_motion,
+        cfg.deform_anchor,
         cfg.pixels_per_scene,
         cfg.variance_sampling,
         if cfg.variance_unbiased {
@@ -350,6 +379,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut code_vs_truth = Vec::new();
     let mut demo_vs_truth = Vec::new();
     let mut near_vs_truth = Vec::new();
+    let (mut scene_vs_true, mut scene_vs_fade, mut fade_vs_true) =
+        (Vec::new(), Vec::new(), Vec::new());
+    let (mut disc_px, mut true_disc_px) = (Vec::new(), Vec::new());
     for i in 0..train.len() {
         for j in i + 1..train.len() {
             let dist: f64 = (0..dims)
@@ -374,6 +406,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 demo_vs_truth.push(mean_joint_error_deg(&db, &tr)?);
                 let near = if w >= 0.5 { i } else { j };
                 near_vs_truth.push(mean_joint_error_deg(&train[near].trajectory, &tr)?);
+                if task.is_none() {
+                    // The scene side of the blend (user folder: its scene of any position):
+                    // the rendering against the true in-between scene and against the
+                    // cross-fade of the two training scenes, and its disc-coloured pixels.
+                    let r = nfmp::render_scene(&model, &z)?;
+                    let t = user_folder::scene([p[0], p[1]]);
+                    if let Ok(dir) = std::env::var("DUMP") {
+                        let dir = std::path::Path::new(&dir);
+                        std::fs::create_dir_all(dir)?;
+                        r.write_png(&dir.join(format!("blend_{i}_{j}_{w}.png")))?;
+                        t.write_png(&dir.join(format!("true_{i}_{j}_{w}.png")))?;
+                    }
+                    let (a, b) = (train[i].scene.rgb(), train[j].scene.rgb());
+                    let fade: Vec<u8> = a
+                        .iter()
+                        .zip(b)
+                        .map(|(&x, &y)| (w * x as f32 + (1.0 - w) * y as f32).round() as u8)
+                        .collect();
+                    scene_vs_true.push(image_loss(r.rgb(), t.rgb()));
+                    scene_vs_fade.push(image_loss(r.rgb(), &fade));
+                    fade_vs_true.push(image_loss(&fade, t.rgb()));
+                    disc_px.push(disc_pixels(r.rgb()) as f64);
+                    true_disc_px.push(disc_pixels(t.rgb()) as f64);
+                }
             }
         }
     }
@@ -385,6 +441,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         mean(&demo_vs_truth),
         mean(&near_vs_truth)
     );
+    if !scene_vs_true.is_empty() {
+        println!(
+            "(a) scenes of the code blends (3e4·MSE): against the true in-between scene {:.1}, against the cross-fade of the two training scenes {:.1} (cross-fade against the true scene {:.1}); disc-coloured pixels {:.1} (true scene {:.1})",
+            mean(&scene_vs_true),
+            mean(&scene_vs_fade),
+            mean(&fade_vs_true),
+            mean(&disc_px),
+            mean(&true_disc_px)
+        );
+    }
     println!("total {:.1} s", t0.elapsed().as_secs_f64());
     Ok(())
 }

@@ -217,6 +217,17 @@ pub struct TrainConfig {
     /// the loss: the pixels that differ between the scenes weigh more).
     #[serde(default)]
     pub variance_unbiased: bool,
+    /// Weight of the anchor of the template: each step adds weight·mean‖D_{z_0}(x)‖² over the
+    /// step's pixels x of its first scene, z_0 the code of the first demonstration, so the
+    /// template on the image is that demonstration's scene and every other scene is a warp
+    /// of it. 0, the default, is the official code (no term). A deviation (issue 20, measured
+    /// on the user-style folder): unanchored, the template learns the object at every training
+    /// position and the deformation only hides the copies a scene lacks, so blended codes
+    /// cross-fade the copies instead of moving one. Measured there (`docs/experiments.md`,
+    /// "The template anchor"): weight 1e3 brought NFMP below retrieval with one seed and broke
+    /// the training scenes with another, so no preset turns it on.
+    #[serde(default)]
+    pub deform_anchor: f64,
 }
 
 fn yes() -> bool {
@@ -277,6 +288,7 @@ impl TrainConfig {
         real("code loss weight", self.loss.code, false)?;
         real("training coarse-to-fine scale", self.c2f_scale, false)?;
         real("blended-code motion weight", self.blend_motion, false)?;
+        real("deformation anchor weight", self.deform_anchor, false)?;
         share("training variance sampling share", self.variance_sampling)?;
         self.validation
             .validate()

@@ -274,6 +274,14 @@ impl NfmpModel {
         alpha_scene: f64,
         alpha_deform: f64,
     ) -> Result<(Tensor, Tensor)> {
+        let dx = self.deformation(z, x, alpha_deform)?;
+        let rgb = self.template.forward(&x.add(&dx)?, alpha_scene)?;
+        Ok((rgb, dx))
+    }
+
+    /// The displacement Δx = D_z(x) `(B, n, 2)` of codes `z` `(B, latent)` at scene points `x`
+    /// `(B, n, 2)` (the deformation field, its weights generated from each code).
+    pub fn deformation(&self, z: &Tensor, x: &Tensor, alpha_deform: f64) -> Result<Tensor> {
         let (b, _) = z.dims2()?;
         let (bx, _, d) = x.dims3()?;
         if bx != b || d != 2 {
@@ -284,9 +292,7 @@ impl NfmpModel {
             });
         }
         let params = self.hyper_deform.forward(z)?;
-        let dx = self.deform.forward_generated(&params, x, alpha_deform)?;
-        let rgb = self.template.forward(&x.add(&dx)?, alpha_scene)?;
-        Ok((rgb, dx))
+        Ok(self.deform.forward_generated(&params, x, alpha_deform)?)
     }
 
     /// Joint values for codes `z` `(B, latent)` at centred times `t` `(B, T, 1)` → `(B, T, dof)`:

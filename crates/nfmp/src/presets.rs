@@ -92,6 +92,7 @@ mod tests {
             blend_motion: 0.0,
             variance_sampling: 0.0,
             variance_unbiased: false,
+            deform_anchor: 0.0,
         }
     }
 

@@ -39,6 +39,8 @@ pub struct EpochLog {
     pub code: f64,
     /// The blended-code motion term, 1e5·blend_motion·MSE(q) (0 when off).
     pub blend: f64,
+    /// The template's anchor, deform_anchor·mean‖D_{z_0}(x)‖² (0 when off).
+    pub anchor: f64,
 }
 
 /// What happened during training.
@@ -156,7 +158,7 @@ pub fn train_until(
     for epoch in 0..cfg.epochs {
         let (a_s, a_d, a_m) = alphas_at(&model, epoch as f64 * cfg.c2f_scale);
         order.shuffle(rng);
-        let mut sums = [0.0f64; 6];
+        let mut sums = [0.0f64; 7];
         let mut steps = 0;
         for idx in order.chunks_exact(batch) {
             let ds: Vec<&DemoData> = idx.iter().map(|&i| &data[i]).collect();
@@ -189,9 +191,20 @@ pub fn train_until(
             } else {
                 Tensor::zeros((), candle_core::DType::F32, device)?
             };
-            let total = ((((&l_scene + &l_motion)? + &l_def)? + &l_code)? + &l_blend)?;
-            let vals = [&total, &l_scene, &l_motion, &l_def, &l_code, &l_blend]
-                .map(|t| t.to_scalar::<f32>().map(|v| v as f64));
+            let l_anchor = if cfg.deform_anchor > 0.0 {
+                // D_{z_0} on this step's pixels of its first scene (any points of the image do).
+                let z0 = model.embeddings().as_tensor().narrow(0, 0, 1)?;
+                let d0 = model.deformation(&z0, &x.narrow(0, 0, 1)?, a_d)?;
+                (d0.sqr()?.sum(D::Minus1)?.mean_all()? * cfg.deform_anchor)?
+            } else {
+                Tensor::zeros((), candle_core::DType::F32, device)?
+            };
+            let total =
+                (((((&l_scene + &l_motion)? + &l_def)? + &l_code)? + &l_blend)? + &l_anchor)?;
+            let vals = [
+                &total, &l_scene, &l_motion, &l_def, &l_code, &l_blend, &l_anchor,
+            ]
+            .map(|t| t.to_scalar::<f32>().map(|v| v as f64));
             for (s, v) in sums.iter_mut().zip(vals) {
                 *s += v?;
             }
@@ -215,6 +228,7 @@ pub fn train_until(
             deformation: sums[3] / k,
             code: sums[4] / k,
             blend: sums[5] / k,
+            anchor: sums[6] / k,
         };
         if !progress(Progress::Epoch(&log)) {
             return Ok(None);

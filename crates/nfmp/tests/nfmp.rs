@@ -443,6 +443,52 @@ fn tiny_model_reproduces_training_trajectories_seed_7() {
     tiny_model_round_trip(7);
 }
 
+/// Mean over every pixel of ‖D_{z_0}(x)‖², the first training code's displacement.
+fn first_code_displacement(model: &nfmp::NfmpModel) -> f64 {
+    let c = model.config();
+    let coords = nfmp::pixel_coords(c.width, c.height);
+    let flat: Vec<f32> = coords.iter().flat_map(|p| p.iter().copied()).collect();
+    let x = candle_core::Tensor::from_vec(flat, (1, coords.len(), 2), model.device()).unwrap();
+    let z0 = model.embeddings().as_tensor().narrow(0, 0, 1).unwrap();
+    let (_, a_d, _) = model.full_alphas();
+    let d = model.deformation(&z0, &x, a_d).unwrap();
+    d.sqr()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap() as f64
+        / coords.len() as f64
+}
+
+#[test]
+fn the_template_anchor_pins_the_first_code_to_no_displacement() {
+    // `TrainConfig::deform_anchor`: the first demonstration's scene is the template itself.
+    let demos = toy_demos(&[0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]);
+    let train = |anchor: f64| {
+        let mut cfg = tiny_train_config();
+        cfg.epochs = 150;
+        cfg.c2f_scale = 1500.0 / 150.0;
+        cfg.validate_after = 150;
+        cfg.deform_anchor = anchor;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let dev = candle_core::Device::Cpu;
+        let (model, report) = nfmp::train(&demos, &cfg, &mut rng, &dev, &mut |_| {}).unwrap();
+        let logged = report.epochs.last().unwrap().anchor;
+        (first_code_displacement(&model), logged)
+    };
+    let (free, free_log) = train(0.0);
+    let (anchored, anchored_log) = train(1e4);
+    assert_eq!(free_log, 0.0);
+    assert!(anchored_log > 0.0);
+    // RMS displacement below 0.032 (a quarter pixel of the 16-pixel images, whose coordinates
+    // span [−1, 1]), and a tenth of the unanchored model's mean square.
+    assert!(
+        anchored < 1e-3 && anchored < 0.1 * free,
+        "mean ‖D_z0‖² {anchored:e} anchored, {free:e} free"
+    );
+}
+
 #[test]
 fn cnmp_baselines_fit_the_toy_family() {
     use nfmp::{CnmpCondition, CnmpConfig, train_cnmp};

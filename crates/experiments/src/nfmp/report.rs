@@ -1016,6 +1016,7 @@ mod tests {
             blend_motion: 0.0,
             variance_sampling: 0.0,
             variance_unbiased: false,
+            deform_anchor: 0.0,
         };
         let quick_infer = InferConfig {
             pixels_per_scene: 1024,
