@@ -439,10 +439,9 @@ impl InferConfig {
     }
 
     /// A fast query (issue 16), parsed from the embedded `presets/fast-infer.toml`: the
-    /// nearest training code on a fixed set of pixels as the start, many Adam steps on few
-    /// pixels with the coarse-to-fine schedule compressed into their first half, and a few
-    /// finishing steps on more pixels. Chosen by measurement (`cargo xtask bench tasks`,
-    /// `docs/performance.md`).
+    /// official uniform start, 60 Adam steps on 512 pixels per scene with the coarse-to-fine
+    /// schedule compressed into their first half, and 3 finishing steps on 4096 pixels with
+    /// every band on. Chosen by measurement (`cargo xtask bench tasks`, `docs/performance.md`).
     pub fn fast() -> Self {
         crate::presets::fast_infer()
     }

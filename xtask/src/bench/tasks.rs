@@ -462,12 +462,20 @@ pub fn run(args: &TasksArgs) -> anyhow::Result<()> {
                     a.eval_scenes
                 )
             };
+            // No timed runs (`--no-timing`): "-", as in the JSON's nulls.
+            let secs = |v: f64| {
+                if t.is_empty() {
+                    "-".to_string()
+                } else {
+                    format!("{v:.2}")
+                }
+            };
             table.push(format!(
-                "{:<22} {:<9} {:>9.2} {:>9.2} {:>5} {:>7}  {accuracy}",
+                "{:<22} {:<9} {:>9} {:>9} {:>5} {:>7}  {accuracy}",
                 task,
                 c,
-                median(t),
-                min_s,
+                secs(median(t)),
+                secs(min_s),
                 t.len(),
                 threads
             ));

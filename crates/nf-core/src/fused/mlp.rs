@@ -204,8 +204,10 @@ fn forward_kernel(g: &Geometry, x: &[f32], packed: &[f32], out: &mut [f32], acts
     });
 }
 
-/// Backward: gradients w.r.t. the points `gx` `(B, N, in)` and the packed parameters `gp`
-/// `(B, P)` from the output gradient `gout` `(B, N, out)`.
+/// Backward: gradients w.r.t. the points `gx` `(B, N, in)` and, when `gp` is given, the
+/// packed parameters `gp` `(B, P)` from the output gradient `gout` `(B, N, out)`. Without
+/// `gp` (parameters that track no gradient, e.g. a frozen template) the weight products are
+/// skipped, a third of the backward's work.
 fn backward_kernel(
     g: &Geometry,
     x: &[f32],
@@ -213,20 +215,26 @@ fn backward_kernel(
     acts: &[f32],
     gout: &[f32],
     gx: &mut [f32],
-    gp: &mut [f32],
+    gp: Option<&mut [f32]>,
 ) {
+    let want_p = gp.is_some();
+    let mut none: Vec<f32> = Vec::new();
+    let gp = match gp {
+        Some(gp) => gp,
+        None => none.as_mut_slice(),
+    };
     let (act_off, _) = g.act_offsets();
     let parts = g.parts_per_instance();
     let (chunk, n_chunks) = (g.chunk, g.n.div_ceil(g.chunk));
     let chunks_per_part = n_chunks.div_ceil(parts);
     // One gradient accumulator per (instance, part) when parts > 1; else gp directly.
-    let mut accs = if parts > 1 {
+    let mut accs = if parts > 1 && want_p {
         vec![0.0f32; g.b * parts * g.p]
     } else {
         vec![]
     };
     gp.fill(0.0);
-    let acc_p = SendPtr(if parts > 1 {
+    let acc_p = SendPtr(if parts > 1 && want_p {
         accs.as_mut_ptr()
     } else {
         gp.as_mut_ptr()
@@ -240,8 +248,13 @@ fn backward_kernel(
     tasks.into_par_iter().for_each(|(bi, q)| {
         let (acc_p, gx_p) = (acc_p, gx_p);
         let slot = if parts > 1 { bi * parts + q } else { bi };
-        // SAFETY: each (instance, part) owns its accumulator slot of P floats.
-        let acc = unsafe { std::slice::from_raw_parts_mut(acc_p.0.add(slot * g.p), g.p) };
+        // SAFETY: each (instance, part) owns its accumulator slot of P floats (none, and
+        // never touched, without parameter gradients).
+        let acc: &mut [f32] = if want_p {
+            unsafe { std::slice::from_raw_parts_mut(acc_p.0.add(slot * g.p), g.p) }
+        } else {
+            &mut []
+        };
         let pk = &packed[bi * g.p..(bi + 1) * g.p];
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
@@ -267,27 +280,29 @@ fn backward_kernel(
                     } else {
                         &acts[act_off[l - 1] + row0 * i..act_off[l - 1] + (row0 + rows) * i]
                     };
-                    // dW_l += inpᵀ · dz  (i×rows · rows×o).
-                    // SAFETY: acc has P floats; inp rows×i; dz rows×o; no aliasing.
-                    unsafe {
-                        matmul(
-                            i,
-                            o,
-                            rows,
-                            acc[g.w_off[l]..].as_mut_ptr(),
-                            o,
-                            true,
-                            inp.as_ptr(),
-                            1,
-                            i,
-                            dz,
-                            o,
-                            1,
-                        )
-                    };
-                    // SAFETY: dz covers rows·o floats.
-                    let dz_s = unsafe { std::slice::from_raw_parts(dz, rows * o) };
-                    simd::colsum(&mut acc[g.b_off[l]..g.b_off[l] + o], dz_s);
+                    if want_p {
+                        // dW_l += inpᵀ · dz  (i×rows · rows×o).
+                        // SAFETY: acc has P floats; inp rows×i; dz rows×o; no aliasing.
+                        unsafe {
+                            matmul(
+                                i,
+                                o,
+                                rows,
+                                acc[g.w_off[l]..].as_mut_ptr(),
+                                o,
+                                true,
+                                inp.as_ptr(),
+                                1,
+                                i,
+                                dz,
+                                o,
+                                1,
+                            )
+                        };
+                        // SAFETY: dz covers rows·o floats.
+                        let dz_s = unsafe { std::slice::from_raw_parts(dz, rows * o) };
+                        simd::colsum(&mut acc[g.b_off[l]..g.b_off[l] + o], dz_s);
+                    }
                     // d(in) = dz · W_lᵀ  (rows×o · o×i).
                     let din: *mut f32 = if l == 0 {
                         // SAFETY: this chunk's rows of gx; disjoint across tasks.
@@ -308,7 +323,7 @@ fn backward_kernel(
             }
         });
     });
-    if parts > 1 {
+    if parts > 1 && want_p {
         let accs = &accs;
         gp.par_chunks_mut(g.p).enumerate().for_each(|(bi, dst)| {
             for q in 0..parts {
@@ -322,6 +337,8 @@ fn backward_kernel(
 /// The fused MLP op over (points `(B, N, in)`, packed parameters `(B, P)`).
 struct FusedMlpOp {
     geometry: Geometry,
+    /// Whether the packed parameters track a gradient (else the backward skips theirs).
+    param_grad: bool,
     /// Hidden activations of the last forward, for the backward.
     saved: Mutex<Option<Arc<Vec<f32>>>>,
 }
@@ -380,7 +397,11 @@ impl candle_core::CustomOp2 for FusedMlpOp {
         };
         let grad = grad_res.contiguous()?;
         let mut gx = vec![0.0f32; g.b * g.n * g.in_dim()];
-        let mut gp = vec![0.0f32; g.b * g.p];
+        let mut gp = if self.param_grad {
+            vec![0.0f32; g.b * g.p]
+        } else {
+            Vec::new()
+        };
         {
             let (xs, xl) = x.storage_and_layout();
             let (ps, pl) = packed.storage_and_layout();
@@ -388,13 +409,16 @@ impl candle_core::CustomOp2 for FusedMlpOp {
             let xv = cpu_f32(&xs, xl, "points")?;
             let pv = cpu_f32(&ps, pl, "packed parameters")?;
             let gv = cpu_f32(&gs, gl, "output gradient")?;
-            backward_kernel(g, xv, pv, &acts, gv, &mut gx, &mut gp);
+            let gp = self.param_grad.then_some(gp.as_mut_slice());
+            backward_kernel(g, xv, pv, &acts, gv, &mut gx, gp);
         }
         let dev = x.device();
-        Ok((
-            Some(Tensor::from_vec(gx, (g.b, g.n, g.in_dim()), dev)?),
-            Some(Tensor::from_vec(gp, (g.b, g.p), dev)?),
-        ))
+        let gp = if self.param_grad {
+            Some(Tensor::from_vec(gp, (g.b, g.p), dev)?)
+        } else {
+            None
+        };
+        Ok((Some(Tensor::from_vec(gx, (g.b, g.n, g.in_dim()), dev)?), gp))
     }
 }
 
@@ -464,6 +488,7 @@ pub fn fused_mlp_chunked(params: &MlpParams, x: &Tensor, chunk: usize) -> Result
     }
     let op = FusedMlpOp {
         geometry,
+        param_grad: packed.track_op(),
         saved: Mutex::new(None),
     };
     x3.contiguous()?.apply_op2(&packed, op)?.reshape(out_shape)
@@ -499,6 +524,67 @@ mod tests {
     /// Fused vs plain: outputs and gradients of Σ probe·f w.r.t. every weight, bias and x.
     fn check(b: usize, n: usize, dims: &[usize], shared: bool, seed: u64) -> Result<()> {
         check_chunked(b, n, dims, shared, seed, CHUNK_ROWS)
+    }
+
+    #[test]
+    fn frozen_parameters_leave_the_input_gradient_unchanged() -> Result<()> {
+        // Shared (several parts per instance) and generated parameters: detached copies of the
+        // parameters (whose weight products the backward skips) give the same x gradient as
+        // the Vars, bit for bit.
+        for (shared, b, n) in [(true, 1, 1300), (false, 3, 70)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            let dims = [3, 16, 16, 2];
+            let (params, vars) = if shared {
+                let mut vars = vec![];
+                let mut layers = vec![];
+                for w in dims.windows(2) {
+                    let wv = Var::from_tensor(&rand_t(&mut rng, &[w[0], w[1]], 0.5)?)?;
+                    let bv = Var::from_tensor(&rand_t(&mut rng, &[w[1]], 0.3)?)?;
+                    layers.push(Layer {
+                        weight: wv.as_tensor().clone(),
+                        bias: bv.as_tensor().clone(),
+                    });
+                    vars.push(wv);
+                    vars.push(bv);
+                }
+                (MlpParams { layers }, vars)
+            } else {
+                generated(&mut rng, b, &dims)?
+            };
+            let frozen = MlpParams {
+                layers: params
+                    .layers
+                    .iter()
+                    .map(|l| Layer {
+                        weight: l.weight.detach(),
+                        bias: l.bias.detach(),
+                    })
+                    .collect(),
+            };
+            let shape = if shared { vec![n, 3] } else { vec![b, n, 3] };
+            let x = Var::from_tensor(&rand_t(&mut rng, &shape, 1.0)?)?;
+            let loss = |p: &MlpParams| -> Result<_> {
+                fused_mlp(p, x.as_tensor())?.sqr()?.sum_all()?.backward()
+            };
+            let (g_var, g_frozen) = (loss(&params)?, loss(&frozen)?);
+            let gx_var = g_var
+                .get(x.as_tensor())
+                .expect("x gradient")
+                .flatten_all()?;
+            let gx_frozen = g_frozen
+                .get(x.as_tensor())
+                .expect("x gradient")
+                .flatten_all()?;
+            assert_eq!(gx_var.to_vec1::<f32>()?, gx_frozen.to_vec1::<f32>()?);
+            for (v, l) in vars
+                .iter()
+                .zip(frozen.layers.iter().flat_map(|l| [&l.weight, &l.bias]))
+            {
+                assert!(g_var.get(v.as_tensor()).is_some());
+                assert!(g_frozen.get(l).is_none());
+            }
+        }
+        Ok(())
     }
 
     fn check_chunked(

@@ -170,6 +170,8 @@ mod tests {
         let (model, scenes, coords) = model_and_scenes(&order);
         let refs: Vec<&SceneData> = scenes.iter().collect();
         let mut cfg = InferConfig::fast();
+        // The nearest-code start on a pixel subset (the fast preset itself starts uniform).
+        cfg.start_logit = 4.0;
         cfg.start_pixels = 16;
         cfg.pixels_per_scene = 16;
         cfg.finish_pixels = 64;
