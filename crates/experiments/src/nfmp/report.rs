@@ -1102,7 +1102,7 @@ mod tests {
                 ModeConfig {
                     image_size: 128,
                     nfmp: TrainConfig {
-                        validation: infer.clone(),
+                        validation: fast_validation(&official_infer),
                         ..official.clone()
                     },
                     infer,
@@ -1113,6 +1113,18 @@ mod tests {
                     promp,
                 }
             }
+        }
+    }
+
+    /// The full preset's validation: the fast inference's values (issue 16), written out.
+    fn fast_validation(official: &InferConfig) -> InferConfig {
+        InferConfig {
+            steps: 60,
+            pixels_per_scene: 512,
+            c2f_scale: 16.667,
+            finish_steps: 3,
+            finish_pixels: 4096,
+            ..official.clone()
         }
     }
 
