@@ -97,8 +97,10 @@ def test_training_reports_checkpoints_on_interrupt_and_resumes(torus_folder, tmp
 def test_a_trained_model_carries_the_grasp_back_onto_its_torus(torus_folder, tmp_path):
     meshes, grasp, sizes = torus_folder
     out = tmp_path / "model"
-    r = nr.train_grasp_model(meshes, grasp, out, "smoke", epochs=150, seed=0)
-    assert r["epochs_done"] == 150
+    # 600 epochs: at 150 the best grasp was 10.5 mm off on an AVX-512 machine (8.4 and 1.9 mm
+    # with training seeds 2 and 1), at 600 it was 4.6, 7.9 and 6.2 mm for seeds 0, 1, 2.
+    r = nr.train_grasp_model(meshes, grasp, out, "smoke", epochs=600, seed=0)
+    assert r["epochs_done"] == 600
     model = nr.GraspTransferModel.load(out)
     v, f = nr.load_mesh(meshes / "torus_0.obj")
     clouds = [nr.render_partial_view((v, f), eye, [0.0, 0.0, 0.0], fov_deg=50, width=96,
