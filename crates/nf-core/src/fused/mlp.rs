@@ -503,14 +503,19 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    /// Generated params (B, in, out) as Vars; `dims` = [in, hidden…, out].
-    fn generated(rng: &mut ChaCha8Rng, b: usize, dims: &[usize]) -> Result<(MlpParams, Vec<Var>)> {
+    /// Random params as Vars, weights `(lead…, in, out)` and biases `(lead…, out)`; `dims` =
+    /// [in, hidden…, out].
+    fn random_params(
+        rng: &mut ChaCha8Rng,
+        lead: &[usize],
+        dims: &[usize],
+    ) -> Result<(MlpParams, Vec<Var>)> {
         let mut vars = vec![];
         let mut layers = vec![];
         for w in dims.windows(2) {
             let s = 1.5 / (w[0] as f32).sqrt();
-            let wv = Var::from_tensor(&rand_t(rng, &[b, w[0], w[1]], s)?)?;
-            let bv = Var::from_tensor(&rand_t(rng, &[b, w[1]], 0.3)?)?;
+            let wv = Var::from_tensor(&rand_t(rng, &[lead, &[w[0], w[1]]].concat(), s)?)?;
+            let bv = Var::from_tensor(&rand_t(rng, &[lead, &[w[1]]].concat(), 0.3)?)?;
             layers.push(Layer {
                 weight: wv.as_tensor().clone(),
                 bias: bv.as_tensor().clone(),
@@ -519,6 +524,16 @@ mod tests {
             vars.push(bv);
         }
         Ok((MlpParams { layers }, vars))
+    }
+
+    /// Generated params (B, in, out) as Vars; `dims` = [in, hidden…, out].
+    fn generated(rng: &mut ChaCha8Rng, b: usize, dims: &[usize]) -> Result<(MlpParams, Vec<Var>)> {
+        random_params(rng, &[b], dims)
+    }
+
+    /// Shared params (in, out) as Vars; `dims` = [in, hidden…, out].
+    fn shared_params(rng: &mut ChaCha8Rng, dims: &[usize]) -> Result<(MlpParams, Vec<Var>)> {
+        random_params(rng, &[], dims)
     }
 
     /// Fused vs plain: outputs and gradients of Σ probe·f w.r.t. every weight, bias and x.
@@ -535,19 +550,7 @@ mod tests {
             let mut rng = ChaCha8Rng::seed_from_u64(11);
             let dims = [3, 16, 16, 2];
             let (params, vars) = if shared {
-                let mut vars = vec![];
-                let mut layers = vec![];
-                for w in dims.windows(2) {
-                    let wv = Var::from_tensor(&rand_t(&mut rng, &[w[0], w[1]], 0.5)?)?;
-                    let bv = Var::from_tensor(&rand_t(&mut rng, &[w[1]], 0.3)?)?;
-                    layers.push(Layer {
-                        weight: wv.as_tensor().clone(),
-                        bias: bv.as_tensor().clone(),
-                    });
-                    vars.push(wv);
-                    vars.push(bv);
-                }
-                (MlpParams { layers }, vars)
+                shared_params(&mut rng, &dims)?
             } else {
                 generated(&mut rng, b, &dims)?
             };
@@ -597,20 +600,7 @@ mod tests {
     ) -> Result<()> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (params, vars) = if shared {
-            let mut vars = vec![];
-            let mut layers = vec![];
-            for w in dims.windows(2) {
-                let s = 1.5 / (w[0] as f32).sqrt();
-                let wv = Var::from_tensor(&rand_t(&mut rng, &[w[0], w[1]], s)?)?;
-                let bv = Var::from_tensor(&rand_t(&mut rng, &[w[1]], 0.3)?)?;
-                layers.push(Layer {
-                    weight: wv.as_tensor().clone(),
-                    bias: bv.as_tensor().clone(),
-                });
-                vars.push(wv);
-                vars.push(bv);
-            }
-            (MlpParams { layers }, vars)
+            shared_params(&mut rng, dims)?
         } else {
             generated(&mut rng, b, dims)?
         };
