@@ -224,8 +224,8 @@ pub struct TrainConfig {
     /// on the user-style folder): unanchored, the template learns the object at every training
     /// position and the deformation only hides the copies a scene lacks, so blended codes
     /// cross-fade the copies instead of moving one. Measured there (`docs/experiments.md`,
-    /// "The template anchor"): weight 1e3 brought NFMP below retrieval with one seed and broke
-    /// the training scenes with another, so no preset turns it on.
+    /// "The template anchor"): weight 1e3 brought NFMP below retrieval with one seed of three
+    /// and broke the training scenes with another, so no preset turns it on.
     #[serde(default)]
     pub deform_anchor: f64,
 }
