@@ -25,7 +25,7 @@ pub const MAX_HYPER_HIDDEN: usize = 256;
 pub const MAX_LATENT_DIM: usize = 1024;
 
 /// `value` must lie in `lo..=hi`.
-fn count(field: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {
+pub(crate) fn count(field: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {
     if (lo..=hi).contains(&value) {
         Ok(())
     } else {
@@ -39,7 +39,7 @@ fn count(field: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> 
 }
 
 /// `value` must be finite and > 0 (`strict`) or >= 0.
-fn real(field: &'static str, value: f64, strict: bool) -> Result<()> {
+pub(crate) fn real(field: &'static str, value: f64, strict: bool) -> Result<()> {
     let ok = value.is_finite() && if strict { value > 0.0 } else { value >= 0.0 };
     if ok {
         Ok(())

@@ -7,6 +7,7 @@
 
 mod baselines;
 mod config;
+pub mod cost;
 mod data;
 mod demo;
 mod error;
