@@ -7,6 +7,7 @@ pub mod plot;
 pub mod render;
 pub mod report;
 pub mod tasks;
+pub mod two_sided;
 pub mod user_folder;
 
 pub use generate::{Generator, Split, write_task};

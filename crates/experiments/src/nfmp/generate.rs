@@ -66,6 +66,13 @@ impl Generator {
     /// The 100-step joint trajectory of scene `p` (t uniform in [0, 1]).
     pub fn trajectory(&self, task: Task, p: &[f64]) -> crate::Result<Trajectory> {
         let path = cartesian_path(task, p, self.start());
+        self.joint_path(&path)
+            .with_context(|| format!("ik for {} scene {p:?}", task.name()))
+    }
+
+    /// The joint trajectory of the Cartesian tool path `path` (the start pose's orientation
+    /// throughout, t uniform in [0, 1]); an error if the Panda cannot follow it continuously.
+    pub fn joint_path(&self, path: &[Vector3<f64>]) -> crate::Result<Trajectory> {
         let targets: Vec<Isometry3<f64>> = path
             .iter()
             .map(|x| Isometry3::from_parts(Translation3::from(*x), self.world_from_start.rotation))
@@ -74,9 +81,9 @@ impl Generator {
             max_joint_jump: 0.3,
             ..IkConfig::default()
         };
-        let qs = ik_path(&self.chain, self.link, &targets, &Q_READY, &config)
-            .with_context(|| format!("ik for {} scene {p:?}", task.name()))?;
-        let t: Vec<f64> = (0..STEPS).map(|i| i as f64 / (STEPS - 1) as f64).collect();
+        let qs = ik_path(&self.chain, self.link, &targets, &Q_READY, &config)?;
+        let n = path.len();
+        let t: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1).max(1) as f64).collect();
         let q: Vec<f64> = qs.iter().flat_map(|q| q.iter().copied()).collect();
         // The arm's joint names in the header, so that `cargo xtask fk` reads the file as is.
         let names = self
