@@ -243,6 +243,88 @@ fn shape_distance(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
         / a.len().max(1) as f64
 }
 
+impl TwoSidedResult {
+    /// Sides reached, scenes with both sides reached, and the means over every side of the
+    /// generated path's distance to its true path, its shape distance, the initial path's and
+    /// retrieval's (m).
+    pub fn summary(&self) -> (usize, usize, [f64; 4]) {
+        let sides = self.scenes.iter().flat_map(|(_, s)| s.iter());
+        let reached = sides.clone().filter(|s| s.reached).count();
+        let both = self
+            .scenes
+            .iter()
+            .filter(|(_, s)| s.iter().all(|s| s.reached))
+            .count();
+        let n = (2 * self.scenes.len()).max(1) as f64;
+        let mean = |f: fn(&SideResult) -> f64| sides.clone().map(f).sum::<f64>() / n;
+        (
+            reached,
+            both,
+            [
+                mean(|s| s.to_own),
+                mean(|s| s.shape_to_own),
+                mean(|s| s.init_to_own),
+                mean(|s| s.retrieval_to_own),
+            ],
+        )
+    }
+
+    /// The report section (markdown) and its figure files (`two_sided_cost.{svg,csv}`).
+    pub fn section(
+        &self,
+        train: &CostTrainConfig,
+        infer: &CostInferConfig,
+    ) -> crate::Result<(String, Vec<crate::figure::FigureFile>)> {
+        use std::fmt::Write as _;
+        let (reached, both, [own, shape, init, ret]) = self.summary();
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "## Multi-valued motions through a cost field (issue 15 item 1)\n\n\
+             The two-sided benchmark (`crates/experiments/src/nfmp/two_sided.rs`): a box in the Panda's way between its ready pose and a goal pad, its position x_o ∈ [{:.2}, {:.2}] m and half-width w ∈ [{:.2}, {:.2}] m varying; every training scene (3 × 3) is demonstrated on both sides, so no function of time holds its demonstrations. \
+             `nfmp::cost` trains one code per scene, the image model's scene field and a cost field over (t, x, y, z) (width {}, {}-d codes, {} epochs in steps of {} scenes, {} pixels, {} + {} cost points per scene and step, {:.1} s); its mean |c| on the training paths is {:.4}. \
+             For each of the 16 unseen scenes (4 × 4) the code is fitted on the image ({} steps of {} pixels), and one path per side is generated from the ready pose through the cost field (the official 50 Adam iterations at 3e-4 on per-step increments with a growing horizon), initialised towards that side's guide: the training paths' point 49 of that side blended with the fitted weights ({:.1} s for all).\n",
+            X_RANGE.0,
+            X_RANGE.1,
+            W_RANGE.0,
+            W_RANGE.1,
+            train.hidden,
+            train.latent_dim,
+            train.epochs,
+            train.batch_size,
+            train.pixels_per_scene,
+            train.on_path,
+            train.off_path,
+            self.train_seconds,
+            self.train_cost_on_paths,
+            infer.steps,
+            infer.pixels_per_scene,
+            self.infer_seconds,
+        );
+        let _ = writeln!(
+            s,
+            "| | value |\n|---|---|\n\
+             | sides reached (the path passes on the side its guide chose, nearer that side's true path than the other's) | {reached} of {} |\n\
+             | unseen scenes with both sides reached | {both} of {} |\n\
+             | generated path to its side's true path, point by point | {:.1} mm |\n\
+             | the same, nearest point (shape, whatever the timing) | {:.1} mm |\n\
+             | initial path (constant velocity to the guide, then at rest) | {:.1} mm |\n\
+             | retrieval: that side's path of the training scene with the largest weight | {:.1} mm |\n",
+            2 * self.scenes.len(),
+            self.scenes.len(),
+            own * 1e3,
+            shape * 1e3,
+            init * 1e3,
+            ret * 1e3,
+        );
+        let _ = writeln!(
+            s,
+            "Figure `two_sided_cost.svg` (cells in `two_sided_cost.csv`): the cost field of the first unseen scene's code, the minimum over 16 times and 8 heights on a 32 × 32 grid of (x, y), the spec's contour figure (§5.1) over this workspace: both valleys around the box should be near 0.\n"
+        );
+        Ok((s, self.contour.files("two_sided_cost")?))
+    }
+}
+
 /// The index of a path's point farthest from y = 0 (its side point).
 fn side_index(path: &[[f64; 3]]) -> usize {
     (0..path.len())
@@ -337,6 +419,42 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_smoke_run_scores_every_unseen_scene_and_reports_it() {
+        // A tiny model (16 × 16 scenes, width 16, 20 epochs): the pipeline, not its accuracy.
+        let (mut t, mut i) = quick_configs();
+        t.hidden = 16;
+        t.latent_dim = 8;
+        t.hyper_hidden = 8;
+        t.epochs = 20;
+        t.c2f_scale = 1200.0 / 20.0;
+        t.pixels_per_scene = 64;
+        i.steps = 5;
+        i.pixels_per_scene = 64;
+        let path = PathConfig {
+            iterations: 5,
+            ..PathConfig::default()
+        };
+        let g = Generator::new().unwrap();
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let r = run(&g, 16, &t, &i, &path, &mut rng).unwrap();
+        assert_eq!(r.scenes.len(), 16);
+        for (_, sides) in &r.scenes {
+            for s in sides {
+                assert!(
+                    s.to_own.is_finite() && s.to_other > 0.0 && s.shape_to_own <= s.to_own + 1e-12
+                );
+            }
+        }
+        let (reached, both, means) = r.summary();
+        assert!(both <= 16 && reached <= 32 && means.iter().all(|m| m.is_finite()));
+        let (md, files) = r.section(&t, &i).unwrap();
+        assert!(md.contains(&format!("| {reached} of 32 |")), "{md}");
+        assert_eq!(r.contour.values.len(), 32);
+        let names: Vec<&str> = files.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["two_sided_cost.svg", "two_sided_cost.csv"]);
     }
 
     #[test]
