@@ -111,6 +111,21 @@ pub enum Error {
         /// The demonstration's name.
         demo: String,
     },
+    /// A distractor scene too full to place one more object by the placement rule.
+    #[error(
+        "{task} scene {params:?}: no place for distractor {} found in {tries} candidates",
+        placed + 1
+    )]
+    DistractorPlacement {
+        /// The task.
+        task: String,
+        /// The scene's task parameters.
+        params: Vec<f64>,
+        /// Objects already placed.
+        placed: usize,
+        /// Candidates drawn.
+        tries: usize,
+    },
     /// A procedural mesh without vertices.
     #[error("the procedural {category} mesh is empty")]
     EmptyMesh {

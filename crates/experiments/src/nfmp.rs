@@ -2,6 +2,7 @@
 //! demonstrations, the CPU presets of training and inference, and the reproduction that trains
 //! NFMP and its three baselines and writes the report.
 
+pub mod distractors;
 pub mod generate;
 pub mod plot;
 pub mod render;

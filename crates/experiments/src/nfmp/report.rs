@@ -12,6 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use super::distractors;
 use super::generate::{Generator, Split};
 use super::plot;
 use super::tasks::Task;
@@ -113,6 +114,9 @@ struct TaskResult {
     nfmp_weights_first_unseen_split: Vec<Vec<f32>>,
     /// How linear the trajectories are in the task parameters, per split.
     linearity: Vec<Linearity>,
+    /// The scenes of the first unseen split with distractors (issue 15 item 3); ray-cast
+    /// benchmarks only.
+    distractors: Option<distractors::DistractorResult>,
 }
 
 /// The least-squares affine map from the task parameters to the whole joint trajectory
@@ -265,6 +269,8 @@ pub(crate) struct Bench {
     pub corners: Option<Vec<usize>>,
     /// Time to build the splits (s).
     pub generation_seconds: f64,
+    /// The ray-cast benchmark it is (distractor scenes are drawn for these only).
+    pub task: Option<Task>,
 }
 
 impl Bench {
@@ -282,6 +288,7 @@ impl Bench {
             splits,
             corners,
             generation_seconds: t0.elapsed().as_secs_f64(),
+            task: Some(task),
         })
     }
 
@@ -306,6 +313,7 @@ impl Bench {
             splits,
             corners: None,
             generation_seconds: t0.elapsed().as_secs_f64(),
+            task: None,
         })
     }
 }
@@ -334,6 +342,7 @@ fn run_task(
     }
     let mut results = Vec::new();
     let mut weights_fig = Vec::new();
+    let mut distractor_result = None;
     for (si, (name, idx)) in subsets.iter().enumerate() {
         let train: Vec<Demonstration> = idx.iter().map(|&i| train_all[i].clone()).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (si as u64 * 7919));
@@ -357,18 +366,14 @@ fn run_task(
         let mut retrieval_splits = Vec::new();
         let mut retrieval_seconds = 0.0;
         let mut max_weights = Vec::new();
+        let mut clean_codes = Vec::new();
         for (k, split) in splits.iter().enumerate() {
             let scenes: Vec<nfmp::SceneImage> =
                 split.demos.iter().map(|d| d.scene.clone()).collect();
             let inf = nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?;
             let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
             nfmp_splits.push(split_result(split, errors(&preds, &split.demos)?));
-            max_weights.push(
-                inf.iter()
-                    .map(|r| r.weights.iter().copied().fold(0.0f32, f32::max) as f64)
-                    .sum::<f64>()
-                    / inf.len().max(1) as f64,
-            );
+            max_weights.push(mean_max_weight(&inf));
             let tr = Instant::now();
             let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(&model, &train, &scenes)?
                 .into_iter()
@@ -378,6 +383,7 @@ fn run_task(
             retrieval_splits.push(split_result(split, errors(&retrieved, &split.demos)?));
             if si == 0 && k == 1 {
                 weights_fig = scene_figures(&model, split, &inf, name_of, figs, dev)?;
+                clean_codes = inf.iter().map(|r| r.code.clone()).collect();
             }
             nfmp_preds.push(preds);
         }
@@ -393,10 +399,36 @@ fn run_task(
             eval_seconds: retrieval_seconds,
             splits: retrieval_splits,
         });
+        // Issue 15 item 3: the first unseen split with distractors, for the model on all
+        // demonstrations; its own random streams, so the other numbers stay as they were.
+        let distracted = match bench.task {
+            Some(task) if si == 0 => Some(distractor_scenes(
+                task,
+                &model,
+                &train,
+                splits,
+                &methods,
+                &clean_codes,
+                cfg,
+                seed,
+                dev,
+                figs,
+                progress,
+            )?),
+            _ => None,
+        };
         // Baselines.
-        let (baselines, baseline_preds) =
-            run_baselines(name_of, name, cfg, &train, splits, &mut rng, dev, progress)?;
+        let extra: &[Demonstration] = distracted.as_ref().map_or(&[], |d| &d.0.demos);
+        let (baselines, baseline_preds, cnn_extra) = run_baselines(
+            name_of, name, cfg, &train, splits, extra, &mut rng, dev, progress,
+        )?;
         methods.extend(baselines);
+        if let Some((split, mut result)) = distracted {
+            result
+                .methods
+                .push(cnn_errors(&split, &methods, cnn_extra)?);
+            distractor_result = Some(result);
+        }
         if si == 0 {
             task_plots(
                 name_of,
@@ -416,11 +448,7 @@ fn run_task(
             nfmp_best_epoch: report.best_epoch,
             nfmp_final_losses: report.epochs.last().cloned(),
             nfmp_mean_max_weight: max_weights,
-            model_dir: model_dir
-                .strip_prefix(models_dir.parent().unwrap_or(models_dir))
-                .unwrap_or(&model_dir)
-                .display()
-                .to_string(),
+            model_dir: relative_to_parent(&model_dir, models_dir),
         });
     }
     Ok(TaskResult {
@@ -434,6 +462,135 @@ fn run_task(
             .iter()
             .map(linearity)
             .collect::<crate::Result<Vec<_>>>()?,
+        distractors: distractor_result,
+    })
+}
+
+/// The mean over the scenes of the largest blending weight (1: one-hot).
+fn mean_max_weight(inf: &[nfmp::Inference]) -> f64 {
+    inf.iter()
+        .map(|r| r.weights.iter().copied().fold(0.0f32, f32::max) as f64)
+        .sum::<f64>()
+        / inf.len().max(1) as f64
+}
+
+/// `dir` relative to the parent of `models_dir` (the output folder), for the report.
+fn relative_to_parent(dir: &std::path::Path, models_dir: &std::path::Path) -> String {
+    dir.strip_prefix(models_dir.parent().unwrap_or(models_dir))
+        .unwrap_or(dir)
+        .display()
+        .to_string()
+}
+
+/// The label of the image baseline in the tables.
+const CNN_CNMP: &str = "CNN-CNMP (image)";
+
+/// Draws the distractor scenes of the first unseen split of `task` and evaluates NFMP and
+/// retrieval on them (CNN-CNMP is added by the caller after its training); writes the figure.
+/// `methods` holds NFMP's and retrieval's clean results, `clean_codes` NFMP's clean fits.
+#[allow(clippy::too_many_arguments)]
+fn distractor_scenes(
+    task: Task,
+    model: &nfmp::NfmpModel,
+    train: &[Demonstration],
+    splits: &[Split],
+    methods: &[MethodResult],
+    clean_codes: &[Vec<f32>],
+    cfg: &ModeConfig,
+    seed: u64,
+    dev: &Device,
+    figs: &mut Figures,
+    progress: Progress,
+) -> crate::Result<(distractors::DistractorSplit, distractors::DistractorResult)> {
+    let dcfg = distractors::DistractorConfig::default();
+    let split = &splits[1];
+    let t = Instant::now();
+    let mut draw_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_ac70);
+    let idx = distractors::pick_scenes(split.demos.len(), dcfg.max_scenes, &mut draw_rng);
+    let dsplit = distractors::distract_split(task, split, &idx, &dcfg, &mut draw_rng)?;
+    let generation_seconds = t.elapsed().as_secs_f64();
+    let clean = |m: &str| -> Vec<f64> {
+        methods
+            .iter()
+            .find(|r| r.method == m)
+            .map(|r| idx.iter().map(|&i| r.splits[1].per_scene_deg[i]).collect())
+            .unwrap_or_default()
+    };
+    let mut infer_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_ac71);
+    let (nf, reconstruction, files) = distractors::evaluate_nfmp(
+        model,
+        split,
+        &dsplit,
+        clean_codes,
+        &clean("NFMP"),
+        &cfg.infer,
+        &mut infer_rng,
+        dev,
+        &format!("{}_distractors", task.name()),
+    )?;
+    figs.files.extend(files);
+    let tr = Instant::now();
+    let scenes: Vec<nfmp::SceneImage> = dsplit.demos.iter().map(|d| d.scene.clone()).collect();
+    let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(model, train, &scenes)?
+        .into_iter()
+        .map(|r| r.trajectory)
+        .collect();
+    let rt = distractors::MethodErrors {
+        method: RETRIEVAL.into(),
+        clean_deg: clean(RETRIEVAL),
+        distractor_deg: errors(&retrieved, &dsplit.demos)?,
+        seconds: tr.elapsed().as_secs_f64(),
+    };
+    progress(&format!(
+        "  {}: {} distractor scenes of {} drawn in {generation_seconds:.1} s, nfmp on them in {:.1} s",
+        task.name(),
+        idx.len(),
+        split.name,
+        nf.seconds
+    ));
+    let result = distractors::DistractorResult {
+        split: split.name.clone(),
+        scenes: dsplit
+            .demos
+            .iter()
+            .zip(&idx)
+            .map(|(d, &i)| (d.name.clone(), i))
+            .collect(),
+        shapes: dsplit
+            .objects
+            .iter()
+            .map(|o| o.iter().map(|d| d.shape).collect())
+            .collect(),
+        config: dcfg,
+        generation_seconds,
+        methods: vec![nf, rt],
+        reconstruction,
+    };
+    Ok((dsplit, result))
+}
+
+/// CNN-CNMP's errors on the distractor scenes (`preds`, in their order) beside its clean ones.
+fn cnn_errors(
+    split: &distractors::DistractorSplit,
+    methods: &[MethodResult],
+    (preds, seconds): (Vec<nfmp::Trajectory>, f64),
+) -> crate::Result<distractors::MethodErrors> {
+    let clean = methods
+        .iter()
+        .find(|m| m.method == CNN_CNMP)
+        .map(|m| {
+            split
+                .indices
+                .iter()
+                .map(|&i| m.splits[1].per_scene_deg[i])
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok(distractors::MethodErrors {
+        method: CNN_CNMP.into(),
+        clean_deg: clean,
+        distractor_deg: errors(&preds, &split.demos)?,
+        seconds,
     })
 }
 
@@ -554,8 +711,13 @@ fn scene_figures(
     Ok(weights)
 }
 
+/// CNN-CNMP's predictions of the distractor scenes and the seconds they took.
+type ExtraPredictions = (Vec<nfmp::Trajectory>, f64);
+
 /// Trains and evaluates the three baselines on `train`: their results, and their predictions
-/// for every scene of every split.
+/// for every scene of every split; and CNN-CNMP's predictions of the scenes `extra` (the
+/// distractor scenes; the baselines on task parameters do not see images, so their predictions
+/// there would be those of the clean scenes).
 #[allow(clippy::too_many_arguments)]
 fn run_baselines(
     task: &str,
@@ -563,10 +725,16 @@ fn run_baselines(
     cfg: &ModeConfig,
     train: &[Demonstration],
     splits: &[Split],
+    extra: &[Demonstration],
     rng: &mut ChaCha8Rng,
     dev: &Device,
     progress: Progress,
-) -> crate::Result<(Vec<MethodResult>, Vec<Vec<Vec<nfmp::Trajectory>>>)> {
+) -> crate::Result<(
+    Vec<MethodResult>,
+    Vec<Vec<Vec<nfmp::Trajectory>>>,
+    ExtraPredictions,
+)> {
+    let mut extra_preds = (Vec::new(), 0.0);
     let mut methods = Vec::new();
     let mut baseline_preds: Vec<Vec<Vec<nfmp::Trajectory>>> = Vec::new();
     for (label, cond, iters) in [
@@ -576,7 +744,7 @@ fn run_baselines(
             cfg.cnmp_iterations,
         ),
         (
-            "CNN-CNMP (image)",
+            CNN_CNMP,
             Some(CnmpCondition::Image),
             cfg.cnn_cnmp_iterations,
         ),
@@ -614,18 +782,27 @@ fn run_baselines(
             res.push(split_result(split, errors(&preds, &split.demos)?));
             all_preds.push(preds);
         }
+        let eval_seconds = t.elapsed().as_secs_f64();
+        if cond == Some(CnmpCondition::Image) && !extra.is_empty() {
+            let te = Instant::now();
+            let preds = extra
+                .iter()
+                .map(&predict)
+                .collect::<crate::Result<Vec<_>>>()?;
+            extra_preds = (preds, te.elapsed().as_secs_f64());
+        }
         progress(&format!(
             "  {task} / {name}: {label} in {train_seconds:.1} s"
         ));
         methods.push(MethodResult {
             method: label.into(),
             train_seconds,
-            eval_seconds: t.elapsed().as_secs_f64(),
+            eval_seconds,
             splits: res,
         });
         baseline_preds.push(all_preds);
     }
-    Ok((methods, baseline_preds))
+    Ok((methods, baseline_preds, extra_preds))
 }
 
 /// Runs the reproduction and writes `<out_root>/nfmp/REPORT.md`, `results.json` and the figures.
@@ -831,6 +1008,122 @@ fn retrieval_section(s: &mut String, retrieval_rows: &[String]) -> usize {
     beats
 }
 
+/// The report's section on the distractor scenes (issue 15 item 3).
+fn distractor_section(s: &mut String, tasks: &[TaskResult]) {
+    let with: Vec<(&TaskResult, &distractors::DistractorResult)> = tasks
+        .iter()
+        .filter_map(|t| t.distractors.as_ref().map(|d| (t, d)))
+        .collect();
+    let Some((_, first)) = with.first() else {
+        return;
+    };
+    let c = &first.config;
+    let _ = writeln!(s, "## Distractors (issue 15 item 3)\n");
+    let _ = writeln!(
+        s,
+        "Scenes of each ray-cast benchmark's first unseen split (at most {} of them, a seeded sample) with {}–{} objects added that no training scene has: blocks, towers, L shapes and arches built from boxes, footprint sides {:.2}–{:.2} m (x and y drawn apart), heights {:.2}–{:.2} m, colours at least {} (RGB distance in [0, 1]) from every colour of the benchmarks' objects and the background. Each object stands on the table {} m or more from every other object's footprint, lies wholly in the image, is seen by at least {:.1} % of the sub-rays and hides no pixel of any other object (`crates/experiments/src/nfmp/distractors.rs`); the renderer casts no shadows, so the task objects look exactly as in the clean scene and the ground truth is the clean scene's trajectory. The models are the ones trained on all demonstrations above, not retrained; errors on the clean scenes are those of the same scenes in the split tables.\n",
+        c.max_scenes,
+        c.min_objects,
+        c.max_objects,
+        c.footprint_m.0,
+        c.footprint_m.1,
+        c.height_m.0,
+        c.height_m.1,
+        c.min_colour_distance,
+        c.clearance_m,
+        100.0 * c.min_visible_fraction
+    );
+    let _ = writeln!(
+        s,
+        "| task | scenes (objects) | method | clean mean ° | distractors mean ° | increase ° | worst increase ° |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for (t, d) in &with {
+        let objects: usize = d.shapes.iter().map(Vec::len).sum();
+        for m in &d.methods {
+            let (cl, di, inc) = m.means();
+            let worst = m
+                .clean_deg
+                .iter()
+                .zip(&m.distractor_deg)
+                .map(|(a, b)| b - a)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let _ = writeln!(
+                s,
+                "| {} | {} of {} ({objects}) | {} | {cl:.2} | {di:.2} | {inc:+.2} | {worst:+.2} |",
+                t.task,
+                d.scenes.len(),
+                d.split,
+                m.method
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\nCNMP and TP-ProMP on the task parameters are unaffected by construction (they never see the image, and the parameters are those of the clean scene), so they are not run again.\n"
+    );
+    let _ = writeln!(
+        s,
+        "NFMP's reconstructions: the scene decoded from the code fitted to the distractor scene, compared by the full-image scene loss (3e4 · mean squared colour difference in [0, 1], every pixel) with the clean scene and with the distractor scene it was fitted to; for reference, the loss of the reconstruction from the clean scene's fit against the clean scene. Distractor pixels are those where the two scenes differ by more than {} of 255 in a channel; a pixel counts as reproduced where the reconstruction is nearer the distractor's colour than the clean scene's.\n",
+        distractors::PIXEL_THRESHOLD
+    );
+    let _ = writeln!(
+        s,
+        "| task | loss vs clean scene | loss vs distractor scene | clean fit vs clean scene | distractor pixels | reproduced |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    for (t, d) in &with {
+        let r = &d.reconstruction;
+        let mask: usize = r.distractor_pixels.iter().sum();
+        let near: usize = r.reproduced_pixels.iter().sum();
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.1} | {:.1} | {mask} | {near} ({:.1} %) |",
+            t.task,
+            mean(&r.loss_vs_clean),
+            mean(&r.loss_vs_distracted),
+            mean(&r.clean_fit_loss_vs_clean),
+            100.0 * near as f64 / mask.max(1) as f64
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nTime (this run): {}.\n",
+        with.iter()
+            .map(|(t, d)| {
+                let secs = |m: &str| {
+                    d.methods
+                        .iter()
+                        .find(|x| x.method == m)
+                        .map_or(0.0, |x| x.seconds)
+                };
+                format!(
+                    "{} drawing {:.1} s, NFMP {:.1} s, retrieval {:.1} s, CNN-CNMP {:.2} s",
+                    t.task,
+                    d.generation_seconds,
+                    secs("NFMP"),
+                    secs(RETRIEVAL),
+                    secs(CNN_CNMP)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
+    let _ = writeln!(
+        s,
+        "Figures: each shows four distractor scenes (top), NFMP's reconstruction from the code fitted to them (middle) and the clean scene (bottom).\n"
+    );
+    for (t, _) in &with {
+        let _ = writeln!(
+            s,
+            "- {0}: ![{0} distractors]({0}_distractors.svg) ([PNG]({0}_distractors.png))",
+            t.task
+        );
+    }
+    let _ = writeln!(s);
+}
+
 /// The report in Markdown, and its one-line summary.
 fn markdown(
     ctx: &Reproduction,
@@ -955,6 +1248,7 @@ fn markdown(
         claim_rows.len()
     );
     let beats = retrieval_section(&mut s, &retrieval_rows);
+    distractor_section(&mut s, tasks);
     let _ = writeln!(s, "## Reference points\n");
     let _ = writeln!(
         s,
