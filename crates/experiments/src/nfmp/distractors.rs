@@ -26,7 +26,7 @@
 
 use std::time::Instant;
 
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use nfmp::{Demonstration, SceneImage};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -431,6 +431,11 @@ pub struct MethodErrors {
     pub method: String,
     /// Per scene, on the clean scene (the same inference as the report's split table).
     pub clean_deg: Vec<f64>,
+    /// Per scene, on the clean scene predicted as the distractor scenes are: for NFMP a second
+    /// inference of the clean scenes with the same random pixel draws (seed and batches) as
+    /// the distractor scenes' inference, so the difference is the distractors' alone; for the
+    /// deterministic methods the same as `clean_deg`.
+    pub paired_clean_deg: Vec<f64>,
     /// Per scene, on the distractor scene.
     pub distractor_deg: Vec<f64>,
     /// Seconds to predict the distractor scenes.
@@ -438,11 +443,25 @@ pub struct MethodErrors {
 }
 
 impl MethodErrors {
-    /// (clean mean, distractor mean, increase) in degrees.
-    pub fn means(&self) -> (f64, f64, f64) {
+    /// (clean mean, paired clean mean, distractor mean, increase over the paired clean mean)
+    /// in degrees.
+    pub fn means(&self) -> (f64, f64, f64, f64) {
         let m = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let (c, d) = (m(&self.clean_deg), m(&self.distractor_deg));
-        (c, d, d - c)
+        let (c, p, d) = (
+            m(&self.clean_deg),
+            m(&self.paired_clean_deg),
+            m(&self.distractor_deg),
+        );
+        (c, p, d, d - p)
+    }
+
+    /// The largest per-scene increase over the paired clean error (degrees).
+    pub fn worst_increase(&self) -> f64 {
+        self.paired_clean_deg
+            .iter()
+            .zip(&self.distractor_deg)
+            .map(|(a, b)| b - a)
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 }
 
@@ -453,7 +472,8 @@ pub struct Reconstruction {
     pub loss_vs_clean: Vec<f64>,
     /// The same against the distractor scene it was fitted to.
     pub loss_vs_distracted: Vec<f64>,
-    /// [`scene_loss`] of the reconstruction from the clean scene's fit against the clean scene.
+    /// [`scene_loss`] of the reconstruction from the clean scene's fit (the paired inference)
+    /// against the clean scene.
     pub clean_fit_loss_vs_clean: Vec<f64>,
     /// The pixels where the distractor scene differs from the clean one.
     pub distractor_pixels: Vec<usize>,
@@ -480,22 +500,26 @@ pub struct DistractorResult {
     pub reconstruction: Reconstruction,
 }
 
-/// NFMP's inference on the distractor scenes (`infer` seeded by the caller), its reconstructions
-/// against the clean scenes of `clean_codes` (the codes fitted to the clean scenes, `(latent)`
-/// each), and the figure: for four scenes the input, the reconstruction and the clean scene.
-/// Returns the NFMP errors, the reconstruction numbers and the figure's files.
-#[allow(clippy::too_many_arguments)]
+/// NFMP's inference on the distractor scenes and, with the same random draws (a copy of `rng`),
+/// on their clean scenes; the reconstructions of both against the clean scenes; and the figure:
+/// for four scenes the input, the reconstruction and the clean scene. `clean_deg`: NFMP's
+/// errors on these clean scenes in the report's split table. Returns the NFMP errors, the
+/// reconstruction numbers and the figure's files.
 pub fn evaluate_nfmp(
     model: &nfmp::NfmpModel,
     clean: &Split,
     distracted: &DistractorSplit,
-    clean_codes: &[Vec<f32>],
     clean_deg: &[f64],
     infer: &nfmp::InferConfig,
     rng: &mut ChaCha8Rng,
-    dev: &Device,
     stem: &str,
 ) -> crate::Result<(MethodErrors, Reconstruction, Vec<FigureFile>)> {
+    let clean_scenes: Vec<SceneImage> = distracted
+        .indices
+        .iter()
+        .map(|&i| clean.demos[i].scene.clone())
+        .collect();
+    let paired = nfmp::infer_many(model, &clean_scenes, infer, true, &mut rng.clone())?;
     let t = Instant::now();
     let scenes: Vec<SceneImage> = distracted.demos.iter().map(|d| d.scene.clone()).collect();
     let inf = nfmp::infer_many(model, &scenes, infer, true, rng)?;
@@ -508,19 +532,20 @@ pub fn evaluate_nfmp(
         reproduced_pixels: Vec::new(),
     };
     let mut distractor_deg = Vec::new();
+    let mut paired_clean_deg = Vec::new();
     let mut renders = Vec::new();
-    for (k, (r, d)) in inf.iter().zip(&distracted.demos).enumerate() {
+    for (k, ((r, pc), d)) in inf.iter().zip(&paired).zip(&distracted.demos).enumerate() {
         let truth = &clean.demos[distracted.indices[k]];
         distractor_deg.push(nfmp::mean_joint_error_deg(
             &r.trajectory,
             &truth.trajectory,
         )?);
-        let image = match &r.scene {
-            Some(s) => s.clone(),
-            None => render_code(model, &r.code, dev)?,
-        };
-        let code = &clean_codes[distracted.indices[k]];
-        let clean_fit = render_code(model, code, dev)?;
+        paired_clean_deg.push(nfmp::mean_joint_error_deg(
+            &pc.trajectory,
+            &truth.trajectory,
+        )?);
+        let image = reconstruction(model, r)?;
+        let clean_fit = reconstruction(model, pc)?;
         rec.loss_vs_clean.push(scene_loss(&image, &truth.scene));
         rec.loss_vs_distracted.push(scene_loss(&image, &d.scene));
         rec.clean_fit_loss_vs_clean
@@ -559,6 +584,7 @@ pub fn evaluate_nfmp(
         MethodErrors {
             method: "NFMP".into(),
             clean_deg: clean_deg.to_vec(),
+            paired_clean_deg,
             distractor_deg,
             seconds,
         },
@@ -567,9 +593,12 @@ pub fn evaluate_nfmp(
     ))
 }
 
-/// The scene NFMP decodes from `code` `(latent)`.
-fn render_code(model: &nfmp::NfmpModel, code: &[f32], dev: &Device) -> crate::Result<SceneImage> {
-    let z = Tensor::from_vec(code.to_vec(), (1, code.len()), dev)?;
+/// The scene NFMP decodes from the code fitted in `r` (rendered again if `r` has none).
+fn reconstruction(model: &nfmp::NfmpModel, r: &nfmp::Inference) -> crate::Result<SceneImage> {
+    if let Some(s) = &r.scene {
+        return Ok(s.clone());
+    }
+    let z = Tensor::from_vec(r.code.clone(), (1, r.code.len()), model.device())?;
     Ok(nfmp::render_scene(model, &z)?)
 }
 
@@ -829,18 +858,8 @@ mod tests {
 
     #[test]
     fn a_distractor_split_keeps_names_trajectories_and_parameters() {
-        let g = crate::nfmp::Generator::new().unwrap();
         let task = Task::ReachIntoHole;
-        let clean = Split {
-            name: "test_2x2".into(),
-            n: 2,
-            demos: task
-                .grid(2)
-                .iter()
-                .enumerate()
-                .map(|(i, p)| g.demo(task, p, SIZE, format!("demo_{i:03}")).unwrap())
-                .collect(),
-        };
+        let clean = clean_split(SIZE);
         let cfg = DistractorConfig::default();
         let idx = [1, 3];
         let d =
@@ -881,5 +900,112 @@ mod tests {
             pick_scenes(9, 16, &mut ChaCha8Rng::seed_from_u64(1)),
             (0..9).collect::<Vec<_>>()
         );
+    }
+
+    fn clean_split(size: usize) -> Split {
+        let g = crate::nfmp::Generator::new().unwrap();
+        let task = Task::ReachIntoHole;
+        Split {
+            name: "test_2x2".into(),
+            n: 2,
+            demos: task
+                .grid(2)
+                .iter()
+                .enumerate()
+                .map(|(i, p)| g.demo(task, p, size, format!("demo_{i:03}")).unwrap())
+                .collect(),
+        }
+    }
+
+    /// An untrained model (random weights) of the benchmarks' 7 joints, 100 steps and 4 codes.
+    fn random_model(size: usize) -> nfmp::NfmpModel {
+        let mut cfg = nfmp::NfmpConfig::official(7, size, size, 4, 100);
+        cfg.hidden = 8;
+        cfg.latent_dim = 4;
+        cfg.hyper_hidden = 8;
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        nfmp::NfmpModel::new(&cfg, &mut rng, &candle_core::Device::Cpu).unwrap()
+    }
+
+    fn small_infer() -> nfmp::InferConfig {
+        nfmp::InferConfig {
+            steps: 4,
+            pixels_per_scene: 32,
+            batch: 4,
+            ..crate::nfmp::quick_infer_config()
+        }
+    }
+
+    #[test]
+    fn without_distractors_the_paired_inference_gives_the_same_numbers() {
+        // The paired clean inference draws the same pixels as the distractor inference: fed
+        // the clean scenes as "distractor" scenes, both must agree exactly.
+        let clean = clean_split(16);
+        let model = random_model(16);
+        let same = DistractorSplit {
+            split: clean.name.clone(),
+            indices: vec![0, 2, 3],
+            demos: [0, 2, 3].iter().map(|&i| clean.demos[i].clone()).collect(),
+            objects: vec![Vec::new(); 3],
+        };
+        let (m, r, _) = evaluate_nfmp(
+            &model,
+            &clean,
+            &same,
+            &[1.0, 2.0, 3.0],
+            &small_infer(),
+            &mut ChaCha8Rng::seed_from_u64(8),
+            "t",
+        )
+        .unwrap();
+        assert_eq!(m.distractor_deg, m.paired_clean_deg);
+        assert_eq!(m.distractor_deg.len(), 3);
+        assert_eq!(m.clean_deg, [1.0, 2.0, 3.0]);
+        assert_eq!(r.loss_vs_clean, r.clean_fit_loss_vs_clean);
+        assert_eq!(r.loss_vs_clean, r.loss_vs_distracted);
+        assert_eq!(r.distractor_pixels, [0, 0, 0]);
+    }
+
+    #[test]
+    fn the_figure_is_an_svg_and_a_png_of_three_rows_of_four_panels() {
+        let clean = clean_split(16);
+        let model = random_model(16);
+        let cfg = DistractorConfig::default();
+        let idx = [0, 1, 2, 3];
+        let d = distract_split(
+            Task::ReachIntoHole,
+            &clean,
+            &idx,
+            &cfg,
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        let (m, r, files) = evaluate_nfmp(
+            &model,
+            &clean,
+            &d,
+            &[0.0; 4],
+            &small_infer(),
+            &mut ChaCha8Rng::seed_from_u64(8),
+            "rih_distractors",
+        )
+        .unwrap();
+        assert_eq!(m.distractor_deg.len(), 4);
+        assert!(r.distractor_pixels.iter().all(|&n| n > 0), "{r:?}");
+        let names: Vec<&str> = files.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["rih_distractors.svg", "rih_distractors.png"]);
+        // 16-pixel panels scaled by 256 / 16 = 16, 8-pixel gaps: 4 · 256 + 5 · 8 wide,
+        // 3 · 256 + 4 · 8 high.
+        let png =
+            SceneImage::from_png_bytes(&files[1].bytes, std::path::Path::new("f.png")).unwrap();
+        assert_eq!((png.width, png.height), (1064, 800));
+        // The top-left panel is the first distractor scene, upscaled.
+        assert_eq!(
+            png.pixel(8 + 5 * 16, 8 + 7 * 16),
+            d.demos[0].scene.pixel(5, 7)
+        );
+        // The bottom-left panel is its clean scene.
+        let y = 8 + 2 * (256 + 8) + 5 * 16;
+        assert_eq!(png.pixel(y, 8 + 7 * 16), clean.demos[0].scene.pixel(5, 7));
     }
 }

@@ -366,7 +366,6 @@ fn run_task(
         let mut retrieval_splits = Vec::new();
         let mut retrieval_seconds = 0.0;
         let mut max_weights = Vec::new();
-        let mut clean_codes = Vec::new();
         for (k, split) in splits.iter().enumerate() {
             let scenes: Vec<nfmp::SceneImage> =
                 split.demos.iter().map(|d| d.scene.clone()).collect();
@@ -383,7 +382,6 @@ fn run_task(
             retrieval_splits.push(split_result(split, errors(&retrieved, &split.demos)?));
             if si == 0 && k == 1 {
                 weights_fig = scene_figures(&model, split, &inf, name_of, figs, dev)?;
-                clean_codes = inf.iter().map(|r| r.code.clone()).collect();
             }
             nfmp_preds.push(preds);
         }
@@ -403,17 +401,7 @@ fn run_task(
         // demonstrations; its own random streams, so the other numbers stay as they were.
         let distracted = match bench.task {
             Some(task) if si == 0 => Some(distractor_scenes(
-                task,
-                &model,
-                &train,
-                splits,
-                &methods,
-                &clean_codes,
-                cfg,
-                seed,
-                dev,
-                figs,
-                progress,
+                task, &model, &train, splits, &methods, cfg, seed, figs, progress,
             )?),
             _ => None,
         };
@@ -487,7 +475,7 @@ const CNN_CNMP: &str = "CNN-CNMP (image)";
 
 /// Draws the distractor scenes of the first unseen split of `task` and evaluates NFMP and
 /// retrieval on them (CNN-CNMP is added by the caller after its training); writes the figure.
-/// `methods` holds NFMP's and retrieval's clean results, `clean_codes` NFMP's clean fits.
+/// `methods` holds NFMP's and retrieval's clean results.
 #[allow(clippy::too_many_arguments)]
 fn distractor_scenes(
     task: Task,
@@ -495,10 +483,8 @@ fn distractor_scenes(
     train: &[Demonstration],
     splits: &[Split],
     methods: &[MethodResult],
-    clean_codes: &[Vec<f32>],
     cfg: &ModeConfig,
     seed: u64,
-    dev: &Device,
     figs: &mut Figures,
     progress: Progress,
 ) -> crate::Result<(distractors::DistractorSplit, distractors::DistractorResult)> {
@@ -521,11 +507,9 @@ fn distractor_scenes(
         model,
         split,
         &dsplit,
-        clean_codes,
         &clean("NFMP"),
         &cfg.infer,
         &mut infer_rng,
-        dev,
         &format!("{}_distractors", task.name()),
     )?;
     figs.files.extend(files);
@@ -538,6 +522,7 @@ fn distractor_scenes(
     let rt = distractors::MethodErrors {
         method: RETRIEVAL.into(),
         clean_deg: clean(RETRIEVAL),
+        paired_clean_deg: clean(RETRIEVAL),
         distractor_deg: errors(&retrieved, &dsplit.demos)?,
         seconds: tr.elapsed().as_secs_f64(),
     };
@@ -575,7 +560,7 @@ fn cnn_errors(
     methods: &[MethodResult],
     (preds, seconds): (Vec<nfmp::Trajectory>, f64),
 ) -> crate::Result<distractors::MethodErrors> {
-    let clean = methods
+    let clean: Vec<f64> = methods
         .iter()
         .find(|m| m.method == CNN_CNMP)
         .map(|m| {
@@ -588,6 +573,7 @@ fn cnn_errors(
         .unwrap_or_default();
     Ok(distractors::MethodErrors {
         method: CNN_CNMP.into(),
+        paired_clean_deg: clean.clone(),
         clean_deg: clean,
         distractor_deg: errors(&preds, &split.demos)?,
         seconds,
@@ -1035,22 +1021,17 @@ fn distractor_section(s: &mut String, tasks: &[TaskResult]) {
     );
     let _ = writeln!(
         s,
-        "| task | scenes (objects) | method | clean mean ° | distractors mean ° | increase ° | worst increase ° |"
+        "| task | scenes (objects) | method | clean mean ° | clean, paired draws ° | distractors mean ° | increase ° | worst increase ° |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     for (t, d) in &with {
         let objects: usize = d.shapes.iter().map(Vec::len).sum();
         for m in &d.methods {
-            let (cl, di, inc) = m.means();
-            let worst = m
-                .clean_deg
-                .iter()
-                .zip(&m.distractor_deg)
-                .map(|(a, b)| b - a)
-                .fold(f64::NEG_INFINITY, f64::max);
+            let (cl, pc, di, inc) = m.means();
+            let worst = m.worst_increase();
             let _ = writeln!(
                 s,
-                "| {} | {} of {} ({objects}) | {} | {cl:.2} | {di:.2} | {inc:+.2} | {worst:+.2} |",
+                "| {} | {} of {} ({objects}) | {} | {cl:.2} | {pc:.2} | {di:.2} | {inc:+.2} | {worst:+.2} |",
                 t.task,
                 d.scenes.len(),
                 d.split,
@@ -1060,11 +1041,11 @@ fn distractor_section(s: &mut String, tasks: &[TaskResult]) {
     }
     let _ = writeln!(
         s,
-        "\nCNMP and TP-ProMP on the task parameters are unaffected by construction (they never see the image, and the parameters are those of the clean scene), so they are not run again.\n"
+        "\n\"Clean mean\" is the method's error on these clean scenes in the split table above; \"clean, paired draws\" is NFMP's inference of the same clean scenes again, batched and seeded as the distractor scenes' inference (the same random pixels), so the increase is the distractors' effect, not inference noise (retrieval and CNN-CNMP are deterministic: their two clean columns agree). The scenes column gives the number of scenes and, in parentheses, of objects added; the increase is against the paired clean error.\n\nCNMP and TP-ProMP on the task parameters are unaffected by construction (they never see the image, and the parameters are those of the clean scene), so they are not run again.\n"
     );
     let _ = writeln!(
         s,
-        "NFMP's reconstructions: the scene decoded from the code fitted to the distractor scene, compared by the full-image scene loss (3e4 · mean squared colour difference in [0, 1], every pixel) with the clean scene and with the distractor scene it was fitted to; for reference, the loss of the reconstruction from the clean scene's fit against the clean scene. Distractor pixels are those where the two scenes differ by more than {} of 255 in a channel; a pixel counts as reproduced where the reconstruction is nearer the distractor's colour than the clean scene's.\n",
+        "NFMP's reconstructions: the scene decoded from the code fitted to the distractor scene, compared by the full-image scene loss (3e4 · mean squared colour difference in [0, 1], every pixel) with the clean scene and with the distractor scene it was fitted to; for reference, the loss of the reconstruction from the clean scene's fit (the paired inference) against the clean scene. Distractor pixels are those where the two scenes differ by more than {} of 255 in a channel; a pixel counts as reproduced where the reconstruction is nearer the distractor's colour than the clean scene's.\n",
         distractors::PIXEL_THRESHOLD
     );
     let _ = writeln!(
