@@ -440,6 +440,8 @@ pub struct MethodErrors {
     pub distractor_deg: Vec<f64>,
     /// Seconds to predict the distractor scenes.
     pub seconds: f64,
+    /// Seconds of NFMP's paired inference of the clean scenes (0 for the other methods).
+    pub paired_seconds: f64,
 }
 
 impl MethodErrors {
@@ -519,7 +521,9 @@ pub fn evaluate_nfmp(
         .iter()
         .map(|&i| clean.demos[i].scene.clone())
         .collect();
+    let t = Instant::now();
     let paired = nfmp::infer_many(model, &clean_scenes, infer, true, &mut rng.clone())?;
+    let paired_seconds = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let scenes: Vec<SceneImage> = distracted.demos.iter().map(|d| d.scene.clone()).collect();
     let inf = nfmp::infer_many(model, &scenes, infer, true, rng)?;
@@ -587,6 +591,7 @@ pub fn evaluate_nfmp(
             paired_clean_deg,
             distractor_deg,
             seconds,
+            paired_seconds,
         },
         rec,
         files,

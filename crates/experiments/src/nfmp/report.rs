@@ -525,13 +525,15 @@ fn distractor_scenes(
         paired_clean_deg: clean(RETRIEVAL),
         distractor_deg: errors(&retrieved, &dsplit.demos)?,
         seconds: tr.elapsed().as_secs_f64(),
+        paired_seconds: 0.0,
     };
     progress(&format!(
-        "  {}: {} distractor scenes of {} drawn in {generation_seconds:.1} s, nfmp on them in {:.1} s",
+        "  {}: {} distractor scenes of {} drawn in {generation_seconds:.1} s, nfmp on them in {:.1} s (and {:.1} s on their clean scenes)",
         task.name(),
         idx.len(),
         split.name,
-        nf.seconds
+        nf.seconds,
+        nf.paired_seconds
     ));
     let result = distractors::DistractorResult {
         split: split.name.clone(),
@@ -577,6 +579,7 @@ fn cnn_errors(
         clean_deg: clean,
         distractor_deg: errors(&preds, &split.demos)?,
         seconds,
+        paired_seconds: 0.0,
     })
 }
 
@@ -1070,22 +1073,23 @@ fn distractor_section(s: &mut String, tasks: &[TaskResult]) {
     }
     let _ = writeln!(
         s,
-        "\nTime (this run): {}.\n",
+        "\nTime (this run; everything this section adds to the reproduction): {}.\n",
         with.iter()
             .map(|(t, d)| {
                 let secs = |m: &str| {
                     d.methods
                         .iter()
                         .find(|x| x.method == m)
-                        .map_or(0.0, |x| x.seconds)
+                        .map_or((0.0, 0.0), |x| (x.seconds, x.paired_seconds))
                 };
                 format!(
-                    "{} drawing {:.1} s, NFMP {:.1} s, retrieval {:.1} s, CNN-CNMP {:.2} s",
+                    "{} drawing {:.1} s, NFMP {:.1} s on the distractor scenes + {:.1} s on their clean scenes (paired), retrieval {:.1} s, CNN-CNMP {:.2} s",
                     t.task,
                     d.generation_seconds,
-                    secs("NFMP"),
-                    secs(RETRIEVAL),
-                    secs(CNN_CNMP)
+                    secs("NFMP").0,
+                    secs("NFMP").1,
+                    secs(RETRIEVAL).0,
+                    secs(CNN_CNMP).0
                 )
             })
             .collect::<Vec<_>>()
