@@ -130,8 +130,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None => (user_folder::demos(3), user_folder::demos(4)),
         Some(t) => {
             let mut s = g.task(t, 64)?;
-            let test = s.remove(1).demos;
-            (s.remove(0).demos, test)
+            // `SPLIT=2` scores the 5-per-axis split instead of the 4-per-axis one.
+            let k = if env_f("SPLIT") == Some(2.0) { 2 } else { 1 };
+            let test = s.remove(k).demos;
+            let mut train = s.remove(0).demos;
+            if env_f("CORNERS").is_some_and(|c| c > 0.0) {
+                // The corner scenes only (issue 15 item 5, the few-demonstration regime).
+                let keep = t.corner_indices(t.grids().0);
+                train = keep.iter().map(|&i| train[i].clone()).collect();
+            }
+            (train, test)
         }
     };
     let truth = |p: &[f64]| -> Result<Trajectory, Box<dyn std::error::Error>> {
