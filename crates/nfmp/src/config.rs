@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::model::SceneField;
 
 /// Most iterations of any loop a configuration sets (training epochs, inference steps).
 pub const MAX_ITERATIONS: usize = 1_000_000;
@@ -102,6 +103,10 @@ pub struct NfmpConfig {
     /// checkpoints) means `q1`, …, `q<dof>`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub joint_names: Vec<String>,
+    /// The scene field ([`SceneField`]: the official template and deformation, or an ablation
+    /// of thesis Fig. 4.2). Absent (older checkpoints) means the default, which is not written.
+    #[serde(default, skip_serializing_if = "SceneField::is_default")]
+    pub scene_field: SceneField,
 }
 
 impl NfmpConfig {
@@ -123,6 +128,7 @@ impl NfmpConfig {
             t_end: 1.0,
             joint_offset: Vec::new(),
             joint_names: Vec::new(),
+            scene_field: SceneField::TemplateDeformation,
         }
     }
 
@@ -167,6 +173,10 @@ pub struct TrainConfig {
     pub latent_dim: usize,
     /// Hypernetwork head width (64).
     pub hyper_hidden: usize,
+    /// The scene field of the trained model ([`NfmpConfig::scene_field`]): the official
+    /// template and deformation (the default, not written), or an ablation of thesis Fig. 4.2.
+    #[serde(default, skip_serializing_if = "SceneField::is_default")]
+    pub scene_field: SceneField,
     /// Epochs (1500 official).
     pub epochs: usize,
     /// Demonstrations per step (3 for 9 demos, 9 for 27: three steps per epoch); 0 means ⌈n/3⌉.

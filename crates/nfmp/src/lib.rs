@@ -34,7 +34,7 @@ pub use error::{Error, Result};
 pub use infer::{Inference, ONE_HOT_WEIGHT, alphas_at, generate, infer, infer_many, render_scene};
 pub use metric::{mean_joint_error_deg, summarise};
 pub use model::{
-    MAX_BANDS, MAX_COUNT, MAX_DIM, MAX_WIDTH, MODEL_KIND, NfmpModel, NfmpStart, TrainingRecord,
-    open_for_training,
+    MAX_BANDS, MAX_COUNT, MAX_DIM, MAX_WIDTH, MODEL_KIND, NfmpModel, NfmpStart, SceneField,
+    TrainingRecord, open_for_training,
 };
 pub use train::{EpochLog, Progress, TrainReport, train, train_until};

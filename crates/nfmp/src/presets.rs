@@ -72,6 +72,7 @@ mod tests {
             hidden: 256,
             latent_dim: 128,
             hyper_hidden: 64,
+            scene_field: Default::default(),
             epochs: 1500,
             batch_size: 0,
             pixels_per_scene: 8192,

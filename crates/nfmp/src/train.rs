@@ -97,6 +97,7 @@ fn model_config(demos: &[Demonstration], cfg: &TrainConfig) -> NfmpConfig {
     mcfg.hidden = cfg.hidden;
     mcfg.latent_dim = cfg.latent_dim;
     mcfg.hyper_hidden = cfg.hyper_hidden;
+    mcfg.scene_field = cfg.scene_field;
     mcfg.t_start = t0[0];
     mcfg.t_end = t0[t0.len() - 1];
     if cfg.joint_offset {

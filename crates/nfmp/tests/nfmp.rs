@@ -897,3 +897,63 @@ fn train_until_stops_when_the_callback_says_so() {
     // Six epochs and the validation at the last epoch.
     assert_eq!((calls, report.epochs.len()), (7, 6));
 }
+
+/// Mean squared difference of two images' bytes, in [0, 1] units.
+fn image_mse(a: &SceneImage, b: &SceneImage) -> f64 {
+    let (a, b) = (a.rgb(), b.rgb());
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| ((x as f64 - y as f64) / 255.0).powi(2))
+        .sum::<f64>()
+        / a.len() as f64
+}
+
+#[test]
+fn tiny_models_of_the_deformation_ablations_reproduce_their_training_scenes() {
+    // Thesis Fig. 4.2 rows b and c (`SceneField::DirectLow`, `DirectHigh`): a scene field
+    // generated from the code, no template. Trained briefly on the four toy demonstrations,
+    // each training code must render its own scene (nearer to it than to any other training
+    // scene, by a margin) and generate its own trajectory, and scene-only inference from the
+    // nearest code must recover the training trajectories.
+    let demos = toy_demos(&[0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]);
+    let dev = candle_core::Device::Cpu;
+    let between = (1..demos.len())
+        .map(|i| image_mse(&demos[i - 1].scene, &demos[i].scene))
+        .fold(f64::INFINITY, f64::min);
+    for field in [nfmp::SceneField::DirectLow, nfmp::SceneField::DirectHigh] {
+        let mut cfg = tiny_train_config();
+        cfg.scene_field = field;
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let t0 = std::time::Instant::now();
+        let (model, _) = train(&demos, &cfg, &mut rng, &dev, &mut |_| {}).unwrap();
+        assert_eq!(model.config().scene_field, field);
+        let e = model.embeddings().as_tensor().detach();
+        let trajs = nfmp::generate(&model, &e, 0).unwrap();
+        for (i, d) in demos.iter().enumerate() {
+            let own = nfmp::render_scene(&model, &e.narrow(0, i, 1).unwrap()).unwrap();
+            let errs: Vec<f64> = demos.iter().map(|o| image_mse(&own, &o.scene)).collect();
+            let traj_err = mean_joint_error_deg(&trajs[i], &d.trajectory).unwrap();
+            eprintln!(
+                "{field:?} ({:.1} s) scene {i}: image MSE to each training scene {errs:.4?} (neighbours {between:.4}), trajectory {traj_err:.2} deg",
+                t0.elapsed().as_secs_f64()
+            );
+            assert!(errs[i] < 0.1 * between, "{field:?} scene {i}: {errs:?}");
+            assert!(traj_err < 3.0, "{field:?} scene {i}: {traj_err} deg");
+        }
+        let scenes: Vec<SceneImage> = demos.iter().map(|d| d.scene.clone()).collect();
+        let mut near = tiny_infer_config();
+        near.start_logit = 4.0;
+        for (i, r) in infer_many(&model, &scenes, &near, false, &mut rng)
+            .unwrap()
+            .iter()
+            .enumerate()
+        {
+            let err = mean_joint_error_deg(&r.trajectory, &demos[i].trajectory).unwrap();
+            eprintln!(
+                "{field:?} inferred scene {i}: {err:.2} deg, weights {:?}",
+                r.weights
+            );
+            assert!(err < 3.0, "{field:?} inferred scene {i}: {err} deg");
+        }
+    }
+}
