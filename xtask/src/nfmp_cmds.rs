@@ -398,3 +398,15 @@ pub fn reproduce(ctx: &Ctx) -> anyhow::Result<Outcome> {
         summary: o.summary,
     })
 }
+
+/// `reproduce-paper nfmp-ablations`: thesis Fig. 4.2 and 4.3 on the image benchmarks.
+pub fn reproduce_ablations(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    let o = experiments::nfmp::reproduce_ablations(
+        &ctx.reproduction(),
+        &mut crate::util::progress_line,
+    )?;
+    Ok(Outcome::Ran {
+        report: o.report,
+        summary: o.summary,
+    })
+}

@@ -24,6 +24,9 @@ pub enum Target {
     GraspTransfer,
     /// Method B: neural field movement primitives.
     Nfmp,
+    /// Method B's ablations: thesis Fig. 4.2 (the deformation field) and Fig. 4.3 (convex-hull
+    /// codes against free codes).
+    NfmpAblations,
 }
 
 /// Arguments of `cargo xtask reproduce-paper`.
@@ -46,6 +49,7 @@ pub struct ReproduceArgs {
     /// A TOML file read over the size's preset: any subset of the keys of the reproduction's
     /// preset file (`crates/experiments/presets/thesis-<size>.toml` for `thesis`,
     /// `crates/experiments/presets/nfmp-<size>.toml` for `nfmp`,
+    /// `crates/experiments/presets/nfmp-ablations-<size>.toml` for `nfmp-ablations`,
     /// `crates/grasp-transfer/presets/<size>.toml` for `grasp-transfer`: `[train]`,
     /// `[train.model]`, `[pools]` for the trainings, `[transfer]` for the evaluation); the
     /// report embeds it. One reproduction at a time: their preset files differ.
@@ -134,6 +138,11 @@ fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
     if mode == Mode::Full && (all || target == Target::Nfmp) {
         parts.push("NFMP's trainings, validations and test inferences about 26 h");
     }
+    if mode == Mode::Full && (all || target == Target::NfmpAblations) {
+        parts.push(
+            "NFMP's ablations (three scene fields on two benchmarks, and two free-code inferences) about 27 h",
+        );
+    }
     if parts.is_empty() {
         "estimate: the full thesis figures take minutes".to_string()
     } else {
@@ -148,9 +157,9 @@ fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
 pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.config {
         match args.target {
-            Target::Thesis | Target::Nfmp | Target::GraspTransfer => {}
+            Target::Thesis | Target::Nfmp | Target::NfmpAblations | Target::GraspTransfer => {}
             Target::All => anyhow::bail!(
-                "--config `{}` needs one reproduction (`thesis`, `grasp-transfer` or `nfmp`): their preset files differ",
+                "--config `{}` needs one reproduction (`thesis`, `grasp-transfer`, `nfmp` or `nfmp-ablations`): their preset files differ",
                 path.display()
             ),
         }
@@ -180,10 +189,15 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     };
     util::check_outputs(&[], &[util::Output::Folder(&ctx.out_root)])?;
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
-    let all: [(&str, Target, Repro); 3] = [
+    let all: [(&str, Target, Repro); 4] = [
         ("thesis", Target::Thesis, thesis::reproduce),
         ("grasp-transfer", Target::GraspTransfer, grasp::reproduce),
         ("nfmp", Target::Nfmp, nfmp_cmds::reproduce),
+        (
+            "nfmp-ablations",
+            Target::NfmpAblations,
+            nfmp_cmds::reproduce_ablations,
+        ),
     ];
     let mut failed = Vec::new();
     let mut rows = Vec::new();

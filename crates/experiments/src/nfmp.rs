@@ -1,7 +1,9 @@
 //! The NFMP benchmarks: the two simulated tasks (reach-into-hole, between-walls) with their Panda
 //! demonstrations, the CPU presets of training and inference, and the reproduction that trains
-//! NFMP and its three baselines and writes the report.
+//! NFMP and its three baselines and writes the report, and the ablations of thesis Fig. 4.2 and
+//! 4.3 ([`reproduce_ablations`]).
 
+pub mod ablations;
 pub mod generate;
 pub mod plot;
 pub mod render;
@@ -9,6 +11,7 @@ pub mod report;
 pub mod tasks;
 pub mod user_folder;
 
+pub use ablations::reproduce_ablations;
 pub use generate::{Generator, Split, write_task};
 pub use report::{ModeConfig, mode_config, reproduce};
 pub use tasks::Task;
