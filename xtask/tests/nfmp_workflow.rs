@@ -302,3 +302,125 @@ fn the_reproduction_keeps_every_nfmp_model_and_nfmp_infer_runs_on_them() {
         assert_eq!(csv.lines().filter(|l| !l.starts_with('t')).count(), 100);
     }
 }
+
+#[test]
+fn the_ablation_reproduction_writes_its_report_figures_and_models_and_resumes_them() {
+    // Issue 15 item 4 (thesis Fig. 4.2 and 4.3) at the smoke size.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (code, out, err) = support::xtask_out(
+        d,
+        &[
+            "reproduce-paper",
+            "nfmp-ablations",
+            "--preset",
+            "smoke",
+            "--out",
+            "r",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("nfmp-ablations   ran"), "{out}");
+    let root = d.join("r/nfmp-ablations");
+    let report = std::fs::read_to_string(root.join("REPORT.md")).unwrap();
+    for needle in [
+        "## Fig. 4.2: with and without the deformation field",
+        "## Fig. 4.3: convex-hull codes against free codes at inference",
+        "| no deformation, low frequency L=2 (b) |",
+        "| no deformation, high frequency L=8 (c) |",
+        "| free code, Adam lr 1e-3 |",
+    ] {
+        assert!(report.contains(needle), "{needle}\n{report}");
+    }
+    let results: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("results.json")).unwrap()).unwrap();
+    let tasks = results["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 2);
+    for t in tasks {
+        let name = t["task"].as_str().unwrap();
+        // Three scene fields, each scored on both unseen grids; convex and two free rates.
+        assert_eq!(t["variants"].as_array().unwrap().len(), 3, "{name}");
+        assert_eq!(t["codes"].as_array().unwrap().len(), 3, "{name}");
+        for v in t["variants"].as_array().unwrap() {
+            assert_eq!(v["splits"].as_array().unwrap().len(), 2, "{name}");
+            assert!(v["splits"][0]["mean_deg"].as_f64().unwrap().is_finite());
+        }
+        // A free code leaves the hull, the convex one never does.
+        let free = &t["codes"][2]["splits"][0]["hull_distance"];
+        assert!(
+            free.as_array()
+                .unwrap()
+                .iter()
+                .any(|x| x.as_f64().unwrap() > 0.0)
+        );
+        for stem in [
+            "fig4_2_scenes.png",
+            "fig4_2_scenes.svg",
+            "fig4_3_scenes.png",
+            "fig4_3_trajectories.svg",
+        ] {
+            assert!(
+                root.join(format!("{name}_{stem}")).is_file(),
+                "{name}_{stem}"
+            );
+        }
+        // Every model loads back with its scene field.
+        for (field, tag) in [
+            (
+                nfmp::SceneField::TemplateDeformation,
+                "template-deformation",
+            ),
+            (nfmp::SceneField::DirectLow, "direct-low"),
+            (nfmp::SceneField::DirectHigh, "direct-high"),
+        ] {
+            let model = nfmp::NfmpModel::load(
+                &root.join(format!("models/{name}_{tag}")),
+                &candle_core::Device::Cpu,
+            )
+            .unwrap();
+            assert_eq!(model.config().scene_field, field, "{name} {tag}");
+        }
+    }
+    for f in [
+        "fig4_2_errors.svg",
+        "fig4_2_errors.csv",
+        "fig4_2_psnr.svg",
+        "fig4_3_errors.svg",
+    ] {
+        assert!(root.join(f).is_file(), "{f}");
+    }
+    // A rerun keeps the six trained models and prints the same errors.
+    let (code, _, err2) = support::xtask_out(
+        d,
+        &[
+            "reproduce-paper",
+            "nfmp-ablations",
+            "--preset",
+            "smoke",
+            "--out",
+            "r",
+        ],
+    );
+    assert_eq!(code, 0, "{err2}");
+    assert_eq!(
+        err2.matches("kept the model trained earlier").count(),
+        6,
+        "{err2}"
+    );
+    let again: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("results.json")).unwrap()).unwrap();
+    let per_scene = |t: &serde_json::Value| -> Vec<serde_json::Value> {
+        let mut v = Vec::new();
+        for group in ["variants", "codes"] {
+            for m in t[group].as_array().unwrap() {
+                for s in m["splits"].as_array().unwrap() {
+                    v.push(s["per_scene_deg"].clone());
+                }
+            }
+        }
+        v
+    };
+    for (a, b) in tasks.iter().zip(again["tasks"].as_array().unwrap()) {
+        assert_eq!(per_scene(a), per_scene(b));
+    }
+}

@@ -41,8 +41,8 @@ use nf_io::write_atomic;
 pub struct AblationConfig {
     /// Scene image size (square).
     pub image_size: usize,
-    /// The benchmarks ([`Task::name`]), in report order.
-    pub tasks: Vec<String>,
+    /// The benchmarks, in report order, each with the unseen grids it is scored on.
+    pub tasks: Vec<TaskChoice>,
     /// Adam learning rates of the free codes at inference, one row each.
     pub free_code_lrs: Vec<f64>,
     /// NFMP training (every variant; the scene field is set per variant).
@@ -50,6 +50,17 @@ pub struct AblationConfig {
     /// NFMP inference on the unseen scenes (the convex fit; the free codes change only
     /// `free_code` and `free_code_lr`).
     pub infer: InferConfig,
+}
+
+/// One benchmark of the ablations and the unseen grids it is scored on.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskChoice {
+    /// [`Task::name`].
+    pub name: String,
+    /// Points per axis of each unseen grid scored (4, 5; the training grid is 3). Fig. 4.2's
+    /// scenes always come from the largest grid, fitted alone when it is not scored.
+    pub unseen_grids: Vec<usize>,
 }
 
 /// The TOML text of the preset of each size, `presets/nfmp-ablations-{smoke,quick,full}.toml`.
@@ -125,6 +136,9 @@ struct CodeResult {
 struct TaskAblation {
     task: String,
     n_train: usize,
+    /// The grid of Fig. 4.2's scenes, and whether it is also scored.
+    figure_split: String,
+    figure_split_scored: bool,
     variants: Vec<VariantResult>,
     codes: Vec<CodeResult>,
 }
@@ -220,7 +234,6 @@ fn render(model: &NfmpModel, code: &[f32], dev: &Device) -> crate::Result<SceneI
 /// Trains `cfg` on `train` into `dir`, or keeps the model there if it was trained with the same
 /// configuration and seed (a rerun resumes); a model of another configuration there is moved
 /// aside (never deleted). Returns the model and, when trained, its report and time.
-#[allow(clippy::too_many_arguments)]
 fn train_or_keep(
     train: &[Demonstration],
     cfg: &TrainConfig,
@@ -550,8 +563,10 @@ fn fig_4_3(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_task(
     task: Task,
+    grids: &[usize],
     cfg: &AblationConfig,
     generator: &Generator,
     seed: u64,
@@ -569,7 +584,33 @@ fn run_task(
         t0.elapsed().as_secs_f64()
     ));
     let train = &splits[0].demos;
-    let unseen = &splits[1..];
+    let largest = splits.len() - 1;
+    let unseen: Vec<&Split> = splits[1..]
+        .iter()
+        .filter(|s| grids.contains(&s.n))
+        .collect();
+    if unseen.is_empty() {
+        return Err(crate::Error::Config {
+            origin: "nfmp-ablations preset".into(),
+            message: format!(
+                "task `{name}` scores no unseen grid (asked {grids:?}; the grids are {:?})",
+                splits[1..].iter().map(|s| s.n).collect::<Vec<_>>()
+            ),
+        });
+    }
+    // Fig. 4.2's scenes: the middle line of the largest grid (scored, or fitted alone).
+    let line_split = Split {
+        name: splits[largest].name.clone(),
+        n: splits[largest].n,
+        demos: figure_line(&splits[largest])
+            .into_iter()
+            .map(|i| splits[largest].demos[i].clone())
+            .collect(),
+    };
+    let line_scored = unseen
+        .iter()
+        .position(|s| s.n == splits[largest].n)
+        .map(|k| (k, figure_line(&splits[largest])));
     let mut variants = Vec::new();
     let mut models = Vec::new();
     for (vi, field) in SceneField::ALL.into_iter().enumerate() {
@@ -607,6 +648,27 @@ fn run_task(
             scores.push(score);
             fitted.push(fit);
         }
+        // The figure line's fitted codes.
+        let line_codes = match &line_scored {
+            Some((k, idx)) => Fitted {
+                codes: idx.iter().map(|&i| fitted[*k].codes[i].clone()).collect(),
+                trajectories: idx
+                    .iter()
+                    .map(|&i| fitted[*k].trajectories[i].clone())
+                    .collect(),
+            },
+            None => {
+                infer_split(
+                    &model,
+                    &line_split,
+                    &cfg.infer,
+                    seed ^ (0x11e0_0000 + vi as u64),
+                    None,
+                    &dev,
+                )?
+                .1
+            }
+        };
         variants.push(VariantResult {
             scene_field: field,
             label: variant_label(field).to_string(),
@@ -616,17 +678,14 @@ fn run_task(
             splits: scores,
             model_dir: dir.strip_prefix(out).unwrap_or(&dir).display().to_string(),
         });
-        models.push((field, model, fitted));
+        models.push((field, model, fitted, line_codes));
     }
-    // Fig. 4.2 on the largest unseen grid.
-    let last = unseen.len() - 1;
-    let refs: Vec<(SceneField, &NfmpModel, &Fitted)> = models
-        .iter()
-        .map(|(f, m, fit)| (*f, m, &fit[last]))
-        .collect();
-    fig_4_2(name, &unseen[last], train, &refs, files, &dev)?;
+    // Fig. 4.2 on the middle line of the largest grid.
+    let refs: Vec<(SceneField, &NfmpModel, &Fitted)> =
+        models.iter().map(|(f, m, _, line)| (*f, m, line)).collect();
+    fig_4_2(name, &line_split, train, &refs, files, &dev)?;
     // Fig. 4.3 on the default model.
-    let (_, model, convex_fits) = &models[0];
+    let (_, model, convex_fits, _) = &models[0];
     let points = rows_f64(&model.embedding_rows()?);
     let spacing = mean_nearest_spacing(&points);
     let mut codes = vec![CodeResult {
@@ -670,10 +729,12 @@ fn run_task(
     for (lr, f) in cfg.free_code_lrs.iter().zip(&free_fits) {
         fits.push((format!("free code, lr {lr:e}"), &f[0]));
     }
-    fig_4_3(name, &unseen[0], train, model, &fits, files, &dev)?;
+    fig_4_3(name, unseen[0], train, model, &fits, files, &dev)?;
     Ok(TaskAblation {
         task: name.to_string(),
         n_train: train.len(),
+        figure_split: line_split.name.clone(),
+        figure_split_scored: line_scored.is_some(),
         variants,
         codes,
     })
@@ -775,13 +836,15 @@ pub fn reproduce_ablations(ctx: &Reproduction, progress: Progress) -> crate::Res
         ctx.config.as_deref(),
     )?;
     let cfg = run.value.clone();
-    let tasks: Vec<Task> = cfg
+    let tasks: Vec<(Task, &[usize])> = cfg
         .tasks
         .iter()
-        .map(|n| {
+        .map(|c| {
+            let n = &c.name;
             Task::ALL
                 .into_iter()
                 .find(|t| t.name() == n)
+                .map(|t| (t, c.unseen_grids.as_slice()))
                 .ok_or_else(|| crate::Error::Config {
                     origin: ablation_file(ctx.size),
                     message: format!(
@@ -795,9 +858,9 @@ pub fn reproduce_ablations(ctx: &Reproduction, progress: Progress) -> crate::Res
     let generator = Generator::new()?;
     let mut files = Vec::new();
     let mut results = Vec::new();
-    for task in tasks {
+    for (task, grids) in tasks {
         results.push(run_task(
-            task, &cfg, &generator, ctx.seed, &out, &mut files, progress,
+            task, grids, &cfg, &generator, ctx.seed, &out, &mut files, progress,
         )?);
     }
     error_charts(&results, &mut files)?;
@@ -852,7 +915,7 @@ fn markdown(
     );
     let _ = writeln!(
         s,
-        "Metric (spec §5.1): per scene, the mean over the 100 steps of the norm of the 7-joint error, in degrees; each cell is the mean over the split and, in parentheses, the worst scene. PSNR: the scene rendered from the fitted code against the scene (8-bit RGB in [0, 1], all bands on). Every model is trained on the training grid (3×3, 3×3×3) and scored on the unseen grids only.\n"
+        "Metric (spec §5.1): per scene, the mean over the 100 steps of the norm of the 7-joint error, in degrees; each cell is the mean over the split and, in parentheses, the worst scene. PSNR: the scene rendered from the fitted code against the scene (8-bit RGB in [0, 1], all bands on). Every model is trained on the training grid (3×3, 3×3×3) and scored on unseen grids only (listed per task).\n"
     );
     let _ = writeln!(
         s,
@@ -1068,7 +1131,8 @@ mod tests {
             assert_eq!(a.nfmp.scene_field, SceneField::TemplateDeformation);
             assert!(!a.free_code_lrs.is_empty());
             for t in &a.tasks {
-                assert!(Task::ALL.iter().any(|k| k.name() == t), "{t}");
+                assert!(Task::ALL.iter().any(|k| k.name() == t.name), "{t:?}");
+                assert!(!t.unseen_grids.is_empty(), "{t:?}");
             }
         }
     }
