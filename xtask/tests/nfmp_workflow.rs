@@ -335,14 +335,17 @@ fn the_ablation_reproduction_writes_its_report_figures_and_models_and_resumes_th
     let results: serde_json::Value =
         serde_json::from_slice(&std::fs::read(root.join("results.json")).unwrap()).unwrap();
     let tasks = results["tasks"].as_array().unwrap();
-    assert_eq!(tasks.len(), 2);
-    for t in tasks {
+    let preset = experiments::nfmp::ablations::ablation_config(experiments::Size::Smoke);
+    assert_eq!(tasks.len(), preset.tasks.len());
+    for (t, choice) in tasks.iter().zip(&preset.tasks) {
         let name = t["task"].as_str().unwrap();
-        // Three scene fields, each scored on both unseen grids; convex and two free rates.
+        assert_eq!(name, choice.name);
+        // Three scene fields, each scored on the preset's unseen grids; convex and two free rates.
         assert_eq!(t["variants"].as_array().unwrap().len(), 3, "{name}");
         assert_eq!(t["codes"].as_array().unwrap().len(), 3, "{name}");
         for v in t["variants"].as_array().unwrap() {
-            assert_eq!(v["splits"].as_array().unwrap().len(), 2, "{name}");
+            let scored = v["splits"].as_array().unwrap().len();
+            assert_eq!(scored, choice.unseen_grids.len(), "{name}");
             assert!(v["splits"][0]["mean_deg"].as_f64().unwrap().is_finite());
         }
         // A free code leaves the hull, the convex one never does.

@@ -82,6 +82,13 @@ pub fn ablation_file(size: Size) -> String {
     format!("crates/experiments/presets/nfmp-ablations-{name}.toml")
 }
 
+/// The configuration of each size, parsed from its embedded preset file.
+pub fn ablation_config(size: Size) -> AblationConfig {
+    // The shipped files are checked by the tests below; a failure is a build error.
+    toml::from_str(ablation_text(size))
+        .unwrap_or_else(|e| panic!("the shipped ablation preset for {size:?} does not parse: {e}"))
+}
+
 /// What each variant is called in the report (the thesis's row of Fig. 4.2 in parentheses).
 fn variant_label(field: SceneField) -> &'static str {
     match field {
@@ -563,6 +570,59 @@ fn fig_4_3(
     Ok(())
 }
 
+/// Fig. 4.3's inferences: the default `model`'s convex scores `convex` on the `unseen`
+/// splits, then a free code at each rate of the preset on the same splits (scores and fits).
+fn free_codes(
+    name: &str,
+    model: &NfmpModel,
+    unseen: &[&Split],
+    convex: &[SplitScore],
+    cfg: &AblationConfig,
+    seed: u64,
+    progress: Progress,
+) -> crate::Result<(Vec<CodeResult>, Vec<Vec<Fitted>>)> {
+    let points = rows_f64(&model.embedding_rows()?);
+    let spacing = mean_nearest_spacing(&points);
+    let mut codes = vec![CodeResult {
+        inference: "convex weights (official)".into(),
+        free_code_lr: None,
+        splits: convex.to_vec(),
+    }];
+    let mut free_fits: Vec<Vec<Fitted>> = Vec::new();
+    for (li, &lr) in cfg.free_code_lrs.iter().enumerate() {
+        let icfg = InferConfig {
+            free_code: true,
+            free_code_lr: lr,
+            ..cfg.infer.clone()
+        };
+        let mut scores = Vec::new();
+        let mut fits = Vec::new();
+        for (k, split) in unseen.iter().enumerate() {
+            let (score, fit) = infer_split(
+                model,
+                split,
+                &icfg,
+                seed ^ (0xf7ee_0000 + (li * 16 + k) as u64),
+                Some((&points, spacing)),
+                &Device::Cpu,
+            )?;
+            progress(&format!(
+                "  {name} / free code lr {lr:e}: {} mean {:.2}° in {:.1} s",
+                split.name, score.mean_deg, score.seconds
+            ));
+            scores.push(score);
+            fits.push(fit);
+        }
+        codes.push(CodeResult {
+            inference: format!("free code, Adam lr {lr:e}"),
+            free_code_lr: Some(lr),
+            splits: scores,
+        });
+        free_fits.push(fits);
+    }
+    Ok((codes, free_fits))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn run_task(
     task: Task,
@@ -686,45 +746,15 @@ fn run_task(
     fig_4_2(name, &line_split, train, &refs, files, &dev)?;
     // Fig. 4.3 on the default model.
     let (_, model, convex_fits, _) = &models[0];
-    let points = rows_f64(&model.embedding_rows()?);
-    let spacing = mean_nearest_spacing(&points);
-    let mut codes = vec![CodeResult {
-        inference: "convex weights (official)".into(),
-        free_code_lr: None,
-        splits: variants[0].splits.clone(),
-    }];
-    let mut free_fits: Vec<Vec<Fitted>> = Vec::new();
-    for (li, &lr) in cfg.free_code_lrs.iter().enumerate() {
-        let icfg = InferConfig {
-            free_code: true,
-            free_code_lr: lr,
-            ..cfg.infer.clone()
-        };
-        let mut scores = Vec::new();
-        let mut fits = Vec::new();
-        for (k, split) in unseen.iter().enumerate() {
-            let (score, fit) = infer_split(
-                model,
-                split,
-                &icfg,
-                seed ^ (0xf7ee_0000 + (li * 16 + k) as u64),
-                Some((&points, spacing)),
-                &dev,
-            )?;
-            progress(&format!(
-                "  {name} / free code lr {lr:e}: {} mean {:.2}° in {:.1} s",
-                split.name, score.mean_deg, score.seconds
-            ));
-            scores.push(score);
-            fits.push(fit);
-        }
-        codes.push(CodeResult {
-            inference: format!("free code, Adam lr {lr:e}"),
-            free_code_lr: Some(lr),
-            splits: scores,
-        });
-        free_fits.push(fits);
-    }
+    let (codes, free_fits) = free_codes(
+        name,
+        model,
+        &unseen,
+        &variants[0].splits,
+        cfg,
+        seed,
+        progress,
+    )?;
     let mut fits: Vec<(String, &Fitted)> = vec![("convex code".into(), &convex_fits[0])];
     for (lr, f) in cfg.free_code_lrs.iter().zip(&free_fits) {
         fits.push((format!("free code, lr {lr:e}"), &f[0]));
@@ -893,49 +923,8 @@ fn cell(s: &SplitScore) -> String {
     format!("{:.2} ({:.2})", s.mean_deg, s.worst_deg)
 }
 
-/// The report in Markdown, and its one-line summary.
-fn markdown(
-    ctx: &Reproduction,
-    cfg: &AblationConfig,
-    config_label: &str,
-    tasks: &[TaskAblation],
-    seconds: f64,
-) -> (String, String) {
-    let mut s = String::new();
-    let size = match ctx.size {
-        Size::Smoke => "smoke",
-        Size::Quick => "quick",
-        Size::Full => "full",
-    };
-    let _ = writeln!(s, "# NFMP ablations, thesis Fig. 4.2 and 4.3 ({size})\n");
-    let _ = writeln!(
-        s,
-        "Configuration {config_label}; its text is in `results.json`.\n\nCommit `{}`, seed {}, {seconds:.0} s in total on this machine (CPU). Written by `cargo xtask reproduce-paper nfmp-ablations --preset {size}`; every number below comes from this run (`results.json` has them per scene).\n",
-        ctx.commit, ctx.seed
-    );
-    let _ = writeln!(
-        s,
-        "Metric (spec §5.1): per scene, the mean over the 100 steps of the norm of the 7-joint error, in degrees; each cell is the mean over the split and, in parentheses, the worst scene. PSNR: the scene rendered from the fitted code against the scene (8-bit RGB in [0, 1], all bands on). Every model is trained on the training grid (3×3, 3×3×3) and scored on unseen grids only (listed per task).\n"
-    );
-    let _ = writeln!(
-        s,
-        "Settings: scenes {0}×{0}; field width {1}, code size {2}, {3} epochs, {4} pixels per scene per step, seed {5} for every variant; inference {6} Adam steps at lr {7} on {8} pixels per scene, start logit {9} on the nearest training code.{10}\n",
-        cfg.image_size,
-        cfg.nfmp.hidden,
-        cfg.nfmp.latent_dim,
-        cfg.nfmp.epochs,
-        cfg.nfmp.pixels_per_scene,
-        ctx.seed,
-        cfg.infer.steps,
-        cfg.infer.lr,
-        cfg.infer.pixels_per_scene,
-        cfg.infer.start_logit,
-        if ctx.size == Size::Full {
-            ""
-        } else {
-            " A reduced CPU configuration (the official one trains 1500 epochs with 256-wide fields on 8192 pixels, `--preset full`)."
-        }
-    );
+/// The Fig. 4.2 section; returns (comparisons NFMP wins, comparisons).
+fn fig_4_2_section(s: &mut String, tasks: &[TaskAblation]) -> (usize, usize) {
     let _ = writeln!(s, "## Fig. 4.2: with and without the deformation field\n");
     let _ = writeln!(
         s,
@@ -1011,6 +1000,11 @@ fn markdown(
         s,
         "In this run NFMP's template + deformation has the smaller mean error in {d_better} of {b_rows} (split, ablation) comparisons. Errors: ![Fig. 4.2 errors](fig4_2_errors.svg) ([data](fig4_2_errors.csv)); PSNR: ![Fig. 4.2 PSNR](fig4_2_psnr.svg) ([data](fig4_2_psnr.csv)).\n"
     );
+    (d_better, b_rows)
+}
+
+/// The Fig. 4.3 section; returns (comparisons the free code loses, comparisons).
+fn fig_4_3_section(s: &mut String, tasks: &[TaskAblation]) -> (usize, usize) {
     let _ = writeln!(
         s,
         "## Fig. 4.3: convex-hull codes against free codes at inference\n"
@@ -1090,6 +1084,54 @@ fn markdown(
         s,
         "In this run the free code has the larger mean error in {free_worse} of {free_rows} (split, rate) comparisons. Errors: ![Fig. 4.3 errors](fig4_3_errors.svg) ([data](fig4_3_errors.csv)).\n"
     );
+    (free_worse, free_rows)
+}
+
+/// The report in Markdown, and its one-line summary.
+fn markdown(
+    ctx: &Reproduction,
+    cfg: &AblationConfig,
+    config_label: &str,
+    tasks: &[TaskAblation],
+    seconds: f64,
+) -> (String, String) {
+    let mut s = String::new();
+    let size = match ctx.size {
+        Size::Smoke => "smoke",
+        Size::Quick => "quick",
+        Size::Full => "full",
+    };
+    let _ = writeln!(s, "# NFMP ablations, thesis Fig. 4.2 and 4.3 ({size})\n");
+    let _ = writeln!(
+        s,
+        "Configuration {config_label}; its text is in `results.json`.\n\nCommit `{}`, seed {}, {seconds:.0} s in total on this machine (CPU). Written by `cargo xtask reproduce-paper nfmp-ablations --preset {size}`; every number below comes from this run (`results.json` has them per scene).\n",
+        ctx.commit, ctx.seed
+    );
+    let _ = writeln!(
+        s,
+        "Metric (spec §5.1): per scene, the mean over the 100 steps of the norm of the 7-joint error, in degrees; each cell is the mean over the split and, in parentheses, the worst scene. PSNR: the scene rendered from the fitted code against the scene (8-bit RGB in [0, 1], all bands on). Every model is trained on the training grid (3×3, 3×3×3) and scored on unseen grids only (listed per task).\n"
+    );
+    let _ = writeln!(
+        s,
+        "Settings: scenes {0}×{0}; field width {1}, code size {2}, {3} epochs, {4} pixels per scene per step, seed {5} for every variant; inference {6} Adam steps at lr {7} on {8} pixels per scene, start logit {9} on the nearest training code.{10}\n",
+        cfg.image_size,
+        cfg.nfmp.hidden,
+        cfg.nfmp.latent_dim,
+        cfg.nfmp.epochs,
+        cfg.nfmp.pixels_per_scene,
+        ctx.seed,
+        cfg.infer.steps,
+        cfg.infer.lr,
+        cfg.infer.pixels_per_scene,
+        cfg.infer.start_logit,
+        if ctx.size == Size::Full {
+            ""
+        } else {
+            " A reduced CPU configuration (the official one trains 1500 epochs with 256-wide fields on 8192 pixels, `--preset full`)."
+        }
+    );
+    let (d_better, b_rows) = fig_4_2_section(&mut s, tasks);
+    let (free_worse, free_rows) = fig_4_3_section(&mut s, tasks);
     let summary = format!(
         "deformation field better in {d_better}/{b_rows}; free codes worse in {free_worse}/{free_rows}"
     );
@@ -1122,8 +1164,7 @@ mod tests {
     fn the_presets_train_and_infer_as_the_nfmp_reproduction() {
         // The default variant of the ablations is the NFMP reproduction's model and inference.
         for size in [Size::Smoke, Size::Quick, Size::Full] {
-            let a: AblationConfig = toml::from_str(ablation_text(size))
-                .unwrap_or_else(|e| panic!("ablation preset {size:?}: {e}"));
+            let a = ablation_config(size);
             let m = super::super::report::mode_config(size);
             assert_eq!(a.nfmp, m.nfmp, "{size:?}");
             assert_eq!(a.infer, m.infer, "{size:?}");
