@@ -139,6 +139,21 @@ struct CodeResult {
     splits: Vec<SplitScore>,
 }
 
+/// One code on the line through two training codes, z = (1 − w)·z_a + w·z_b.
+#[derive(Clone, Debug, Serialize)]
+struct LinePoint {
+    w: f64,
+    /// Distance of z from the convex hull of the training codes (units of their mean
+    /// nearest-neighbour distance; 0 for 0 ≤ w ≤ 1).
+    hull_distance: f64,
+    /// Joint error (°) of M_z against the same blend of the two demonstrations' trajectories,
+    /// (1 − w)·q_a + w·q_b (extrapolated outside [0, 1]).
+    motion_vs_blend_deg: f64,
+}
+
+/// The blends of the line figure.
+const LINE_WEIGHTS: [f64; 7] = [-1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0];
+
 #[derive(Clone, Debug, Serialize)]
 struct TaskAblation {
     task: String,
@@ -146,6 +161,8 @@ struct TaskAblation {
     /// The grid of Fig. 4.2's scenes, and whether it is also scored.
     figure_split: String,
     figure_split_scored: bool,
+    /// The default model's codes on the line through the first two training codes.
+    latent_line: Vec<LinePoint>,
     variants: Vec<VariantResult>,
     codes: Vec<CodeResult>,
 }
@@ -623,6 +640,90 @@ fn free_codes(
     Ok((codes, free_fits))
 }
 
+/// The thesis's Fig. 4.3 sketch on the default model: codes on the line through the first two
+/// training codes (adjacent in the training grid), inside the hull for 0 ≤ w ≤ 1 and outside
+/// it beyond; their scenes as a picture row and their motions against the demonstrations'
+/// blend.
+fn latent_line(
+    task: &str,
+    model: &NfmpModel,
+    train: &[Demonstration],
+    files: &mut Vec<FigureFile>,
+    dev: &Device,
+) -> crate::Result<Vec<LinePoint>> {
+    if train.len() < 2 {
+        return Ok(Vec::new());
+    }
+    let e = model.embedding_rows()?;
+    let points = rows_f64(&e);
+    let spacing = mean_nearest_spacing(&points);
+    let (a, b) = (&train[0], &train[1]);
+    let mut out = Vec::new();
+    let mut images = Vec::new();
+    for &w in &LINE_WEIGHTS {
+        let code: Vec<f32> = e[0]
+            .iter()
+            .zip(&e[1])
+            .map(|(&x, &y)| ((1.0 - w) * x as f64 + w * y as f64) as f32)
+            .collect();
+        let z = Tensor::from_vec(code.clone(), (1, code.len()), dev)?;
+        let q = nfmp::generate(model, &z, 0)?.remove(0);
+        let blend: Vec<f64> = a
+            .trajectory
+            .q()
+            .iter()
+            .zip(b.trajectory.q())
+            .map(|(x, y)| (1.0 - w) * x + w * y)
+            .collect();
+        let truth = nfmp::Trajectory::new(a.trajectory.t().to_vec(), blend, a.trajectory.dof())?;
+        let z64: Vec<f64> = code.iter().map(|&v| v as f64).collect();
+        out.push(LinePoint {
+            w,
+            hull_distance: hull_distance(&z64, &points, 2000) / spacing,
+            motion_vs_blend_deg: nfmp::mean_joint_error_deg(&q, &truth)?,
+        });
+        images.push((render(model, &code, dev)?, format!("w = {w}")));
+    }
+    let named: Vec<(&SceneImage, String)> = images.iter().map(|(s, n)| (s, n.clone())).collect();
+    let ends: Vec<(&SceneImage, String)> = vec![
+        (&a.scene, format!("{} (w = 0)", a.name)),
+        (&b.scene, format!("{} (w = 1)", b.name)),
+    ];
+    let width = a.scene.width.max(1);
+    let grid = PictureGrid {
+        title: format!("{task}: Fig. 4.3, codes on the line z = (1 − w)·z_a + w·z_b"),
+        scale: (128 / width).max(1),
+        rows: vec![
+            picture_row("the two training scenes", &ends)?,
+            picture_row(
+                "rendered from the code (inside the hull for 0 ≤ w ≤ 1)",
+                &named,
+            )?,
+        ],
+    };
+    files.extend(grid.files(&format!("{task}_fig4_3_line"))?);
+    let colours: Vec<(&SceneImage, [u8; 3])> = images
+        .iter()
+        .zip(&LINE_WEIGHTS)
+        .map(|((s, _), &w)| (s, if (0.0..=1.0).contains(&w) { GREEN } else { RED }))
+        .collect();
+    files.push(FigureFile {
+        name: format!("{task}_fig4_3_line.png"),
+        bytes: composite_png(&[colours], (128 / width).max(1))?,
+    });
+    let plot = crate::figure::LinePlot {
+        title: format!("{task}: motion of the codes on the line against the demonstrations' blend"),
+        x: crate::figure::Axis::linear("blend weight w (0 and 1: training codes)"),
+        y: crate::figure::Axis::linear("joint error against (1 − w)·q_a + w·q_b (°)"),
+        series: vec![crate::figure::Series::new(
+            "NFMP motion field",
+            out.iter().map(|p| (p.w, p.motion_vs_blend_deg)).collect(),
+        )],
+    };
+    files.extend(plot.files(&format!("{task}_fig4_3_line_motion"))?);
+    Ok(out)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn run_task(
     task: Task,
@@ -760,11 +861,13 @@ fn run_task(
         fits.push((format!("free code, lr {lr:e}"), &f[0]));
     }
     fig_4_3(name, unseen[0], train, model, &fits, files, &dev)?;
+    let latent_line = latent_line(name, model, train, files, &dev)?;
     Ok(TaskAblation {
         task: name.to_string(),
         n_train: train.len(),
         figure_split: line_split.name.clone(),
         figure_split_scored: line_scored.is_some(),
+        latent_line,
         variants,
         codes,
     })
@@ -1011,7 +1114,7 @@ fn fig_4_3_section(s: &mut String, tasks: &[TaskAblation]) -> (usize, usize) {
     );
     let _ = writeln!(
         s,
-        "The default model of the section above, inferred with the official convex weights (z = softmax(a)ᵀE) and with a free code fitted directly (`nfmp::InferConfig::free_code`) on the same scene loss, steps, pixels and schedule, from the same start (the nearest training code's convex start). Hull distance: the free code's distance from the convex hull of the training codes (Frank–Wolfe), in units of the training codes' mean nearest-neighbour distance, mean over the split (a convex code has 0).\n"
+        "The default model of the section above, inferred with the official convex weights (z = softmax(a)ᵀE) and with a free code fitted directly (`nfmp::InferConfig::free_code`) on the same scene loss, steps, pixels and schedule, from the same start (the nearest training code's convex start). Hull distance: the free code's distance from the convex hull of the training codes, in units of the training codes' mean nearest-neighbour distance, mean over the split (a convex code has 0); an upper bound from 2000 Frank–Wolfe steps, which leave codes inside the hull a few hundredths out (the line table below: w = 0.5).\n"
     );
     let mut free_worse = 0;
     let mut free_rows = 0;
@@ -1079,6 +1182,21 @@ fn fig_4_3_section(s: &mut String, tasks: &[TaskAblation]) -> (usize, usize) {
             "\nFigures: ![{0} Fig. 4.3]({0}_fig4_3_scenes.svg) (also `{0}_fig4_3_scenes.png`): four unseen scenes of the first unseen grid, ground truth over the renderings of each fitted code; ![{0} joints]({0}_fig4_3_trajectories.svg) ([data]({0}_fig4_3_trajectories.csv)): the joints of the first of them.\n",
             t.task
         );
+        if !t.latent_line.is_empty() {
+            let _ = writeln!(
+                s,
+                "Codes on the line through the first two training codes, z = (1 − w)·z_a + w·z_b (inside the hull for 0 ≤ w ≤ 1): ![{0} line]({0}_fig4_3_line.svg) (also `{0}_fig4_3_line.png`, inside framed green, outside red), motion: ![{0} line motion]({0}_fig4_3_line_motion.svg) ([data]({0}_fig4_3_line_motion.csv)).\n\n| w | hull distance | motion against (1 − w)·q_a + w·q_b ° |\n|---|---|---|",
+                t.task
+            );
+            for p in &t.latent_line {
+                let _ = writeln!(
+                    s,
+                    "| {} | {:.2} | {:.2} |",
+                    p.w, p.hull_distance, p.motion_vs_blend_deg
+                );
+            }
+            let _ = writeln!(s);
+        }
     }
     let _ = writeln!(
         s,
