@@ -329,6 +329,7 @@ fn the_ablation_reproduction_writes_its_report_figures_and_models_and_resumes_th
         "| no deformation, low frequency L=2 (b) |",
         "| no deformation, high frequency L=8 (c) |",
         "| free code, Adam lr 1e-3 |",
+        "Codes on the line through the first two training codes",
     ] {
         assert!(report.contains(needle), "{needle}\n{report}");
     }
@@ -361,6 +362,8 @@ fn the_ablation_reproduction_writes_its_report_figures_and_models_and_resumes_th
             "fig4_2_scenes.svg",
             "fig4_3_scenes.png",
             "fig4_3_trajectories.svg",
+            "fig4_3_line.png",
+            "fig4_3_line_motion.csv",
         ] {
             assert!(
                 root.join(format!("{name}_{stem}")).is_file(),
