@@ -410,3 +410,15 @@ pub fn reproduce_ablations(ctx: &Ctx) -> anyhow::Result<Outcome> {
         summary: o.summary,
     })
 }
+
+/// `reproduce-paper nfmp-multi-valued`: the cost field on the two-sided benchmark.
+pub fn reproduce_multi_valued(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    let o = experiments::nfmp::two_sided::reproduce_multi_valued(
+        &ctx.reproduction(),
+        &mut crate::util::progress_line,
+    )?;
+    Ok(Outcome::Ran {
+        report: o.report,
+        summary: o.summary,
+    })
+}

@@ -27,6 +27,8 @@ pub enum Target {
     /// Method B's ablations: thesis Fig. 4.2 (the deformation field) and Fig. 4.3 (convex-hull
     /// codes against free codes).
     NfmpAblations,
+    /// Method B's multi-valued motions: a cost field on a benchmark with two paths per scene.
+    NfmpMultiValued,
 }
 
 /// Arguments of `cargo xtask reproduce-paper`.
@@ -143,6 +145,11 @@ fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
             "NFMP's ablations (three scene fields on two benchmarks, and two free-code inferences) about 27 h",
         );
     }
+    if mode == Mode::Full && (all || target == Target::NfmpMultiValued) {
+        parts.push(
+            "NFMP's multi-valued benchmark at the official size (not measured; the quick size takes minutes)",
+        );
+    }
     if parts.is_empty() {
         "estimate: the full thesis figures take minutes".to_string()
     } else {
@@ -158,6 +165,10 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.config {
         match args.target {
             Target::Thesis | Target::Nfmp | Target::NfmpAblations | Target::GraspTransfer => {}
+            Target::NfmpMultiValued => anyhow::bail!(
+                "--config `{}`: `nfmp-multi-valued` has no preset file (its sizes are fixed in `experiments::nfmp::two_sided::size_configs`)",
+                path.display()
+            ),
             Target::All => anyhow::bail!(
                 "--config `{}` needs one reproduction (`thesis`, `grasp-transfer`, `nfmp` or `nfmp-ablations`): their preset files differ",
                 path.display()
@@ -189,7 +200,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     };
     util::check_outputs(&[], &[util::Output::Folder(&ctx.out_root)])?;
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
-    let all: [(&str, Target, Repro); 4] = [
+    let all: [(&str, Target, Repro); 5] = [
         ("thesis", Target::Thesis, thesis::reproduce),
         ("grasp-transfer", Target::GraspTransfer, grasp::reproduce),
         ("nfmp", Target::Nfmp, nfmp_cmds::reproduce),
@@ -197,6 +208,11 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             "nfmp-ablations",
             Target::NfmpAblations,
             nfmp_cmds::reproduce_ablations,
+        ),
+        (
+            "nfmp-multi-valued",
+            Target::NfmpMultiValued,
+            nfmp_cmds::reproduce_multi_valued,
         ),
     ];
     let mut failed = Vec::new();

@@ -388,6 +388,89 @@ pub fn quick_configs() -> (CostTrainConfig, CostInferConfig) {
     (t, i)
 }
 
+/// The settings of one size: training, scene fit, path generation, image side.
+pub fn size_configs(size: crate::Size) -> (CostTrainConfig, CostInferConfig, PathConfig, usize) {
+    let (mut t, mut i) = quick_configs();
+    let mut path = PathConfig::default();
+    let mut side = 64;
+    match size {
+        crate::Size::Smoke => {
+            t.hidden = 16;
+            t.latent_dim = 8;
+            t.hyper_hidden = 8;
+            t.epochs = 20;
+            t.c2f_scale = 1200.0 / 20.0;
+            t.pixels_per_scene = 64;
+            i.steps = 5;
+            i.pixels_per_scene = 64;
+            path.iterations = 5;
+            side = 16;
+        }
+        crate::Size::Quick => {}
+        crate::Size::Full => {
+            t = CostTrainConfig::official();
+            i = CostInferConfig::default();
+            side = 128;
+        }
+    }
+    (t, i, path, side)
+}
+
+/// `cargo xtask reproduce-paper nfmp-multi-valued`: the two-sided benchmark at `ctx.size`,
+/// report `<out>/nfmp-multi-valued/REPORT.md`, every number in `results.json` beside it, the
+/// contour figure. No preset file: the sizes are [`size_configs`].
+pub fn reproduce_multi_valued(
+    ctx: &crate::Reproduction,
+    progress: crate::Progress,
+) -> crate::Result<crate::Outcome> {
+    use rand::SeedableRng;
+    let start = std::time::Instant::now();
+    let (t, i, path, side) = size_configs(ctx.size);
+    let out = ctx.out_root.join("nfmp-multi-valued");
+    progress(&format!(
+        "multi-valued motions: {} epochs on {side}x{side} scenes, then 16 unseen scenes",
+        t.epochs
+    ));
+    let g = Generator::new()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
+    let r = run(&g, side, &t, &i, &path, &mut rng)?;
+    let (section, files) = r.section(&t, &i)?;
+    crate::figure::write_files(&out, &files)?;
+    let seconds = start.elapsed().as_secs_f64();
+    let (reached, both, means) = r.summary();
+    let json = serde_json::json!({
+        "mode": format!("{:?}", ctx.size),
+        "seed": ctx.seed,
+        "commit": ctx.commit,
+        "seconds": seconds,
+        "train": t,
+        "scene_fit": i,
+        "path_generation": path,
+        "image_side": side,
+        "result": r,
+    });
+    nf_io::write_atomic(
+        &out.join("results.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    let md = format!(
+        "# NFMP: multi-valued motions ({:?})\n\nCommit {}, seed {}, {:.0} s on this machine.\n\n{section}",
+        ctx.size, ctx.commit, ctx.seed, seconds
+    );
+    let report = out.join("REPORT.md");
+    nf_io::write_atomic(&report, md.as_bytes())?;
+    let summary = format!(
+        "two-sided: {reached}/32 sides reached, {both}/16 scenes both; generated {:.1} mm, retrieval {:.1} mm",
+        means[0] * 1e3,
+        means[3] * 1e3
+    );
+    Ok(crate::Outcome {
+        report,
+        summary,
+        results: json,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -423,23 +506,11 @@ mod tests {
 
     #[test]
     fn a_smoke_run_scores_every_unseen_scene_and_reports_it() {
-        // A tiny model (16 × 16 scenes, width 16, 20 epochs): the pipeline, not its accuracy.
-        let (mut t, mut i) = quick_configs();
-        t.hidden = 16;
-        t.latent_dim = 8;
-        t.hyper_hidden = 8;
-        t.epochs = 20;
-        t.c2f_scale = 1200.0 / 20.0;
-        t.pixels_per_scene = 64;
-        i.steps = 5;
-        i.pixels_per_scene = 64;
-        let path = PathConfig {
-            iterations: 5,
-            ..PathConfig::default()
-        };
+        // The smoke size (16 × 16 scenes, width 16, 20 epochs): the pipeline, not its accuracy.
+        let (t, i, path, side) = size_configs(crate::Size::Smoke);
         let g = Generator::new().unwrap();
         let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-        let r = run(&g, 16, &t, &i, &path, &mut rng).unwrap();
+        let r = run(&g, side, &t, &i, &path, &mut rng).unwrap();
         assert_eq!(r.scenes.len(), 16);
         for (_, sides) in &r.scenes {
             for s in sides {
