@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::{SceneData, centred_rgb, pixel_coords, sample_pixels};
 use crate::demo::SceneImage;
 use crate::error::{Error, Result};
+use crate::model::field_cfg;
 
 /// One training scene of a multi-valued task: its image and every demonstrated path (two in
 /// real experiment 1, one per side of the obstacle), each `steps` points (x, y, z) in metres.
@@ -194,16 +195,6 @@ impl std::fmt::Debug for CostModel {
         f.debug_struct("CostModel")
             .field("config", &self.config)
             .finish()
-    }
-}
-
-fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> nf_core::FieldConfig {
-    nf_core::FieldConfig {
-        in_dim,
-        out_dim,
-        hidden: vec![hidden; 4],
-        n_bands: bands,
-        lipschitz: true,
     }
 }
 

@@ -132,7 +132,7 @@ impl std::fmt::Debug for NfmpModel {
     }
 }
 
-fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> FieldConfig {
+pub(crate) fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> FieldConfig {
     FieldConfig {
         in_dim,
         out_dim,

@@ -129,20 +129,7 @@ impl Task {
 
     /// The boxes of the scene with parameters `p`.
     pub fn scene(self, p: &[f64]) -> Vec<AaBox> {
-        let mut boxes = vec![
-            // Table top.
-            AaBox {
-                min: [-0.30, -0.70, -0.05],
-                max: [1.00, 0.70, 0.0],
-                rgb: [0.72, 0.62, 0.50],
-            },
-            // Robot base.
-            AaBox {
-                min: [-0.10, -0.10, 0.0],
-                max: [0.10, 0.10, 0.12],
-                rgb: [0.45, 0.45, 0.48],
-            },
-        ];
+        let mut boxes = table_and_base().to_vec();
         match self {
             Task::ReachIntoHole => {
                 let (x, y) = (p[0], p[1]);
@@ -230,6 +217,22 @@ impl Task {
             }
         }
     }
+}
+
+/// The boxes every benchmark scene has: the table top and the robot's base.
+pub fn table_and_base() -> [AaBox; 2] {
+    [
+        AaBox {
+            min: [-0.30, -0.70, -0.05],
+            max: [1.00, 0.70, 0.0],
+            rgb: [0.72, 0.62, 0.50],
+        },
+        AaBox {
+            min: [-0.10, -0.10, 0.0],
+            max: [0.10, 0.10, 0.12],
+            rgb: [0.45, 0.45, 0.48],
+        },
+    ]
 }
 
 /// The fixed camera of both benchmarks: a three-quarter view of the table from the front right.

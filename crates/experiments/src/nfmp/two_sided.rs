@@ -24,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::generate::Generator;
 use super::render::{AaBox, render};
-use super::tasks::{STEPS, camera, min_jerk_path, shading};
+use super::tasks::{STEPS, camera, min_jerk_path, shading, table_and_base};
 use crate::error::Context;
 use crate::figure::HeatMap;
 
@@ -56,17 +56,8 @@ pub fn grid(n: usize) -> Vec<[f64; 2]> {
 /// The boxes of scene `p` = (x_o, w): table, robot base, the box in the way, the goal pad.
 pub fn boxes(p: [f64; 2]) -> Vec<AaBox> {
     let (x, w) = (p[0], p[1]);
-    vec![
-        AaBox {
-            min: [-0.30, -0.70, -0.05],
-            max: [1.00, 0.70, 0.0],
-            rgb: [0.72, 0.62, 0.50],
-        },
-        AaBox {
-            min: [-0.10, -0.10, 0.0],
-            max: [0.10, 0.10, 0.12],
-            rgb: [0.45, 0.45, 0.48],
-        },
+    let mut boxes = table_and_base().to_vec();
+    boxes.extend([
         AaBox {
             min: [x - 0.03, -w, 0.0],
             max: [x + 0.03, w, 0.25],
@@ -77,7 +68,8 @@ pub fn boxes(p: [f64; 2]) -> Vec<AaBox> {
             max: [GOAL[0] + 0.05, 0.05, 0.01],
             rgb: [0.30, 0.70, 0.35],
         },
-    ]
+    ]);
+    boxes
 }
 
 /// The two paths of scene `p` from `start`: side +1 (y > 0) first, then side −1.
