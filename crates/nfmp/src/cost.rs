@@ -234,13 +234,7 @@ impl CostModel {
             candle_nn::Init::Const(0.0),
         )?;
         let embeddings = nf_core::var_of(&emb)?;
-        let network_vars = {
-            let data = varmap.data().lock().unwrap_or_else(|p| p.into_inner());
-            let mut named: Vec<(&String, &Var)> =
-                data.iter().filter(|(k, _)| *k != "embeddings").collect();
-            named.sort_by(|a, b| a.0.cmp(b.0));
-            named.into_iter().map(|(_, v)| v.clone()).collect()
-        };
+        let network_vars = crate::model::network_vars(&varmap);
         Ok(Self {
             config: config.clone(),
             device: device.clone(),

@@ -132,6 +132,18 @@ impl std::fmt::Debug for NfmpModel {
     }
 }
 
+/// Every variable of `varmap` except the codes (`embeddings`), sorted by name: the
+/// "networks" parameter group of a model's optimiser.
+pub(crate) fn network_vars(varmap: &VarMap) -> Vec<Var> {
+    let data = varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+    let mut named: Vec<(&String, &Var)> = data
+        .iter()
+        .filter(|(k, _)| k.as_str() != "embeddings")
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    named.into_iter().map(|(_, v)| v.clone()).collect()
+}
+
 pub(crate) fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> FieldConfig {
     FieldConfig {
         in_dim,
@@ -356,13 +368,7 @@ impl NfmpModel {
 
     /// Every variable except the codes (the "networks" parameter group).
     pub(crate) fn network_vars(&self) -> Vec<Var> {
-        let data = self.varmap.data().lock().unwrap_or_else(|p| p.into_inner());
-        let mut named: Vec<(&String, &Var)> = data
-            .iter()
-            .filter(|(k, _)| k.as_str() != "embeddings")
-            .collect();
-        named.sort_by(|a, b| a.0.cmp(b.0));
-        named.into_iter().map(|(_, v)| v.clone()).collect()
+        network_vars(&self.varmap)
     }
 
     /// Scene colours and deformations for codes `z` `(B, latent)` at pixel coordinates `x` `(B, N, 2)`:

@@ -428,6 +428,26 @@ const GREEN: [u8; 3] = [40, 170, 60];
 const RED: [u8; 3] = [210, 40, 40];
 const GREY: [u8; 3] = [150, 150, 150];
 
+/// A figure of scene rows: `<stem>.svg` (the grid, scaled to about 128 px per scene of
+/// `split`) and `<stem>.png` (the same rows composited, each scene framed in its colour).
+fn scene_grid(
+    stem: &str,
+    title: String,
+    split: &Split,
+    rows: Vec<PictureRow>,
+    png_rows: &[Vec<(&SceneImage, [u8; 3])>],
+    files: &mut Vec<FigureFile>,
+) -> crate::Result<()> {
+    let scale = (128 / split.demos[0].scene.width.max(1)).max(1);
+    let grid = PictureGrid { title, scale, rows };
+    files.extend(grid.files(stem)?);
+    files.push(FigureFile {
+        name: format!("{stem}.png"),
+        bytes: composite_png(png_rows, scale)?,
+    });
+    Ok(())
+}
+
 /// Fig. 4.2 for one task: ground truth (training scenes green, unseen red) over each variant's
 /// rendering of the code fitted to that scene (rows b, c, d).
 fn fig_4_2(
@@ -497,20 +517,18 @@ fn fig_4_2(
         )?);
         png_rows.push(imgs.iter().map(|s| (s, GREY)).collect());
     }
-    let width = split.demos[0].scene.width.max(1);
-    let grid = PictureGrid {
-        title: format!(
-            "{task}: Fig. 4.2, the deformation field (split {})",
-            split.name
-        ),
-        scale: (128 / width).max(1),
+    let title = format!(
+        "{task}: Fig. 4.2, the deformation field (split {})",
+        split.name
+    );
+    scene_grid(
+        &format!("{task}_fig4_2_scenes"),
+        title,
+        split,
         rows,
-    };
-    files.extend(grid.files(&format!("{task}_fig4_2_scenes"))?);
-    files.push(FigureFile {
-        name: format!("{task}_fig4_2_scenes.png"),
-        bytes: composite_png(&png_rows, (128 / width).max(1))?,
-    });
+        &png_rows,
+        files,
+    )?;
     Ok(())
 }
 
@@ -559,20 +577,18 @@ fn fig_4_3(
         )?);
         png_rows.push(imgs.iter().map(|s| (s, GREY)).collect());
     }
-    let width = split.demos[0].scene.width.max(1);
-    let grid = PictureGrid {
-        title: format!(
-            "{task}: Fig. 4.3, convex-hull codes against free codes (split {})",
-            split.name
-        ),
-        scale: (128 / width).max(1),
+    let title = format!(
+        "{task}: Fig. 4.3, convex-hull codes against free codes (split {})",
+        split.name
+    );
+    scene_grid(
+        &format!("{task}_fig4_3_scenes"),
+        title,
+        split,
         rows,
-    };
-    files.extend(grid.files(&format!("{task}_fig4_3_scenes"))?);
-    files.push(FigureFile {
-        name: format!("{task}_fig4_3_scenes.png"),
-        bytes: composite_png(&png_rows, (128 / width).max(1))?,
-    });
+        &png_rows,
+        files,
+    )?;
     let i = pick[0];
     let mut series = vec![("truth", &split.demos[i].trajectory)];
     for (label, fitted) in fits {
