@@ -211,6 +211,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.free_code = lr > 0.0;
         icfg.free_code_lr = lr;
     }
+    if let Some(x) = env_f("XFADE") {
+        // The blurred cross-fade fit at inference (InferConfig::crossfade_sigma), σ in pixels.
+        icfg.crossfade_sigma = x;
+        icfg.crossfade_refine = env_f("XREFINE").is_some_and(|r| r > 0.0);
+        if env_f("XVAL").is_some_and(|v| v > 0.0) {
+            cfg.validation.crossfade_sigma = x;
+            cfg.validation.crossfade_refine = icfg.crossfade_refine;
+        }
+    }
     if let Some(a) = env_f("ANCHOR") {
         // The template's anchor on the first demonstration (TrainConfig::deform_anchor).
         cfg.deform_anchor = a;
@@ -220,7 +229,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     let summary = format!(
-        "trained {} epochs (hidden {}, code {:e}, blend {}, anchor {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {})",
+        "trained {} epochs (hidden {}, code {:e}, blend {}, anchor {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {}, cross-fade σ {} refine {})",
         cfg.epochs,
         cfg.hidden,
         cfg.loss.code,
@@ -240,6 +249,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.restarts,
         icfg.free_code,
         icfg.free_code_lr,
+        icfg.crossfade_sigma,
+        icfg.crossfade_refine,
     );
     let model = if let Ok(dir) = std::env::var("LOAD") {
         println!("task {which}: model loaded from {dir}; inference settings: {summary}");

@@ -20,6 +20,7 @@ use crate::model::NfmpModel;
 /// A blend whose largest weight exceeds this is, for the user-facing warnings, a fall-back to one
 /// demonstration (retrieval) rather than an interpolation between several.
 pub const ONE_HOT_WEIGHT: f32 = 0.9;
+mod crossfade;
 mod free;
 mod ranked;
 mod staged;
@@ -158,6 +159,10 @@ pub(crate) fn fit_weights(
     if cfg.start_pixels > 0 || cfg.finish_steps > 0 {
         // The fast preset's staged fit (issue 16); the official settings never take it.
         return staged::fit_weights_staged(model, scenes, coords, cfg, sampler.as_ref(), rng);
+    }
+    if cfg.crossfade_sigma > 0.0 {
+        // The blurred cross-fade fit (issue 20); off in the official settings.
+        return crossfade::fit_weights_crossfade(model, scenes, coords, cfg, sampler.as_ref(), rng);
     }
     if cfg.restarts > 0 && cfg.start_logit > 0.0 {
         return ranked::fit_weights_ranked(model, scenes, coords, cfg, sampler.as_ref(), rng);

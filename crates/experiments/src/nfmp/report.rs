@@ -1270,6 +1270,8 @@ mod tests {
             restarts: 0,
             free_code: false,
             free_code_lr: 1e-3,
+            crossfade_sigma: 0.0,
+            crossfade_refine: false,
         };
         let official = TrainConfig {
             hidden: 256,
