@@ -212,11 +212,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.free_code_lr = lr;
     }
     if let Some(x) = env_f("XFADE") {
-        // The blurred cross-fade fit at inference (InferConfig::crossfade_sigma), σ in pixels.
-        icfg.crossfade_sigma = x;
+        // The blurred cross-fade fit at inference (InferConfig::crossfade_blur), σ in pixels
+        // of the 64-pixel images.
+        let x = x / 64.0;
+        icfg.crossfade_blur = x;
         icfg.crossfade_refine = env_f("XREFINE").is_some_and(|r| r > 0.0);
         if env_f("XVAL").is_some_and(|v| v > 0.0) {
-            cfg.validation.crossfade_sigma = x;
+            cfg.validation.crossfade_blur = x;
             cfg.validation.crossfade_refine = icfg.crossfade_refine;
         }
     }
@@ -229,7 +231,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     let summary = format!(
-        "trained {} epochs (hidden {}, code {:e}, blend {}, anchor {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {}, cross-fade σ {} refine {})",
+        "trained {} epochs (hidden {}, code {:e}, blend {}, anchor {}, {} px/scene, variance share {} {}; inference {} steps × {} px, share {}, c2f scale {}, restarts {}, free codes {} at lr {}, cross-fade blur {} of the width, refine {})",
         cfg.epochs,
         cfg.hidden,
         cfg.loss.code,
@@ -249,7 +251,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         icfg.restarts,
         icfg.free_code,
         icfg.free_code_lr,
-        icfg.crossfade_sigma,
+        icfg.crossfade_blur,
         icfg.crossfade_refine,
     );
     let model = if let Ok(dir) = std::env::var("LOAD") {

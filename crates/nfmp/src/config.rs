@@ -24,9 +24,6 @@ pub const MAX_HIDDEN: usize = 512;
 pub const MAX_HYPER_HIDDEN: usize = 256;
 /// Largest embedding ([`TrainConfig::latent_dim`]; official 128).
 pub const MAX_LATENT_DIM: usize = 1024;
-/// Widest blur of the cross-fade fit ([`InferConfig::crossfade_sigma`], pixels): the kernel
-/// spans 6σ + 1 pixels, so wider blurs only cost time on any image this crate accepts.
-pub const MAX_CROSSFADE_SIGMA: usize = 1024;
 
 /// `value` must lie in `lo..=hi`.
 pub(crate) fn count(field: &'static str, value: usize, lo: usize, hi: usize) -> Result<()> {
@@ -394,17 +391,18 @@ pub struct InferConfig {
     #[serde(default = "default_free_code_lr")]
     pub free_code_lr: f64,
     /// The cross-fade fit (issue 20): 0 (official) fits the weights by the photometric loss of
-    /// the rendering of the blended code; σ > 0 instead takes the convex weights w whose
+    /// the rendering of the blended code; b > 0 instead takes the convex weights w whose
     /// cross-fade of the training codes' renderings, Σ w_i R_i, is closest to the scene after
-    /// both are blurred by a Gaussian of σ pixels (an exact convex quadratic program; no random
-    /// pixels). A deviation: with objects that move farther than their size between training
-    /// scenes, the rendering of a blend of codes is a cross-fade of the training scenes, and the
-    /// sharp photometric loss prefers mixtures far in motion (crate README). Takes precedence
-    /// over the start, pair, restart and staged options; [`InferConfig::crossfade_refine`]
-    /// refines the result with the official fit.
+    /// both are blurred by a Gaussian of σ = b × the image width pixels (an exact convex
+    /// quadratic program; no random pixels). A deviation: with objects that move farther than
+    /// their size between training scenes, the rendering of a blend of codes is a cross-fade of
+    /// the training scenes, and the sharp photometric loss prefers mixtures far in motion
+    /// (crate README). Takes precedence over the start, pair, restart and staged options;
+    /// [`InferConfig::crossfade_refine`] refines the result with the official fit. The
+    /// reproduction uses 1/16 (4 px on 64 × 64 images).
     #[serde(default)]
-    pub crossfade_sigma: f64,
-    /// With [`InferConfig::crossfade_sigma`] > 0: false (the default) keeps the cross-fade
+    pub crossfade_blur: f64,
+    /// With [`InferConfig::crossfade_blur`] > 0: false (the default) keeps the cross-fade
     /// weights; true starts the official fit (`steps`, `lr`, `pixels_per_scene`, `c2f_scale`)
     /// at their logits (weights below 1e-4 at ln 1e-4).
     #[serde(default)]
@@ -459,12 +457,9 @@ impl InferConfig {
         real("inference coarse-to-fine scale", self.c2f_scale, false)?;
         real("inference start logit", self.start_logit, false)?;
         real("inference free-code learning rate", self.free_code_lr, true)?;
-        real("inference cross-fade blur", self.crossfade_sigma, false)?;
-        count(
-            "inference cross-fade blur (px, rounded up)",
-            self.crossfade_sigma.ceil() as usize,
-            0,
-            MAX_CROSSFADE_SIGMA,
+        share(
+            "inference cross-fade blur (a share of the image width)",
+            self.crossfade_blur,
         )?;
         share("inference variance sampling share", self.variance_sampling)
     }
@@ -529,9 +524,9 @@ mod tests {
             "inference variance sampling share is 1.5",
         );
         refused_infer(|c| c.variance_sampling = f64::NAN, "share is NaN");
-        refused_infer(|c| c.crossfade_sigma = -2.0, "cross-fade blur is -2");
-        refused_infer(|c| c.crossfade_sigma = f64::NAN, "cross-fade blur is NaN");
-        refused_infer(|c| c.crossfade_sigma = 1e9, "rounded up) is 1000000000");
+        refused_infer(|c| c.crossfade_blur = -0.1, "image width) is -0.1");
+        refused_infer(|c| c.crossfade_blur = f64::NAN, "image width) is NaN");
+        refused_infer(|c| c.crossfade_blur = 2.0, "image width) is 2");
     }
 
     #[test]

@@ -160,7 +160,7 @@ pub(crate) fn fit_weights(
         // The fast preset's staged fit (issue 16); the official settings never take it.
         return staged::fit_weights_staged(model, scenes, coords, cfg, sampler.as_ref(), rng);
     }
-    if cfg.crossfade_sigma > 0.0 {
+    if cfg.crossfade_blur > 0.0 {
         // The blurred cross-fade fit (issue 20); off in the official settings.
         return crossfade::fit_weights_crossfade(model, scenes, coords, cfg, sampler.as_ref(), rng);
     }

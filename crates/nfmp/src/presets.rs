@@ -64,7 +64,7 @@ mod tests {
             restarts: 0,
             free_code: false,
             free_code_lr: 1e-3,
-            crossfade_sigma: 0.0,
+            crossfade_blur: 0.0,
             crossfade_refine: false,
         }
     }

@@ -69,6 +69,13 @@ pub fn mode_config(size: Size) -> ModeConfig {
 
 /// The method name of the nearest-demonstration baseline in the tables.
 const RETRIEVAL: &str = "Retrieval (nearest demo by scene loss)";
+/// NFMP's row with the official photometric fit, beside the cross-fade fit's (issue 20).
+const NFMP_PHOTOMETRIC: &str = "NFMP, official photometric fit";
+
+/// Whether a result row is one of NFMP's own (not a baseline).
+fn is_nfmp(method: &str) -> bool {
+    method.starts_with("NFMP")
+}
 
 /// Errors of one method on one test split.
 #[derive(Clone, Debug, Serialize)]
@@ -363,13 +370,34 @@ fn run_task(
         let t = Instant::now();
         let mut nfmp_splits = Vec::new();
         let mut nfmp_preds = Vec::new();
+        let mut photometric_splits = Vec::new();
+        let mut photometric_seconds = 0.0;
         let mut retrieval_splits = Vec::new();
         let mut retrieval_seconds = 0.0;
         let mut max_weights = Vec::new();
+        // Issue 20: with the cross-fade fit on, NFMP is scored with it and, beside it, with the
+        // official photometric fit. The photometric fit runs first on `rng`, so it draws what the
+        // inference drew before the option existed (the cross-fade fit draws nothing), and
+        // everything after it (the baselines) keeps its numbers.
+        let crossfade = cfg.infer.crossfade_blur > 0.0;
+        let photometric_cfg = nfmp::InferConfig {
+            crossfade_blur: 0.0,
+            ..cfg.infer.clone()
+        };
         for (k, split) in splits.iter().enumerate() {
             let scenes: Vec<nfmp::SceneImage> =
                 split.demos.iter().map(|d| d.scene.clone()).collect();
-            let inf = nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?;
+            let tp = Instant::now();
+            let photometric = nfmp::infer_many(&model, &scenes, &photometric_cfg, false, &mut rng)?;
+            let inf = if crossfade {
+                photometric_seconds += tp.elapsed().as_secs_f64();
+                let preds: Vec<nfmp::Trajectory> =
+                    photometric.iter().map(|r| r.trajectory.clone()).collect();
+                photometric_splits.push(split_result(split, errors(&preds, &split.demos)?));
+                nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?
+            } else {
+                photometric
+            };
             let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
             nfmp_splits.push(split_result(split, errors(&preds, &split.demos)?));
             max_weights.push(mean_max_weight(&inf));
@@ -388,9 +416,17 @@ fn run_task(
         methods.push(MethodResult {
             method: "NFMP".into(),
             train_seconds,
-            eval_seconds: t.elapsed().as_secs_f64() - retrieval_seconds,
+            eval_seconds: t.elapsed().as_secs_f64() - retrieval_seconds - photometric_seconds,
             splits: nfmp_splits,
         });
+        if crossfade {
+            methods.push(MethodResult {
+                method: NFMP_PHOTOMETRIC.into(),
+                train_seconds: 0.0,
+                eval_seconds: photometric_seconds,
+                splits: photometric_splits,
+            });
+        }
         methods.push(MethodResult {
             method: RETRIEVAL.into(),
             train_seconds: 0.0,
@@ -599,7 +635,7 @@ fn task_plots(
     let i = 5.min(split.demos.len() - 1);
     let others = methods
         .iter()
-        .filter(|m| m.method != "NFMP" && m.method != RETRIEVAL);
+        .filter(|m| !is_nfmp(&m.method) && m.method != RETRIEVAL);
     let mut series = vec![
         ("truth", &split.demos[i].trajectory),
         ("NFMP", &nfmp_preds[1][i]),
@@ -616,7 +652,7 @@ fn task_plots(
     let last = splits.len() - 1;
     let errors: Vec<(String, Vec<f64>)> = methods
         .iter()
-        .filter(|m| m.method != RETRIEVAL)
+        .filter(|m| m.method != RETRIEVAL && m.method != NFMP_PHOTOMETRIC)
         .map(|m| (m.method.clone(), m.splits[last].per_scene_deg.clone()))
         .collect();
     let scenes: Vec<String> = splits[last].demos.iter().map(|d| d.name.clone()).collect();
@@ -952,12 +988,16 @@ fn subset_notes(s: &mut String, task: &str, sub: &SubsetResult, retrieval_rows: 
     );
     let _ = writeln!(s);
     // Issue 20: NFMP against nearest-demonstration retrieval on the unseen splits.
+    let photometric = sub.methods.iter().find(|m| m.method == NFMP_PHOTOMETRIC);
     if let Some(r) = sub.methods.iter().find(|m| m.method == RETRIEVAL) {
         for k in 1..sub.methods[0].splits.len() {
             let nf = sub.methods[0].splits[k].mean_deg;
             let rt = r.splits[k].mean_deg;
+            let ph = photometric.map_or("–".to_string(), |p| {
+                format!("{:.2}", p.splits[k].mean_deg)
+            });
             retrieval_rows.push(format!(
-                "| {} | {} | {} | {nf:.2} | {rt:.2} | {} |",
+                "| {} | {} | {} | {nf:.2} | {ph} | {rt:.2} | {} |",
                 task,
                 sub.subset,
                 sub.methods[0].splits[k].split,
@@ -975,13 +1015,13 @@ fn retrieval_section(s: &mut String, retrieval_rows: &[String]) -> usize {
     );
     let _ = writeln!(
         s,
-        "Retrieval returns the training trajectory of the training code with the smallest scene loss (3e4·MSE over every pixel, all bands on), i.e. what NFMP's inference would give with a one-hot blend. NFMP generalises only where it is below it.\n"
+        "Retrieval returns the training trajectory of the training code with the smallest scene loss (3e4·MSE over every pixel, all bands on), i.e. what NFMP's inference would give with a one-hot blend. NFMP generalises only where it is below it. NFMP is scored with this run's inference settings (the cross-fade fit when `crossfade_blur` > 0, deviation 8 of the nfmp crate README); the column beside it is the same model with the official photometric fit (– when the run uses it for NFMP itself).\n"
     );
     let _ = writeln!(
         s,
-        "| task | trained on | split | NFMP mean ° | retrieval mean ° | NFMP better |"
+        "| task | trained on | split | NFMP mean ° | NFMP, official photometric fit mean ° | retrieval mean ° | NFMP better |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for r in retrieval_rows {
         let _ = writeln!(s, "{r}");
     }
@@ -1180,6 +1220,7 @@ fn markdown(
                 let nf = sub.methods[0].splits[k].mean_deg;
                 let best_base = sub.methods[1..]
                     .iter()
+                    .filter(|m| !is_nfmp(&m.method))
                     .map(|m| (m.splits[k].mean_deg, m.method.as_str()))
                     .min_by(|a, b| a.0.total_cmp(&b.0));
                 if let Some((b, name)) = best_base {
@@ -1270,7 +1311,7 @@ mod tests {
             restarts: 0,
             free_code: false,
             free_code_lr: 1e-3,
-            crossfade_sigma: 0.0,
+            crossfade_blur: 0.0,
             crossfade_refine: false,
         };
         let official = TrainConfig {

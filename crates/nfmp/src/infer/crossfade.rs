@@ -1,7 +1,7 @@
-//! The cross-fade fit of [`InferConfig::crossfade_sigma`] (issue 20; a deviation from the
+//! The cross-fade fit of [`InferConfig::crossfade_blur`] (issue 20; a deviation from the
 //! official inference, off by default): the convex weights w of the training codes whose
 //! cross-fade of renderings, Σ w_i R_i, is closest to the scene after both are blurred by a
-//! Gaussian of σ pixels, min_w ‖G_σ(Σ w_i R_i − I)‖² over the simplex.
+//! Gaussian of σ pixels (σ = the blur share × the image width), min_w ‖G_σ(Σ w_i R_i − I)‖² over the simplex.
 //!
 //! Why: when the objects of a scene move farther than their size between training scenes,
 //! the photometric loss of the official fit has no gradient towards the right blend, and the
@@ -43,10 +43,11 @@ pub(crate) fn fit_weights_crossfade(
     let c = model.config();
     let (width, height, n) = (c.width, c.height, c.n_train);
     let e = model.embeddings().as_tensor().detach();
+    let sigma = cfg.crossfade_blur * width as f64;
     let renders = (0..n)
         .map(|j| -> Result<Vec<f64>> {
             let r = render_rgb(model, &e.narrow(0, j, 1)?)?;
-            Ok(blur(&r, width, height, cfg.crossfade_sigma))
+            Ok(blur(&r, width, height, sigma))
         })
         .collect::<Result<Vec<_>>>()?;
     let mut gram = vec![0.0; n * n];
@@ -61,7 +62,7 @@ pub(crate) fn fit_weights_crossfade(
     let mut residual = 0.0;
     for s in scenes {
         let flat: Vec<f32> = s.rgb.iter().flat_map(|p| p.iter().copied()).collect();
-        let b = blur(&flat, width, height, cfg.crossfade_sigma);
+        let b = blur(&flat, width, height, sigma);
         let rhs: Vec<f64> = renders.iter().map(|r| dot(r, &b)).collect();
         let w = simplex_least_squares(&gram, &rhs, n);
         // ‖Aw − b‖² = wᵀGw − 2wᵀc + bᵀb, clamped at 0 against rounding.
