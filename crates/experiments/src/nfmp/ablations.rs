@@ -1296,12 +1296,19 @@ mod tests {
 
     #[test]
     fn the_presets_train_and_infer_as_the_nfmp_reproduction() {
-        // The default variant of the ablations is the NFMP reproduction's model and inference.
+        // The default variant of the ablations is the NFMP reproduction's model and inference
+        // (with the photometric fit).
         for size in [Size::Smoke, Size::Quick, Size::Full] {
             let a = ablation_config(size);
             let m = super::super::report::mode_config(size);
             assert_eq!(a.nfmp, m.nfmp, "{size:?}");
-            assert_eq!(a.infer, m.infer, "{size:?}");
+            // The ablations keep the official photometric fit (issue 20's cross-fade fit came
+            // after them; their figures compare scene fields and code constraints under it).
+            let photometric = nfmp::InferConfig {
+                crossfade_blur: 0.0,
+                ..m.infer.clone()
+            };
+            assert_eq!(a.infer, photometric, "{size:?}");
             assert_eq!(a.image_size, m.image_size, "{size:?}");
             assert_eq!(a.nfmp.scene_field, SceneField::TemplateDeformation);
             assert!(!a.free_code_lrs.is_empty());

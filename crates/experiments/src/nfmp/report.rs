@@ -39,6 +39,11 @@ pub struct ModeConfig {
     pub corner_subsets: bool,
     /// ProMP settings.
     pub promp: ProMpConfig,
+    /// NFMP training on the user-style folder, when it differs from `nfmp` (issue 20: its 7 px
+    /// disc covers 3.7 % of the image, and 600 epochs of 256 pixels do not tell the training
+    /// discs apart for every seed); `None` trains it as the benchmarks.
+    #[serde(default)]
+    pub user_folder_nfmp: Option<TrainConfig>,
 }
 
 /// The TOML text of the preset of each mode, `presets/nfmp-{smoke,quick,full}.toml`.
@@ -858,9 +863,16 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
         )?);
     }
     let bench = Bench::user_folder(&out.join("user_folder"))?;
+    let user_cfg = ModeConfig {
+        nfmp: cfg
+            .user_folder_nfmp
+            .clone()
+            .unwrap_or_else(|| cfg.nfmp.clone()),
+        ..cfg.clone()
+    };
     tasks.push(run_task(
         &bench,
-        &cfg,
+        &user_cfg,
         ctx.seed,
         &dev,
         &models_dir,
@@ -962,6 +974,25 @@ fn header_and_configuration(
         cfg.cnn_cnmp_iterations,
         cfg.cnn_image_size.min(cfg.image_size),
         cfg.promp.basis
+    );
+    if let Some(u) = &cfg.user_folder_nfmp {
+        let _ = writeln!(
+            s,
+            "- The user-style folder's NFMP trains {} epochs on {} pixels per scene per step (coarse-to-fine scale {:.2}, validation every {} epochs after epoch {}); everything else as above.",
+            u.epochs, u.pixels_per_scene, u.c2f_scale, u.validate_every, u.validate_after
+        );
+    }
+    let _ = writeln!(
+        s,
+        "- NFMP's inference: {}.",
+        if cfg.infer.crossfade_blur > 0.0 {
+            format!(
+                "the cross-fade fit (deviation 8), blur σ = {} × the image width; the row \"{NFMP_PHOTOMETRIC}\" is the same model with the official photometric fit (the settings above)",
+                cfg.infer.crossfade_blur
+            )
+        } else {
+            "the official photometric fit".to_string()
+        }
     );
     if ctx.size != Size::Full {
         let _ = writeln!(
@@ -1383,12 +1414,13 @@ mod tests {
                 ModeConfig {
                     image_size: 16,
                     nfmp,
-                    infer,
+                    infer: with_crossfade(infer),
                     cnmp_iterations: 60,
                     cnn_cnmp_iterations: 40,
                     cnn_image_size: 16,
                     corner_subsets: false,
                     promp,
+                    user_folder_nfmp: None,
                 }
             }
             Size::Quick => {
@@ -1406,15 +1438,30 @@ mod tests {
                     validation: infer.clone(),
                     ..quick_train(600)
                 };
+                // Issue 20: the user-style folder trains 1500 epochs on 1024 pixels, its
+                // validation with every band on from the second step.
+                let user_folder_nfmp = TrainConfig {
+                    epochs: 1500,
+                    pixels_per_scene: 1024,
+                    c2f_scale: 1.0,
+                    validate_every: 250,
+                    validate_after: 750,
+                    validation: InferConfig {
+                        c2f_scale: 1000.0,
+                        ..infer.clone()
+                    },
+                    ..nfmp.clone()
+                };
                 ModeConfig {
                     image_size: 64,
                     nfmp,
-                    infer,
+                    infer: with_crossfade(infer),
                     cnmp_iterations: 1500,
                     cnn_cnmp_iterations: 400,
                     cnn_image_size: 16,
                     corner_subsets: true,
                     promp,
+                    user_folder_nfmp: Some(user_folder_nfmp),
                 }
             }
             Size::Full => {
@@ -1428,14 +1475,24 @@ mod tests {
                         validation: fast_validation(&official_infer),
                         ..official.clone()
                     },
-                    infer,
+                    infer: with_crossfade(infer),
                     cnmp_iterations: 20000,
                     cnn_cnmp_iterations: 20000,
                     cnn_image_size: 128,
                     corner_subsets: true,
                     promp,
+                    user_folder_nfmp: None,
                 }
             }
+        }
+    }
+
+    /// Issue 20: every mode's inference takes the cross-fade fit at 1/16 of the image width
+    /// (the validation during training keeps the photometric fit).
+    fn with_crossfade(infer: InferConfig) -> InferConfig {
+        InferConfig {
+            crossfade_blur: 1.0 / 16.0,
+            ..infer
         }
     }
 
@@ -1471,6 +1528,7 @@ mod tests {
             steps: 200,
             c2f_scale: 5.0,
             pixels_per_scene: 1024,
+            crossfade_blur: 0.0,
             ..q
         };
         assert_eq!(crate::nfmp::quick_infer_config(), infer);
