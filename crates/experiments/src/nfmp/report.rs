@@ -554,6 +554,28 @@ fn distractor_scenes(
         &format!("{}_distractors", task.name()),
     )?;
     figs.files.extend(files);
+    // Issue 20: with the cross-fade fit on, the official photometric fit of the same model on
+    // the same scenes (its own random stream; its figure is not kept).
+    let photometric = if cfg.infer.crossfade_blur > 0.0 {
+        let photometric_cfg = nfmp::InferConfig {
+            crossfade_blur: 0.0,
+            ..cfg.infer.clone()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_ac72);
+        let (mut m, _, _) = distractors::evaluate_nfmp(
+            model,
+            split,
+            &dsplit,
+            &clean(NFMP_PHOTOMETRIC),
+            &photometric_cfg,
+            &mut rng,
+            &format!("{}_distractors_photometric", task.name()),
+        )?;
+        m.method = NFMP_PHOTOMETRIC.into();
+        Some(m)
+    } else {
+        None
+    };
     let tr = Instant::now();
     let scenes: Vec<nfmp::SceneImage> = dsplit.demos.iter().map(|d| d.scene.clone()).collect();
     let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(model, train, &scenes)?
@@ -591,7 +613,10 @@ fn distractor_scenes(
             .collect(),
         config: dcfg,
         generation_seconds,
-        methods: vec![nf, rt],
+        methods: std::iter::once(nf)
+            .chain(photometric)
+            .chain(std::iter::once(rt))
+            .collect(),
         reconstruction,
     };
     Ok((dsplit, result))
