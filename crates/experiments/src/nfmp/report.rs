@@ -1553,7 +1553,6 @@ mod tests {
             steps: 200,
             c2f_scale: 5.0,
             pixels_per_scene: 1024,
-            crossfade_blur: 0.0,
             ..q
         };
         assert_eq!(crate::nfmp::quick_infer_config(), infer);
@@ -1567,7 +1566,14 @@ mod tests {
                 (t.hidden, t.latent_dim, t.pixels_per_scene),
                 (64, 128, 1024)
             );
-            assert_eq!(t.validation, infer);
+            // The validation keeps the photometric fit; the query takes the cross-fade fit.
+            assert_eq!(
+                t.validation,
+                InferConfig {
+                    crossfade_blur: 0.0,
+                    ..infer.clone()
+                }
+            );
         }
     }
 
