@@ -372,72 +372,33 @@ fn run_task(
             &format!("{name_of} / {name}"),
             progress,
         )?;
-        let t = Instant::now();
-        let mut nfmp_splits = Vec::new();
-        let mut nfmp_preds = Vec::new();
-        let mut photometric_splits = Vec::new();
-        let mut photometric_seconds = 0.0;
-        let mut retrieval_splits = Vec::new();
-        let mut retrieval_seconds = 0.0;
-        let mut max_weights = Vec::new();
-        // Issue 20: with the cross-fade fit on, NFMP is scored with it and, beside it, with the
-        // official photometric fit. The photometric fit runs first on `rng`, so it draws what the
-        // inference drew before the option existed (the cross-fade fit draws nothing), and
-        // everything after it (the baselines) keeps its numbers.
-        let crossfade = cfg.infer.crossfade_blur > 0.0;
-        let photometric_cfg = nfmp::InferConfig {
-            crossfade_blur: 0.0,
-            ..cfg.infer.clone()
-        };
-        for (k, split) in splits.iter().enumerate() {
-            let scenes: Vec<nfmp::SceneImage> =
-                split.demos.iter().map(|d| d.scene.clone()).collect();
-            let tp = Instant::now();
-            let photometric = nfmp::infer_many(&model, &scenes, &photometric_cfg, false, &mut rng)?;
-            let inf = if crossfade {
-                photometric_seconds += tp.elapsed().as_secs_f64();
-                let preds: Vec<nfmp::Trajectory> =
-                    photometric.iter().map(|r| r.trajectory.clone()).collect();
-                photometric_splits.push(split_result(split, errors(&preds, &split.demos)?));
-                nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?
-            } else {
-                photometric
-            };
-            let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
-            nfmp_splits.push(split_result(split, errors(&preds, &split.demos)?));
-            max_weights.push(mean_max_weight(&inf));
-            let tr = Instant::now();
-            let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(&model, &train, &scenes)?
-                .into_iter()
-                .map(|r| r.trajectory)
-                .collect();
-            retrieval_seconds += tr.elapsed().as_secs_f64();
-            retrieval_splits.push(split_result(split, errors(&retrieved, &split.demos)?));
-            if si == 0 && k == 1 {
-                weights_fig = scene_figures(&model, split, &inf, name_of, figs, dev)?;
-            }
-            nfmp_preds.push(preds);
+        let scored = score_nfmp(&model, &train, splits, cfg, &mut rng)?;
+        if si == 0 {
+            weights_fig =
+                scene_figures(&model, &splits[1], &scored.first_unseen, name_of, figs, dev)?;
         }
+        let nfmp_preds = scored.preds;
         methods.push(MethodResult {
             method: "NFMP".into(),
             train_seconds,
-            eval_seconds: t.elapsed().as_secs_f64() - retrieval_seconds - photometric_seconds,
-            splits: nfmp_splits,
+            eval_seconds: scored.seconds,
+            splits: scored.nfmp,
         });
-        if crossfade {
+        if let Some((splits, seconds)) = scored.photometric {
             methods.push(MethodResult {
                 method: NFMP_PHOTOMETRIC.into(),
                 train_seconds: 0.0,
-                eval_seconds: photometric_seconds,
-                splits: photometric_splits,
+                eval_seconds: seconds,
+                splits,
             });
         }
         methods.push(MethodResult {
             method: RETRIEVAL.into(),
             train_seconds: 0.0,
-            eval_seconds: retrieval_seconds,
-            splits: retrieval_splits,
+            eval_seconds: scored.retrieval_seconds,
+            splits: scored.retrieval,
         });
+        let max_weights = scored.max_weights;
         // Issue 15 item 3: the first unseen split with distractors, for the model on all
         // demonstrations; its own random streams, so the other numbers stay as they were.
         let distracted = match bench.task {
@@ -493,6 +454,90 @@ fn run_task(
             .collect::<crate::Result<Vec<_>>>()?,
         distractors: distractor_result,
     })
+}
+
+/// NFMP's and retrieval's results on every split ([`score_nfmp`]).
+struct Scored {
+    /// NFMP with the run's inference settings, per split.
+    nfmp: Vec<SplitResult>,
+    /// Its predictions, per split and scene.
+    preds: Vec<Vec<nfmp::Trajectory>>,
+    /// Its inference on the first unseen split (for the scene figures).
+    first_unseen: Vec<nfmp::Inference>,
+    /// Its mean largest blending weight, per split.
+    max_weights: Vec<f64>,
+    /// Its inference time (s).
+    seconds: f64,
+    /// The official photometric fit, per split, and its time, when the run's fit is another.
+    photometric: Option<(Vec<SplitResult>, f64)>,
+    /// Retrieval, per split.
+    retrieval: Vec<SplitResult>,
+    /// Retrieval's time (s).
+    retrieval_seconds: f64,
+}
+
+/// Scores `model` (trained on `train`) on every split: NFMP with `cfg.infer`, retrieval and,
+/// with the cross-fade fit on (issue 20), the official photometric fit beside it. The
+/// photometric fit runs first on `rng`, so it draws what the inference drew before the option
+/// existed (the cross-fade fit draws nothing), and everything after it (the baselines) keeps
+/// its numbers.
+fn score_nfmp(
+    model: &nfmp::NfmpModel,
+    train: &[Demonstration],
+    splits: &[Split],
+    cfg: &ModeConfig,
+    rng: &mut ChaCha8Rng,
+) -> crate::Result<Scored> {
+    let crossfade = cfg.infer.crossfade_blur > 0.0;
+    let photometric_cfg = nfmp::InferConfig {
+        crossfade_blur: 0.0,
+        ..cfg.infer.clone()
+    };
+    let mut out = Scored {
+        nfmp: Vec::new(),
+        preds: Vec::new(),
+        first_unseen: Vec::new(),
+        max_weights: Vec::new(),
+        seconds: 0.0,
+        photometric: crossfade.then(|| (Vec::new(), 0.0)),
+        retrieval: Vec::new(),
+        retrieval_seconds: 0.0,
+    };
+    for (k, split) in splits.iter().enumerate() {
+        let scenes: Vec<nfmp::SceneImage> = split.demos.iter().map(|d| d.scene.clone()).collect();
+        let t = Instant::now();
+        let photometric = nfmp::infer_many(model, &scenes, &photometric_cfg, false, rng)?;
+        let inf = if let Some((rows, seconds)) = &mut out.photometric {
+            *seconds += t.elapsed().as_secs_f64();
+            let preds: Vec<nfmp::Trajectory> =
+                photometric.iter().map(|r| r.trajectory.clone()).collect();
+            rows.push(split_result(split, errors(&preds, &split.demos)?));
+            let t = Instant::now();
+            let inf = nfmp::infer_many(model, &scenes, &cfg.infer, false, rng)?;
+            out.seconds += t.elapsed().as_secs_f64();
+            inf
+        } else {
+            out.seconds += t.elapsed().as_secs_f64();
+            photometric
+        };
+        let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
+        out.nfmp
+            .push(split_result(split, errors(&preds, &split.demos)?));
+        out.max_weights.push(mean_max_weight(&inf));
+        let t = Instant::now();
+        let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(model, train, &scenes)?
+            .into_iter()
+            .map(|r| r.trajectory)
+            .collect();
+        out.retrieval_seconds += t.elapsed().as_secs_f64();
+        out.retrieval
+            .push(split_result(split, errors(&retrieved, &split.demos)?));
+        if k == 1 {
+            out.first_unseen = inf;
+        }
+        out.preds.push(preds);
+    }
+    Ok(out)
 }
 
 /// The mean over the scenes of the largest blending weight (1: one-hot).
@@ -1463,20 +1508,7 @@ mod tests {
                     validation: infer.clone(),
                     ..quick_train(600)
                 };
-                // Issue 20: the user-style folder trains 1500 epochs on 1024 pixels, its
-                // validation with every band on from the second step.
-                let user_folder_nfmp = TrainConfig {
-                    epochs: 1500,
-                    pixels_per_scene: 1024,
-                    c2f_scale: 1.0,
-                    validate_every: 250,
-                    validate_after: 750,
-                    validation: InferConfig {
-                        c2f_scale: 1000.0,
-                        ..infer.clone()
-                    },
-                    ..nfmp.clone()
-                };
+                let user_folder_nfmp = previous_user_folder_nfmp(&nfmp, &infer);
                 ModeConfig {
                     image_size: 64,
                     nfmp,
@@ -1509,6 +1541,23 @@ mod tests {
                     user_folder_nfmp: None,
                 }
             }
+        }
+    }
+
+    /// Issue 20: the quick preset's user-style folder trains 1500 epochs on 1024 pixels, its
+    /// validation with every band on from the second step.
+    fn previous_user_folder_nfmp(nfmp: &TrainConfig, infer: &InferConfig) -> TrainConfig {
+        TrainConfig {
+            epochs: 1500,
+            pixels_per_scene: 1024,
+            c2f_scale: 1.0,
+            validate_every: 250,
+            validate_after: 750,
+            validation: InferConfig {
+                c2f_scale: 1000.0,
+                ..infer.clone()
+            },
+            ..nfmp.clone()
         }
     }
 
