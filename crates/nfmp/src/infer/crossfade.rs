@@ -15,7 +15,7 @@
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Plan, fit_planned, official_step, render_rgb};
+use super::{fit_from, render_rgb};
 use crate::config::InferConfig;
 use crate::data::{PixelSampler, SceneData};
 use crate::error::Result;
@@ -79,14 +79,7 @@ pub(crate) fn fit_weights_crossfade(
             .iter()
             .map(|&w| w.max(MIN_WEIGHT).ln() as f32)
             .collect();
-        let step = official_step(model, cfg);
-        let plan = Plan {
-            lr: cfg.lr,
-            steps: cfg.steps,
-            step: &step,
-            sampler,
-        };
-        return fit_planned(model, scenes, coords, start, &plan, rng);
+        return fit_from(model, scenes, coords, cfg, sampler, start, rng);
     }
     let w = Tensor::from_vec(
         weights.iter().map(|&v| v as f32).collect::<Vec<_>>(),
@@ -161,6 +154,7 @@ pub(crate) fn simplex_least_squares(gram: &[f64], c: &[f64], n: usize) -> Vec<f6
     let lipschitz = trace.max(f64::MIN_POSITIVE);
     let mut w = vec![1.0 / n as f64; n];
     let mut y = w.clone();
+    let objective = |w: &[f64]| dot(w, &matvec(w)) - 2.0 * dot(w, c);
     let mut t = 1.0f64;
     for _ in 0..SOLVER_ITERATIONS {
         let gy = matvec(&y);
@@ -173,7 +167,54 @@ pub(crate) fn simplex_least_squares(gram: &[f64], c: &[f64], n: usize) -> Vec<f6
         w = next;
         t = t_next;
     }
+    // Polish: the exact minimiser on the support FISTA found (the KKT system of the equality-
+    // constrained problem there), kept if it is feasible and no worse. The blurred renderings
+    // are strongly correlated, so G is ill-conditioned and the gradient steps converge slowly.
+    if let Some(exact) = solve_on_support(gram, c, n, &w) {
+        if objective(&exact) <= objective(&w) {
+            return exact;
+        }
+    }
     w
+}
+
+/// The minimiser of wᵀGw − 2wᵀc subject to Σw = 1 with w_i = 0 off a support: first that of
+/// `w` (w_i > 1e-6 · max w), then, while the KKT system's solution has a negative entry, that
+/// support less its most negative index. `None` when no support is left or a system is singular.
+fn solve_on_support(gram: &[f64], c: &[f64], n: usize, w: &[f64]) -> Option<Vec<f64>> {
+    let top = w.iter().copied().fold(0.0, f64::max);
+    let mut support: Vec<usize> = (0..n).filter(|&i| w[i] > 1e-6 * top).collect();
+    while !support.is_empty() {
+        let k = support.len();
+        // [G_SS 1; 1ᵀ 0] [w_S; μ] = [c_S; 1].
+        let mut a = nalgebra::DMatrix::<f64>::zeros(k + 1, k + 1);
+        let mut b = nalgebra::DVector::<f64>::zeros(k + 1);
+        for (r, &i) in support.iter().enumerate() {
+            for (col, &j) in support.iter().enumerate() {
+                a[(r, col)] = gram[i * n + j];
+            }
+            a[(r, k)] = 1.0;
+            a[(k, r)] = 1.0;
+            b[r] = c[i];
+        }
+        b[k] = 1.0;
+        let x = a.lu().solve(&b)?;
+        if x.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let (worst, value) = (0..k)
+            .map(|r| (r, x[r]))
+            .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+        if value >= 0.0 {
+            let mut out = vec![0.0; n];
+            for (r, &i) in support.iter().enumerate() {
+                out[i] = x[r];
+            }
+            return Some(out);
+        }
+        support.remove(worst);
+    }
+    None
 }
 
 /// Euclidean projection onto the probability simplex (Duchi et al. 2008, sort-based).
@@ -265,6 +306,51 @@ mod tests {
                 assert!(objective(&a, &b, &p) >= best - 1e-9);
             }
         }
+    }
+
+    #[test]
+    fn a_cross_fade_of_training_renderings_is_fitted_with_its_own_weights() {
+        use crate::infer::test_support::{rendered_codes, tiny_model};
+        let model = tiny_model(&mut ChaCha8Rng::seed_from_u64(3), 1.0);
+        let renders = rendered_codes(&model, &[0, 1, 2, 3]);
+        // The scenes: training rendering 2, and the cross-fade 0.3·R_1 + 0.7·R_3.
+        let fade = SceneData {
+            rgb: renders[1]
+                .rgb
+                .iter()
+                .zip(&renders[3].rgb)
+                .map(|(a, b)| std::array::from_fn(|c| 0.3 * a[c] + 0.7 * b[c]))
+                .collect(),
+        };
+        let scenes = [&renders[2], &fade];
+        let cfg = InferConfig {
+            crossfade_blur: 1.0 / 8.0,
+            ..InferConfig::official()
+        };
+        let c = model.config();
+        let coords = crate::data::pixel_coords(c.width, c.height);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let (w, residual) =
+            fit_weights_crossfade(&model, &scenes, &coords, &cfg, None, &mut rng).unwrap();
+        let w = w.to_vec2::<f32>().unwrap();
+        let expect = [[0.0, 0.0, 1.0, 0.0], [0.0, 0.3, 0.0, 0.7]];
+        for (row, want) in w.iter().zip(expect) {
+            for (a, b) in row.iter().zip(want) {
+                assert!((a - b).abs() < 1e-3, "{w:?}");
+            }
+        }
+        assert!(residual < 1e-3, "{residual}");
+        // The official fit is untouched by the option's absence, and refinement is that fit.
+        let refine = InferConfig {
+            crossfade_refine: true,
+            steps: 3,
+            pixels_per_scene: 16,
+            ..cfg
+        };
+        let (w, _) =
+            fit_weights_crossfade(&model, &scenes, &coords, &refine, None, &mut rng).unwrap();
+        let w = w.to_vec2::<f32>().unwrap();
+        assert!(w.iter().all(|r| (r.iter().sum::<f32>() - 1.0).abs() < 1e-5));
     }
 
     #[test]
