@@ -44,11 +44,12 @@ fn train_infer_and_eval_on_a_user_folder() {
     let log = std::fs::read_to_string(d.join("model/train.json")).unwrap();
     assert!(log.contains("training_scene_error_deg"), "{log}");
 
-    // A start logit of 12 on the nearest code and a negligible learning rate keep the blend at
-    // weight e¹²/(e¹² + 8) ≈ 0.99995 on one demonstration: the warning must name it.
+    // With the photometric fit (the preset's cross-fade fit off), a start logit of 12 on the
+    // nearest code and a negligible learning rate keep the blend at weight e¹²/(e¹² + 8) ≈
+    // 0.99995 on one demonstration: the warning must name it.
     std::fs::write(
         d.join("one_hot.toml"),
-        "[infer]\nstart_logit = 12.0\nlr = 1e-9\nsteps = 2\npixels_per_scene = 64\n",
+        "[infer]\ncrossfade_blur = 0.0\nstart_logit = 12.0\nlr = 1e-9\nsteps = 2\npixels_per_scene = 64\n",
     )
     .unwrap();
     let scene = "data/test_4x4/demo_005/scene.png";
@@ -72,10 +73,11 @@ fn train_infer_and_eval_on_a_user_folder() {
         "{err}"
     );
     assert!(d.join("a.csv").is_file());
-    // The uniform start with the same learning rate stays at weights 1/9: no warning.
+    // The photometric fit's uniform start with the same learning rate stays at weights 1/9: no
+    // warning.
     std::fs::write(
         d.join("uniform.toml"),
-        "[infer]\nstart_logit = 0.0\nlr = 1e-9\nsteps = 2\npixels_per_scene = 64\n",
+        "[infer]\ncrossfade_blur = 0.0\nstart_logit = 0.0\nlr = 1e-9\nsteps = 2\npixels_per_scene = 64\n",
     )
     .unwrap();
     let (code, err) = xtask(
