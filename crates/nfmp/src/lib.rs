@@ -8,6 +8,7 @@
 mod baselines;
 mod config;
 pub mod cost;
+pub mod shape;
 mod data;
 mod demo;
 mod error;
