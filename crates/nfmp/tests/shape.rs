@@ -63,7 +63,7 @@ fn the_target_scales_by_five_and_clips_above_at_one() {
 
 #[test]
 fn a_tiny_model_reproduces_its_spheres_and_finds_each_from_its_samples() {
-    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut rng = ChaCha8Rng::seed_from_u64(std::env::var("SEED").map_or(2, |v| v.parse().unwrap()));
     let centres: Vec<f64> = if std::env::var("ONE").is_ok() { vec![0.0, 0.5] } else { vec![-0.12, -0.04, 0.04, 0.12] };
     let demos: Vec<ShapeDemo> = centres.iter().map(|&c| demo(c, &mut rng)).collect();
     let mut cfg = ShapeTrainConfig::official();
@@ -75,6 +75,9 @@ fn a_tiny_model_reproduces_its_spheres_and_finds_each_from_its_samples() {
     cfg.surface_points = 128;
     cfg.volume_points = 256;
     cfg.steps_per_demo = 20;
+    if let Ok(v) = std::env::var("HID") { cfg.hidden = v.parse().unwrap(); }
+    if let Ok(v) = std::env::var("LRE") { cfg.lr_embeddings = v.parse().unwrap(); }
+    if let Ok(v) = std::env::var("BATCH") { cfg.batch_size = v.parse().unwrap(); }
     if let Ok(v) = std::env::var("WCODE") { cfg.w_code = v.parse().unwrap(); }
     if let Ok(v) = std::env::var("EP") { cfg.epochs = v.parse().unwrap(); cfg.c2f_scale = 1500.0 / cfg.epochs as f64; }
     cfg.c2f_scale = 1500.0 / 800.0;
