@@ -8,7 +8,6 @@
 mod baselines;
 mod config;
 pub mod cost;
-pub mod shape;
 mod data;
 mod demo;
 mod error;
@@ -16,6 +15,7 @@ mod infer;
 mod metric;
 mod model;
 pub mod presets;
+pub mod shape;
 mod train;
 
 pub use baselines::{

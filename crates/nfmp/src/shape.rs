@@ -124,7 +124,12 @@ impl ShapeTrainConfig {
         use crate::config::{MAX_POINTS_PER_STEP as P, count, real};
         count("shape hidden width", self.hidden, 1, MAX_HIDDEN)?;
         count("shape latent size", self.latent_dim, 1, MAX_LATENT_DIM)?;
-        count("shape hypernetwork width", self.hyper_hidden, 1, MAX_HYPER_HIDDEN)?;
+        count(
+            "shape hypernetwork width",
+            self.hyper_hidden,
+            1,
+            MAX_HYPER_HIDDEN,
+        )?;
         count("shape epochs", self.epochs, 1, MAX_ITERATIONS)?;
         count("shape batch size", self.batch_size, 1, 1 << 16)?;
         count("shape surface points", self.surface_points, 1, P)?;
@@ -179,8 +184,7 @@ fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> nf_c
 impl ShapeModel {
     /// A model with fresh weights from `rng` and every code zero.
     pub fn new(config: &ShapeConfig, rng: &mut ChaCha8Rng, device: &Device) -> Result<Self> {
-        if config.latent_dim == 0 || config.hidden == 0 || config.n_train == 0 || config.dof == 0
-        {
+        if config.latent_dim == 0 || config.hidden == 0 || config.n_train == 0 || config.dof == 0 {
             return Err(Error::ZeroSized {
                 what: "shape model",
                 settings: format!("{config:?}"),
@@ -309,7 +313,10 @@ impl ShapeModel {
         let flat: Vec<f32> = points.iter().flatten().map(|&v| v as f32).collect();
         let x = Tensor::from_vec(flat, (1, points.len(), 3), &self.device)?;
         let [a_s, a_d, _] = self.full_alphas();
-        let v = self.sdf(&z, &x, a_s, a_d)?.flatten_all()?.to_vec1::<f32>()?;
+        let v = self
+            .sdf(&z, &x, a_s, a_d)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
         Ok(v.into_iter().map(|s| s / SDF_SCALE as f32).collect())
     }
 }
@@ -348,7 +355,9 @@ fn check_demos(demos: &[ShapeDemo]) -> Result<()> {
             )));
         }
         let finite = d.surface.iter().flatten().all(|v| v.is_finite())
-            && d.volume.iter().all(|(p, s)| s.is_finite() && p.iter().all(|v| v.is_finite()));
+            && d.volume
+                .iter()
+                .all(|(p, s)| s.is_finite() && p.iter().all(|v| v.is_finite()));
         if !finite {
             return Err(bad("a point or distance that is not finite".into()));
         }
@@ -520,6 +529,23 @@ pub struct ShapeInferConfig {
     pub volume_points: usize,
     /// Coarse-to-fine replay: epoch = scale · step (5).
     pub c2f_scale: f64,
+    /// Start logit of the training code nearest the scene (smallest [`scene_losses`]); 0 is
+    /// the official uniform start (a deviation as the image model's
+    /// [`crate::InferConfig::start_logit`], see the crate README).
+    #[serde(default)]
+    pub start_logit: f64,
+}
+
+impl ShapeInferConfig {
+    fn validate(&self) -> Result<()> {
+        use crate::config::{MAX_ITERATIONS, MAX_POINTS_PER_STEP as P, count, real};
+        count("shape fit steps", self.steps, 0, MAX_ITERATIONS)?;
+        count("shape fit surface points", self.surface_points, 1, P)?;
+        count("shape fit volume points", self.volume_points, 0, P)?;
+        real("shape fit learning rate", self.lr, true)?;
+        real("shape fit coarse-to-fine scale", self.c2f_scale, false)?;
+        real("shape fit start logit", self.start_logit, false)
+    }
 }
 
 impl Default for ShapeInferConfig {
@@ -532,33 +558,31 @@ impl Default for ShapeInferConfig {
             surface_points: 5000,
             volume_points: 5000,
             c2f_scale: 5.0,
+            start_logit: 0.0,
         }
     }
 }
 
 /// The convex weights softmax(a) of the training codes whose blend minimises the scaled L1
-/// SDF loss on `scene`'s samples (from uniform weights; Adam on the logits only); returns
-/// (weights, code). `scene.trajectory` is not used.
+/// SDF loss on `scene`'s samples (from uniform weights, or [`ShapeInferConfig::start_logit`]
+/// on the nearest code; Adam on the logits only); returns (weights, code).
+/// `scene.trajectory` is not used.
 pub fn fit_shape_code(
     model: &ShapeModel,
     scene: &ShapeDemo,
     cfg: &ShapeInferConfig,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
-    if scene.surface.is_empty() || scene.volume.is_empty() {
-        return Err(Error::ShapeMismatch {
-            what: "shape scene",
-            expected: "surface and volume points".into(),
-            found: format!(
-                "{} surface and {} volume points",
-                scene.surface.len(),
-                scene.volume.len()
-            ),
-        });
-    }
+    cfg.validate()?;
+    check_scene(scene)?;
     let dev = &model.device;
     let n_train = model.config.n_train;
-    let logits = Var::zeros((1, n_train), DType::F32, dev)?;
+    let mut start = vec![0.0f32; n_train];
+    if cfg.start_logit != 0.0 {
+        let (k, _) = nearest_code(model, scene)?;
+        start[k] = cfg.start_logit as f32;
+    }
+    let logits = Var::from_tensor(&Tensor::from_vec(start, (1, n_train), dev)?)?;
     let e = model.embeddings.as_tensor().detach();
     let mut opt = FusedAdam::new(vec![ParamGroup::new(vec![logits.clone()], cfg.lr)])?;
     let n = cfg.surface_points + cfg.volume_points;
@@ -583,4 +607,62 @@ pub fn fit_shape_code(
     let w = candle_nn::ops::softmax(logits.as_tensor(), D::Minus1)?;
     let z = w.matmul(&e)?;
     Ok((w.to_vec2::<f32>()?.remove(0), z.to_vec2::<f32>()?.remove(0)))
+}
+
+fn check_scene(scene: &ShapeDemo) -> Result<()> {
+    let finite = scene.surface.iter().flatten().all(|v| v.is_finite())
+        && scene
+            .volume
+            .iter()
+            .all(|(p, d)| d.is_finite() && p.iter().all(|v| v.is_finite()));
+    if scene.surface.is_empty() || scene.volume.is_empty() || !finite {
+        return Err(Error::ShapeMismatch {
+            what: "shape scene",
+            expected: "surface and volume points, finite".into(),
+            found: format!(
+                "{} surface and {} volume points{}",
+                scene.surface.len(),
+                scene.volume.len(),
+                if finite { "" } else { ", one not finite" }
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// The SDF loss of every training code on every sample of `scene` (all bands on): the mean
+/// over its surface points (target 0) and volume points (target [`sdf_target`]) of the
+/// absolute error of the scaled field, one value per training code.
+pub fn scene_losses(model: &ShapeModel, scene: &ShapeDemo) -> Result<Vec<f64>> {
+    check_scene(scene)?;
+    let dev = &model.device;
+    let mut pts: Vec<f32> = scene.surface.iter().flatten().map(|&v| v as f32).collect();
+    let mut tgt = vec![0.0f32; scene.surface.len()];
+    for (p, d) in &scene.volume {
+        pts.extend(p.map(|v| v as f32));
+        tgt.push(sdf_target(*d));
+    }
+    let n = tgt.len();
+    let x = Tensor::from_vec(pts, (1, n, 3), dev)?;
+    let y = Tensor::from_vec(tgt, (1, n, 1), dev)?;
+    let [a_s, a_d, _] = model.full_alphas();
+    let e = model.embeddings.as_tensor();
+    (0..model.config.n_train)
+        .map(|k| {
+            let z = e.narrow(0, k, 1)?;
+            let l = (model.sdf(&z, &x, a_s, a_d)? - &y)?.abs()?.mean_all()?;
+            Ok(l.to_scalar::<f32>()? as f64)
+        })
+        .collect()
+}
+
+/// The training code with the smallest [`scene_losses`] on `scene`, and that loss: the
+/// retrieval baseline (its demonstration's trajectory) and the start of [`fit_shape_code`].
+pub fn nearest_code(model: &ShapeModel, scene: &ShapeDemo) -> Result<(usize, f64)> {
+    let l = scene_losses(model, scene)?;
+    Ok(l.iter()
+        .copied()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or((0, f64::NAN)))
 }
