@@ -413,12 +413,24 @@ pub fn reproduce_ablations(ctx: &Ctx) -> anyhow::Result<Outcome> {
 
 /// `reproduce-paper nfmp-multi-valued`: the cost field on the two-sided benchmark.
 pub fn reproduce_multi_valued(ctx: &Ctx) -> anyhow::Result<Outcome> {
-    let o = experiments::nfmp::two_sided::reproduce_multi_valued(
+    ran(experiments::nfmp::two_sided::reproduce_multi_valued(
         &ctx.reproduction(),
         &mut crate::util::progress_line,
-    )?;
+    )?)
+}
+
+/// The summary row of a reproduction that ran.
+fn ran(o: experiments::Outcome) -> anyhow::Result<Outcome> {
     Ok(Outcome::Ran {
         report: o.report,
         summary: o.summary,
     })
+}
+
+/// `reproduce-paper nfmp-sdf`: SDF scenes with joint-space motions.
+pub fn reproduce_sdf(ctx: &Ctx) -> anyhow::Result<Outcome> {
+    ran(experiments::nfmp::sdf_scenes::reproduce_sdf(
+        &ctx.reproduction(),
+        &mut crate::util::progress_line,
+    )?)
 }

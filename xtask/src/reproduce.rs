@@ -29,6 +29,8 @@ pub enum Target {
     NfmpAblations,
     /// Method B's multi-valued motions: a cost field on a benchmark with two paths per scene.
     NfmpMultiValued,
+    /// Method B on SDF scenes with joint-space motions (real experiment 2).
+    NfmpSdf,
 }
 
 /// Arguments of `cargo xtask reproduce-paper`.
@@ -150,6 +152,11 @@ fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
             "NFMP's multi-valued benchmark at the official size (not measured; the quick size takes minutes)",
         );
     }
+    if mode == Mode::Full && (all || target == Target::NfmpSdf) {
+        parts.push(
+            "NFMP's SDF-scene benchmark at the official size (not measured; the quick size takes minutes)",
+        );
+    }
     if parts.is_empty() {
         "estimate: the full thesis figures take minutes".to_string()
     } else {
@@ -167,6 +174,10 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             Target::Thesis | Target::Nfmp | Target::NfmpAblations | Target::GraspTransfer => {}
             Target::NfmpMultiValued => anyhow::bail!(
                 "--config `{}`: `nfmp-multi-valued` has no preset file (its sizes are fixed in `experiments::nfmp::two_sided::size_configs`)",
+                path.display()
+            ),
+            Target::NfmpSdf => anyhow::bail!(
+                "--config `{}`: `nfmp-sdf` has no preset file (its sizes are fixed in `experiments::nfmp::sdf_scenes::size_configs`)",
                 path.display()
             ),
             Target::All => anyhow::bail!(
@@ -200,7 +211,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
     };
     util::check_outputs(&[], &[util::Output::Folder(&ctx.out_root)])?;
     type Repro = fn(&Ctx) -> anyhow::Result<Outcome>;
-    let all: [(&str, Target, Repro); 5] = [
+    let all: [(&str, Target, Repro); 6] = [
         ("thesis", Target::Thesis, thesis::reproduce),
         ("grasp-transfer", Target::GraspTransfer, grasp::reproduce),
         ("nfmp", Target::Nfmp, nfmp_cmds::reproduce),
@@ -214,6 +225,7 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
             Target::NfmpMultiValued,
             nfmp_cmds::reproduce_multi_valued,
         ),
+        ("nfmp-sdf", Target::NfmpSdf, nfmp_cmds::reproduce_sdf),
     ];
     let mut failed = Vec::new();
     let mut rows = Vec::new();

@@ -430,3 +430,44 @@ fn the_ablation_reproduction_writes_its_report_figures_and_models_and_resumes_th
         assert_eq!(per_scene(a), per_scene(b));
     }
 }
+
+#[test]
+fn the_sdf_scene_reproduction_writes_its_report_and_scores_every_unseen_scene() {
+    // Issue 15 item 2 at the smoke size: the pipeline, not its accuracy.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (code, out, err) = support::xtask_out(
+        d,
+        &[
+            "reproduce-paper",
+            "nfmp-sdf",
+            "--preset",
+            "smoke",
+            "--out",
+            "r",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("nfmp-sdf") && out.contains(" ran "), "{out}");
+    let root = d.join("r/nfmp-sdf");
+    let report = std::fs::read_to_string(root.join("REPORT.md")).unwrap();
+    for needle in [
+        "## SDF scenes with joint-space motions (issue 15 item 2)",
+        "| NFMP (SDF scene fit) |",
+        "| CNMP (task parameters) |",
+        "| TP-ProMP (task parameters) |",
+        "Marching-cubes reconstructions",
+    ] {
+        assert!(report.contains(needle), "{needle}\n{report}");
+    }
+    let results: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("results.json")).unwrap()).unwrap();
+    let scores = results["result"]["test_scores"].as_array().unwrap();
+    assert_eq!(scores.len(), 4);
+    for s in scores {
+        assert_eq!(s["errors_deg"].as_array().unwrap().len(), 16, "{s}");
+    }
+    for m in results["result"]["meshes"].as_array().unwrap() {
+        assert!(root.join(m["file"].as_str().unwrap()).is_file(), "{m}");
+    }
+}

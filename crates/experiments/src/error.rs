@@ -208,6 +208,9 @@ pub enum Error {
     /// A checkpoint of nf-core failed.
     #[error(transparent)]
     Checkpoint(#[from] nf_core::CheckpointError),
+    /// An iso-surface grid of nf-core was refused.
+    #[error(transparent)]
+    Grid(#[from] nf_core::GridError),
     /// Serialising a report to JSON failed.
     #[error("json: {0}")]
     Json(#[from] serde_json::Error),

@@ -9,6 +9,7 @@ pub mod generate;
 pub mod plot;
 pub mod render;
 pub mod report;
+pub mod sdf_scenes;
 pub mod tasks;
 pub mod two_sided;
 pub mod user_folder;

@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::demo::Trajectory;
 use crate::error::{Error, Result};
+use crate::model::field_cfg;
 
 /// One demonstration with an SDF scene: surface points (on the object), volume points with
 /// their signed distances (negative inside, m), and the joint trajectory.
@@ -168,16 +169,6 @@ impl std::fmt::Debug for ShapeModel {
         f.debug_struct("ShapeModel")
             .field("config", &self.config)
             .finish()
-    }
-}
-
-fn field_cfg(in_dim: usize, out_dim: usize, bands: usize, hidden: usize) -> nf_core::FieldConfig {
-    nf_core::FieldConfig {
-        in_dim,
-        out_dim,
-        hidden: vec![hidden; 4],
-        n_bands: bands,
-        lipschitz: true,
     }
 }
 

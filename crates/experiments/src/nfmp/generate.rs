@@ -77,11 +77,23 @@ impl Generator {
             .iter()
             .map(|x| Isometry3::from_parts(Translation3::from(*x), self.world_from_start.rotation))
             .collect();
+        self.pose_path(&targets)
+    }
+
+    /// The tool pose of the ready configuration (the start of every path).
+    pub fn world_from_start(&self) -> Isometry3<f64> {
+        self.world_from_start
+    }
+
+    /// The joint trajectory through the tool poses `targets` (t uniform in [0, 1]); an error if
+    /// the Panda cannot follow them continuously.
+    pub fn pose_path(&self, targets: &[Isometry3<f64>]) -> crate::Result<Trajectory> {
+        let path = targets;
         let config = IkConfig {
             max_joint_jump: 0.3,
             ..IkConfig::default()
         };
-        let qs = ik_path(&self.chain, self.link, &targets, &Q_READY, &config)?;
+        let qs = ik_path(&self.chain, self.link, targets, &Q_READY, &config)?;
         let n = path.len();
         let t: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1).max(1) as f64).collect();
         let q: Vec<f64> = qs.iter().flat_map(|q| q.iter().copied()).collect();

@@ -124,17 +124,22 @@ struct TaskResult {
 /// the variance it explains and its error in the metric's units. TP-ProMP is such a map (on
 /// basis weights), so a high R² favours it.
 #[derive(Clone, Debug, Serialize)]
-struct Linearity {
-    split: String,
+pub struct Linearity {
+    /// The split's name.
+    pub split: String,
     /// 1 − Σ residual² / Σ (q − mean q)², over every step, joint and scene of the split.
-    r2: f64,
+    pub r2: f64,
     /// The affine fit's mean joint error (degrees, the metric of spec §5.1), in-sample.
-    fit_error_deg: f64,
+    pub fit_error_deg: f64,
 }
 
 /// Fits q = A·[1, p] by least squares over the demonstrations of `split` and scores it there.
 fn linearity(split: &Split) -> crate::Result<Linearity> {
-    let demos = &split.demos;
+    linearity_of(&split.name, &split.demos)
+}
+
+/// [`linearity`] of the demonstrations `demos`, named `name`.
+pub(crate) fn linearity_of(name: &str, demos: &[Demonstration]) -> crate::Result<Linearity> {
     let p: Vec<&[f64]> = demos
         .iter()
         .map(|d| {
@@ -221,7 +226,7 @@ fn linearity(split: &Split) -> crate::Result<Linearity> {
         err += nfmp::mean_joint_error_deg(&fit, &d.trajectory)?;
     }
     Ok(Linearity {
-        split: split.name.clone(),
+        split: name.to_string(),
         r2: 1.0 - ss_res / ss_tot,
         fit_error_deg: err / demos.len() as f64,
     })

@@ -317,6 +317,29 @@ impl TwoSidedResult {
     }
 }
 
+/// Writes `<out>/results.json` (`json`) and `<out>/REPORT.md` (a title line naming `what`,
+/// the run's size, commit, seed and `seconds`, then `section`); returns the report's path.
+pub(crate) fn write_outputs(
+    out: &std::path::Path,
+    what: &str,
+    ctx: &crate::Reproduction,
+    seconds: f64,
+    json: &serde_json::Value,
+    section: &str,
+) -> crate::Result<std::path::PathBuf> {
+    nf_io::write_atomic(
+        &out.join("results.json"),
+        serde_json::to_string_pretty(json)?.as_bytes(),
+    )?;
+    let md = format!(
+        "# NFMP: {what} ({:?})\n\nCommit {}, seed {}, {:.0} s on this machine.\n\n{section}",
+        ctx.size, ctx.commit, ctx.seed, seconds
+    );
+    let report = out.join("REPORT.md");
+    nf_io::write_atomic(&report, md.as_bytes())?;
+    Ok(report)
+}
+
 /// The index of a path's point farthest from y = 0 (its side point).
 fn side_index(path: &[[f64; 3]]) -> usize {
     (0..path.len())
@@ -441,16 +464,7 @@ pub fn reproduce_multi_valued(
         "image_side": side,
         "result": r,
     });
-    nf_io::write_atomic(
-        &out.join("results.json"),
-        serde_json::to_string_pretty(&json)?.as_bytes(),
-    )?;
-    let md = format!(
-        "# NFMP: multi-valued motions ({:?})\n\nCommit {}, seed {}, {:.0} s on this machine.\n\n{section}",
-        ctx.size, ctx.commit, ctx.seed, seconds
-    );
-    let report = out.join("REPORT.md");
-    nf_io::write_atomic(&report, md.as_bytes())?;
+    let report = write_outputs(&out, "multi-valued motions", ctx, seconds, &json, &section)?;
     let summary = format!(
         "two-sided: {reached}/32 sides reached, {both}/16 scenes both; generated {:.1} mm, retrieval {:.1} mm",
         means[0] * 1e3,
