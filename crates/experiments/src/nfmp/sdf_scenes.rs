@@ -372,6 +372,8 @@ pub struct MeshResult {
     pub faces: usize,
     /// Mean |analytic SDF| of the box at the mesh's vertices (m).
     pub mean_abs_sdf_at_vertices: f64,
+    /// Mean analytic SDF at the vertices (m): positive when the reconstruction is inflated.
+    pub mean_sdf_at_vertices: f64,
 }
 
 /// The benchmark's outcome.
@@ -425,14 +427,14 @@ fn near_surface_error(model: &ShapeModel, code: &[f32], s: &Scene) -> crate::Res
 }
 
 /// The marching-cubes mesh of `code`'s zero level over [`VOLUME`] (`n` nodes per axis), and
-/// the mean |analytic SDF| of `b` at its vertices (m); `None` when the field has no zero level
-/// in the grid.
+/// the mean |analytic SDF| and mean analytic SDF of `b` at its vertices (m); `None` when the
+/// field has no zero level in the grid.
 fn reconstruct(
     model: &ShapeModel,
     code: &[f32],
     b: &BoxScene,
     n: usize,
-) -> crate::Result<Option<(sdf_data::TriangleMesh, f64)>> {
+) -> crate::Result<Option<(sdf_data::TriangleMesh, [f64; 2])>> {
     let (lo, hi) = VOLUME;
     let at = |i: usize, k: usize| lo[k] + (hi[k] - lo[k]) * i as f64 / (n - 1).max(1) as f64;
     let mut pts = Vec::with_capacity(n * n * n);
@@ -449,8 +451,12 @@ fn reconstruct(
     if mesh.faces.is_empty() {
         return Ok(None);
     }
-    let err =
-        mesh.vertices.iter().map(|v| b.sdf(*v).abs()).sum::<f64>() / mesh.vertices.len() as f64;
+    let n_v = mesh.vertices.len() as f64;
+    let d: Vec<f64> = mesh.vertices.iter().map(|v| b.sdf(*v)).collect();
+    let err = [
+        d.iter().map(|v| v.abs()).sum::<f64>() / n_v,
+        d.iter().sum::<f64>() / n_v,
+    ];
     let vertices = mesh
         .vertices
         .iter()
@@ -568,7 +574,8 @@ pub fn run(
             file,
             vertices: mesh.vertices.len(),
             faces: mesh.faces.len(),
-            mean_abs_sdf_at_vertices: err,
+            mean_abs_sdf_at_vertices: err[0],
+            mean_sdf_at_vertices: err[1],
         });
     }
     let mesh_mean = meshes
@@ -677,7 +684,7 @@ impl SdfResult {
         );
         let _ = writeln!(
             s,
-            "Marching-cubes reconstructions (`nf_core::extract_isosurface`, level 0, {}³ nodes over the sample box) of the fitted codes of the first {} unseen scenes; the mean |exact SDF| of the box at the mesh vertices over all of them is {:.1} mm.\n\n| mesh | box (x m, ψ rad, s) | vertices | triangles | mean exact SDF at the vertices |\n|---|---|---|---|---|",
+            "Marching-cubes reconstructions (`nf_core::extract_isosurface`, level 0, {}³ nodes over the sample box) of the fitted codes of the first {} unseen scenes; the mean |exact SDF| of the box at the mesh vertices over all of them is {:.1} mm.\n\n| mesh | box (x m, ψ rad, s) | vertices | triangles | mean \\|exact SDF\\| at the vertices | mean exact SDF (signed; > 0: larger than the box) |\n|---|---|---|---|---|---|",
             cfg.mesh_resolution,
             cfg.meshes,
             self.mesh_mean_abs_sdf * 1e3,
@@ -685,14 +692,15 @@ impl SdfResult {
         for m in &self.meshes {
             let _ = writeln!(
                 s,
-                "| `{}` | ({:.3}, {:.3}, {:.3}) | {} | {} | {:.1} mm |",
+                "| `{}` | ({:.3}, {:.3}, {:.3}) | {} | {} | {:.1} mm | {:+.1} mm |",
                 m.file,
                 m.params.x,
                 m.params.yaw,
                 m.params.size,
                 m.vertices,
                 m.faces,
-                m.mean_abs_sdf_at_vertices * 1e3
+                m.mean_abs_sdf_at_vertices * 1e3,
+                m.mean_sdf_at_vertices * 1e3
             );
         }
         s
