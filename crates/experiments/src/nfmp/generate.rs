@@ -88,13 +88,12 @@ impl Generator {
     /// The joint trajectory through the tool poses `targets` (t uniform in [0, 1]); an error if
     /// the Panda cannot follow them continuously.
     pub fn pose_path(&self, targets: &[Isometry3<f64>]) -> crate::Result<Trajectory> {
-        let path = targets;
         let config = IkConfig {
             max_joint_jump: 0.3,
             ..IkConfig::default()
         };
         let qs = ik_path(&self.chain, self.link, targets, &Q_READY, &config)?;
-        let n = path.len();
+        let n = targets.len();
         let t: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1).max(1) as f64).collect();
         let q: Vec<f64> = qs.iter().flat_map(|q| q.iter().copied()).collect();
         // The arm's joint names in the header, so that `cargo xtask fk` reads the file as is.

@@ -445,7 +445,12 @@ fn reconstruct(
             }
         }
     }
-    let values = model.sdf_at(code, &pts)?;
+    // One z-slice per call: the full size's 64³ nodes at width 256 in one batch would hold
+    // about a gigabyte of activations.
+    let mut values = Vec::with_capacity(pts.len());
+    for slice in pts.chunks(n * n) {
+        values.extend(model.sdf_at(code, slice)?);
+    }
     let grid = nf_core::ScalarGrid::new(values, [n; 3], lo, hi)?;
     let mesh = nf_core::extract_isosurface(&grid, 0.0)?;
     if mesh.faces.is_empty() {
