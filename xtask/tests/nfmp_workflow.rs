@@ -470,4 +470,21 @@ fn the_sdf_scene_reproduction_writes_its_report_and_scores_every_unseen_scene() 
     for m in results["result"]["meshes"].as_array().unwrap() {
         assert!(root.join(m["file"].as_str().unwrap()).is_file(), "{m}");
     }
+    // Its sizes are fixed in code: a --config file is refused by name.
+    std::fs::write(d.join("mine.toml"), "seed = 1\n").unwrap();
+    let (code, _, err) = support::xtask_out(
+        d,
+        &[
+            "reproduce-paper",
+            "nfmp-sdf",
+            "--preset",
+            "smoke",
+            "--config",
+            "mine.toml",
+            "--out",
+            "r2",
+        ],
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("`nfmp-sdf` has no preset file"), "{err}");
 }
