@@ -144,7 +144,7 @@ fn tiny_model_round_trip(seed: u64) {
     }
 }
 
-// Seeds 1, 2 and 3 (4 and 7 passed too when this was written); before the code weight 1e4,
+// Seeds 1, 2 and 3 (4, 5 and 7 passed too with this code, 24 Dec); before the code weight 1e4,
 // the volume box around the spheres and the nearest-code start (crate README, deviations),
 // seeds 3 and 7 failed at width 64 and batch 4, and every seed at width 32 and batch 1.
 #[test]
