@@ -398,8 +398,11 @@ pub struct SdfResult {
     pub linearity: Vec<Linearity>,
     /// The marching-cubes reconstructions.
     pub meshes: Vec<MeshResult>,
-    /// Mean |analytic SDF| at the vertices over every mesh (m).
+    /// Mean |analytic SDF| at the vertices over every mesh (m); NaN (`null`) without one.
     pub mesh_mean_abs_sdf: f64,
+    /// Unseen scenes (of the first [`SdfSizeConfig::meshes`]) whose fitted code's field has
+    /// no zero level in the grid, so no mesh.
+    pub meshes_missing: Vec<usize>,
     /// Per-epoch losses of NFMP's training (total, sdf, motion; scaled).
     pub train_losses_every_50: Vec<[f64; 3]>,
     /// Seconds: generation, NFMP training, NFMP fits of the unseen scenes, baselines.
@@ -563,8 +566,10 @@ pub fn run(
     ];
     let base_s = t2.elapsed().as_secs_f64();
     let mut meshes = Vec::new();
+    let mut missing = Vec::new();
     for (k, (s, code)) in test.iter().zip(&fitted).take(cfg.meshes).enumerate() {
         let Some((mesh, err)) = reconstruct(&model, code, &s.params, cfg.mesh_resolution)? else {
+            missing.push(k);
             progress(&format!(
                 "  sdf scenes: unseen scene {k}: no zero level in the grid, no mesh"
             ));
@@ -583,11 +588,15 @@ pub fn run(
             mean_sdf_at_vertices: err[1],
         });
     }
-    let mesh_mean = meshes
-        .iter()
-        .map(|m| m.mean_abs_sdf_at_vertices)
-        .sum::<f64>()
-        / meshes.len().max(1) as f64;
+    let mesh_mean = if meshes.is_empty() {
+        f64::NAN
+    } else {
+        meshes
+            .iter()
+            .map(|m| m.mean_abs_sdf_at_vertices)
+            .sum::<f64>()
+            / meshes.len() as f64
+    };
     Ok(SdfResult {
         train: train.iter().map(|s| s.params).collect(),
         test: test.iter().map(|s| s.params).collect(),
@@ -607,6 +616,7 @@ pub fn run(
         linearity,
         meshes,
         mesh_mean_abs_sdf: mesh_mean,
+        meshes_missing: missing,
         train_losses_every_50: report.epochs.iter().step_by(50).copied().collect(),
         seconds: [gen_s, report.seconds, fit_s, base_s],
     })
@@ -689,10 +699,21 @@ impl SdfResult {
         );
         let _ = writeln!(
             s,
-            "Marching-cubes reconstructions (`nf_core::extract_isosurface`, level 0, {}³ nodes over the sample box) of the fitted codes of the first {} unseen scenes; the mean |exact SDF| of the box at the mesh vertices over all of them is {:.1} mm.\n\n| mesh | box (x m, ψ rad, s) | vertices | triangles | mean \\|exact SDF\\| at the vertices | mean exact SDF (signed; > 0: larger than the box) |\n|---|---|---|---|---|---|",
+            "Marching-cubes reconstructions (`nf_core::extract_isosurface`, level 0, {}³ nodes over the sample box) of the fitted codes of the first {} unseen scenes; the mean |exact SDF| of the box at the mesh vertices over all of them is {:.1} mm.\n",
             cfg.mesh_resolution,
             cfg.meshes,
             self.mesh_mean_abs_sdf * 1e3,
+        );
+        if !self.meshes_missing.is_empty() {
+            let _ = writeln!(
+                s,
+                "No mesh for unseen scenes {:?}: the fitted code's field has no zero level in the grid.\n",
+                self.meshes_missing
+            );
+        }
+        let _ = writeln!(
+            s,
+            "| mesh | box (x m, ψ rad, s) | vertices | triangles | mean \\|exact SDF\\| at the vertices | mean exact SDF (signed; > 0: larger than the box) |\n|---|---|---|---|---|---|"
         );
         for m in &self.meshes {
             let _ = writeln!(
