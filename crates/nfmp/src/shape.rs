@@ -10,6 +10,11 @@
 //! scene's code is the convex blend of the training codes that minimises the same L1 loss on
 //! that scene's samples alone ([`fit_shape_code`]), and the motion field then gives its
 //! trajectory. Points are in metres in the scene's frame; times as in [`crate::NfmpModel`].
+//!
+//! [`ShapeTrainConfig::official`] and [`ShapeInferConfig::default`] are the official values;
+//! the reproduction trains with the code weight 1e4 and fits from the nearest training code
+//! ([`nearest_code`], [`ShapeInferConfig::start_logit`]), measured in the crate README
+//! (deviation 8).
 
 use candle_core::{D, DType, Device, Tensor, Var};
 use candle_nn::VarMap;
