@@ -14,7 +14,7 @@
 //! [`ShapeTrainConfig::official`] and [`ShapeInferConfig::default`] are the official values;
 //! the reproduction trains with the code weight 1e4 and fits from the nearest training code
 //! ([`nearest_code`], [`ShapeInferConfig::start_logit`]), measured in the crate README
-//! (deviation 8).
+//! (deviation 9).
 
 use candle_core::{D, DType, Device, Tensor, Var};
 use candle_nn::VarMap;
