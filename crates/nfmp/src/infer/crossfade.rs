@@ -170,10 +170,10 @@ pub(crate) fn simplex_least_squares(gram: &[f64], c: &[f64], n: usize) -> Vec<f6
     // Polish: the exact minimiser on the support FISTA found (the KKT system of the equality-
     // constrained problem there), kept if it is feasible and no worse. The blurred renderings
     // are strongly correlated, so G is ill-conditioned and the gradient steps converge slowly.
-    if let Some(exact) = solve_on_support(gram, c, n, &w) {
-        if objective(&exact) <= objective(&w) {
-            return exact;
-        }
+    if let Some(exact) = solve_on_support(gram, c, n, &w)
+        && objective(&exact) <= objective(&w)
+    {
+        return exact;
     }
     w
 }
