@@ -15,6 +15,7 @@ mod infer;
 mod metric;
 mod model;
 pub mod presets;
+pub mod shape;
 mod train;
 
 pub use baselines::{
