@@ -138,7 +138,9 @@ fn full_estimate(target: Target, mode: Mode, alignment: Mode) -> String {
         parts.push("its whole-object self-alignment (20 runs of 2000 epochs) about 62 h");
     }
     if mode == Mode::Full && (all || target == Target::Nfmp) {
-        parts.push("NFMP's trainings, validations and test inferences about 26 h");
+        parts.push(
+            "NFMP's trainings, validations and test inferences about 26 h, and about 20 h more for the data-efficiency subsets (the middle subsets and the blended-loss models; scaled from the same rates by their scene counts)",
+        );
     }
     if mode == Mode::Full && (all || target == Target::NfmpAblations) {
         parts.push(

@@ -37,6 +37,17 @@ pub struct ModeConfig {
     pub cnn_image_size: usize,
     /// Also train every method on the corner scenes only.
     pub corner_subsets: bool,
+    /// Also train every method on the middle data-efficiency subset (issue 15 item 5;
+    /// [`Task::middle_indices`]: the corners and the scenes nearest the grid's centre,
+    /// ⌊√(corners · all)⌋ of them); needs `corner_subsets`. Off when absent.
+    #[serde(default)]
+    pub middle_subsets: bool,
+    /// Weight of the blended-code motion loss ([`TrainConfig::blend_motion`]) of one more NFMP
+    /// model on each few-demonstration subset (the corners, and the middle subset where it is
+    /// trained), reported beside the official-loss models in the data-efficiency section;
+    /// 0 (also when absent): no such models.
+    #[serde(default)]
+    pub few_blend_motion: f64,
     /// ProMP settings.
     pub promp: ProMpConfig,
 }
@@ -70,6 +81,62 @@ pub fn mode_config(size: Size) -> ModeConfig {
 /// The method name of the nearest-demonstration baseline in the tables.
 const RETRIEVAL: &str = "Retrieval (nearest demo by scene loss)";
 
+/// The name suffix of a subset's second NFMP model, trained with the blended-code motion loss.
+const BLEND_SUFFIX: &str = "_blend";
+
+/// XOR-ed into the run's seed for the generator that breaks the middle subset's ties.
+const MIDDLE_SUBSET_STREAM: u64 = 0x6d1d_d1e5_0005;
+
+/// One training set of a task's reproduction: a subset of its training grid and the NFMP
+/// loss it is trained with.
+struct SubsetPlan {
+    /// Report and model-folder name.
+    name: String,
+    /// Indices into the training grid.
+    idx: Vec<usize>,
+    /// The blended-code motion loss weight of this subset's NFMP model.
+    blend_motion: f64,
+    /// Whether the baselines are trained on it too (not for a second NFMP model of a subset
+    /// whose baselines are already in the report).
+    baselines: bool,
+    /// Whether its rows enter the claim and retrieval tables (the subsets those tables had
+    /// before the data-efficiency subsets were added, so their counts keep their meaning).
+    in_claims: bool,
+}
+
+/// The subsets of one task, in training order. The existing ones come first and each subset
+/// draws from a generator seeded by its position only, so adding subsets after them leaves
+/// their numbers as they were.
+fn subset_plans(bench: &Bench, cfg: &ModeConfig) -> Vec<SubsetPlan> {
+    let plan = |name: &str, idx: &[usize], blend_motion: f64, baselines: bool| SubsetPlan {
+        name: name.into(),
+        idx: idx.to_vec(),
+        blend_motion,
+        baselines,
+        in_claims: name == "all" || name == "corners",
+    };
+    let all: Vec<usize> = (0..bench.splits[0].demos.len()).collect();
+    let mut plans = vec![plan("all", &all, cfg.nfmp.blend_motion, true)];
+    let few: Vec<(&str, &Vec<usize>)> = [("corners", &bench.corners), ("middle", &bench.middle)]
+        .into_iter()
+        .filter_map(|(name, idx)| idx.as_ref().map(|i| (name, i)))
+        .collect();
+    for &(name, idx) in &few {
+        plans.push(plan(name, idx, cfg.nfmp.blend_motion, true));
+    }
+    if cfg.few_blend_motion > 0.0 {
+        for &(name, idx) in &few {
+            plans.push(plan(
+                &format!("{name}{BLEND_SUFFIX}"),
+                idx,
+                cfg.few_blend_motion,
+                false,
+            ));
+        }
+    }
+    plans
+}
+
 /// Errors of one method on one test split.
 #[derive(Clone, Debug, Serialize)]
 struct SplitResult {
@@ -101,6 +168,10 @@ struct SubsetResult {
     nfmp_mean_max_weight: Vec<f64>,
     /// The saved NFMP model folder, relative to the output folder.
     model_dir: String,
+    /// The blended-code motion loss weight NFMP was trained with.
+    blend_motion: f64,
+    /// Whether its rows are in the claim and retrieval tables.
+    in_claims: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -267,6 +338,8 @@ pub(crate) struct Bench {
     pub splits: Vec<Split>,
     /// Indices of the training grid's corner scenes, where the corner subset is trained.
     pub corners: Option<Vec<usize>>,
+    /// Indices of the middle data-efficiency subset, where it is trained.
+    pub middle: Option<Vec<usize>>,
     /// Time to build the splits (s).
     pub generation_seconds: f64,
     /// The ray-cast benchmark it is (distractor scenes are drawn for these only).
@@ -274,19 +347,25 @@ pub(crate) struct Bench {
 }
 
 impl Bench {
-    fn task(task: Task, cfg: &ModeConfig, generator: &Generator) -> crate::Result<Self> {
+    fn task(task: Task, cfg: &ModeConfig, generator: &Generator, seed: u64) -> crate::Result<Self> {
         let t0 = Instant::now();
         let splits = generator.task(task, cfg.image_size)?;
         // The non-affine task is new (issue 15 item 6); its corner subset is not part of the
         // data-efficiency study, which keeps the quick run within its time.
         let corners = (cfg.corner_subsets && task != Task::AroundObstacle)
             .then(|| task.corner_indices(splits[0].n));
+        // The middle subset's ties are broken by a stream of its own, so no other draw moves.
+        let middle = (corners.is_some() && cfg.middle_subsets).then(|| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ MIDDLE_SUBSET_STREAM);
+            task.middle_indices(splits[0].n, &mut rng)
+        });
         Ok(Self {
             name: task.name().into(),
             parameters: task.param_names().iter().map(|s| s.to_string()).collect(),
             ranges: task.ranges().to_vec(),
             splits,
             corners,
+            middle,
             generation_seconds: t0.elapsed().as_secs_f64(),
             task: Some(task),
         })
@@ -312,6 +391,7 @@ impl Bench {
             ranges: vec![(0.0, 1.0), (0.0, 1.0)],
             splits,
             corners: None,
+            middle: None,
             generation_seconds: t0.elapsed().as_secs_f64(),
             task: None,
         })
@@ -335,24 +415,22 @@ fn run_task(
         splits.len()
     ));
     let train_all = &splits[0].demos;
-    let mut subsets: Vec<(String, Vec<usize>)> =
-        vec![("all".into(), (0..train_all.len()).collect())];
-    if let Some(c) = &bench.corners {
-        subsets.push(("corners".into(), c.clone()));
-    }
     let mut results = Vec::new();
     let mut weights_fig = Vec::new();
     let mut distractor_result = None;
-    for (si, (name, idx)) in subsets.iter().enumerate() {
-        let train: Vec<Demonstration> = idx.iter().map(|&i| train_all[i].clone()).collect();
+    for (si, plan) in subset_plans(bench, cfg).iter().enumerate() {
+        let name = &plan.name;
+        let train: Vec<Demonstration> = plan.idx.iter().map(|&i| train_all[i].clone()).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (si as u64 * 7919));
         let mut methods = Vec::new();
         // NFMP.
         let model_dir = models_dir.join(format!("{name_of}_{name}"));
         let run_seed = seed ^ (si as u64 * 7919);
+        let mut subset_cfg = cfg.clone();
+        subset_cfg.nfmp.blend_motion = plan.blend_motion;
         let (model, report, train_seconds) = train_and_keep(
             &train,
-            cfg,
+            &subset_cfg,
             run_seed,
             &mut rng,
             dev,
@@ -407,9 +485,13 @@ fn run_task(
         };
         // Baselines.
         let extra: &[Demonstration] = distracted.as_ref().map_or(&[], |d| &d.0.demos);
-        let (baselines, baseline_preds, cnn_extra) = run_baselines(
-            name_of, name, cfg, &train, splits, extra, &mut rng, dev, progress,
-        )?;
+        let (baselines, baseline_preds, cnn_extra) = if plan.baselines {
+            run_baselines(
+                name_of, name, cfg, &train, splits, extra, &mut rng, dev, progress,
+            )?
+        } else {
+            Default::default()
+        };
         methods.extend(baselines);
         if let Some((split, mut result)) = distracted {
             result
@@ -437,6 +519,8 @@ fn run_task(
             nfmp_final_losses: report.epochs.last().cloned(),
             nfmp_mean_max_weight: max_weights,
             model_dir: relative_to_parent(&model_dir, models_dir),
+            blend_motion: plan.blend_motion,
+            in_claims: plan.in_claims,
         });
     }
     Ok(TaskResult {
@@ -810,7 +894,7 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
     let mut tasks = Vec::new();
     let models_dir = out.join("models");
     for task in Task::ALL {
-        let bench = Bench::task(task, &cfg, &generator)?;
+        let bench = Bench::task(task, &cfg, &generator, ctx.seed)?;
         tasks.push(run_task(
             &bench,
             &cfg,
@@ -1109,6 +1193,186 @@ fn distractor_section(s: &mut String, tasks: &[TaskResult]) {
     let _ = writeln!(s);
 }
 
+/// One subset's heading, its table of every method on every split, and NFMP's training notes.
+fn subset_table(s: &mut String, cfg: &ModeConfig, sub: &SubsetResult) {
+    let _ = writeln!(
+        s,
+        "### trained on {} ({} demonstrations{})\n",
+        sub.subset,
+        sub.n_train,
+        if sub.blend_motion == cfg.nfmp.blend_motion {
+            String::new()
+        } else {
+            format!(
+                "; NFMP with the blended-code motion loss at weight {}, the baselines are those of the subset without it",
+                sub.blend_motion
+            )
+        }
+    );
+    let header: Vec<String> = sub.methods[0]
+        .splits
+        .iter()
+        .map(|x| x.split.clone())
+        .collect();
+    let _ = writeln!(s, "| method | {} | train s | eval s |", header.join(" | "));
+    let _ = writeln!(s, "|---|{}---|---|", "---|".repeat(header.len()));
+    for m in &sub.methods {
+        let cells: Vec<String> = m
+            .splits
+            .iter()
+            .map(|x| format!("{:.2} ({:.2})", x.mean_deg, x.worst_deg))
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} | {:.1} |",
+            m.method,
+            cells.join(" | "),
+            m.train_seconds,
+            m.eval_seconds
+        );
+    }
+    if let Some(l) = &sub.nfmp_final_losses {
+        let _ = writeln!(
+            s,
+            "\nNFMP last epoch losses: total {:.2}, scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2}; kept epoch {} (validations: {}).",
+            l.total,
+            l.scene,
+            l.motion,
+            l.deformation,
+            l.code,
+            sub.nfmp_best_epoch,
+            sub.nfmp_validations
+                .iter()
+                .map(|(e, v)| format!("epoch {e}: {v:.2}°"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+}
+
+/// The data-efficiency table of one task (issue 15 item 5): one row per method, one column
+/// per training subset (ascending size), the mean error (worst scene) on the task's last split.
+/// `None` where the task has no few-demonstration subsets.
+fn data_efficiency_table(t: &TaskResult) -> Option<String> {
+    let mut cols: Vec<&SubsetResult> = t
+        .subsets
+        .iter()
+        .filter(|sub| !sub.subset.ends_with(BLEND_SUFFIX))
+        .collect();
+    if cols.len() < 2 {
+        return None;
+    }
+    cols.sort_by_key(|sub| sub.n_train);
+    let blend_of = |sub: &SubsetResult| {
+        t.subsets
+            .iter()
+            .find(|b| b.subset == format!("{}{BLEND_SUFFIX}", sub.subset))
+    };
+    let last = cols[0].methods[0].splits.len() - 1;
+    let cell = |sub: Option<&SubsetResult>, method: &str| {
+        sub.and_then(|sub| sub.methods.iter().find(|m| m.method == method))
+            .map_or("—".to_string(), |m| {
+                let x = &m.splits[last];
+                format!("{:.2} ({:.2})", x.mean_deg, x.worst_deg)
+            })
+    };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| {} ({}) | {} |",
+        t.task,
+        cols[0].methods[0].splits[last].split,
+        cols.iter()
+            .map(|c| format!("{} demos ({})", c.n_train, c.subset))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(s, "|---|{}", "---|".repeat(cols.len()));
+    let mut rows: Vec<(String, Vec<String>)> = vec![(
+        "NFMP".into(),
+        cols.iter().map(|c| cell(Some(c), "NFMP")).collect(),
+    )];
+    let blend_weight = cols
+        .iter()
+        .find_map(|c| blend_of(c))
+        .map(|b| b.blend_motion);
+    if let Some(w) = blend_weight {
+        rows.push((
+            format!("NFMP, blended-code motion loss (weight {w})"),
+            cols.iter().map(|c| cell(blend_of(c), "NFMP")).collect(),
+        ));
+    }
+    for m in cols[0].methods.iter().skip(1) {
+        rows.push((
+            m.method.clone(),
+            cols.iter().map(|c| cell(Some(c), &m.method)).collect(),
+        ));
+        if m.method == RETRIEVAL && blend_weight.is_some() {
+            rows.push((
+                format!("{RETRIEVAL}, on the blended-loss model"),
+                cols.iter().map(|c| cell(blend_of(c), RETRIEVAL)).collect(),
+            ));
+        }
+    }
+    for (label, cells) in rows {
+        let _ = writeln!(s, "| {label} | {} |", cells.join(" | "));
+    }
+    // Which NFMP model is below every other method of its column.
+    let verdicts: Vec<String> = cols
+        .iter()
+        .map(|c| {
+            let nfmp = [Some(*c), blend_of(c)]
+                .into_iter()
+                .flatten()
+                .map(|sub| (sub.methods[0].splits[last].mean_deg, sub.subset.as_str()))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let best_other = c.methods[1..]
+                .iter()
+                .map(|m| (m.splits[last].mean_deg, m.method.as_str()))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            match (nfmp, best_other) {
+                (Some((nf, which)), Some((b, name))) => format!(
+                    "{} demos: best NFMP {nf:.2}° (`{which}`) against {b:.2}° ({name}), {}",
+                    c.n_train,
+                    if nf < b {
+                        "NFMP better"
+                    } else {
+                        "NFMP not better"
+                    }
+                ),
+                _ => format!("{} demos: no comparison", c.n_train),
+            }
+        })
+        .collect();
+    let _ = writeln!(s, "\n{}.", verdicts.join("; "));
+    let _ = writeln!(
+        s,
+        "\nTraining demonstrations: {}.",
+        cols.iter()
+            .map(|c| format!("{} `{}`", c.subset, c.train_demos.join(" ")))
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
+    Some(s)
+}
+
+/// The report's section on the error against the number of training demonstrations (issue 15
+/// item 5); nothing where no task has few-demonstration subsets.
+fn data_efficiency_section(s: &mut String, tasks: &[TaskResult], seed: u64) {
+    let tables: Vec<String> = tasks.iter().filter_map(data_efficiency_table).collect();
+    if tables.is_empty() {
+        return;
+    }
+    let _ = writeln!(s, "## Data efficiency (issue 15 item 5)\n");
+    let _ = writeln!(
+        s,
+        "Mean joint error (worst scene) in degrees on each task's largest unseen split against the number of training demonstrations, seed {seed}: every method trained on the corner scenes of the training grid, on a middle subset and on the whole grid. The middle subset holds ⌊√(corners · all)⌋ scenes (6 of 9, 14 of 27): the corners, then the scenes nearest the grid's centre (squared distance in grid steps), ties broken by a generator seeded from the run's seed (`Task::curve_order`); the subsets are nested. Each subset's models draw from a generator of their own, so the rows of the subsets above are the same with or without the others. The second NFMP row is one more NFMP model per few-demonstration subset trained with the blended-code motion loss (crate README, deviation 3; off in every other model of this report); retrieval depends on the model's renderings, so it is given for both models. These rows are not in the claim and retrieval tables above, which keep their subsets. Per-subset tables with every split are in the task sections.\n"
+    );
+    for t in tables {
+        let _ = writeln!(s, "{t}");
+    }
+}
+
 /// The report in Markdown, and its one-line summary.
 fn markdown(
     ctx: &Reproduction,
@@ -1130,51 +1394,17 @@ fn markdown(
             t.parameters.join(", ")
         );
         for sub in &t.subsets {
-            let _ = writeln!(
-                s,
-                "### trained on {} ({} demonstrations)\n",
-                sub.subset, sub.n_train
-            );
-            let header: Vec<String> = sub.methods[0]
-                .splits
-                .iter()
-                .map(|x| x.split.clone())
-                .collect();
-            let _ = writeln!(s, "| method | {} | train s | eval s |", header.join(" | "));
-            let _ = writeln!(s, "|---|{}---|---|", "---|".repeat(header.len()));
-            for m in &sub.methods {
-                let cells: Vec<String> = m
-                    .splits
-                    .iter()
-                    .map(|x| format!("{:.2} ({:.2})", x.mean_deg, x.worst_deg))
-                    .collect();
-                let _ = writeln!(
-                    s,
-                    "| {} | {} | {:.1} | {:.1} |",
-                    m.method,
-                    cells.join(" | "),
-                    m.train_seconds,
-                    m.eval_seconds
-                );
+            subset_table(&mut s, cfg, sub);
+            let mut new_rows = Vec::new();
+            let rows = if sub.in_claims {
+                &mut retrieval_rows
+            } else {
+                &mut new_rows
+            };
+            subset_notes(&mut s, &t.task, sub, rows);
+            if !sub.in_claims {
+                continue;
             }
-            if let Some(l) = &sub.nfmp_final_losses {
-                let _ = writeln!(
-                    s,
-                    "\nNFMP last epoch losses: total {:.2}, scene {:.2}, motion {:.2}, deformation {:.4}, code {:.2}; kept epoch {} (validations: {}).",
-                    l.total,
-                    l.scene,
-                    l.motion,
-                    l.deformation,
-                    l.code,
-                    sub.nfmp_best_epoch,
-                    sub.nfmp_validations
-                        .iter()
-                        .map(|(e, v)| format!("epoch {e}: {v:.2}°"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
-            }
-            subset_notes(&mut s, &t.task, sub, &mut retrieval_rows);
             // Claim: NFMP better than every baseline on the unseen splits.
             for k in 1..sub.methods[0].splits.len() {
                 let nf = sub.methods[0].splits[k].mean_deg;
@@ -1234,6 +1464,7 @@ fn markdown(
     );
     let beats = retrieval_section(&mut s, &retrieval_rows);
     distractor_section(&mut s, tasks);
+    data_efficiency_section(&mut s, tasks, ctx.seed);
     let _ = writeln!(s, "## Reference points\n");
     let _ = writeln!(
         s,
@@ -1345,6 +1576,8 @@ mod tests {
                     cnn_cnmp_iterations: 40,
                     cnn_image_size: 16,
                     corner_subsets: false,
+                    middle_subsets: false,
+                    few_blend_motion: 0.0,
                     promp,
                 }
             }
@@ -1371,6 +1604,9 @@ mod tests {
                     cnn_cnmp_iterations: 400,
                     cnn_image_size: 16,
                     corner_subsets: true,
+                    // Issue 15 item 5 (24 Dec): the data-efficiency subsets, new keys.
+                    middle_subsets: true,
+                    few_blend_motion: 1.0,
                     promp,
                 }
             }
@@ -1390,6 +1626,9 @@ mod tests {
                     cnn_cnmp_iterations: 20000,
                     cnn_image_size: 128,
                     corner_subsets: true,
+                    // Issue 15 item 5 (24 Dec): the data-efficiency subsets, new keys.
+                    middle_subsets: true,
+                    few_blend_motion: 1.0,
                     promp,
                 }
             }
@@ -1443,6 +1682,143 @@ mod tests {
             );
             assert_eq!(t.validation, infer);
         }
+    }
+
+    /// A subset result with one method row per `(method, mean)`, one split `s` of one scene.
+    fn subset(name: &str, n_train: usize, blend_motion: f64, rows: &[(&str, f64)]) -> SubsetResult {
+        SubsetResult {
+            subset: name.into(),
+            n_train,
+            train_demos: (0..n_train).map(|i| format!("d{i}")).collect(),
+            methods: rows
+                .iter()
+                .map(|&(method, mean)| MethodResult {
+                    method: method.into(),
+                    train_seconds: 0.0,
+                    eval_seconds: 0.0,
+                    splits: vec![SplitResult {
+                        split: "s".into(),
+                        mean_deg: mean,
+                        worst_deg: 2.0 * mean,
+                        worst_scene: "x".into(),
+                        per_scene_deg: vec![mean],
+                    }],
+                })
+                .collect(),
+            nfmp_validations: Vec::new(),
+            nfmp_best_epoch: 0,
+            nfmp_final_losses: None,
+            nfmp_mean_max_weight: vec![1.0],
+            model_dir: String::new(),
+            blend_motion,
+            in_claims: false,
+        }
+    }
+
+    #[test]
+    fn the_data_efficiency_table_orders_the_subsets_and_pairs_each_with_its_blend_model() {
+        let base = |nf: f64, rt: f64, tp: f64| {
+            vec![
+                ("NFMP", nf),
+                (RETRIEVAL, rt),
+                ("TP-ProMP (task parameters)", tp),
+            ]
+        };
+        let t = TaskResult {
+            task: "t".into(),
+            parameters: Vec::new(),
+            ranges_m: Vec::new(),
+            generation_seconds: 0.0,
+            subsets: vec![
+                subset("all", 9, 0.0, &base(1.0, 2.0, 3.0)),
+                subset("corners", 4, 0.0, &base(9.0, 8.0, 5.0)),
+                subset("middle", 6, 0.0, &base(7.0, 6.0, 4.0)),
+                subset("corners_blend", 4, 1.0, &[("NFMP", 4.5), (RETRIEVAL, 7.5)]),
+                subset("middle_blend", 6, 1.0, &[("NFMP", 4.25), (RETRIEVAL, 6.5)]),
+            ],
+            nfmp_weights_first_unseen_split: Vec::new(),
+            linearity: Vec::new(),
+            distractors: None,
+        };
+        let table = data_efficiency_table(&t).unwrap();
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(
+            lines[0],
+            "| t (s) | 4 demos (corners) | 6 demos (middle) | 9 demos (all) |"
+        );
+        assert_eq!(
+            lines[2],
+            "| NFMP | 9.00 (18.00) | 7.00 (14.00) | 1.00 (2.00) |"
+        );
+        assert_eq!(
+            lines[3],
+            "| NFMP, blended-code motion loss (weight 1) | 4.50 (9.00) | 4.25 (8.50) | — |"
+        );
+        assert_eq!(
+            lines[4],
+            format!("| {RETRIEVAL} | 8.00 (16.00) | 6.00 (12.00) | 2.00 (4.00) |")
+        );
+        assert_eq!(
+            lines[5],
+            format!("| {RETRIEVAL}, on the blended-loss model | 7.50 (15.00) | 6.50 (13.00) | — |")
+        );
+        assert_eq!(
+            lines[6],
+            "| TP-ProMP (task parameters) | 5.00 (10.00) | 4.00 (8.00) | 3.00 (6.00) |"
+        );
+        // The best NFMP model of each column against the best other method of that column.
+        assert!(table.contains("4 demos: best NFMP 4.50° (`corners_blend`) against 5.00° (TP-ProMP (task parameters)), NFMP better"), "{table}");
+        assert!(table.contains("6 demos: best NFMP 4.25° (`middle_blend`) against 4.00° (TP-ProMP (task parameters)), NFMP not better"), "{table}");
+        assert!(
+            table.contains("9 demos: best NFMP 1.00° (`all`) against 2.00°"),
+            "{table}"
+        );
+        // Without few-demonstration subsets there is no table.
+        let only_all = TaskResult {
+            subsets: vec![subset("all", 9, 0.0, &base(1.0, 2.0, 3.0))],
+            ..t
+        };
+        assert!(data_efficiency_table(&only_all).is_none());
+    }
+
+    #[test]
+    fn the_quick_preset_adds_the_curve_subsets_after_the_existing_ones() {
+        let generator = Generator::new().unwrap();
+        let quick = mode_config(Size::Quick);
+        // The plans read only the training split's size, the corners and the middle subset.
+        let mut cfg = quick.clone();
+        cfg.image_size = 8;
+        let bench = Bench::task(Task::BetweenWalls, &cfg, &generator, 0).unwrap();
+        let plans = subset_plans(&bench, &quick);
+        let names: Vec<&str> = plans.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["all", "corners", "middle", "corners_blend", "middle_blend"]
+        );
+        let sizes: Vec<usize> = plans.iter().map(|p| p.idx.len()).collect();
+        assert_eq!(sizes, [27, 8, 14, 8, 14]);
+        let flags: Vec<(f64, bool, bool)> = plans
+            .iter()
+            .map(|p| (p.blend_motion, p.baselines, p.in_claims))
+            .collect();
+        assert_eq!(
+            flags,
+            [
+                (0.0, true, true),
+                (0.0, true, true),
+                (0.0, true, false),
+                (1.0, false, false),
+                (1.0, false, false)
+            ]
+        );
+        assert_eq!(plans[1].idx, Task::BetweenWalls.corner_indices(3));
+        assert_eq!(plans[2].idx, plans[4].idx);
+        // The smoke preset trains the whole grid only; the around-obstacle task no subsets.
+        let smoke = mode_config(Size::Smoke);
+        let bench = Bench::task(Task::ReachIntoHole, &smoke, &generator, 0).unwrap();
+        assert_eq!(subset_plans(&bench, &smoke).len(), 1);
+        let bench = Bench::task(Task::AroundObstacle, &cfg, &generator, 0).unwrap();
+        assert_eq!(subset_plans(&bench, &quick).len(), 1);
     }
 
     #[test]

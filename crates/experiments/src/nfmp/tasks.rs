@@ -127,6 +127,57 @@ impl Task {
             .collect()
     }
 
+    /// The order in which the data-efficiency subsets of the n-per-axis training grid take its
+    /// scenes (issue 15 item 5): the corners ([`Task::corner_indices`]) first, then the other
+    /// scenes by their squared distance from the grid's centre in grid steps (exact integers),
+    /// ties broken by a random key per scene drawn from `rng`. A subset of k scenes is the first
+    /// k of this order, so one seed's subsets are nested (corners ⊂ middle ⊂ all).
+    /// On the 3 × 3 grid: the 4 corners, the centre, then the 4 edge midpoints in random order;
+    /// on the 3 × 3 × 3 grid: the 8 corners, the centre, the 6 face centres, then the 12 edge
+    /// midpoints.
+    pub fn curve_order(self, n: usize, rng: &mut impl rand::Rng) -> Vec<usize> {
+        let dims = self.ranges().len();
+        let corners = self.corner_indices(n);
+        let centre_d2 = |mut idx: usize| -> usize {
+            let mut d2 = 0;
+            for _ in 0..dims {
+                // Twice the offset from the centre, so that it stays an integer for even n.
+                let twice = (2 * (idx % n)).abs_diff(n - 1);
+                d2 += twice * twice;
+                idx /= n;
+            }
+            d2
+        };
+        // One key per scene in grid order, drawn whether or not the scene is a corner, so the
+        // draws do not depend on the corners.
+        let keys: Vec<u64> = (0..n.pow(dims as u32)).map(|_| rng.random()).collect();
+        let mut rest: Vec<usize> = (0..keys.len()).filter(|i| !corners.contains(i)).collect();
+        rest.sort_by_key(|&i| (centre_d2(i), keys[i]));
+        corners.into_iter().chain(rest).collect()
+    }
+
+    /// The size of the middle data-efficiency subset of the n-per-axis grid: the geometric mean
+    /// of the corner count and the grid's scene count, rounded down (6 of 9 on the 3 × 3 grid,
+    /// 14 of 27 on the 3 × 3 × 3 grid), so the curve's three points are about evenly spaced on a
+    /// log scale.
+    pub fn middle_size(self, n: usize) -> usize {
+        let dims = self.ranges().len() as u32;
+        let product = (1usize << dims) * n.pow(dims);
+        (0..=product)
+            .take_while(|m| m * m <= product)
+            .last()
+            .unwrap_or(0)
+    }
+
+    /// Indices (into [`Task::grid`], ascending) of the middle data-efficiency subset: the first
+    /// [`Task::middle_size`] scenes of [`Task::curve_order`].
+    pub fn middle_indices(self, n: usize, rng: &mut impl rand::Rng) -> Vec<usize> {
+        let mut idx = self.curve_order(n, rng);
+        idx.truncate(self.middle_size(n));
+        idx.sort_unstable();
+        idx
+    }
+
     /// The boxes of the scene with parameters `p`.
     pub fn scene(self, p: &[f64]) -> Vec<AaBox> {
         let mut boxes = table_and_base().to_vec();
@@ -320,6 +371,66 @@ mod tests {
         assert!((path[100] - pts[2]).norm() < 1e-12);
         // The first segment is 1/4 of the length: at t = 0.25 the path is at the via point.
         assert!((path[25] - pts[1]).norm() < 1e-9);
+    }
+
+    /// Squared distance of grid scene `i` from the centre, in half grid steps, computed from the
+    /// parameters (an independent route from `curve_order`'s index arithmetic).
+    fn centre_distance(t: Task, n: usize, i: usize) -> f64 {
+        let p = &t.grid(n)[i];
+        t.ranges()
+            .iter()
+            .zip(p)
+            .map(|(&(lo, hi), &v)| {
+                let u = (v - lo) / (hi - lo) * (n - 1) as f64 * 2.0 - (n - 1) as f64;
+                u * u
+            })
+            .sum()
+    }
+
+    #[test]
+    fn the_middle_subsets_hold_the_corners_and_the_scenes_nearest_the_centre() {
+        use rand::SeedableRng;
+        for (t, size, all) in [(Task::ReachIntoHole, 6, 9), (Task::BetweenWalls, 14, 27)] {
+            assert_eq!(t.middle_size(3), size, "{t:?}");
+            let mut seen = std::collections::BTreeSet::new();
+            for seed in 0..20 {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let order = t.curve_order(3, &mut rng);
+                let mut sorted = order.clone();
+                sorted.sort_unstable();
+                assert_eq!(sorted, (0..all).collect::<Vec<_>>(), "a permutation");
+                let corners = t.corner_indices(3);
+                assert_eq!(order[..corners.len()], corners[..]);
+                // After the corners, the distance from the centre never decreases, the centre
+                // (index all/2) first.
+                assert_eq!(order[corners.len()], all / 2);
+                for w in order[corners.len()..].windows(2) {
+                    assert!(
+                        centre_distance(t, 3, w[0]) <= centre_distance(t, 3, w[1]) + 1e-9,
+                        "{t:?} {order:?}"
+                    );
+                }
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let middle = t.middle_indices(3, &mut rng);
+                assert_eq!(middle.len(), size);
+                assert!(middle.windows(2).all(|w| w[0] < w[1]), "ascending, unique");
+                assert!(corners.iter().all(|c| middle.contains(c)));
+                let mut again = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                assert_eq!(t.middle_indices(3, &mut again), middle, "deterministic");
+                seen.insert(middle);
+            }
+            // The last scene of the middle subset is a tie (4 edge midpoints on 3 × 3, 6 face
+            // centres on 3 × 3 × 3, of which 5 are taken): the seed must break it differently.
+            assert!(seen.len() > 1, "{t:?}: the same subset for 20 seeds");
+        }
+        // 3 × 3 × 3: the middle subset is the corners, the centre and 5 of the 6 face centres.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let m = Task::BetweenWalls.middle_indices(3, &mut rng);
+        let faces = m
+            .iter()
+            .filter(|&&i| centre_distance(Task::BetweenWalls, 3, i) == 4.0)
+            .count();
+        assert_eq!(faces, 5, "{m:?}");
     }
 
     #[test]
