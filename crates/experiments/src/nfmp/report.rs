@@ -81,6 +81,10 @@ pub fn mode_config(size: Size) -> ModeConfig {
 /// The method name of the nearest-demonstration baseline in the tables.
 const RETRIEVAL: &str = "Retrieval (nearest demo by scene loss)";
 
+/// The label of the parameter-nearest oracle in the data-efficiency tables.
+const NEAREST_BY_PARAMETERS: &str =
+    "Oracle: nearest demo by the hidden task parameters (not a method)";
+
 /// The name suffix of a subset's second NFMP model, trained with the blended-code motion loss.
 const BLEND_SUFFIX: &str = "_blend";
 
@@ -172,6 +176,11 @@ struct SubsetResult {
     blend_motion: f64,
     /// Whether its rows are in the claim and retrieval tables.
     in_claims: bool,
+    /// The training trajectory of the demonstration nearest in the hidden task parameters, per
+    /// split: what retrieval would reach if the scene fit always found the nearest scene (an
+    /// oracle, not a method: it reads the hidden parameters). Not in `methods`, so no claim
+    /// counts it; `None` where the demonstrations have no parameters.
+    nearest_by_parameters: Option<Vec<SplitResult>>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -521,6 +530,7 @@ fn run_task(
             model_dir: relative_to_parent(&model_dir, models_dir),
             blend_motion: plan.blend_motion,
             in_claims: plan.in_claims,
+            nearest_by_parameters: nearest_by_parameters(&train, splits, &bench.ranges).ok(),
         });
     }
     Ok(TaskResult {
@@ -536,6 +546,48 @@ fn run_task(
             .collect::<crate::Result<Vec<_>>>()?,
         distractors: distractor_result,
     })
+}
+
+/// Per split, the errors of the training trajectory whose task parameters (each scaled by its
+/// range in `ranges`) are nearest to the scene's; of equidistant demonstrations the first in
+/// `train`'s order. Fails where a demonstration has no task parameters.
+fn nearest_by_parameters(
+    train: &[Demonstration],
+    splits: &[Split],
+    ranges: &[(f64, f64)],
+) -> crate::Result<Vec<SplitResult>> {
+    let params = |d: &Demonstration| -> crate::Result<Vec<f64>> {
+        let p = d
+            .task_params
+            .as_deref()
+            .ok_or_else(|| crate::Error::MissingTaskParams {
+                demo: d.name.clone(),
+            })?;
+        Ok(p.iter()
+            .zip(ranges)
+            .map(|(v, (lo, hi))| v / (hi - lo))
+            .collect())
+    };
+    let train_p: Vec<Vec<f64>> = train.iter().map(params).collect::<crate::Result<_>>()?;
+    splits
+        .iter()
+        .map(|split| {
+            let preds: Vec<nfmp::Trajectory> = split
+                .demos
+                .iter()
+                .map(|d| {
+                    let p = params(d)?;
+                    let d2 =
+                        |q: &[f64]| -> f64 { q.iter().zip(&p).map(|(a, b)| (a - b).powi(2)).sum() };
+                    let best = (0..train.len())
+                        .min_by(|&a, &b| d2(&train_p[a]).total_cmp(&d2(&train_p[b])))
+                        .unwrap_or(0);
+                    Ok(train[best].trajectory.clone())
+                })
+                .collect::<crate::Result<_>>()?;
+            Ok(split_result(split, errors(&preds, &split.demos)?))
+        })
+        .collect()
 }
 
 /// The mean over the scenes of the largest blending weight (1: one-hot).
@@ -1314,6 +1366,18 @@ fn data_efficiency_table(t: &TaskResult) -> Option<String> {
             ));
         }
     }
+    if cols.iter().all(|c| c.nearest_by_parameters.is_some()) {
+        rows.push((
+            NEAREST_BY_PARAMETERS.into(),
+            cols.iter()
+                .map(|c| {
+                    c.nearest_by_parameters.as_ref().map_or("—".into(), |v| {
+                        format!("{:.2} ({:.2})", v[last].mean_deg, v[last].worst_deg)
+                    })
+                })
+                .collect(),
+        ));
+    }
     for (label, cells) in rows {
         let _ = writeln!(s, "| {label} | {} |", cells.join(" | "));
     }
@@ -1366,7 +1430,7 @@ fn data_efficiency_section(s: &mut String, tasks: &[TaskResult], seed: u64) {
     let _ = writeln!(s, "## Data efficiency (issue 15 item 5)\n");
     let _ = writeln!(
         s,
-        "Mean joint error (worst scene) in degrees on each task's largest unseen split against the number of training demonstrations, seed {seed}: every method trained on the corner scenes of the training grid, on a middle subset and on the whole grid. The middle subset holds ⌊√(corners · all)⌋ scenes (6 of 9, 14 of 27): the corners, then the scenes nearest the grid's centre (squared distance in grid steps), ties broken by a generator seeded from the run's seed (`Task::curve_order`); the subsets are nested. Each subset's models draw from a generator of their own, so the rows of the subsets above are the same with or without the others. The second NFMP row is one more NFMP model per few-demonstration subset trained with the blended-code motion loss (crate README, deviation 3; off in every other model of this report); retrieval depends on the model's renderings, so it is given for both models. These rows are not in the claim and retrieval tables above, which keep their subsets. Per-subset tables with every split are in the task sections.\n"
+        "Mean joint error (worst scene) in degrees on each task's largest unseen split against the number of training demonstrations, seed {seed}: every method trained on the corner scenes of the training grid, on a middle subset and on the whole grid. The middle subset holds ⌊√(corners · all)⌋ scenes (6 of 9, 14 of 27): the corners, then the scenes nearest the grid's centre (squared distance in grid steps), ties broken by a generator seeded from the run's seed (`Task::curve_order`); the subsets are nested. Each subset's models draw from a generator of their own, so the rows of the subsets above are the same with or without the others. The second NFMP row is one more NFMP model per few-demonstration subset trained with the blended-code motion loss (crate README, deviation 3; off in every other model of this report); retrieval depends on the model's renderings, so it is given for both models. The oracle row is the training trajectory whose hidden task parameters (scaled by their ranges) are nearest the scene's, the first of equidistant ones: retrieval with a perfect scene fit; it is in no verdict. These rows are not in the claim and retrieval tables above, which keep their subsets. Per-subset tables with every split are in the task sections.\n"
     );
     for t in tables {
         let _ = writeln!(s, "{t}");
@@ -1712,6 +1776,13 @@ mod tests {
             model_dir: String::new(),
             blend_motion,
             in_claims: false,
+            nearest_by_parameters: Some(vec![SplitResult {
+                split: "s".into(),
+                mean_deg: 0.5 * n_train as f64,
+                worst_deg: n_train as f64,
+                worst_scene: "x".into(),
+                per_scene_deg: Vec::new(),
+            }]),
         }
     }
 
@@ -1765,6 +1836,10 @@ mod tests {
         assert_eq!(
             lines[6],
             "| TP-ProMP (task parameters) | 5.00 (10.00) | 4.00 (8.00) | 3.00 (6.00) |"
+        );
+        assert_eq!(
+            lines[7],
+            format!("| {NEAREST_BY_PARAMETERS} | 2.00 (4.00) | 3.00 (6.00) | 4.50 (9.00) |")
         );
         // The best NFMP model of each column against the best other method of that column.
         assert!(table.contains("4 demos: best NFMP 4.50° (`corners_blend`) against 5.00° (TP-ProMP (task parameters)), NFMP better"), "{table}");
@@ -1883,6 +1958,37 @@ mod tests {
         assert!(rih > 0.95, "{rih}");
         assert!(obs < 0.9, "{obs}");
         assert!(user < 0.9, "{user}");
+    }
+
+    #[test]
+    fn the_oracle_takes_the_nearest_corner_by_parameters_and_the_first_of_ties() {
+        let grid = split(|p, t, j| p[0] + 3.0 * p[1] * t + 0.1 * j as f64);
+        // Training set: the four corners, in grid order (d00, d02, d20, d22).
+        let train: Vec<Demonstration> = [0, 2, 6, 8]
+            .iter()
+            .map(|&i| grid.demos[i].clone())
+            .collect();
+        // Both parameters take three equally spaced values, so by hand, per axis the nearest
+        // corner value is the lower one for grid index 0 and for the tie at index 1, the upper
+        // one for index 2; and corner (r, c) is train[(r / 2) * 2 + c / 2].
+        let ranges = [(0.0, 0.2), (-0.2, 0.2)];
+        let got = nearest_by_parameters(&train, std::slice::from_ref(&grid), &ranges).unwrap();
+        for a in 0..3 {
+            for b in 0..3 {
+                let corner = |i: usize| if i == 2 { 1 } else { 0 };
+                let expected = &train[corner(a) * 2 + corner(b)];
+                let truth = &grid.demos[a * 3 + b];
+                let want =
+                    nfmp::mean_joint_error_deg(&expected.trajectory, &truth.trajectory).unwrap();
+                assert_eq!(got[0].per_scene_deg[a * 3 + b], want, "scene {a}{b}");
+            }
+        }
+        assert_eq!(got[0].per_scene_deg[0], 0.0);
+        assert!(got[0].per_scene_deg[4] > 0.0, "the centre is not a corner");
+        // Without task parameters there is no oracle.
+        let mut bare = train.clone();
+        bare[1].task_params = None;
+        assert!(nearest_by_parameters(&bare, std::slice::from_ref(&grid), &ranges).is_err());
     }
 
     #[test]
