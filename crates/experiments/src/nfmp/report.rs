@@ -1546,7 +1546,8 @@ fn markdown(
 mod tests {
 
     /// The previous code of `mode_config`, written out once as an independent record of the
-    /// values the preset files must hold.
+    /// values the preset files must hold (`middle_subsets` and `few_blend_motion`: the
+    /// data-efficiency subsets of issue 15 item 5, new keys of 24 Dec).
     fn previous_mode_config(size: Size) -> ModeConfig {
         let official_infer = InferConfig {
             steps: 200,
@@ -1668,7 +1669,6 @@ mod tests {
                     cnn_cnmp_iterations: 400,
                     cnn_image_size: 16,
                     corner_subsets: true,
-                    // Issue 15 item 5 (24 Dec): the data-efficiency subsets, new keys.
                     middle_subsets: true,
                     few_blend_motion: 1.0,
                     promp,
@@ -1690,7 +1690,6 @@ mod tests {
                     cnn_cnmp_iterations: 20000,
                     cnn_image_size: 128,
                     corner_subsets: true,
-                    // Issue 15 item 5 (24 Dec): the data-efficiency subsets, new keys.
                     middle_subsets: true,
                     few_blend_motion: 1.0,
                     promp,
