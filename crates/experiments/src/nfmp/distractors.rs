@@ -340,12 +340,7 @@ pub fn distract_split(
     let mut objects = Vec::with_capacity(indices.len());
     for &i in indices {
         let clean = &split.demos[i];
-        let p = clean
-            .task_params
-            .as_deref()
-            .ok_or_else(|| crate::Error::MissingTaskParams {
-                demo: clean.name.clone(),
-            })?;
+        let p = super::generate::task_params(clean)?;
         let size = clean.scene.width;
         let ds = draw(task, p, size, cfg, rng)?;
         let rgb = render(&scene_with(task, p, &ds), &camera(), &shading(), size, size);

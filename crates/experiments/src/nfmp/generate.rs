@@ -43,6 +43,16 @@ pub struct Split {
     pub demos: Vec<Demonstration>,
 }
 
+/// The hidden task parameters of a generated demonstration; an error naming it where it has
+/// none (a folder read without `params.csv`).
+pub fn task_params(d: &Demonstration) -> crate::Result<&[f64]> {
+    d.task_params
+        .as_deref()
+        .ok_or_else(|| crate::Error::MissingTaskParams {
+            demo: d.name.clone(),
+        })
+}
+
 impl Generator {
     /// The Panda arm (fingers open 0.04 m each), tool link `panda_hand_tcp`.
     pub fn new() -> crate::Result<Self> {

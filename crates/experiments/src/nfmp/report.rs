@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::distractors;
-use super::generate::{Generator, Split};
+use super::generate::{Generator, Split, task_params};
 use super::plot;
 use super::tasks::Task;
 use crate::{Outcome, Progress, Reproduction, Size};
@@ -217,13 +217,7 @@ fn linearity(split: &Split) -> crate::Result<Linearity> {
     let demos = &split.demos;
     let p: Vec<&[f64]> = demos
         .iter()
-        .map(|d| {
-            d.task_params
-                .as_deref()
-                .ok_or_else(|| crate::Error::MissingTaskParams {
-                    demo: d.name.clone(),
-                })
-        })
+        .map(task_params)
         .collect::<crate::Result<_>>()?;
     let k = p[0].len() + 1;
     let x: Vec<Vec<f64>> = p
@@ -557,13 +551,8 @@ fn nearest_by_parameters(
     ranges: &[(f64, f64)],
 ) -> crate::Result<Vec<SplitResult>> {
     let params = |d: &Demonstration| -> crate::Result<Vec<f64>> {
-        let p = d
-            .task_params
-            .as_deref()
-            .ok_or_else(|| crate::Error::MissingTaskParams {
-                demo: d.name.clone(),
-            })?;
-        Ok(p.iter()
+        Ok(task_params(d)?
+            .iter()
             .zip(ranges)
             .map(|(v, (lo, hi))| v / (hi - lo))
             .collect())
