@@ -390,6 +390,23 @@ pub struct InferConfig {
     /// Adam learning rate of a free code (1e-3; the training codes learn at 1e-4).
     #[serde(default = "default_free_code_lr")]
     pub free_code_lr: f64,
+    /// The cross-fade fit (issue 20): 0 (official) fits the weights by the photometric loss of
+    /// the rendering of the blended code; b > 0 instead takes the convex weights w whose
+    /// cross-fade of the training codes' renderings, Σ w_i R_i, is closest to the scene after
+    /// both are blurred by a Gaussian of σ = b × the image width pixels (an exact convex
+    /// quadratic program; no random pixels). A deviation: with objects that move farther than
+    /// their size between training scenes, the rendering of a blend of codes is a cross-fade of
+    /// the training scenes, and the sharp photometric loss prefers mixtures far in motion
+    /// (crate README). Takes precedence over the start, pair, restart and staged options;
+    /// [`InferConfig::crossfade_refine`] refines the result with the official fit. The
+    /// reproduction uses 1/16 (4 px on 64 × 64 images).
+    #[serde(default)]
+    pub crossfade_blur: f64,
+    /// With [`InferConfig::crossfade_blur`] > 0: false (the default) keeps the cross-fade
+    /// weights; true starts the official fit (`steps`, `lr`, `pixels_per_scene`, `c2f_scale`)
+    /// at their logits (weights below 1e-4 at ln 1e-4).
+    #[serde(default)]
+    pub crossfade_refine: bool,
 }
 
 fn default_free_code_lr() -> f64 {
@@ -440,6 +457,10 @@ impl InferConfig {
         real("inference coarse-to-fine scale", self.c2f_scale, false)?;
         real("inference start logit", self.start_logit, false)?;
         real("inference free-code learning rate", self.free_code_lr, true)?;
+        share(
+            "inference cross-fade blur (a share of the image width)",
+            self.crossfade_blur,
+        )?;
         share("inference variance sampling share", self.variance_sampling)
     }
 
@@ -503,6 +524,9 @@ mod tests {
             "inference variance sampling share is 1.5",
         );
         refused_infer(|c| c.variance_sampling = f64::NAN, "share is NaN");
+        refused_infer(|c| c.crossfade_blur = -0.1, "image width) is -0.1");
+        refused_infer(|c| c.crossfade_blur = f64::NAN, "image width) is NaN");
+        refused_infer(|c| c.crossfade_blur = 2.0, "image width) is 2");
     }
 
     #[test]

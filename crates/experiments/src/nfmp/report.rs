@@ -50,6 +50,11 @@ pub struct ModeConfig {
     pub few_blend_motion: f64,
     /// ProMP settings.
     pub promp: ProMpConfig,
+    /// NFMP training on the user-style folder, when it differs from `nfmp` (issue 20: its 7 px
+    /// disc covers 3.7 % of the image, and 600 epochs of 256 pixels do not tell the training
+    /// discs apart for every seed); `None` trains it as the benchmarks.
+    #[serde(default)]
+    pub user_folder_nfmp: Option<TrainConfig>,
 }
 
 /// The TOML text of the preset of each mode, `presets/nfmp-{smoke,quick,full}.toml`.
@@ -80,6 +85,13 @@ pub fn mode_config(size: Size) -> ModeConfig {
 
 /// The method name of the nearest-demonstration baseline in the tables.
 const RETRIEVAL: &str = "Retrieval (nearest demo by scene loss)";
+/// NFMP's row with the official photometric fit, beside the cross-fade fit's (issue 20).
+const NFMP_PHOTOMETRIC: &str = "NFMP, official photometric fit";
+
+/// Whether a result row is one of NFMP's own (not a baseline).
+fn is_nfmp(method: &str) -> bool {
+    method.starts_with("NFMP")
+}
 
 /// The label of the parameter-nearest oracle in the data-efficiency tables.
 const NEAREST_BY_PARAMETERS: &str =
@@ -441,43 +453,33 @@ fn run_task(
             &format!("{name_of} / {name}"),
             progress,
         )?;
-        let t = Instant::now();
-        let mut nfmp_splits = Vec::new();
-        let mut nfmp_preds = Vec::new();
-        let mut retrieval_splits = Vec::new();
-        let mut retrieval_seconds = 0.0;
-        let mut max_weights = Vec::new();
-        for (k, split) in splits.iter().enumerate() {
-            let scenes: Vec<nfmp::SceneImage> =
-                split.demos.iter().map(|d| d.scene.clone()).collect();
-            let inf = nfmp::infer_many(&model, &scenes, &cfg.infer, false, &mut rng)?;
-            let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
-            nfmp_splits.push(split_result(split, errors(&preds, &split.demos)?));
-            max_weights.push(mean_max_weight(&inf));
-            let tr = Instant::now();
-            let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(&model, &train, &scenes)?
-                .into_iter()
-                .map(|r| r.trajectory)
-                .collect();
-            retrieval_seconds += tr.elapsed().as_secs_f64();
-            retrieval_splits.push(split_result(split, errors(&retrieved, &split.demos)?));
-            if si == 0 && k == 1 {
-                weights_fig = scene_figures(&model, split, &inf, name_of, figs, dev)?;
-            }
-            nfmp_preds.push(preds);
+        let scored = score_nfmp(&model, &train, splits, cfg, &mut rng)?;
+        if si == 0 {
+            weights_fig =
+                scene_figures(&model, &splits[1], &scored.first_unseen, name_of, figs, dev)?;
         }
+        let nfmp_preds = scored.preds;
         methods.push(MethodResult {
             method: "NFMP".into(),
             train_seconds,
-            eval_seconds: t.elapsed().as_secs_f64() - retrieval_seconds,
-            splits: nfmp_splits,
+            eval_seconds: scored.seconds,
+            splits: scored.nfmp,
         });
+        if let Some((splits, seconds)) = scored.photometric {
+            methods.push(MethodResult {
+                method: NFMP_PHOTOMETRIC.into(),
+                train_seconds: 0.0,
+                eval_seconds: seconds,
+                splits,
+            });
+        }
         methods.push(MethodResult {
             method: RETRIEVAL.into(),
             train_seconds: 0.0,
-            eval_seconds: retrieval_seconds,
-            splits: retrieval_splits,
+            eval_seconds: scored.retrieval_seconds,
+            splits: scored.retrieval,
         });
+        let max_weights = scored.max_weights;
         // Issue 15 item 3: the first unseen split with distractors, for the model on all
         // demonstrations; its own random streams, so the other numbers stay as they were.
         let distracted = match bench.task {
@@ -579,6 +581,90 @@ fn nearest_by_parameters(
         .collect()
 }
 
+/// NFMP's and retrieval's results on every split ([`score_nfmp`]).
+struct Scored {
+    /// NFMP with the run's inference settings, per split.
+    nfmp: Vec<SplitResult>,
+    /// Its predictions, per split and scene.
+    preds: Vec<Vec<nfmp::Trajectory>>,
+    /// Its inference on the first unseen split (for the scene figures).
+    first_unseen: Vec<nfmp::Inference>,
+    /// Its mean largest blending weight, per split.
+    max_weights: Vec<f64>,
+    /// Its inference time (s).
+    seconds: f64,
+    /// The official photometric fit, per split, and its time, when the run's fit is another.
+    photometric: Option<(Vec<SplitResult>, f64)>,
+    /// Retrieval, per split.
+    retrieval: Vec<SplitResult>,
+    /// Retrieval's time (s).
+    retrieval_seconds: f64,
+}
+
+/// Scores `model` (trained on `train`) on every split: NFMP with `cfg.infer`, retrieval and,
+/// with the cross-fade fit on (issue 20), the official photometric fit beside it. The
+/// photometric fit runs first on `rng`, so it draws what the inference drew before the option
+/// existed (the cross-fade fit draws nothing), and everything after it (the baselines) keeps
+/// its numbers.
+fn score_nfmp(
+    model: &nfmp::NfmpModel,
+    train: &[Demonstration],
+    splits: &[Split],
+    cfg: &ModeConfig,
+    rng: &mut ChaCha8Rng,
+) -> crate::Result<Scored> {
+    let crossfade = cfg.infer.crossfade_blur > 0.0;
+    let photometric_cfg = nfmp::InferConfig {
+        crossfade_blur: 0.0,
+        ..cfg.infer.clone()
+    };
+    let mut out = Scored {
+        nfmp: Vec::new(),
+        preds: Vec::new(),
+        first_unseen: Vec::new(),
+        max_weights: Vec::new(),
+        seconds: 0.0,
+        photometric: crossfade.then(|| (Vec::new(), 0.0)),
+        retrieval: Vec::new(),
+        retrieval_seconds: 0.0,
+    };
+    for (k, split) in splits.iter().enumerate() {
+        let scenes: Vec<nfmp::SceneImage> = split.demos.iter().map(|d| d.scene.clone()).collect();
+        let t = Instant::now();
+        let photometric = nfmp::infer_many(model, &scenes, &photometric_cfg, false, rng)?;
+        let inf = if let Some((rows, seconds)) = &mut out.photometric {
+            *seconds += t.elapsed().as_secs_f64();
+            let preds: Vec<nfmp::Trajectory> =
+                photometric.iter().map(|r| r.trajectory.clone()).collect();
+            rows.push(split_result(split, errors(&preds, &split.demos)?));
+            let t = Instant::now();
+            let inf = nfmp::infer_many(model, &scenes, &cfg.infer, false, rng)?;
+            out.seconds += t.elapsed().as_secs_f64();
+            inf
+        } else {
+            out.seconds += t.elapsed().as_secs_f64();
+            photometric
+        };
+        let preds: Vec<nfmp::Trajectory> = inf.iter().map(|r| r.trajectory.clone()).collect();
+        out.nfmp
+            .push(split_result(split, errors(&preds, &split.demos)?));
+        out.max_weights.push(mean_max_weight(&inf));
+        let t = Instant::now();
+        let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(model, train, &scenes)?
+            .into_iter()
+            .map(|r| r.trajectory)
+            .collect();
+        out.retrieval_seconds += t.elapsed().as_secs_f64();
+        out.retrieval
+            .push(split_result(split, errors(&retrieved, &split.demos)?));
+        if k == 1 {
+            out.first_unseen = inf;
+        }
+        out.preds.push(preds);
+    }
+    Ok(out)
+}
+
 /// The mean over the scenes of the largest blending weight (1: one-hot).
 fn mean_max_weight(inf: &[nfmp::Inference]) -> f64 {
     inf.iter()
@@ -638,6 +724,28 @@ fn distractor_scenes(
         &format!("{}_distractors", task.name()),
     )?;
     figs.files.extend(files);
+    // Issue 20: with the cross-fade fit on, the official photometric fit of the same model on
+    // the same scenes (its own random stream; its figure is not kept).
+    let photometric = if cfg.infer.crossfade_blur > 0.0 {
+        let photometric_cfg = nfmp::InferConfig {
+            crossfade_blur: 0.0,
+            ..cfg.infer.clone()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_ac72);
+        let (mut m, _, _) = distractors::evaluate_nfmp(
+            model,
+            split,
+            &dsplit,
+            &clean(NFMP_PHOTOMETRIC),
+            &photometric_cfg,
+            &mut rng,
+            &format!("{}_distractors_photometric", task.name()),
+        )?;
+        m.method = NFMP_PHOTOMETRIC.into();
+        Some(m)
+    } else {
+        None
+    };
     let tr = Instant::now();
     let scenes: Vec<nfmp::SceneImage> = dsplit.demos.iter().map(|d| d.scene.clone()).collect();
     let retrieved: Vec<nfmp::Trajectory> = nfmp::retrieve_nearest(model, train, &scenes)?
@@ -675,7 +783,10 @@ fn distractor_scenes(
             .collect(),
         config: dcfg,
         generation_seconds,
-        methods: vec![nf, rt],
+        methods: std::iter::once(nf)
+            .chain(photometric)
+            .chain(std::iter::once(rt))
+            .collect(),
         reconstruction,
     };
     Ok((dsplit, result))
@@ -724,7 +835,7 @@ fn task_plots(
     let i = 5.min(split.demos.len() - 1);
     let others = methods
         .iter()
-        .filter(|m| m.method != "NFMP" && m.method != RETRIEVAL);
+        .filter(|m| !is_nfmp(&m.method) && m.method != RETRIEVAL);
     let mut series = vec![
         ("truth", &split.demos[i].trajectory),
         ("NFMP", &nfmp_preds[1][i]),
@@ -741,7 +852,7 @@ fn task_plots(
     let last = splits.len() - 1;
     let errors: Vec<(String, Vec<f64>)> = methods
         .iter()
-        .filter(|m| m.method != RETRIEVAL)
+        .filter(|m| m.method != RETRIEVAL && m.method != NFMP_PHOTOMETRIC)
         .map(|m| (m.method.clone(), m.splits[last].per_scene_deg.clone()))
         .collect();
     let scenes: Vec<String> = splits[last].demos.iter().map(|d| d.name.clone()).collect();
@@ -947,9 +1058,16 @@ pub fn reproduce(ctx: &Reproduction, progress: Progress) -> crate::Result<Outcom
         )?);
     }
     let bench = Bench::user_folder(&out.join("user_folder"))?;
+    let user_cfg = ModeConfig {
+        nfmp: cfg
+            .user_folder_nfmp
+            .clone()
+            .unwrap_or_else(|| cfg.nfmp.clone()),
+        ..cfg.clone()
+    };
     tasks.push(run_task(
         &bench,
-        &cfg,
+        &user_cfg,
         ctx.seed,
         &dev,
         &models_dir,
@@ -1052,6 +1170,25 @@ fn header_and_configuration(
         cfg.cnn_image_size.min(cfg.image_size),
         cfg.promp.basis
     );
+    if let Some(u) = &cfg.user_folder_nfmp {
+        let _ = writeln!(
+            s,
+            "- The user-style folder's NFMP trains {} epochs on {} pixels per scene per step (coarse-to-fine scale {:.2}, validation every {} epochs after epoch {}); everything else as above.",
+            u.epochs, u.pixels_per_scene, u.c2f_scale, u.validate_every, u.validate_after
+        );
+    }
+    let _ = writeln!(
+        s,
+        "- NFMP's inference: {}.",
+        if cfg.infer.crossfade_blur > 0.0 {
+            format!(
+                "the cross-fade fit (deviation 8), blur σ = {} × the image width; the row \"{NFMP_PHOTOMETRIC}\" is the same model with the official photometric fit (the settings above)",
+                cfg.infer.crossfade_blur
+            )
+        } else {
+            "the official photometric fit".to_string()
+        }
+    );
     if ctx.size != Size::Full {
         let _ = writeln!(
             s,
@@ -1077,12 +1214,16 @@ fn subset_notes(s: &mut String, task: &str, sub: &SubsetResult, retrieval_rows: 
     );
     let _ = writeln!(s);
     // Issue 20: NFMP against nearest-demonstration retrieval on the unseen splits.
+    let photometric = sub.methods.iter().find(|m| m.method == NFMP_PHOTOMETRIC);
     if let Some(r) = sub.methods.iter().find(|m| m.method == RETRIEVAL) {
         for k in 1..sub.methods[0].splits.len() {
             let nf = sub.methods[0].splits[k].mean_deg;
             let rt = r.splits[k].mean_deg;
+            let ph = photometric.map_or("–".to_string(), |p| {
+                format!("{:.2}", p.splits[k].mean_deg)
+            });
             retrieval_rows.push(format!(
-                "| {} | {} | {} | {nf:.2} | {rt:.2} | {} |",
+                "| {} | {} | {} | {nf:.2} | {ph} | {rt:.2} | {} |",
                 task,
                 sub.subset,
                 sub.methods[0].splits[k].split,
@@ -1100,13 +1241,13 @@ fn retrieval_section(s: &mut String, retrieval_rows: &[String]) -> usize {
     );
     let _ = writeln!(
         s,
-        "Retrieval returns the training trajectory of the training code with the smallest scene loss (3e4·MSE over every pixel, all bands on), i.e. what NFMP's inference would give with a one-hot blend. NFMP generalises only where it is below it.\n"
+        "Retrieval returns the training trajectory of the training code with the smallest scene loss (3e4·MSE over every pixel, all bands on), i.e. what NFMP's inference would give with a one-hot blend. NFMP generalises only where it is below it. NFMP is scored with this run's inference settings (the cross-fade fit when `crossfade_blur` > 0, deviation 8 of the nfmp crate README); the column beside it is the same model with the official photometric fit (– when the run uses it for NFMP itself).\n"
     );
     let _ = writeln!(
         s,
-        "| task | trained on | split | NFMP mean ° | retrieval mean ° | NFMP better |"
+        "| task | trained on | split | NFMP mean ° | NFMP, official photometric fit mean ° | retrieval mean ° | NFMP better |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for r in retrieval_rows {
         let _ = writeln!(s, "{r}");
     }
@@ -1381,6 +1522,7 @@ fn data_efficiency_table(t: &TaskResult) -> Option<String> {
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             let best_other = c.methods[1..]
                 .iter()
+                .filter(|m| !is_nfmp(&m.method))
                 .map(|m| (m.splits[last].mean_deg, m.method.as_str()))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             match (nfmp, best_other) {
@@ -1463,6 +1605,7 @@ fn markdown(
                 let nf = sub.methods[0].splits[k].mean_deg;
                 let best_base = sub.methods[1..]
                     .iter()
+                    .filter(|m| !is_nfmp(&m.method))
                     .map(|m| (m.splits[k].mean_deg, m.method.as_str()))
                     .min_by(|a, b| a.0.total_cmp(&b.0));
                 if let Some((b, name)) = best_base {
@@ -1537,6 +1680,7 @@ mod tests {
     /// The previous code of `mode_config`, written out once as an independent record of the
     /// values the preset files must hold (`middle_subsets` and `few_blend_motion`: the
     /// data-efficiency subsets of issue 15 item 5, new keys of 24 Dec).
+    // long-function: every value of the three presets written out once, one field a line.
     fn previous_mode_config(size: Size) -> ModeConfig {
         let official_infer = InferConfig {
             steps: 200,
@@ -1555,6 +1699,8 @@ mod tests {
             restarts: 0,
             free_code: false,
             free_code_lr: 1e-3,
+            crossfade_blur: 0.0,
+            crossfade_refine: false,
         };
         let official = TrainConfig {
             hidden: 256,
@@ -1625,7 +1771,7 @@ mod tests {
                 ModeConfig {
                     image_size: 16,
                     nfmp,
-                    infer,
+                    infer: with_crossfade(infer),
                     cnmp_iterations: 60,
                     cnn_cnmp_iterations: 40,
                     cnn_image_size: 16,
@@ -1633,6 +1779,7 @@ mod tests {
                     middle_subsets: false,
                     few_blend_motion: 0.0,
                     promp,
+                    user_folder_nfmp: None,
                 }
             }
             Size::Quick => {
@@ -1650,10 +1797,11 @@ mod tests {
                     validation: infer.clone(),
                     ..quick_train(600)
                 };
+                let user_folder_nfmp = previous_user_folder_nfmp(&nfmp, &infer);
                 ModeConfig {
                     image_size: 64,
                     nfmp,
-                    infer,
+                    infer: with_crossfade(infer),
                     cnmp_iterations: 1500,
                     cnn_cnmp_iterations: 400,
                     cnn_image_size: 16,
@@ -1661,6 +1809,7 @@ mod tests {
                     middle_subsets: true,
                     few_blend_motion: 1.0,
                     promp,
+                    user_folder_nfmp: Some(user_folder_nfmp),
                 }
             }
             Size::Full => {
@@ -1674,7 +1823,7 @@ mod tests {
                         validation: fast_validation(&official_infer),
                         ..official.clone()
                     },
-                    infer,
+                    infer: with_crossfade(infer),
                     cnmp_iterations: 20000,
                     cnn_cnmp_iterations: 20000,
                     cnn_image_size: 128,
@@ -1682,8 +1831,35 @@ mod tests {
                     middle_subsets: true,
                     few_blend_motion: 1.0,
                     promp,
+                    user_folder_nfmp: None,
                 }
             }
+        }
+    }
+
+    /// Issue 20: the quick preset's user-style folder trains 1500 epochs on 1024 pixels, its
+    /// validation with every band on from the second step.
+    fn previous_user_folder_nfmp(nfmp: &TrainConfig, infer: &InferConfig) -> TrainConfig {
+        TrainConfig {
+            epochs: 1500,
+            pixels_per_scene: 1024,
+            c2f_scale: 1.0,
+            validate_every: 250,
+            validate_after: 750,
+            validation: InferConfig {
+                c2f_scale: 1000.0,
+                ..infer.clone()
+            },
+            ..nfmp.clone()
+        }
+    }
+
+    /// Issue 20: every mode's inference takes the cross-fade fit at 1/16 of the image width
+    /// (the validation during training keeps the photometric fit).
+    fn with_crossfade(infer: InferConfig) -> InferConfig {
+        InferConfig {
+            crossfade_blur: 1.0 / 16.0,
+            ..infer
         }
     }
 
@@ -1732,7 +1908,14 @@ mod tests {
                 (t.hidden, t.latent_dim, t.pixels_per_scene),
                 (64, 128, 1024)
             );
-            assert_eq!(t.validation, infer);
+            // The validation keeps the photometric fit; the query takes the cross-fade fit.
+            assert_eq!(
+                t.validation,
+                InferConfig {
+                    crossfade_blur: 0.0,
+                    ..infer.clone()
+                }
+            );
         }
     }
 
