@@ -490,14 +490,7 @@ pub fn train_cost(
             for (s, v) in sums.iter_mut().zip(vals) {
                 *s += v?;
             }
-            if !sums[0].is_finite() {
-                return Err(Error::Diverged {
-                    stage: "cost-field training",
-                    unit: "epoch",
-                    step: epoch,
-                    loss: sums[0],
-                });
-            }
+            crate::error::finite(sums[0], "cost-field training", "epoch", epoch)?;
             opt.backward_step(&losses[0])?;
         }
         report.epochs.push(sums.map(|s| s / chunks as f64));
@@ -605,14 +598,7 @@ pub fn fit_scene_code(
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
         let loss = (mse(&rgb, &y)? * 3e4)?;
         let v = loss.to_scalar::<f32>()?;
-        if !v.is_finite() {
-            return Err(Error::Diverged {
-                stage: "cost-model scene fit",
-                unit: "step",
-                step: it,
-                loss: v as f64,
-            });
-        }
+        crate::error::finite(v as f64, "cost-model scene fit", "step", it)?;
         opt.backward_step(&loss)?;
     }
     let w = candle_nn::ops::softmax(logits.as_tensor(), D::Minus1)?;
@@ -704,14 +690,12 @@ pub fn generate_path(
         let h = (cfg.horizon_growth * i).clamp(1, n);
         let p = points(inc.as_tensor())?.narrow(1, 0, h)?;
         let loss = model.cost(&z, &p, a_c, a_cd)?.abs()?.mean_all()?;
-        if !loss.to_scalar::<f32>()?.is_finite() {
-            return Err(Error::Diverged {
-                stage: "path generation",
-                unit: "iteration",
-                step: i,
-                loss: f64::NAN,
-            });
-        }
+        crate::error::finite(
+            loss.to_scalar::<f32>()? as f64,
+            "path generation",
+            "iteration",
+            i,
+        )?;
         opt.backward_step(&loss)?;
     }
     let p = points(inc.as_tensor())?.squeeze(0)?.to_vec2::<f32>()?;

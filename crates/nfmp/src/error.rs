@@ -266,6 +266,26 @@ pub enum Error {
     },
 }
 
+/// `loss` when it is finite, else [`Error::Diverged`] at `step` (`unit`) of `stage`: the check
+/// every optimisation loop makes before its Adam step.
+pub(crate) fn finite(
+    loss: f64,
+    stage: &'static str,
+    unit: &'static str,
+    step: usize,
+) -> Result<f64> {
+    if loss.is_finite() {
+        Ok(loss)
+    } else {
+        Err(Error::Diverged {
+            stage,
+            unit,
+            step,
+            loss,
+        })
+    }
+}
+
 /// The crate's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 

@@ -14,7 +14,7 @@ use crate::data::{
     uniform_times,
 };
 use crate::demo::{SceneImage, Trajectory};
-use crate::error::{Error, Result};
+use crate::error::{Result, finite};
 use crate::model::NfmpModel;
 
 /// A blend whose largest weight exceeds this is, for the user-facing warnings, a fall-back to one
@@ -275,14 +275,7 @@ pub(crate) fn run_plan(
         let (rgb, _) = model.scene(&z, &x, a_s, a_d)?;
         let loss = (scene_mse(&rgb, &y, pw.as_ref())? * 3e4)?;
         last = loss.to_scalar::<f32>()? as f64;
-        if !last.is_finite() {
-            return Err(Error::Diverged {
-                stage: "scene",
-                unit: "inference step",
-                step: it,
-                loss: last,
-            });
-        }
+        finite(last, "scene", "inference step", it)?;
         opt.backward_step(&loss)?;
     }
     Ok(last)

@@ -215,13 +215,7 @@ impl ShapeModel {
             candle_nn::Init::Const(0.0),
         )?;
         let embeddings = nf_core::var_of(&emb)?;
-        let network_vars = {
-            let data = varmap.data().lock().unwrap_or_else(|p| p.into_inner());
-            let mut named: Vec<(&String, &Var)> =
-                data.iter().filter(|(k, _)| *k != "embeddings").collect();
-            named.sort_by(|a, b| a.0.cmp(b.0));
-            named.into_iter().map(|(_, v)| v.clone()).collect()
-        };
+        let network_vars = crate::model::network_vars(&varmap);
         Ok(Self {
             config: config.clone(),
             device: device.clone(),
@@ -456,14 +450,7 @@ pub fn train_shape(
             for (s, v) in sums.iter_mut().zip(vals) {
                 *s += v?;
             }
-            if !sums[0].is_finite() {
-                return Err(Error::Diverged {
-                    stage: "shape training",
-                    unit: "epoch",
-                    step: epoch,
-                    loss: sums[0],
-                });
-            }
+            crate::error::finite(sums[0], "shape training", "epoch", epoch)?;
             opt.backward_step(&losses[0])?;
         }
         report.epochs.push(sums.map(|s| s / chunks as f64));
@@ -590,14 +577,7 @@ pub fn fit_shape_code(
         let y = Tensor::from_vec(t, (1, n, 1), dev)?;
         let loss = ((model.sdf(&z, &x, a_s, a_d)? - y)?.abs()?.mean_all()? * 3e4)?;
         let v = loss.to_scalar::<f32>()?;
-        if !v.is_finite() {
-            return Err(Error::Diverged {
-                stage: "shape scene fit",
-                unit: "step",
-                step: it,
-                loss: v as f64,
-            });
-        }
+        crate::error::finite(v as f64, "shape scene fit", "step", it)?;
         opt.backward_step(&loss)?;
     }
     let w = candle_nn::ops::softmax(logits.as_tensor(), D::Minus1)?;

@@ -17,7 +17,7 @@ use crate::data::{
     DemoData, PixelSampler, SceneData, draw_pixels, pixel_coords, sample_steps, scene_mse,
 };
 use crate::demo::{Demonstration, check_consistent};
-use crate::error::{Error, Result};
+use crate::error::{Result, finite};
 use crate::infer::{alphas_at, fit_weights, generate};
 use crate::metric::mean_joint_error_deg;
 use crate::model::NfmpModel;
@@ -209,14 +209,7 @@ pub fn train_until(
             for (s, v) in sums.iter_mut().zip(vals) {
                 *s += v?;
             }
-            if !sums[0].is_finite() {
-                return Err(Error::Diverged {
-                    stage: "training",
-                    unit: "epoch",
-                    step: epoch,
-                    loss: sums[0],
-                });
-            }
+            finite(sums[0], "training", "epoch", epoch)?;
             opt.backward_step(&total)?;
             steps += 1;
         }

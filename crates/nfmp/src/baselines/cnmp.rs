@@ -344,14 +344,7 @@ pub fn train_cnmp(
         // NLL of N(mean, σ²) up to the constant ½·log 2π.
         let nll = (sigma.log()? + ((yy - mean)? / &sigma)?.sqr()? * 0.5)?.mean_all()?;
         let v = nll.to_scalar::<f32>()?;
-        if !v.is_finite() {
-            return Err(Error::Diverged {
-                stage: "cnmp",
-                unit: "iteration",
-                step: it,
-                loss: v as f64,
-            });
-        }
+        crate::error::finite(v as f64, "cnmp", "iteration", it)?;
         opt.backward_step(&nll)?;
     }
     Ok(model)

@@ -340,17 +340,25 @@ mod tests {
             }
         }
         assert!(residual < 1e-3, "{residual}");
-        // The official fit is untouched by the option's absence, and refinement is that fit.
+        // The refinement starts the photometric fit at the logits ln max(w, 1e-4): with a
+        // negligible learning rate it ends there, at those weights renormalised.
         let refine = InferConfig {
             crossfade_refine: true,
             steps: 3,
             pixels_per_scene: 16,
+            lr: 1e-9,
             ..cfg
         };
         let (w, _) =
             fit_weights_crossfade(&model, &scenes, &coords, &refine, None, &mut rng).unwrap();
         let w = w.to_vec2::<f32>().unwrap();
-        assert!(w.iter().all(|r| (r.iter().sum::<f32>() - 1.0).abs() < 1e-5));
+        for (row, want) in w.iter().zip(expect) {
+            let floored: Vec<f64> = want.iter().map(|&v| (v as f64).max(MIN_WEIGHT)).collect();
+            let total: f64 = floored.iter().sum();
+            for (a, b) in row.iter().zip(&floored) {
+                assert!((*a as f64 - b / total).abs() < 1e-3, "{w:?}");
+            }
+        }
     }
 
     #[test]
